@@ -1,0 +1,1 @@
+"""dynaroute-sumo."""

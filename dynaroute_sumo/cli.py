@@ -1,0 +1,143 @@
+"""Command line: ``dynaroute run / plot / bench``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .config import ConfigError, load_scenario
+
+EXIT_BAD_INPUT = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .control import CONTROLLERS
+
+    parser = argparse.ArgumentParser(
+        prog="dynaroute",
+        description="DynaRoute co-simulation: SUMO moves the vehicles, dynaroute-sumo decides "
+        "every control step how the platoons drive.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run one scenario and write its results folder",
+                         description="Run one scenario in SUMO (headless libsumo, or sumo-gui "
+                         "with --gui) and write results/<scenario>/<run-id>/.")
+    run.add_argument("scenario", metavar="SCENARIO_DIR", type=Path,
+                     help="scenario folder holding scenario.toml (e.g. "
+                     "sumo_scenarios/straight_road)")
+    run.add_argument("--controller", metavar="NAME",
+                     help=f"follower controller, one of: {', '.join(sorted(CONTROLLERS))} "
+                     "(default: the scenario's controller.name)")
+    run.add_argument("--seed", type=int, help="seed for SUMO and all random draws "
+                     "(default: the scenario's simulation.seed)")
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="simulated time [s], a multiple of the step length "
+                     "(default: the scenario's simulation.duration_s)")
+    run.add_argument("--override", type=Path, metavar="FILE.toml",
+                     help="TOML fragment deep-merged into scenario.toml, e.g. "
+                     "'[vehicle]\\nactuator_lag_s = 0.2'")
+    run.add_argument("--out", type=Path, metavar="DIR",
+                     help="folder that receives the run folder (default: results/<scenario>)")
+    run.add_argument("--run-id", metavar="NAME",
+                     help="name of the run folder (default: <time>-<controller>-seed<N>)")
+    run.add_argument("--gui", action="store_true",
+                     help="watch the run in sumo-gui (through traci; slower)")
+    run.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo",
+                     help="SUMO connection for headless runs (default: libsumo, in-process)")
+    run.add_argument("--no-plots", action="store_true", help="skip writing figures/")
+
+    plot = sub.add_parser("plot", help="(re)draw the figures of a results folder",
+                          description="Draw figures/*.png from a run folder's written files.")
+    plot.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run's results folder")
+
+    bench = sub.add_parser("bench", help="time the co-simulation loop (libsumo vs traci)",
+                           description="Run a scenario several times after a warm-up, with "
+                           "libsumo and with traci; print medians and write a JSON report.")
+    bench.add_argument("scenario", metavar="SCENARIO_DIR", type=Path)
+    bench.add_argument("--repeat", type=int, default=5, help="timed runs per backend (default 5)")
+    bench.add_argument("--out", type=Path, default=Path("results/bench.json"),
+                       help="JSON report (default: results/bench.json)")
+    return parser
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .control import make_controller
+    from .cosim import run
+    from .plots import plot_run
+    from .platoon import Roster
+    from .results import RunFolder, new_run_id, write_results
+    from .sumo import build_network
+    from .sumo.routes import write_routes
+
+    extra: dict = {}
+    if args.controller:
+        extra.setdefault("controller", {})["name"] = args.controller
+    if args.seed is not None:
+        extra.setdefault("simulation", {})["seed"] = args.seed
+    if args.duration is not None:
+        extra.setdefault("simulation", {})["duration_s"] = args.duration
+    config = load_scenario(args.scenario, args.override, extra)
+    make_controller(config, str(Path(args.scenario) / "scenario.toml"))
+    net = build_network(config.directory, config.network)
+    parent = args.out if args.out is not None else Path("results") / config.name
+    run_id = args.run_id or new_run_id(config.controller.name, config.simulation.seed)
+    with RunFolder(parent, run_id) as folder:
+        routes = write_routes(folder / "routes.rou.xml", config, Roster.from_config(config))
+        with tqdm(total=config.steps, desc=f"{config.name} ({config.controller.name})",
+                  unit="step", leave=False, disable=None) as bar:
+            data = run(config, net, routes, backend=args.backend, gui=args.gui,
+                       log=folder / "sumo.log", progress=lambda k: bar.update(k - bar.n))
+        result = write_results(folder, data)
+        if not args.no_plots:
+            plot_run(folder)
+    final = parent / run_id
+    print(f"{config.name}: {result['steps']} steps, {result['collisions']} collisions, "
+          f"min gap {result['min_gap_m']:.2f} m, max |spacing error| "
+          f"{result['max_abs_spacing_error_m']:.3f} m, real-time factor "
+          f"{result['real_time_factor']:.0f}x")
+    print(f"results: {final}")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_run
+
+    run_dir = Path(args.run_dir)
+    for name in ("timeseries.parquet", "summary.json"):
+        if not (run_dir / name).is_file():
+            raise ConfigError(run_dir, "", f"not a run folder: {name} is missing")
+    for path in plot_run(run_dir):
+        print(path)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import benchmark
+
+    if args.repeat < 1:
+        raise ConfigError("--repeat", "", f"expected a positive integer, got {args.repeat}")
+    benchmark(args.scenario, args.repeat, args.out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    command = {"run": _cmd_run, "plot": _cmd_plot, "bench": _cmd_bench}[args.command]
+    try:
+        return command(args)
+    except ConfigError as exc:
+        print(f"dynaroute: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (FileExistsError, RuntimeError) as exc:
+        print(f"dynaroute: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("dynaroute: interrupted; no results were written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,349 @@
+"""Typed scenario configuration: frozen dataclasses with units, loaded from TOML.
+
+A scenario folder holds ``scenario.toml``; every field below can be set there
+or overridden by a TOML fragment (``dynaroute run --override FILE.toml``) that
+is deep-merged into it. Field names in error messages are dotted paths
+(``simulation.step_s``, ``platoons.p1.lane``), the same names an override uses.
+
+Defaults follow Table 1 of the paper where it gives a value (d_i = 10 m,
+a in [-2.5, 2.5] m/s^2, K = 30 s, 0.1 s control step).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A bad scenario or override: says which file, which field, what was expected."""
+
+    def __init__(self, source: str | Path, field_name: str, expected: str):
+        self.source = str(source)
+        self.field_name = field_name
+        self.expected = expected
+        where = f"field '{field_name}': " if field_name else ""
+        super().__init__(f"{self.source}: {where}{expected}")
+
+
+def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = None, **kw):
+    """A dataclass field carrying its documentation (with units) and a value check."""
+    meta = {"doc": doc, "check": check}
+    if default is dataclasses.MISSING and "default_factory" not in kw:
+        return field(metadata=meta, **kw)
+    return field(default=default, metadata=meta, **kw)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationConfig:
+    step_s: float = _field(0.1, doc="control and SUMO step length [s]", check="positive")
+    duration_s: float = _field(30.0, doc="simulated time K [s]", check="positive")
+    seed: int = _field(0, doc="seed for SUMO and every random draw of ours", check="nonnegative")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkConfig:
+    nodes: str = _field(doc="SUMO plain node file (.nod.xml), relative to the scenario folder")
+    edges: str = _field(doc="SUMO plain edge file (.edg.xml), relative to the scenario folder")
+    connections: str = _field("", doc="optional plain connection file (.con.xml)")
+    route: tuple[str, ...] = _field(doc="edge ids every platoon vehicle drives, in order")
+    lanes: int = _field(2, doc="number of lanes at the start of the route", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SumoConfig:
+    collision_mingap_factor: float = _field(
+        0.5,
+        doc="SUMO --collision.mingap-factor: a gap below factor * vehicle.min_gap_m counts "
+        "as a collision [-]",
+        check="nonnegative",
+    )
+    lanechange_duration_s: float = _field(
+        0.0, doc="SUMO --lanechange.duration; 0 = instantaneous lane change [s]",
+        check="nonnegative",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleConfig:
+    length_m: float = _field(5.0, doc="vehicle length l^w [m]", check="positive")
+    width_m: float = _field(1.8, doc="vehicle width [m]", check="positive")
+    min_gap_m: float = _field(
+        1.0, doc="SUMO minGap; with the mingap factor it sets the collision threshold [m]",
+        check="nonnegative",
+    )
+    max_speed_mps: float = _field(40.0, doc="v_max [m/s]", check="positive")
+    a_min_mps2: float = _field(-2.5, doc="a_min, strongest braking [m/s^2]", check="negative")
+    a_max_mps2: float = _field(2.5, doc="a_max [m/s^2]", check="positive")
+    actuator_lag_s: float = _field(
+        0.5, doc="first-order powertrain lag from commanded to actual acceleration; "
+        "0 = none [s]", check="nonnegative",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class LeaderConfig:
+    profile: tuple[tuple[float, float, float], ...] = _field(
+        (), doc="leader acceleration profile: rows [t_start s, t_end s, accel m/s^2]; "
+        "0 outside every row"
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlatoonConfig:
+    lane: int = _field(doc="lane index at the start (0 = rightmost)", check="nonnegative")
+    leader_position_m: float = _field(
+        doc="leader's front bumper at t = 0, along the route [m]", check="positive"
+    )
+    n_followers: int = _field(3, doc="followers behind the leader", check="nonnegative")
+    spacing_m: float = _field(
+        10.0, doc="desired bumper-to-bumper spacing d_i [m]", check="positive"
+    )
+    initial_speed_mps: float = _field(20.0, doc="speed of every member at t = 0 [m/s]",
+                                      check="nonnegative")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CaccConfig:
+    """PATH CACC gains (Rajamani et al. 2000; the defaults of Plexe)."""
+
+    c1: float = _field(0.5, doc="C1, weight of leader vs predecessor feed-forward [-]",
+                       check="unit")
+    xi: float = _field(1.0, doc="damping ratio xi, >= 1 [-]", check="at_least_one")
+    omega_n_radps: float = _field(0.2, doc="bandwidth omega_n [rad/s]", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)")
+    cacc: CaccConfig = _field(default_factory=CaccConfig, doc="gains of `cacc`")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MergeConfig:
+    merging_platoon: str = _field("", doc="id of the platoon whose lane ends; '' = no merge")
+    target_platoon: str = _field("", doc="id of the platoon it joins behind")
+    start_s: float = _field(1.0, doc="time the merge manoeuvre starts [s]", check="nonnegative")
+    target_lane: int = _field(0, doc="lane that continues", check="nonnegative")
+    min_change_gap_m: float = _field(
+        8.0, doc="bumper-to-bumper gap to the new predecessor needed before a lane change [m]",
+        check="positive",
+    )
+    max_relative_speed_mps: float = _field(
+        1.0, doc="|own speed - new predecessor speed| allowed at a lane change [m/s]",
+        check="positive",
+    )
+    rear_clearance_m: float = _field(
+        10.0, doc="free road needed behind the changing vehicle in the target lane [m]",
+        check="nonnegative",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioConfig:
+    name: str = _field(doc="scenario name; results go to results/<name>/")
+    network: NetworkConfig = _field(doc="SUMO network inputs")
+    platoons: dict[str, PlatoonConfig] = _field(doc="platoons by id, e.g. [platoons.p0]")
+    simulation: SimulationConfig = _field(default_factory=SimulationConfig, doc="time")
+    sumo: SumoConfig = _field(default_factory=SumoConfig, doc="SUMO options")
+    vehicle: VehicleConfig = _field(default_factory=VehicleConfig, doc="vehicle type")
+    leader: LeaderConfig = _field(default_factory=LeaderConfig, doc="leader plan")
+    controller: ControllerConfig = _field(default_factory=ControllerConfig, doc="controller")
+    merge: MergeConfig = _field(default_factory=MergeConfig, doc="lane-merge manoeuvre")
+    directory: str = _field("", doc="scenario folder (set by the loader, not by TOML)")
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps in the run."""
+        return int(round(self.simulation.duration_s / self.simulation.step_s))
+
+
+# ---------------------------------------------------------------------------
+# Loading and validation
+
+
+_CHECKS = {
+    "positive": (lambda v: v > 0, "a positive number"),
+    "nonnegative": (lambda v: v >= 0, "a number >= 0"),
+    "negative": (lambda v: v < 0, "a negative number"),
+    "unit": (lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+    "at_least_one": (lambda v: v >= 1, "a number >= 1"),
+}
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if tp is bool:
+        return "true or false"
+    return "a table" if dataclasses.is_dataclass(tp) else "a list"
+
+
+def _convert(tp: Any, value: Any, name: str, source: str) -> Any:
+    """Convert a TOML value to the annotated type ``tp`` or raise ConfigError."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(source, name, f"expected a table, got {value!r}")
+        return _build(tp, value, name, source)
+    if origin is dict:
+        _, item_type = typing.get_args(tp)
+        if not isinstance(value, dict) or not value:
+            raise ConfigError(source, name, "expected a non-empty table of named entries")
+        return {key: _convert(item_type, item, f"{name}.{key}", source)
+                for key, item in value.items()}
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(source, name, f"expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], item, f"{name}[{i}]", source)
+                         for i, item in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(source, name, f"expected a list of {len(args)} values, "
+                              f"got {value!r}")
+        return tuple(_convert(a, item, f"{name}[{i}]", source)
+                     for i, (a, item) in enumerate(zip(args, value, strict=True)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(source, name, f"expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, name, f"expected an integer, got {value!r}")
+        return value
+    if (tp is str and isinstance(value, str)) or (tp is bool and isinstance(value, bool)):
+        return value
+    raise ConfigError(source, name, f"expected {_type_name(tp)}, got {value!r}")
+
+
+def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls) if f.name != "directory"}
+    for key in data:
+        if key not in known:
+            dotted = f"{prefix}.{key}" if prefix else key
+            raise ConfigError(source, dotted, f"unknown field (known: {', '.join(known)})")
+    values = {}
+    for name, f in known.items():
+        dotted = f"{prefix}.{name}" if prefix else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(source, dotted, f"missing; expected {f.metadata['doc']}")
+            continue
+        value = _convert(hints[name], data[name], dotted, source)
+        check = f.metadata.get("check")
+        if check:
+            ok, what = _CHECKS[check]
+            if not ok(value):
+                raise ConfigError(source, dotted, f"expected {what}, got {value!r}")
+        values[name] = value
+    return cls(**values)
+
+
+def deep_merge(base: dict, override: dict) -> dict:
+    """Return ``base`` with ``override`` merged in; tables merge, other values replace."""
+    merged = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def read_toml(path: Path) -> dict:
+    """Parse a TOML file, turning every failure into a one-line ConfigError."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(path, "", "file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "", f"malformed TOML: {exc}") from None
+
+
+def load_scenario(
+    scenario_dir: str | Path, override: str | Path | None = None, extra: dict | None = None
+) -> ScenarioConfig:
+    """Load ``<scenario_dir>/scenario.toml``, deep-merge ``override`` and ``extra``, validate.
+
+    ``extra`` holds values given on the command line (``--seed`` and the like),
+    as a nested dict; it is applied last.
+    """
+    scenario_dir = Path(scenario_dir)
+    toml_path = scenario_dir / "scenario.toml"
+    if not scenario_dir.is_dir():
+        raise ConfigError(scenario_dir, "", "scenario folder not found")
+    if not toml_path.is_file():
+        raise ConfigError(toml_path, "", "file not found; a scenario folder needs scenario.toml")
+    data = read_toml(toml_path)
+    source = str(toml_path)
+    if override is not None:
+        data = deep_merge(data, read_toml(Path(override)))
+        source = f"{toml_path} + {override}"
+    if extra:
+        data = deep_merge(data, extra)
+        source = f"{source} + command line"
+    config = _build(ScenarioConfig, data, "", source)
+    config = dataclasses.replace(config, directory=str(scenario_dir.resolve()))
+    validate(config, source)
+    return config
+
+
+def validate(config: ScenarioConfig, source: str) -> None:
+    """Cross-field checks the per-field checks cannot make."""
+    sim = config.simulation
+    steps = sim.duration_s / sim.step_s
+    if abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(source, "simulation.duration_s",
+                          f"expected a multiple of simulation.step_s = {sim.step_s}")
+    if not config.network.route:
+        raise ConfigError(source, "network.route", "expected at least one edge id")
+    for name in ("nodes", "edges", "connections"):
+        rel = getattr(config.network, name)
+        if rel and not (Path(config.directory) / rel).is_file():
+            raise ConfigError(source, f"network.{name}", f"file {rel!r} not found in "
+                              f"{config.directory}")
+    for i, (t0, t1, _) in enumerate(config.leader.profile):
+        if not 0 <= t0 < t1:
+            raise ConfigError(source, f"leader.profile[{i}]",
+                              f"expected 0 <= t_start < t_end, got [{t0}, {t1}]")
+    for pid, platoon in config.platoons.items():
+        if platoon.lane >= config.network.lanes:
+            raise ConfigError(source, f"platoons.{pid}.lane",
+                              f"expected a lane index below network.lanes = "
+                              f"{config.network.lanes}, got {platoon.lane}")
+    merge = config.merge
+    if merge.merging_platoon:
+        for key in ("merging_platoon", "target_platoon"):
+            if getattr(merge, key) not in config.platoons:
+                raise ConfigError(source, f"merge.{key}", "expected one of the platoon ids "
+                                  f"{sorted(config.platoons)}, got {getattr(merge, key)!r}")
+        if merge.merging_platoon == merge.target_platoon:
+            raise ConfigError(source, "merge.target_platoon",
+                              "expected a platoon other than merge.merging_platoon")
+
+
+def to_toml_dict(config: ScenarioConfig) -> dict:
+    """The resolved config as plain TOML-writable data (tuples become lists)."""
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(config)

@@ -1,0 +1,25 @@
+"""Follower controllers, selectable by name (``--controller``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ..config import ConfigError, ScenarioConfig
+from .base import Controller
+from .cacc import CaccController
+
+CONTROLLERS: dict[str, Callable[[ScenarioConfig], Controller]] = {
+    "cacc": lambda config: CaccController(config.controller.cacc, config.vehicle),
+}
+
+
+def make_controller(config: ScenarioConfig, source: str = "config") -> Controller:
+    """The controller named by ``controller.name``, or a ConfigError naming the choices."""
+    name = config.controller.name
+    if name not in CONTROLLERS:
+        raise ConfigError(source, "controller.name",
+                          f"expected one of {', '.join(CONTROLLERS)}, got {name!r}")
+    return CONTROLLERS[name](config)
+
+
+__all__ = ["CONTROLLERS", "Controller", "make_controller"]

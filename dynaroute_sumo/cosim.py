@@ -1,0 +1,110 @@
+"""The co-simulation loop: SUMO moves the vehicles, our blocks decide, every step."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import ScenarioConfig
+from .control import Controller, make_controller
+from .maneuver import LaneMerge
+from .platoon import Roster, Topology, gap_to_predecessor, same_lane_gap
+from .profile import leader_acceleration, leader_speed
+from .states import VehicleStates
+from .sumo.session import Collision, SumoSession
+from .vehicle import lagged_acceleration, next_speed
+
+
+@dataclass
+class Recorder:
+    """Per-step arrays, shape (steps + 1, vehicles); no DataFrame in the hot path."""
+
+    steps: int
+    n: int
+    columns: dict[str, np.ndarray] = field(init=False)
+    k: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        shape = (self.steps + 1, self.n)
+        names = ("s", "x", "y", "speed", "accel", "accel_cmd", "gap", "lane_gap", "spacing_error")
+        self.columns = {name: np.full(shape, np.nan) for name in names}
+        self.columns["lane"] = np.zeros(shape, dtype=np.int64)
+        self.columns["predecessor"] = np.zeros(shape, dtype=np.int64)
+        self.t = np.zeros(self.steps + 1)
+
+    def record(self, states: VehicleStates, u: np.ndarray, topology: Topology,
+               length: float) -> None:
+        k, c = self.k, self.columns
+        self.t[k] = states.t
+        for name in ("s", "x", "y", "speed", "accel", "lane"):
+            c[name][k] = getattr(states, name)
+        c["accel_cmd"][k] = u
+        c["gap"][k] = gap_to_predecessor(states.s, topology.predecessor, length)
+        c["lane_gap"][k] = same_lane_gap(states.s, states.lane, length)
+        c["spacing_error"][k] = c["gap"][k] - topology.spacing
+        c["predecessor"][k] = topology.predecessor
+        self.k += 1
+
+
+@dataclass
+class RunData:
+    """Everything a run produced, before it is written."""
+
+    config: ScenarioConfig
+    roster: Roster
+    recorder: Recorder
+    collisions: list[Collision]
+    timings_ms: dict[str, np.ndarray]
+    wall_time_s: float
+    sumo_version: str
+    backend: str
+    merge_completed_s: float | None
+
+
+def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo",
+        gui: bool = False, log: Path | None = None, progress=None) -> RunData:
+    """Run one scenario to the end. ``progress`` is called with the step count done."""
+    dt, steps = config.simulation.step_s, config.steps
+    profile, length = config.leader.profile, config.vehicle.length_m
+    lag = config.vehicle.actuator_lag_s
+    roster = Roster.from_config(config)
+    controller: Controller = make_controller(config)
+    merge = LaneMerge(config.merge, roster, config.vehicle) if config.merge.merging_platoon \
+        else None
+    recorder = Recorder(steps, len(roster.ids))
+    timings = {name: np.zeros(steps) for name in ("sumo_step", "read_states", "control")}
+    collisions: list[Collision] = []
+    wall_start = time.perf_counter()
+    with SumoSession(config, roster, net, routes, backend=backend, gui=gui, log=log) as sumo:
+        states = sumo.read_states()
+        for k in range(steps + 1):
+            t0 = time.perf_counter()
+            topology, lane_changes = merge.step(states) if merge else (roster.topology, {})
+            u = controller.step(states, topology)
+            led = topology.profile_driven
+            u[led] = leader_acceleration(states.t, profile)
+            recorder.record(states, u, topology, length)
+            if k == steps:
+                break
+            # Followers: commanded acceleration through the powertrain lag.
+            # Leaders: their plan is their realised acceleration, so speed is its integral.
+            v_next = next_speed(states.speed, lagged_acceleration(states.accel, u, dt, lag), dt)
+            v_next[led] = leader_speed(states.t + dt, roster.depart_speed[led], profile)
+            sumo.apply(v_next, lane_changes)
+            t1 = time.perf_counter()
+            collisions += sumo.step()
+            t2 = time.perf_counter()
+            states = sumo.read_states()
+            t3 = time.perf_counter()
+            timings["control"][k], timings["sumo_step"][k] = t1 - t0, t2 - t1
+            timings["read_states"][k] = t3 - t2
+            if progress is not None:
+                progress(k + 1)
+        version = sumo.version()
+    wall = time.perf_counter() - wall_start
+    return RunData(config, roster, recorder, collisions,
+                   {name: 1e3 * values for name, values in timings.items()}, wall, version,
+                   sumo.backend, merge.completed_at_s if merge else None)

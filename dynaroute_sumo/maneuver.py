@@ -1,0 +1,72 @@
+"""Lane-merge manoeuvre: a platoon whose lane ends joins behind another platoon.
+
+From ``merge.start_s`` the merging platoon's leader stops driving the leader
+profile and follows the target platoon's last vehicle (in the other lane)
+with the follower controller, which opens the longitudinal gap. The merging
+vehicles then change lanes one at a time, front to back, each only when
+
+- its new predecessor is already in the target lane,
+- the bumper-to-bumper gap to it is at least ``min_change_gap_m``,
+- the speed difference to it is at most ``max_relative_speed_mps``, and
+- the target lane is free for ``rear_clearance_m`` behind it.
+
+The lane change itself is SUMO's (``changeLane``); this block only decides when.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import MergeConfig, VehicleConfig
+from .platoon import Roster, Topology
+from .states import VehicleStates
+
+
+def lane_change_is_safe(i: int, pred: int, states: VehicleStates, target_lane: int,
+                        merge: MergeConfig, length: float) -> bool:
+    """The four conditions of the module docstring for vehicle ``i`` behind ``pred``."""
+    if states.lane[pred] != target_lane:
+        return False
+    gap = states.s[pred] - length - states.s[i]
+    if gap < merge.min_change_gap_m:
+        return False
+    if abs(states.speed[i] - states.speed[pred]) > merge.max_relative_speed_mps:
+        return False
+    in_lane = states.lane == target_lane
+    behind = (states.s <= states.s[i]) & (states.s >= states.s[i] - length - merge.rear_clearance_m)
+    behind[i] = False
+    return not np.any(in_lane & behind)
+
+
+class LaneMerge:
+    """Decides the topology and the lane-change commands of each step."""
+
+    def __init__(self, merge: MergeConfig, roster: Roster, vehicle: VehicleConfig):
+        self.merge = merge
+        self.length = vehicle.length_m
+        self.members = roster.members(merge.merging_platoon)
+        target = roster.members(merge.target_platoon)
+        self.tail, self.target_leader = int(target[-1]), int(target[0])
+        self.base = roster.topology
+        self.requested: set[int] = set()
+        self.completed_at_s: float | None = None
+
+    def step(self, states: VehicleStates) -> tuple[Topology, dict[int, int]]:
+        """(topology to control with, {vehicle index: lane} to change now)."""
+        if states.t < self.merge.start_s - 1e-9:
+            return self.base, {}
+        head = int(self.members[0])
+        topology = self.base.with_predecessor(head, self.tail, self.target_leader)
+        changes: dict[int, int] = {}
+        pending = [int(i) for i in self.members if int(i) not in self.requested]
+        if pending:
+            i = pending[0]  # front to back: a vehicle waits for the one ahead of it
+            pred = int(topology.predecessor[i])
+            if lane_change_is_safe(i, pred, states, self.merge.target_lane, self.merge,
+                                   self.length):
+                changes[i] = self.merge.target_lane
+                self.requested.add(i)
+        elif self.completed_at_s is None and np.all(states.lane[self.members]
+                                                    == self.merge.target_lane):
+            self.completed_at_s = states.t
+        return topology, changes

@@ -1,0 +1,55 @@
+"""Platoon performance metrics, computed from a run's time series only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+
+def spacing_error(gap: np.ndarray, spacing: np.ndarray | float) -> np.ndarray:
+    """e_i = gap_i - d_i [m]: positive when a follower is farther back than desired."""
+    return np.asarray(gap, dtype=float) - spacing
+
+
+def successive_ratios(maxima: np.ndarray) -> np.ndarray:
+    """m[k+1] / m[k] along a platoon; NaN where m[k] is 0 (nothing to amplify)."""
+    m = np.asarray(maxima, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(m[:-1] > 0, m[1:] / m[:-1], np.nan)
+
+
+def _max_ratio(ratios: list[np.ndarray]) -> float:
+    values = np.concatenate(ratios) if ratios else np.array([])
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else float("nan")
+
+
+def string_stability(ts: pd.DataFrame) -> dict[str, float]:
+    """Largest growth of max |spacing error| and of max |accel| down each platoon.
+
+    ``spacing_error_ratio_max``: max over k of max|e_{k+1}| / max|e_k| over the
+    followers k = 1..n-1 of each platoon. ``accel_ratio_max``: max over
+    followers of max|a_i| / max|a_{i-1}|, the leader included as i-1 = 0.
+    Values above 1 mean a disturbance grows towards the tail.
+    """
+    spacing, accel = [], []
+    for _, platoon in ts.groupby("platoon", sort=True):
+        by_index = platoon.groupby("index")
+        max_err = by_index["spacing_error_m"].apply(lambda e: e.abs().max()).sort_index()
+        max_acc = by_index["accel_mps2"].apply(lambda a: a.abs().max()).sort_index()
+        spacing.append(successive_ratios(max_err[max_err.index >= 1].to_numpy()))
+        accel.append(successive_ratios(max_acc.to_numpy()))
+    return {"spacing_error_ratio_max": _max_ratio(spacing), "accel_ratio_max": _max_ratio(accel)}
+
+
+def platoon_metrics(ts: pd.DataFrame) -> dict[str, float]:
+    """Safety, tracking and string-stability figures of merit of a run."""
+    followers = ts[ts["role"] == "follower"]
+    err = followers["spacing_error_m"].to_numpy()
+    return {
+        "min_gap_m": float(np.nanmin(ts["lane_gap_m"].to_numpy())),
+        "max_abs_spacing_error_m": float(np.nanmax(np.abs(err))),
+        "rms_spacing_error_m": float(np.sqrt(np.nanmean(err**2))),
+        "max_abs_accel_follower_mps2": float(np.nanmax(np.abs(followers["accel_mps2"]))),
+        **string_stability(ts),
+    }

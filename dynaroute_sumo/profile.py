@@ -1,0 +1,45 @@
+"""The leader's planned acceleration profile (paper section 6.1) and its integrals.
+
+A profile is a tuple of rows ``(t_start, t_end, accel)`` [s, s, m/s^2]; the
+acceleration is ``accel`` on ``[t_start, t_end)`` and 0 elsewhere. Overlapping
+rows add up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+Profile = tuple[tuple[float, float, float], ...]
+
+
+def _rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    table = np.asarray(profile, dtype=float).reshape(-1, 3)
+    return table[:, 0], table[:, 1], table[:, 2]
+
+
+def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
+    """a_0(t) [m/s^2] at times ``t`` [s]."""
+    t = np.asarray(t, dtype=float)
+    start, end, accel = _rows(profile)
+    active = (t[..., None] >= start) & (t[..., None] < end)
+    return (active * accel).sum(axis=-1)
+
+
+def leader_speed(t: np.ndarray | float, v0: float, profile: Profile) -> np.ndarray:
+    """v_0(t) = v0 + integral of a_0 from 0 to t [m/s], exact for the piecewise profile."""
+    t = np.asarray(t, dtype=float)
+    start, end, accel = _rows(profile)
+    elapsed = np.clip(t[..., None] - start, 0.0, end - start)
+    return v0 + (elapsed * accel).sum(axis=-1)
+
+
+def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profile) -> np.ndarray:
+    """s_0(t) = s0 + integral of v_0 from 0 to t [m], exact for the piecewise profile."""
+    t = np.asarray(t, dtype=float)
+    start, end, accel = _rows(profile)
+    duration = end - start
+    inside = np.clip(t[..., None] - start, 0.0, duration)
+    after = np.clip(t[..., None] - end, 0.0, None)
+    # Each row contributes a ramp while active, then a constant speed gain.
+    gain = accel * (0.5 * inside**2 + duration * after)
+    return s0 + v0 * t + gain.sum(axis=-1)

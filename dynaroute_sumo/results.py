@@ -1,0 +1,137 @@
+"""Writing a run's results atomically: a temporary folder, renamed when complete.
+
+Layout of ``<out>/<run-id>/``: ``config.toml`` (resolved config),
+``timeseries.parquet``, ``summary.json``, ``routes.rou.xml`` and ``sumo.log``
+(SUMO's own inputs and log, to replay the run in sumo-gui), ``figures/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import tomli_w
+
+from .config import to_toml_dict
+from .cosim import RunData
+from .metrics import platoon_metrics
+from .platoon import NO_VEHICLE
+
+SUMMARY_KEYS = (
+    "scenario", "controller", "seed", "duration_s", "steps", "collisions", "min_gap_m",
+    "max_abs_spacing_error_m", "rms_spacing_error_m", "max_abs_accel_follower_mps2",
+    "spacing_error_ratio_max", "accel_ratio_max", "wall_time_s", "real_time_factor",
+    "median_step_time_ms", "versions",
+)
+
+
+def timeseries_frame(data: RunData) -> pd.DataFrame:
+    """One row per vehicle per step (columns documented in the README)."""
+    rec, roster = data.recorder, data.roster
+    steps, n = rec.columns["s"].shape
+    ids = np.array(roster.ids + ("",), dtype=object)
+    c = rec.columns
+    return pd.DataFrame({
+        "t": np.repeat(rec.t, n),
+        "vehicle": np.tile(np.array(roster.ids, dtype=object), steps),
+        "platoon": np.tile(roster.platoon.astype(object), steps),
+        "role": np.tile(roster.role.astype(object), steps),
+        "index": np.tile(roster.index, steps),
+        "lane": c["lane"].ravel(),
+        "x_m": c["x"].ravel(), "y_m": c["y"].ravel(), "s_m": c["s"].ravel(),
+        "speed_mps": c["speed"].ravel(), "accel_mps2": c["accel"].ravel(),
+        "accel_cmd_mps2": c["accel_cmd"].ravel(),
+        "predecessor": ids[np.where(c["predecessor"] == NO_VEHICLE, n, c["predecessor"])].ravel(),
+        "gap_m": c["gap"].ravel(), "lane_gap_m": c["lane_gap"].ravel(),
+        "spacing_error_m": c["spacing_error"].ravel(),
+    })
+
+
+def versions(sumo_version: str) -> dict[str, str]:
+    return {"python": platform.python_version(), "sumo": sumo_version,
+            "dynaroute_sumo": metadata.version("dynaroute-sumo")}
+
+
+def summary(data: RunData, ts: pd.DataFrame) -> dict:
+    """The run's summary.json content; NaN becomes null."""
+    cfg = data.config
+    step_ms = sum(data.timings_ms.values())
+    simulated = cfg.steps * cfg.simulation.step_s
+    out = {
+        "scenario": cfg.name,
+        "controller": cfg.controller.name,
+        "seed": cfg.simulation.seed,
+        "duration_s": simulated,
+        "steps": cfg.steps,
+        "collisions": len(data.collisions),
+        **platoon_metrics(ts),
+        "wall_time_s": data.wall_time_s,
+        "real_time_factor": simulated / data.wall_time_s,
+        "median_step_time_ms": float(np.median(step_ms)),
+        "step_time_ms": {name: float(np.median(v)) for name, v in data.timings_ms.items()},
+        "backend": data.backend,
+        "scenario_dir": cfg.directory,
+        "collision_events": [vars(c) for c in data.collisions[:100]],
+        "merge_completed_s": data.merge_completed_s,
+        "final_lanes": {vid: int(lane) for vid, lane in
+                        zip(data.roster.ids, data.recorder.columns["lane"][-1], strict=True)},
+        "versions": versions(data.sumo_version),
+    }
+    return _json_safe(out)
+
+
+def _json_safe(value):
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+class RunFolder:
+    """``with RunFolder(parent, run_id) as tmp:`` write into ``tmp``; on success it
+    becomes ``parent/run_id``; on any error it is removed and nothing is left behind."""
+
+    def __init__(self, parent: Path, run_id: str):
+        self.parent = Path(parent)
+        self.final = self.parent / run_id
+        self.tmp = self.parent / f".tmp-{run_id}-{os.getpid()}"
+
+    def __enter__(self) -> Path:
+        if self.final.exists():
+            raise FileExistsError(f"{self.final} already exists; choose another --out or run id")
+        self.tmp.mkdir(parents=True)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return
+        os.rename(self.tmp, self.final)
+
+
+def new_run_id(controller: str, seed: int) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{controller}-seed{seed}"
+
+
+def write_results(folder: Path, data: RunData) -> dict:
+    """Write config, time series and summary into ``folder``; return the summary."""
+    ts = timeseries_frame(data)
+    ts.to_parquet(folder / "timeseries.parquet", index=False)
+    with open(folder / "config.toml", "wb") as fh:
+        resolved = to_toml_dict(data.config)
+        resolved.pop("directory")
+        tomli_w.dump(resolved, fh)
+    result = summary(data, ts)
+    (folder / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result

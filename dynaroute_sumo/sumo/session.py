@@ -1,0 +1,154 @@
+"""One running SUMO simulation, driven through libsumo (default) or traci (``--gui``).
+
+The session owns the connection and is passed explicitly; nothing here uses
+traci's global ``switch``. States are read through subscriptions, one batched
+call per step.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ScenarioConfig
+from ..platoon import Roster
+from ..states import VehicleStates
+from .binaries import sumo_binary, sumo_home
+
+BACKENDS = ("libsumo", "traci")
+_labels = itertools.count()
+
+
+class VehicleLeftNetwork(RuntimeError):
+    """A platoon vehicle reached the end of its route (or was removed) mid-run."""
+
+
+@dataclass(frozen=True)
+class Collision:
+    t: float  # [s]
+    collider: str
+    victim: str
+    kind: str  # SUMO's collision type, e.g. 'collision', 'frontal'
+    lane: str
+
+
+def sumo_command(config: ScenarioConfig, net: Path, routes: Path, gui: bool,
+                 log: Path | None) -> list[str]:
+    """The SUMO command line. Collisions are detected and reported, never resolved:
+    ``--collision.action warn`` keeps both vehicles, teleporting is off."""
+    cmd = [
+        str(sumo_binary("sumo-gui" if gui else "sumo")),
+        "--net-file", str(net), "--route-files", str(routes),
+        "--step-length", repr(config.simulation.step_s),
+        "--step-method.ballistic", "true",
+        "--collision.action", "warn",
+        "--collision.mingap-factor", repr(config.sumo.collision_mingap_factor),
+        "--collision.check-junctions", "true",
+        "--time-to-teleport", "-1",
+        "--lanechange.duration", repr(config.sumo.lanechange_duration_s),
+        "--seed", str(config.simulation.seed),
+        "--no-step-log", "true",
+        "--duration-log.disable", "true",
+    ]
+    if log is not None:
+        cmd += ["--log", str(log)]
+    if gui:
+        cmd += ["--start", "true", "--quit-on-end", "true"]
+    return cmd
+
+
+class SumoSession:
+    """Start SUMO, insert the platoons, then ``apply`` / ``step`` / ``read_states``."""
+
+    def __init__(self, config: ScenarioConfig, roster: Roster, net: Path, routes: Path,
+                 backend: str = "libsumo", gui: bool = False, log: Path | None = None):
+        if gui:
+            backend = "traci"
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown SUMO backend {backend!r}; expected one of {BACKENDS}")
+        self.backend = backend
+        self.roster = roster
+        self.step_s = config.simulation.step_s
+        self.lanechange_hold_s = config.simulation.duration_s + 1.0
+        cmd = sumo_command(config, net, routes, gui, log)
+        os.environ.setdefault("SUMO_HOME", str(sumo_home()))
+        if backend == "libsumo":
+            import libsumo
+
+            libsumo.start(cmd)
+            self.api = libsumo
+        else:
+            import traci
+
+            label = f"dynaroute-{os.getpid()}-{next(_labels)}"
+            traci.start(cmd, label=label)
+            self.api = traci.getConnection(label)
+        from traci import constants as tc
+
+        self._vars = (tc.VAR_DISTANCE, tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION,
+                      tc.VAR_ANGLE, tc.VAR_LANE_INDEX)
+        self._t0 = self.api.simulation.getTime()
+        self.api.simulationStep()  # inserts every vehicle departing at t = 0
+        vehicle = self.api.vehicle
+        for vid in roster.ids:
+            vehicle.subscribe(vid, self._vars)
+            vehicle.setSpeedMode(vid, 0)  # our speed command is final: no SUMO safety fix-up
+            vehicle.setLaneChangeMode(vid, 0)  # lanes change only on our command
+        self.steps_done = 0
+
+    @property
+    def t(self) -> float:
+        """Simulated time since insertion [s]."""
+        return self.steps_done * self.step_s
+
+    def read_states(self) -> VehicleStates:
+        """All platoon vehicles' states from one batched subscription read."""
+        results = self.api.vehicle.getAllSubscriptionResults()
+        n = len(self.roster.ids)
+        table = np.empty((n, 7))
+        for i, vid in enumerate(self.roster.ids):
+            r = results.get(vid)
+            if r is None:
+                raise VehicleLeftNetwork(
+                    f"vehicle {vid} left the network at t = {self.t:.1f} s; the road is too "
+                    "short for simulation.duration_s")
+            dist, (x, y), speed, accel, angle, lane = (r[v] for v in self._vars)
+            table[i] = (dist, x, y, speed, accel, angle, lane)
+        heading = np.radians(90.0 - table[:, 5])  # SUMO: degrees clockwise from north
+        return VehicleStates(
+            t=self.t, s=self.roster.depart_pos + table[:, 0], x=table[:, 1], y=table[:, 2],
+            speed=table[:, 3], accel=table[:, 4], heading=np.arctan2(np.sin(heading),
+                                                                     np.cos(heading)),
+            lane=table[:, 6].astype(int))
+
+    def apply(self, speeds: np.ndarray, lane_changes: dict[int, int]) -> None:
+        """Command each vehicle's speed for the next step [m/s] and any lane changes."""
+        vehicle = self.api.vehicle
+        for vid, v in zip(self.roster.ids, speeds.tolist(), strict=True):
+            vehicle.setSpeed(vid, v)
+        for i, lane in lane_changes.items():
+            vehicle.changeLane(self.roster.ids[i], int(lane), self.lanechange_hold_s)
+
+    def step(self) -> list[Collision]:
+        """Advance SUMO one step; return the collisions SUMO detected in it."""
+        t = self.t
+        self.api.simulationStep()
+        self.steps_done += 1
+        return [Collision(t, c.collider, c.victim, c.type, c.lane)
+                for c in self.api.simulation.getCollisions()]
+
+    def version(self) -> str:
+        return self.api.getVersion()[1]
+
+    def close(self) -> None:
+        self.api.close()
+
+    def __enter__(self) -> SumoSession:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
