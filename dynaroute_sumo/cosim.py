@@ -75,7 +75,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     merge = LaneMerge(config.merge, roster, config.vehicle) if config.merge.merging_platoon \
         else None
     recorder = Recorder(steps, len(roster.ids))
-    timings = {name: np.zeros(steps) for name in ("sumo_step", "read_states", "control")}
+    timings = {name: np.zeros(steps) for name in ("control", "commands", "sumo_step",
+                                                   "read_states")}
     collisions: list[Collision] = []
     wall_start = time.perf_counter()
     with SumoSession(config, roster, net, routes, backend=backend, gui=gui, log=log) as sumo:
@@ -93,14 +94,15 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             # Leaders: their plan is their realised acceleration, so speed is its integral.
             v_next = next_speed(states.speed, lagged_acceleration(states.accel, u, dt, lag), dt)
             v_next[led] = leader_speed(states.t + dt, roster.depart_speed[led], profile)
-            sumo.apply(v_next, lane_changes)
             t1 = time.perf_counter()
-            collisions += sumo.step()
+            sumo.apply(v_next, lane_changes)
             t2 = time.perf_counter()
-            states = sumo.read_states()
+            collisions += sumo.step()
             t3 = time.perf_counter()
-            timings["control"][k], timings["sumo_step"][k] = t1 - t0, t2 - t1
-            timings["read_states"][k] = t3 - t2
+            states = sumo.read_states()
+            t4 = time.perf_counter()
+            for name, dt_s in zip(timings, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                timings[name][k] = dt_s
             if progress is not None:
                 progress(k + 1)
         version = sumo.version()

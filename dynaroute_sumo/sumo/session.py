@@ -7,8 +7,11 @@ call per step.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import os
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +20,7 @@ import numpy as np
 from ..config import ScenarioConfig
 from ..platoon import Roster
 from ..states import VehicleStates
-from .binaries import sumo_binary, sumo_home
+from .binaries import sumo_binary, sumo_environment, sumo_home
 
 BACKENDS = ("libsumo", "traci")
 _labels = itertools.count()
@@ -61,6 +64,25 @@ def sumo_command(config: ScenarioConfig, net: Path, routes: Path, gui: bool,
     return cmd
 
 
+def _connect_traci(cmd: list[str], quiet: bool):
+    """Start SUMO as a TraCI server on a free port and connect to it.
+
+    Done by hand rather than with ``traci.start`` to poll the port every 20 ms
+    (``traci.start`` waits a whole second between attempts and prints each one).
+    """
+    import traci
+    from sumolib.miscutils import getFreeSocketPort
+
+    port = getFreeSocketPort()
+    out = subprocess.DEVNULL if quiet else None
+    proc = subprocess.Popen(cmd + ["--remote-port", str(port)], env=sumo_environment(),
+                            stdout=out)
+    label = f"dynaroute-{os.getpid()}-{next(_labels)}"
+    with contextlib.redirect_stdout(io.StringIO()):
+        return traci.connect(port, numRetries=500, proc=proc, waitBetweenRetries=0.02,
+                             label=label)
+
+
 class SumoSession:
     """Start SUMO, insert the platoons, then ``apply`` / ``step`` / ``read_states``."""
 
@@ -82,11 +104,7 @@ class SumoSession:
             libsumo.start(cmd)
             self.api = libsumo
         else:
-            import traci
-
-            label = f"dynaroute-{os.getpid()}-{next(_labels)}"
-            traci.start(cmd, label=label)
-            self.api = traci.getConnection(label)
+            self.api = _connect_traci(cmd, quiet=not gui)
         from traci import constants as tc
 
         self._vars = (tc.VAR_DISTANCE, tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION,

@@ -1,0 +1,36 @@
+# dynaroute-sumo. Every target builds .venv from pyproject.toml first when needed,
+# so on a fresh machine `make straight-road` or `make test` does all the set-up.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: test straight-road lane-merge bench lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+.venv: $(STAMP)
+
+test: $(STAMP)  ## unit + integration tests (real SUMO through libsumo)
+	$(BIN)/python -m pytest -q
+
+straight-road: $(STAMP)  ## paper section 6.1 scenario -> results/straight_road/<run-id>/
+	$(BIN)/dynaroute run sumo_scenarios/straight_road
+
+lane-merge: $(STAMP)  ## two lanes narrow to one -> results/lane_merge/<run-id>/
+	$(BIN)/dynaroute run sumo_scenarios/lane_merge
+
+bench: $(STAMP)  ## timing of the loop, libsumo vs traci -> results/bench.json
+	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json
+
+lint: $(STAMP)  ## ruff
+	$(BIN)/ruff check dynaroute_sumo tests scripts
+
+clean:  ## remove results, cached networks and the virtual environment
+	find results -mindepth 1 ! -name .gitkeep -exec rm -rf {} +
+	rm -rf sumo_scenarios/*/build .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) *.egg-info
