@@ -66,8 +66,8 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .control import make_controller
     from .cosim import run
-    from .plots import plot_run
     from .platoon import Roster
+    from .plots import plot_run
     from .results import RunFolder, new_run_id, write_results
     from .sumo import build_network
     from .sumo.routes import write_routes

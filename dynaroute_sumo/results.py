@@ -64,6 +64,7 @@ def summary(data: RunData, ts: pd.DataFrame) -> dict:
     """The run's summary.json content; NaN becomes null."""
     cfg = data.config
     step_ms = sum(data.timings_ms.values())
+    loop_s = float(step_ms.sum()) / 1e3
     simulated = cfg.steps * cfg.simulation.step_s
     out = {
         "scenario": cfg.name,
@@ -74,7 +75,8 @@ def summary(data: RunData, ts: pd.DataFrame) -> dict:
         "collisions": len(data.collisions),
         **platoon_metrics(ts),
         "wall_time_s": data.wall_time_s,
-        "real_time_factor": simulated / data.wall_time_s,
+        "loop_time_s": loop_s,
+        "real_time_factor": simulated / loop_s,
         "median_step_time_ms": float(np.median(step_ms)),
         "step_time_ms": {name: float(np.median(v)) for name, v in data.timings_ms.items()},
         "backend": data.backend,
