@@ -18,10 +18,16 @@ PANELS = (
 )
 
 
+STYLES = ("-", "--", ":", "-.")
+
+
 def _lines(ax, ts: pd.DataFrame, column: str) -> None:
-    for vid, v in ts.groupby("vehicle", sort=False):
-        style = "-" if v["role"].iat[0] == "follower" else "--"
-        ax.plot(v["t"], v[column], style, lw=1.2, label=vid)
+    """One line per vehicle: a colour each, a line style per platoon, leaders thicker."""
+    platoons = list(dict.fromkeys(ts["platoon"]))
+    for n, (vid, v) in enumerate(ts.groupby("vehicle", sort=False)):
+        style = STYLES[platoons.index(v["platoon"].iat[0]) % len(STYLES)]
+        width = 2.0 if v["role"].iat[0] == "leader" else 1.2
+        ax.plot(v["t"], v[column], style, color=f"C{n % 10}", lw=width, label=vid)
 
 
 def platoon_dynamics(ts: pd.DataFrame, title: str) -> Figure:
