@@ -36,6 +36,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, metavar="S",
                      help="simulated time [s], a multiple of the step length "
                      "(default: the scenario's simulation.duration_s)")
+    run.add_argument("--case", type=int, metavar="N",
+                     help="experiment case: 1 = packet loss on the channel, 2 = overload "
+                     "(dense background traffic, harsher Markov loss); default: the "
+                     "scenario's case")
     run.add_argument("--override", type=Path, metavar="FILE.toml",
                      help="TOML fragment deep-merged into scenario.toml, e.g. "
                      "'[vehicle]\\nactuator_lag_s = 0.2'")
@@ -79,6 +83,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         extra.setdefault("simulation", {})["seed"] = args.seed
     if args.duration is not None:
         extra.setdefault("simulation", {})["duration_s"] = args.duration
+    if args.case is not None:
+        extra["case"] = args.case
     config = load_scenario(args.scenario, args.override, extra)
     make_controller(config, str(Path(args.scenario) / "scenario.toml"))
     net = build_network(config.directory, config.network)
@@ -94,9 +100,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if not args.no_plots:
             plot_run(folder)
     final = parent / run_id
-    print(f"{config.name}: {result['steps']} steps, {result['collisions']} collisions, "
-          f"min gap {result['min_gap_m']:.2f} m, max |spacing error| "
-          f"{result['max_abs_spacing_error_m']:.3f} m, real-time factor "
+    print(f"{config.name} case {config.case}: {result['steps']} steps, "
+          f"{result['collisions']} collisions, min gap {result['min_gap_m']:.2f} m, "
+          f"max |spacing error| {result['max_abs_spacing_error_m']:.3f} m, beacons delivered "
+          f"{100 * (result['beacon_delivery_ratio'] or 0):.1f}%, real-time factor "
           f"{result['real_time_factor']:.0f}x")
     print(f"results: {final}")
     return 0

@@ -144,6 +144,86 @@ class MergeConfig:
     )
 
 
+LOSS_MODELS = ("paper", "markov", "perfect")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MarkovConfig:
+    """Gilbert-Elliott loss per link and step (the paper's "Markov packet loss model")."""
+
+    p_gb: float = _field(0.05, doc="P(good -> bad) per step [-]", check="unit")
+    p_bg: float = _field(0.5, doc="P(bad -> good) per step [-]", check="unit")
+    loss_good: float = _field(0.01, doc="loss probability in the good state [-]", check="unit")
+    loss_bad: float = _field(0.8, doc="loss probability in the bad state [-]", check="unit")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChannelConfig:
+    """Physical layer (eqs. 10-12, 17-18) and control-message loss.
+
+    Sources: IEEE 802.11p / ETSI ITS-G5 at 5.9 GHz with 10 MHz channels, 20 dBm
+    (ETSI EN 302 571 allows up to 33 dBm EIRP; 20-23 dBm is usual); thermal
+    noise -174 dBm/Hz; Table 1 of the paper for B, varpi, L_0 and L_V2I,0.
+    eta_LoS has no value in the paper: 24 dB is our calibration so that a
+    300-byte beacon in one 1 ms slot arrives with probability 0.97-0.98 at
+    10-50 m and 0.17 at the 500 m range edge (``figures/channel.png``).
+    """
+
+    loss_model: str = _field(
+        "paper", doc="control-message loss: 'paper' (eq. 17 x Gilbert-Elliott), 'markov' "
+        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)")
+    carrier_hz: float = _field(5.9e9, doc="carrier frequency f_c [Hz]", check="positive")
+    bandwidth_hz: float = _field(10e6, doc="channel bandwidth B [Hz]", check="positive")
+    tx_power_dbm: float = _field(20.0, doc="vehicle transmit power P_TX [dBm]")
+    rsu_antenna_gain_dbi: float = _field(10.0, doc="RSU antenna gain on V2I links [dBi]")
+    noise_figure_db: float = _field(8.0, doc="receiver noise figure; N = -174 dBm/Hz + "
+                                    "10 log10 B + NF [dB]", check="nonnegative")
+    eta_los_db: float = _field(24.0, doc="excess LoS loss eta_LoS of eq. 10 [dB]")
+    min_distance_m: float = _field(1.0, doc="distance floor in eq. 10 [m]", check="positive")
+    sinr_threshold_db: float = _field(
+        -10.0, doc="xi_0: a link enters the link graph only if its interference-free SINR "
+        "reaches it [dB]")
+    v2v_range_m: float = _field(500.0, doc="V2V range R_v [m]", check="positive")
+    rsu_range_m: float = _field(1000.0, doc="V2I range, ground distance to an RSU [m]",
+                                check="positive")
+    l0_v2v_m: float = _field(50.0, doc="L_0 of eq. 17 for V2V links [m]", check="nonnegative")
+    l0_v2i_m: float = _field(200.0, doc="L_V2I,0 of eq. 17 for V2I links [m]",
+                             check="nonnegative")
+    varpi_dbm: float = _field(-96.0, doc="varpi, the normalising power of eq. 17 [dBm]")
+    slot_s: float = _field(1e-3, doc="slot length tau_l [s]", check="positive")
+    channels: int = _field(2, doc="orthogonal channels C [-]", check="positive")
+    beacon_bits: int = _field(2400, doc="control message (beacon) size, sent in one slot "
+                              "[bit]", check="positive")
+    markov: MarkovConfig = _field(default_factory=MarkovConfig, doc="Gilbert-Elliott loss")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RsuConfig:
+    positions_m: tuple[tuple[float, float], ...] = _field(
+        (), doc="roadside units as [x, y] ground positions [m]")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrafficConfig:
+    """Background traffic inserted by SUMO (case 2): driven by SUMO's Krauss model."""
+
+    behind: int = _field(0, doc="vehicles per lane queued behind the platoons at t = 0",
+                         check="nonnegative")
+    ahead: int = _field(0, doc="vehicles per lane ahead of the platoons at t = 0",
+                        check="nonnegative")
+    headway_m: float = _field(30.0, doc="front-to-front distance between the vehicles "
+                              "behind [m]", check="positive")
+    headway_ahead_m: float = _field(50.0, doc="front-to-front distance between the vehicles "
+                                    "ahead [m]", check="positive")
+    clearance_m: float = _field(
+        40.0, doc="free road between the platoons and the nearest background vehicle [m]",
+        check="nonnegative")
+    speed_ahead_mps: float = _field(28.0, doc="desired speed of the vehicles ahead [m/s]",
+                                    check="positive")
+    speed_behind_mps: float = _field(20.0, doc="initial speed of the vehicles behind [m/s]",
+                                     check="nonnegative")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScenarioConfig:
     name: str = _field(doc="scenario name; results go to results/<name>/")
@@ -155,6 +235,11 @@ class ScenarioConfig:
     leader: LeaderConfig = _field(default_factory=LeaderConfig, doc="leader plan")
     controller: ControllerConfig = _field(default_factory=ControllerConfig, doc="controller")
     merge: MergeConfig = _field(default_factory=MergeConfig, doc="lane-merge manoeuvre")
+    channel: ChannelConfig = _field(default_factory=ChannelConfig, doc="wireless channel")
+    rsu: RsuConfig = _field(default_factory=RsuConfig, doc="roadside units")
+    traffic: TrafficConfig = _field(default_factory=TrafficConfig, doc="background traffic")
+    case: int = _field(1, doc="experiment case: 1 = packet loss, 2 = overload; selects the "
+                       "fragment [cases.<case>] merged over this file", check="positive")
     directory: str = _field("", doc="scenario folder (set by the loader, not by TOML)")
 
     @property
@@ -250,6 +335,11 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
     return cls(**values)
 
 
+def parse_section(cls: type, data: dict, prefix: str, source: str) -> Any:
+    """Build one config dataclass (e.g. ChannelConfig) from its TOML table."""
+    return _build(cls, data, prefix, source)
+
+
 def deep_merge(base: dict, override: dict) -> dict:
     """Return ``base`` with ``override`` merged in; tables merge, other values replace."""
     merged = copy.deepcopy(base)
@@ -286,18 +376,49 @@ def load_scenario(
         raise ConfigError(scenario_dir, "", "scenario folder not found")
     if not toml_path.is_file():
         raise ConfigError(toml_path, "", "file not found; a scenario folder needs scenario.toml")
-    data = read_toml(toml_path)
-    source = str(toml_path)
-    if override is not None:
-        data = deep_merge(data, read_toml(Path(override)))
-        source = f"{toml_path} + {override}"
+    base = read_toml(toml_path)
+    layers = [read_toml(Path(override))] if override is not None else []
+    source = str(toml_path) + (f" + {override}" if override is not None else "")
     if extra:
-        data = deep_merge(data, extra)
+        layers.append(extra)
         source = f"{source} + command line"
+    # The case is chosen by the last layer that names it; its fragment sits
+    # between the scenario and the overrides, so overrides still win.
+    chosen = base
+    for layer in layers:
+        chosen = deep_merge(chosen, layer)
+    data = case_fragment_applied(base, chosen.get("case", 1), source)
+    for layer in layers:
+        data = deep_merge(data, layer)
+    data.pop("cases", None)
     config = _build(ScenarioConfig, data, "", source)
     config = dataclasses.replace(config, directory=str(scenario_dir.resolve()))
     validate(config, source)
     return config
+
+
+def case_fragment_applied(data: dict, case, source: str) -> dict:
+    """``data`` with its fragment ``[cases.<case>]`` merged in and ``cases`` dropped.
+
+    A scenario describes its experiment cases (e.g. case 2 = overload) as
+    TOML fragments, so ``case = 2`` or ``--case 2`` switches all of their
+    fields at once while any single field can still be overridden.
+    """
+    data = dict(data)
+    cases = data.pop("cases", {})
+    if not isinstance(cases, dict):
+        raise ConfigError(source, "cases", "expected a table of fragments like [cases.2]")
+    if isinstance(case, bool) or not isinstance(case, int):
+        raise ConfigError(source, "case", f"expected an integer, got {case!r}")
+    if case == 1 and "1" not in cases:
+        return {**data, "case": case}
+    if str(case) not in cases:
+        known = ", ".join(sorted({"1", *cases}))
+        raise ConfigError(source, "case", f"expected one of {known}, got {case}")
+    fragment = cases[str(case)]
+    if not isinstance(fragment, dict):
+        raise ConfigError(source, f"cases.{case}", "expected a table")
+    return deep_merge(data, {**fragment, "case": case})
 
 
 def validate(config: ScenarioConfig, source: str) -> None:
@@ -323,6 +444,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"platoons.{pid}.lane",
                               f"expected a lane index below network.lanes = "
                               f"{config.network.lanes}, got {platoon.lane}")
+    if config.channel.loss_model not in LOSS_MODELS:
+        raise ConfigError(source, "channel.loss_model", f"expected one of "
+                          f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
     merge = config.merge
     if merge.merging_platoon:
         for key in ("merging_platoon", "target_platoon"):

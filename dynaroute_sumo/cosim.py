@@ -8,12 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .beacons import BeaconExchange, Inbox
 from .config import ScenarioConfig
 from .control import Controller, make_controller
+from .linkgraph import LinkGraph, Nodes, build_link_graph
 from .maneuver import LaneMerge
 from .platoon import Roster, Topology, gap_to_predecessor, same_lane_gap
 from .profile import leader_acceleration, leader_speed
-from .states import VehicleStates
+from .states import Background, VehicleStates
 from .sumo.session import Collision, SumoSession
 from .vehicle import lagged_acceleration, next_speed
 
@@ -49,6 +51,22 @@ class Recorder:
         self.k += 1
 
 
+def link_nodes(roster: Roster, states: VehicleStates, background: Background,
+               rsu_positions: np.ndarray, queue: np.ndarray | None = None) -> Nodes:
+    """The link graph's nodes: platoon vehicles, then background vehicles, then RSUs."""
+    nv = len(roster.ids) + len(background.ids)
+    n_rsu = len(rsu_positions)
+    return Nodes(
+        names=roster.ids + background.ids + tuple(f"rsu{r}" for r in range(n_rsu)),
+        position=np.vstack([np.column_stack([states.x, states.y]), background.position,
+                            rsu_positions.reshape(-1, 2)]),
+        velocity=np.vstack([states.velocity(), background.velocity, np.zeros((n_rsu, 2))]),
+        lane=np.concatenate([states.lane, background.lane, np.full(n_rsu, -1)]),
+        platoon=np.concatenate([roster.platoon, np.full(nv - len(roster.ids) + n_rsu, "")]),
+        queue=np.zeros(nv + n_rsu, dtype=int) if queue is None else queue,
+        n_vehicles=nv)
+
+
 @dataclass
 class RunData:
     """Everything a run produced, before it is written."""
@@ -58,6 +76,8 @@ class RunData:
     recorder: Recorder
     collisions: list[Collision]
     timings_ms: dict[str, np.ndarray]
+    beacons: dict[str, np.ndarray]
+    background_vehicles: int
     wall_time_s: float
     sumo_version: str
     backend: str
@@ -75,16 +95,29 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     merge = LaneMerge(config.merge, roster, config.vehicle) if config.merge.merging_platoon \
         else None
     recorder = Recorder(steps, len(roster.ids))
-    timings = {name: np.zeros(steps) for name in ("control", "commands", "sumo_step",
+    exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
+    rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
+    horizon = config.simulation.duration_s
+    timings = {name: np.zeros(steps) for name in ("comm", "control", "commands", "sumo_step",
                                                    "read_states")}
     collisions: list[Collision] = []
+    beacon_log: list[dict] = []
+    most_background = 0
     wall_start = time.perf_counter()
     with SumoSession(config, roster, net, routes, backend=backend, gui=gui, log=log) as sumo:
-        states = sumo.read_states()
+        states, background = sumo.read_states(), sumo.read_background()
+        inbox = Inbox.from_states(states)
         for k in range(steps + 1):
             t0 = time.perf_counter()
+            links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
+                                                config.channel, horizon)
+            delivered, beacons = exchange.step(states.t, links)
+            inbox.receive(delivered, states)
+            beacon_log.append(beacons)
+            most_background = max(most_background, len(background.ids))
+            tc = time.perf_counter()
             topology, lane_changes = merge.step(states) if merge else (roster.topology, {})
-            u = controller.step(states, topology)
+            u = controller.step(states, topology, inbox)
             led = topology.profile_driven
             u[led] = leader_acceleration(states.t, profile)
             recorder.record(states, u, topology, length)
@@ -99,14 +132,17 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             t2 = time.perf_counter()
             collisions += sumo.step()
             t3 = time.perf_counter()
-            states = sumo.read_states()
+            states, background = sumo.read_states(), sumo.read_background()
             t4 = time.perf_counter()
-            for name, dt_s in zip(timings, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+            for name, dt_s in zip(timings, (tc - t0, t1 - tc, t2 - t1, t3 - t2, t4 - t3),
+                                  strict=True):
                 timings[name][k] = dt_s
             if progress is not None:
                 progress(k + 1)
         version = sumo.version()
     wall = time.perf_counter() - wall_start
+    beacon_columns = {key: np.concatenate([b[key] for b in beacon_log]) for key in beacon_log[0]}
     return RunData(config, roster, recorder, collisions,
-                   {name: 1e3 * values for name, values in timings.items()}, wall, version,
-                   sumo.backend, merge.completed_at_s if merge else None)
+                   {name: 1e3 * values for name, values in timings.items()}, beacon_columns,
+                   most_background, wall, version, sumo.backend,
+                   merge.completed_at_s if merge else None)

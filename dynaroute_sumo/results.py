@@ -1,7 +1,7 @@
 """Writing a run's results atomically: a temporary folder, renamed when complete.
 
 Layout of ``<out>/<run-id>/``: ``config.toml`` (resolved config),
-``timeseries.parquet``, ``summary.json``, ``routes.rou.xml`` and ``sumo.log``
+``timeseries.parquet``, ``beacons.parquet``, ``summary.json``, ``routes.rou.xml`` and ``sumo.log``
 (SUMO's own inputs and log, to replay the run in sumo-gui), ``figures/``.
 """
 
@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
+from .channel import gilbert_elliott_stationary_loss
 from .config import to_toml_dict
 from .cosim import RunData
 from .metrics import platoon_metrics
@@ -29,7 +30,7 @@ SUMMARY_KEYS = (
     "scenario", "controller", "seed", "duration_s", "steps", "collisions", "min_gap_m",
     "max_abs_spacing_error_m", "rms_spacing_error_m", "max_abs_accel_follower_mps2",
     "spacing_error_ratio_max", "accel_ratio_max", "wall_time_s", "real_time_factor",
-    "median_step_time_ms", "versions",
+    "median_step_time_ms", "versions", "beacon_delivery_ratio", "mean_link_sinr_db",
 )
 
 
@@ -55,12 +56,22 @@ def timeseries_frame(data: RunData) -> pd.DataFrame:
     })
 
 
+def beacons_frame(data: RunData) -> pd.DataFrame:
+    """One row per beacon between two platoon vehicles within range, per step."""
+    b = data.beacons
+    ids = np.array(data.roster.ids, dtype=object)
+    return pd.DataFrame({"t": b["t"], "sender": ids[b["sender"]], "receiver": ids[b["receiver"]],
+                         "distance_m": b["distance_m"], "sinr_db": b["sinr_db"],
+                         "n_contending": b["n_contending"].astype(np.int64),
+                         "success": b["success"].astype(bool)})
+
+
 def versions(sumo_version: str) -> dict[str, str]:
     return {"python": platform.python_version(), "sumo": sumo_version,
             "dynaroute_sumo": metadata.version("dynaroute-sumo")}
 
 
-def summary(data: RunData, ts: pd.DataFrame) -> dict:
+def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame) -> dict:
     """The run's summary.json content; NaN becomes null."""
     cfg = data.config
     step_ms = sum(data.timings_ms.values())
@@ -72,8 +83,16 @@ def summary(data: RunData, ts: pd.DataFrame) -> dict:
         "seed": cfg.simulation.seed,
         "duration_s": simulated,
         "steps": cfg.steps,
+        "case": cfg.case,
+        "loss_model": cfg.channel.loss_model,
         "collisions": len(data.collisions),
         **platoon_metrics(ts),
+        "beacon_delivery_ratio": float(beacons["success"].mean()) if len(beacons) else None,
+        "mean_link_sinr_db": float(beacons["sinr_db"].mean()) if len(beacons) else None,
+        "beacons_sent": int(len(beacons)),
+        "beacons_lost": int((~beacons["success"]).sum()),
+        "markov_stationary_loss": gilbert_elliott_stationary_loss(**vars(cfg.channel.markov)),
+        "background_vehicles": data.background_vehicles,
         "wall_time_s": data.wall_time_s,
         "loop_time_s": loop_s,
         "real_time_factor": simulated / loop_s,
@@ -130,10 +149,12 @@ def write_results(folder: Path, data: RunData) -> dict:
     """Write config, time series and summary into ``folder``; return the summary."""
     ts = timeseries_frame(data)
     ts.to_parquet(folder / "timeseries.parquet", index=False)
+    beacons = beacons_frame(data)
+    beacons.to_parquet(folder / "beacons.parquet", index=False)
     with open(folder / "config.toml", "wb") as fh:
         resolved = to_toml_dict(data.config)
         resolved.pop("directory")
         tomli_w.dump(resolved, fh)
-    result = summary(data, ts)
+    result = summary(data, ts, beacons)
     (folder / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
     return result

@@ -26,3 +26,17 @@ class VehicleStates:
     def velocity(self) -> np.ndarray:
         """Velocity vectors, shape (n, 2) [m/s]."""
         return self.speed[:, None] * np.column_stack([np.cos(self.heading), np.sin(self.heading)])
+
+
+@dataclass(frozen=True)
+class Background:
+    """Vehicles SUMO drives itself (background traffic) at one step."""
+
+    ids: tuple[str, ...]
+    position: np.ndarray  # (m, 2) front bumper [m]
+    velocity: np.ndarray  # (m, 2) [m/s]
+    lane: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Background:
+        return cls((), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int))

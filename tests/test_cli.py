@@ -75,8 +75,8 @@ def test_existing_run_folder_is_not_overwritten(straight_road, tmp_path):
 
 
 def test_failed_run_leaves_no_folder(straight_road, tmp_path):
-    # 60 s at 20+ m/s from 200 m runs off the 1500 m road: the run fails cleanly.
-    code = main(["run", str(straight_road), "--out", str(tmp_path / "out"), "--duration", "70",
+    # 100 s at 19+ m/s from 700 m runs off the 2500 m road: the run fails cleanly.
+    code = main(["run", str(straight_road), "--out", str(tmp_path / "out"), "--duration", "100",
                  "--no-plots"])
     assert code == 1
     assert list((tmp_path / "out").iterdir()) == []

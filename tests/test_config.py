@@ -104,7 +104,7 @@ def test_bad_field_names_file_and_field(scenario_copy, old, new, field, expected
 
 
 def test_missing_required_field(scenario_copy):
-    _replace(scenario_copy, "leader_position_m = 200.0\n", "")
+    _replace(scenario_copy, "leader_position_m = 700.0\n", "")
     with pytest.raises(ConfigError) as err:
         load_scenario(scenario_copy)
     assert err.value.field_name == "platoons.p0.leader_position_m"
@@ -132,3 +132,34 @@ def test_merge_must_name_existing_platoons(straight_road, tmp_path):
     with pytest.raises(ConfigError) as err:
         load_scenario(straight_road, override)
     assert err.value.field_name == "merge.target_platoon"
+
+
+def test_case_2_merges_its_fragment(straight_road):
+    c1 = load_scenario(straight_road)
+    c2 = load_scenario(straight_road, extra={"case": 2})
+    assert c1.case == 1 and c2.case == 2
+    assert c1.traffic.behind == 0 and c2.traffic.behind == 18
+    assert c2.channel.markov.p_gb == 0.15 and c1.channel.markov.p_gb == 0.05
+
+
+def test_override_wins_over_the_case_fragment(straight_road, tmp_path):
+    override = tmp_path / "o.toml"
+    override.write_text("case = 2\n[traffic]\nbehind = 3\n")
+    c = load_scenario(straight_road, override)
+    assert c.case == 2 and c.traffic.behind == 3 and c.traffic.ahead == 20
+
+
+def test_unknown_case_is_rejected(straight_road, lane_merge):
+    with pytest.raises(ConfigError) as err:
+        load_scenario(straight_road, extra={"case": 3})
+    assert err.value.field_name == "case" and "1, 2" in str(err.value)
+    with pytest.raises(ConfigError):
+        load_scenario(lane_merge, extra={"case": 2})
+
+
+def test_unknown_loss_model_is_rejected(straight_road, tmp_path):
+    override = tmp_path / "o.toml"
+    override.write_text("[channel]\nloss_model = 'telepathy'\n")
+    with pytest.raises(ConfigError) as err:
+        load_scenario(straight_road, override)
+    assert err.value.field_name == "channel.loss_model" and "paper" in str(err.value)

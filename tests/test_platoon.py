@@ -8,8 +8,8 @@ from dynaroute_sumo.platoon import NO_VEHICLE, Roster, gap_to_predecessor, same_
 def test_roster_of_straight_road(straight_road):
     r = Roster.from_config(load_scenario(straight_road))
     assert r.ids == ("p0.0", "p0.1", "p0.2", "p0.3", "p1.0", "p1.1", "p1.2", "p1.3")
-    # 5 m vehicle + 10 m spacing: fronts 15 m apart behind the leader at 200 m.
-    assert r.depart_pos[:4] == pytest.approx([200.0, 185.0, 170.0, 155.0])
+    # 5 m vehicle + 10 m spacing: fronts 15 m apart behind the leader at 700 m.
+    assert r.depart_pos[:4] == pytest.approx([700.0, 685.0, 670.0, 655.0])
     assert list(r.topology.predecessor) == [NO_VEHICLE, 0, 1, 2, NO_VEHICLE, 4, 5, 6]
     assert list(r.topology.leader) == [NO_VEHICLE, 0, 0, 0, NO_VEHICLE, 4, 4, 4]
     assert list(r.role) == ["leader", "follower", "follower", "follower"] * 2

@@ -6,19 +6,23 @@ from typing import Protocol
 
 import numpy as np
 
+from ..beacons import Inbox
 from ..platoon import Topology
 from ..states import VehicleStates
 
 
 class Controller(Protocol):
-    """Maps the current states to commanded accelerations.
+    """Maps what a vehicle knows to commanded accelerations.
 
     ``step`` returns one commanded acceleration u per roster vehicle [m/s^2];
     entries of profile-driven vehicles (``topology.profile_driven``) are
-    ignored by the loop. A controller may keep its own memory between steps
-    but never writes into ``states`` or ``topology``.
+    ignored by the loop. What a follower may use: its own state, its on-board
+    radar (gap and speed of its predecessor, from ``states``, never lost) and
+    the newest beacons it received (``inbox``); nothing else of other
+    vehicles. A controller may keep memory between steps but never writes
+    into its arguments.
     """
 
     name: str
 
-    def step(self, states: VehicleStates, topology: Topology) -> np.ndarray: ...
+    def step(self, states: VehicleStates, topology: Topology, inbox: Inbox) -> np.ndarray: ...

@@ -9,15 +9,17 @@ platoons" (IEEE TCST 2000), in the gain parametrisation Plexe uses:
           - (xi + sqrt(xi^2 - 1)) omega_n C1 (v_i - v_0)
           - omega_n^2 eps_i,          eps_i = d_i - gap_i
 
-with p the predecessor, 0 the leader, gap_i bumper to bumper. Communication
-is perfect here: the predecessor's and leader's speed and acceleration are
-read from the current states.
+with p the predecessor, 0 the leader, gap_i bumper to bumper. The gap and
+the predecessor's speed come from the on-board radar (current, never lost);
+the predecessor's acceleration and the leader's speed and acceleration from
+the newest beacons received, which are stale while beacons are lost.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..beacons import Inbox
 from ..config import CaccConfig, VehicleConfig
 from ..platoon import NO_VEHICLE, Topology, gap_to_predecessor
 from ..states import VehicleStates
@@ -46,12 +48,12 @@ class CaccController:
         self.gains = cacc_gains(gains.c1, gains.xi, gains.omega_n_radps)
         self.vehicle = vehicle
 
-    def step(self, states: VehicleStates, topology: Topology) -> np.ndarray:
+    def step(self, states: VehicleStates, topology: Topology, inbox: Inbox) -> np.ndarray:
         u = np.zeros_like(states.speed)
         f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
         p, lead = topology.predecessor[f], topology.leader[f]
         gap = gap_to_predecessor(states.s, topology.predecessor, self.vehicle.length_m)[f]
         u[f] = cacc_acceleration(gap, topology.spacing[f], states.speed[f], states.speed[p],
-                                 states.accel[p], states.speed[lead], states.accel[lead],
+                                 inbox.accel[f, p], inbox.speed[f, lead], inbox.accel[f, lead],
                                  self.gains)
         return np.clip(u, self.vehicle.a_min_mps2, self.vehicle.a_max_mps2)

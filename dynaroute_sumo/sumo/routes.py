@@ -9,7 +9,35 @@ from ..config import ScenarioConfig
 from ..platoon import Roster
 
 VEHICLE_TYPE = "cav"
+BACKGROUND_TYPE = "background"
 ROUTE = "platoon_route"
+BACKGROUND_PREFIX = "bg."
+
+
+def background_departures(config: ScenarioConfig, roster: Roster) -> list[tuple[str, int, float,
+                                                                                 float]]:
+    """(id, lane, position, speed) of every background vehicle at t = 0.
+
+    Per lane: ``traffic.behind`` vehicles queued behind the rearmost platoon
+    vehicle and ``traffic.ahead`` ahead of the foremost leader, each group
+    ``traffic.clearance_m`` away from the platoons and ``traffic.headway_m``
+    (``headway_ahead_m``) apart; positions before the start of the road are
+    dropped. SUMO inserts them only where its car-following model finds the
+    gap safe, so headways must suit their speeds.
+    """
+    tr, length = config.traffic, config.vehicle.length_m
+    rear = float(roster.depart_pos.min()) - length
+    front = float(roster.depart_pos.max())
+    out = []
+    for lane in range(config.network.lanes):
+        for k in range(tr.behind):
+            pos = rear - tr.clearance_m - k * tr.headway_m
+            if pos >= length:
+                out.append((f"{BACKGROUND_PREFIX}{lane}.b{k}", lane, pos, tr.speed_behind_mps))
+        for k in range(tr.ahead):
+            pos = front + tr.clearance_m + length + k * tr.headway_ahead_m
+            out.append((f"{BACKGROUND_PREFIX}{lane}.a{k}", lane, pos, tr.speed_ahead_mps))
+    return out
 
 
 def write_routes(path: Path, config: ScenarioConfig, roster: Roster) -> Path:
@@ -25,11 +53,18 @@ def write_routes(path: Path, config: ScenarioConfig, roster: Roster) -> Path:
                   accel=str(v.a_max_mps2), decel=str(-v.a_min_mps2),
                   emergencyDecel=str(max(9.0, -v.a_min_mps2)), speedFactor="1", speedDev="0",
                   sigma="0", color="0,120,255")
+    ET.SubElement(root, "vType", id=BACKGROUND_TYPE, length=str(v.length_m),
+                  width=str(v.width_m), maxSpeed=str(config.traffic.speed_ahead_mps),
+                  speedFactor="1", speedDev="0", color="160,160,160")
     ET.SubElement(root, "route", id=ROUTE, edges=" ".join(config.network.route))
     for i, vid in enumerate(roster.ids):
         ET.SubElement(root, "vehicle", id=vid, type=VEHICLE_TYPE, route=ROUTE, depart="0",
                       departLane=str(roster.depart_lane[i]), departPos=str(roster.depart_pos[i]),
                       departSpeed=str(roster.depart_speed[i]), insertionChecks="none")
+    # SUMO wants vehicles sorted by departure; all leave at t = 0, the platoons first.
+    for vid, lane, pos, speed in background_departures(config, roster):
+        ET.SubElement(root, "vehicle", id=vid, type=BACKGROUND_TYPE, route=ROUTE, depart="0",
+                      departLane=str(lane), departPos=f"{pos:.2f}", departSpeed=f"{speed:.2f}")
     ET.indent(root)
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
     return path

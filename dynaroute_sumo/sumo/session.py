@@ -19,8 +19,9 @@ import numpy as np
 
 from ..config import ScenarioConfig
 from ..platoon import Roster
-from ..states import VehicleStates
+from ..states import Background, VehicleStates
 from .binaries import sumo_binary, sumo_environment, sumo_home
+from .routes import BACKGROUND_PREFIX
 
 BACKENDS = ("libsumo", "traci")
 _labels = itertools.count()
@@ -52,6 +53,7 @@ def sumo_command(config: ScenarioConfig, net: Path, routes: Path, gui: bool,
         "--collision.mingap-factor", repr(config.sumo.collision_mingap_factor),
         "--collision.check-junctions", "true",
         "--time-to-teleport", "-1",
+        "--eager-insert", "true",
         "--lanechange.duration", repr(config.sumo.lanechange_duration_s),
         "--seed", str(config.simulation.seed),
         "--no-step-log", "true",
@@ -109,13 +111,15 @@ class SumoSession:
 
         self._vars = (tc.VAR_DISTANCE, tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION,
                       tc.VAR_ANGLE, tc.VAR_LANE_INDEX)
-        self._t0 = self.api.simulation.getTime()
+        self._bg_vars = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE, tc.VAR_LANE_INDEX)
         self.api.simulationStep()  # inserts every vehicle departing at t = 0
         vehicle = self.api.vehicle
         for vid in roster.ids:
             vehicle.subscribe(vid, self._vars)
             vehicle.setSpeedMode(vid, 0)  # our speed command is final: no SUMO safety fix-up
             vehicle.setLaneChangeMode(vid, 0)  # lanes change only on our command
+        self._subscribe_background()
+        self._results: dict = {}
         self.steps_done = 0
 
     @property
@@ -123,9 +127,30 @@ class SumoSession:
         """Simulated time since insertion [s]."""
         return self.steps_done * self.step_s
 
+    def _subscribe_background(self) -> None:
+        for vid in self.api.simulation.getDepartedIDList():
+            if vid.startswith(BACKGROUND_PREFIX):
+                self.api.vehicle.subscribe(vid, self._bg_vars)
+
+    def read_background(self) -> Background:
+        """Background vehicles currently on the road, from the same subscription read."""
+        rows = [(vid, r) for vid, r in self._results.items() if vid.startswith(BACKGROUND_PREFIX)]
+        if not rows:
+            return Background.empty()
+        x, y, speed, angle, lane = (np.array(col, dtype=float) for col in zip(
+            *((r[self._bg_vars[0]][0], r[self._bg_vars[0]][1], r[self._bg_vars[1]],
+               r[self._bg_vars[2]], r[self._bg_vars[3]]) for _, r in rows), strict=True))
+        heading = np.radians(90.0 - angle)
+        return Background(tuple(vid for vid, _ in rows), np.column_stack([x, y]),
+                          speed[:, None] * np.column_stack([np.cos(heading), np.sin(heading)]),
+                          lane.astype(int))
+
     def read_states(self) -> VehicleStates:
-        """All platoon vehicles' states from one batched subscription read."""
-        results = self.api.vehicle.getAllSubscriptionResults()
+        """All platoon vehicles' states from one batched subscription read.
+
+        Call once per step, before :meth:`read_background`, which reuses the read.
+        """
+        results = self._results = self.api.vehicle.getAllSubscriptionResults()
         n = len(self.roster.ids)
         table = np.empty((n, 7))
         for i, vid in enumerate(self.roster.ids):
@@ -156,6 +181,7 @@ class SumoSession:
         t = self.t
         self.api.simulationStep()
         self.steps_done += 1
+        self._subscribe_background()
         return [Collision(t, c.collider, c.victim, c.type, c.lane)
                 for c in self.api.simulation.getCollisions()]
 

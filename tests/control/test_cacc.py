@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from dynaroute_sumo.beacons import Inbox
 from dynaroute_sumo.config import CaccConfig, VehicleConfig
 from dynaroute_sumo.control.cacc import CaccController, cacc_acceleration, cacc_gains
 from dynaroute_sumo.platoon import NO_VEHICLE, Topology
@@ -38,6 +39,25 @@ def test_controller_saturates_and_ignores_leaders():
                            heading=np.zeros(2), lane=np.zeros(2, dtype=int))
     topology = Topology(np.array([NO_VEHICLE, 0]), np.array([NO_VEHICLE, 0]),
                         np.array([10.0, 10.0]))
-    u = CaccController(CaccConfig(), VehicleConfig()).step(states, topology)
+    u = CaccController(CaccConfig(), VehicleConfig()).step(states, topology,
+                                                           Inbox.from_states(states))
     assert u[0] == 0.0
     assert u[1] == -2.5  # 9 m too close and 10 m/s faster: saturated braking
+
+
+def _two(accel_leader: float) -> VehicleStates:
+    return VehicleStates(t=1.0, s=np.array([100.0, 85.0]), x=np.zeros(2), y=np.zeros(2),
+                         speed=np.array([20.0, 20.0]), accel=np.array([accel_leader, 0.0]),
+                         heading=np.zeros(2), lane=np.zeros(2, dtype=int))
+
+
+def test_controller_uses_the_last_received_beacon_not_the_truth():
+    topology = Topology(np.array([NO_VEHICLE, 0]), np.array([NO_VEHICLE, 0]),
+                        np.array([10.0, 10.0]))
+    controller = CaccController(CaccConfig(), VehicleConfig())
+    inbox = Inbox.from_states(_two(0.0))  # last beacon: leader not accelerating
+    now = _two(1.0)  # the leader now accelerates at 1 m/s^2, but the beacon was lost
+    assert controller.step(now, topology, inbox)[1] == pytest.approx(0.0)
+    inbox.receive(np.array([[False, False], [True, False]]), now)  # follower hears the leader
+    # a_p = a_0 = 1: u = 0.5 * 1 + 0.5 * 1
+    assert controller.step(now, topology, inbox)[1] == pytest.approx(1.0)

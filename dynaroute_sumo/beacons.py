@@ -1,0 +1,119 @@
+"""Control messages (beacons) over the lossy channel, and what each vehicle last received.
+
+Every step every vehicle, background traffic included, broadcasts one beacon
+in a random slot of the step on a random one of the C channels. Whether
+platoon vehicle i receives platoon vehicle j's beacon, the paper's
+delta_ij(k), is drawn per ``channel.loss_model``:
+
+- ``paper``: eq. 17 with N = 1 + the other senders in the same slot and
+  channel within range of i (their power also enters i's SINR, eq. 11),
+  and the link's Gilbert-Elliott state: both must let the beacon through;
+- ``markov``: the Gilbert-Elliott process alone (i.i.d. Bernoulli loss when
+  p_gb + p_bg = 1), to pin the loss rate when comparing with other simulators;
+- ``perfect``: every beacon within range arrives.
+
+Beacons only travel over V2V links of the step's link graph (within range).
+A beacon is assumed to arrive within the step it is sent in (1 ms slots in
+a 100 ms step); half-duplex conflicts (the receiver sending in the same slot)
+are not modelled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import channel as ch
+from .config import ChannelConfig
+from .linkgraph import LinkGraph
+from .states import VehicleStates
+
+BEACON_COLUMNS = ("t", "sender", "receiver", "distance_m", "sinr_db", "n_contending",
+                  "success")
+
+
+@dataclass
+class Inbox:
+    """The newest beacon content each vehicle holds from each other: [receiver, sender].
+
+    Starts from the true states at t = 0 (the platoon is formed with full
+    information); afterwards only delivered beacons update it.
+    """
+
+    t: np.ndarray  # time the held beacon was sent [s]
+    s: np.ndarray  # sender position along the route [m]
+    speed: np.ndarray  # [m/s]
+    accel: np.ndarray  # [m/s^2]
+
+    @classmethod
+    def from_states(cls, states: VehicleStates) -> Inbox:
+        n = len(states.s)
+        tile = lambda a: np.tile(np.asarray(a, dtype=float), (n, 1))  # noqa: E731
+        return cls(np.full((n, n), states.t), tile(states.s), tile(states.speed),
+                   tile(states.accel))
+
+    def receive(self, delivered: np.ndarray, states: VehicleStates) -> None:
+        """Store every beacon delivered this step (``delivered[receiver, sender]``)."""
+        rows, cols = np.nonzero(delivered)
+        self.t[rows, cols] = states.t
+        self.s[rows, cols] = states.s[cols]
+        self.speed[rows, cols] = states.speed[cols]
+        self.accel[rows, cols] = states.accel[cols]
+
+    def age(self, now: float) -> np.ndarray:
+        """Age of each held beacon [s]."""
+        return now - self.t
+
+
+class BeaconExchange:
+    """Draws which beacons arrive each step; keeps the Gilbert-Elliott link states."""
+
+    def __init__(self, channel: ChannelConfig, n_platoon: int, step_s: float, seed: int):
+        self.channel = channel
+        self.n = n_platoon
+        self.slots_per_step = max(1, int(round(step_s / channel.slot_s)))
+        seeds = np.random.SeedSequence([seed, 3]).spawn(2)
+        self.rng_access = np.random.default_rng(seeds[0])
+        m = channel.markov
+        self.markov = ch.GilbertElliott((n_platoon, n_platoon), m.p_gb, m.p_bg, m.loss_good,
+                                        m.loss_bad, np.random.default_rng(seeds[1]))
+        self.varpi = ch.varpi_linear(channel.varpi_dbm, channel.tx_power_dbm, channel.carrier_hz,
+                                     channel.eta_los_db)
+        self.noise_dbm = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+
+    def step(self, t: float, links: LinkGraph) -> tuple[np.ndarray, dict]:
+        """(delivered[receiver, sender] for platoon vehicles, this step's beacon records)."""
+        c, n = self.channel, self.n
+        pos = links.nodes.position[: links.nodes.n_vehicles]
+        senders = len(pos)
+        access = (self.rng_access.integers(self.slots_per_step, size=senders) * c.channels
+                  + self.rng_access.integers(c.channels, size=senders))
+        lost_markov = self.markov.step()
+
+        pair = ~links.v2i & (links.src < n) & (links.dst < n)
+        j, i, d = links.src[pair], links.dst[pair], links.distance_m[pair]
+        # Concurrent senders: same slot and channel as j, within range of receiver i.
+        same = access[None, :] == access[j][:, None]
+        rows = np.arange(len(j))
+        same[rows, j] = False
+        same[rows, i] = False  # the receiver's own beacon is not interference at itself
+        d_ki = np.hypot(*(pos[None, :, :] - pos[i][:, None, :]).transpose(2, 0, 1))
+        concurrent = same & (d_ki <= c.v2v_range_m)
+        rx_mw = ch.dbm_to_mw(c.tx_power_dbm - ch.path_loss_db(d_ki, c.carrier_hz, c.eta_los_db,
+                                                               c.min_distance_m))
+        interference = np.where(concurrent, rx_mw, 0.0).sum(axis=1)
+        loss = ch.path_loss_db(d, c.carrier_hz, c.eta_los_db, c.min_distance_m)
+        sinr = ch.sinr_db(c.tx_power_dbm, loss, self.noise_dbm, interference)
+        n_contending = 1 + concurrent.sum(axis=1)
+        p = ch.success_probability(c.beacon_bits, n_contending, c.bandwidth_hz, c.slot_s,
+                                   self.varpi, d, c.l0_v2v_m)
+        fading_ok = self.rng_access.random(len(j)) < p
+        markov_ok = ~lost_markov[j, i]
+        success = {"paper": fading_ok & markov_ok, "markov": markov_ok,
+                   "perfect": np.ones(len(j), dtype=bool)}[c.loss_model]
+        delivered = np.zeros((n, n), dtype=bool)
+        delivered[i[success], j[success]] = True
+        records = {"t": np.full(len(j), t), "sender": j, "receiver": i, "distance_m": d,
+                   "sinr_db": sinr, "n_contending": n_contending, "success": success}
+        return delivered, records

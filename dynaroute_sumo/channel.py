@@ -1,0 +1,142 @@
+"""The paper's communication model (section 3.4), vectorised over links.
+
+Every function takes numpy arrays (or scalars) over links and returns arrays.
+Powers are in dBm, gains and losses in dB unless a name says ``_mw`` or
+``_lin``; distances in metres; bandwidth in Hz; times in seconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SPEED_OF_LIGHT_MPS = 299_792_458.0
+THERMAL_NOISE_DBM_PER_HZ = -174.0  # kT at 290 K
+
+
+def dbm_to_mw(p_dbm):
+    return 10.0 ** (np.asarray(p_dbm, dtype=float) / 10.0)
+
+
+def mw_to_dbm(p_mw):
+    return 10.0 * np.log10(np.asarray(p_mw, dtype=float))
+
+
+def path_loss_db(distance_m, carrier_hz: float, eta_los_db: float, min_distance_m: float = 1.0):
+    """LoS path loss, eq. 10: PL = 20 log10(4 pi f_c / c) + 20 log10(d) + eta_LoS [dB].
+
+    ``distance_m`` is the Euclidean (V2V) or ground-projected (V2I) distance.
+    Distances below ``min_distance_m`` are raised to it: the far-field formula
+    diverges at d -> 0 and two vehicles are never closer than about a metre.
+    """
+    d = np.maximum(np.asarray(distance_m, dtype=float), min_distance_m)
+    return (20.0 * np.log10(4.0 * np.pi * carrier_hz / SPEED_OF_LIGHT_MPS)
+            + 20.0 * np.log10(d) + eta_los_db)
+
+
+def noise_power_dbm(bandwidth_hz: float, noise_figure_db: float) -> float:
+    """Receiver noise N_noise = -174 dBm/Hz + 10 log10(B) + NF [dBm]."""
+    return THERMAL_NOISE_DBM_PER_HZ + 10.0 * np.log10(bandwidth_hz) + noise_figure_db
+
+
+def sinr_db(tx_power_dbm, path_loss, noise_dbm, interference_mw=0.0):
+    """SINR, eq. 11, with interference: P_TX - PL - 10 log10(N + I) [dB].
+
+    ``interference_mw`` is the summed received power of concurrent same-channel
+    transmitters [mW]; with none it is the printed form P_TX - PL - N_noise.
+    """
+    floor_mw = dbm_to_mw(noise_dbm) + np.asarray(interference_mw, dtype=float)
+    return np.asarray(tx_power_dbm, dtype=float) - path_loss - mw_to_dbm(floor_mw)
+
+
+def shannon_rate_bps(bandwidth_hz, sinr):
+    """Shannon rate, eq. 12: R = B log2(1 + 10^(SINR/10)) [bit/s]; ``sinr`` in dB."""
+    return np.asarray(bandwidth_hz, dtype=float) * np.log2(1.0 + 10.0 ** (np.asarray(sinr) / 10))
+
+
+def varpi_linear(varpi_dbm: float, tx_power_dbm: float, carrier_hz: float,
+                 eta_los_db: float, antenna_gain_db: float = 0.0) -> float:
+    """The normalised power parameter varpi of eq. 17 as a linear number [m^2].
+
+    Eq. 17, exp(-(2^(theta N / (B tau)) - 1) L^2 / varpi), is the success
+    probability of a Rayleigh-faded link whose mean SNR falls as 1 / L^2:
+    P(|h|^2 SNR(L) >= gamma) = exp(-gamma / SNR(L)), gamma = 2^(rate / B) - 1.
+    So varpi / L^2 must be the mean SNR at distance L. We read the paper's
+    varpi = -96 dBm as the noise floor that normalises the received power
+    (-174 dBm/Hz + 70 dB for 10 MHz + an 8 dB noise figure = -96 dBm) and
+    take the received power from eq. 10's path loss with exponent 2:
+
+        varpi = P_TX G (c / (4 pi f_c))^2 10^(-eta_LoS / 10) / 10^(varpi_dBm / 10)
+
+    with P_TX in mW and G the receiver's antenna gain. Then
+    varpi / L^2 = 10^((P_TX + G - PL(L) - varpi_dBm) / 10), the same link
+    budget as eqs. 10-11, and eqs. 11 and 17 agree with each other.
+    """
+    budget_db = (tx_power_dbm + antenna_gain_db - varpi_dbm - eta_los_db
+                 - 20.0 * np.log10(4.0 * np.pi * carrier_hz / SPEED_OF_LIGHT_MPS))
+    return float(10.0 ** (budget_db / 10.0))
+
+
+def success_probability(theta_bits, n_contending, bandwidth_hz: float, slot_s: float,
+                        varpi_lin, distance_m, l0_m):
+    """Per-slot success probability, eq. 17 [-].
+
+    prob = exp(-(2^(theta N / (B tau_l)) - 1) / varpi * L^2), L = sqrt(d^2 + L_0^2).
+    ``theta_bits``: data sent in the slot [bit]; ``n_contending``: N, vehicles
+    contending for the channel in the slot (>= 1); ``varpi_lin`` from
+    :func:`varpi_linear` [m^2]; ``l0_m``: L_0, the vertical offset (50 m V2V,
+    200 m V2I in the paper) [m].
+    """
+    theta = np.asarray(theta_bits, dtype=float)
+    n = np.asarray(n_contending, dtype=float)
+    gamma = np.exp2(theta * n / (bandwidth_hz * slot_s)) - 1.0
+    l_squared = np.asarray(distance_m, dtype=float) ** 2 + np.asarray(l0_m, dtype=float) ** 2
+    return np.exp(-gamma / np.asarray(varpi_lin, dtype=float) * l_squared)
+
+
+def multi_slot_success(per_slot, axis: int = -1):
+    """Success over the K slots a packet needs, eq. 18: the product of eq. 17 [-]."""
+    return np.prod(np.asarray(per_slot, dtype=float), axis=axis)
+
+
+# ---------------------------------------------------------------------------
+# Gilbert-Elliott (two-state Markov) packet loss
+
+
+def gilbert_elliott_stationary_loss(p_gb: float, p_bg: float, loss_good: float,
+                                    loss_bad: float) -> float:
+    """Long-run loss rate: pi_G loss_good + pi_B loss_bad, pi_B = p_gb / (p_gb + p_bg)."""
+    total = p_gb + p_bg
+    pi_bad = p_gb / total if total > 0 else 0.0
+    return (1.0 - pi_bad) * loss_good + pi_bad * loss_bad
+
+
+class GilbertElliott:
+    """A Gilbert-Elliott loss process per link, all links advanced at once.
+
+    State G (good) or B (bad); each step a good link turns bad with
+    probability ``p_gb`` and a bad one turns good with ``p_bg``; a packet is
+    then lost with ``loss_good`` or ``loss_bad``. With p_gb + p_bg = 1 the
+    state is i.i.d. and the loss Bernoulli. States start from the stationary
+    distribution.
+    """
+
+    def __init__(self, shape, p_gb: float, p_bg: float, loss_good: float, loss_bad: float,
+                 rng: np.random.Generator):
+        self.p_gb, self.p_bg = p_gb, p_bg
+        self.loss_good, self.loss_bad = loss_good, loss_bad
+        self.rng = rng
+        total = p_gb + p_bg
+        pi_bad = p_gb / total if total > 0 else 0.0
+        self.bad = rng.random(shape) < pi_bad
+
+    def step(self) -> np.ndarray:
+        """Advance every link one step; return the mask of packets lost this step."""
+        u = self.rng.random(self.bad.shape)
+        self.bad = np.where(self.bad, u >= self.p_bg, u < self.p_gb)
+        loss = np.where(self.bad, self.loss_bad, self.loss_good)
+        return self.rng.random(self.bad.shape) < loss
+
+    @property
+    def stationary_loss(self) -> float:
+        return gilbert_elliott_stationary_loss(self.p_gb, self.p_bg, self.loss_good,
+                                               self.loss_bad)
