@@ -2,9 +2,10 @@
 
 Each backend gets one warm-up run and ``repeat`` timed runs of the same
 scenario; medians are reported with min and max, because the machine may be
-shared and noisy. Per-step times are split into our control (controllers,
-manoeuvre, recording), sending the speed / lane commands, SUMO's step, and
-reading the states back (subscriptions).
+shared and noisy. Per-step times are split into communication (link graph,
+beacons), our control (controllers, manoeuvre, recording), sending the speed /
+lane commands, SUMO's step, and reading the states back (subscriptions). The
+link graph is also timed alone on a synthetic highway of 8 to 400 vehicles.
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from __future__ import annotations
 import json
 import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
-from .config import load_scenario
+from .config import ChannelConfig, load_scenario
 from .cosim import RunData, run
+from .linkgraph import Nodes, build_link_graph
 from .platoon import Roster
 from .results import versions
 from .sumo import build_network
@@ -36,6 +39,48 @@ def _one_run(config, net: Path, backend: str) -> RunData:
         return run(config, net, routes, backend=backend)
 
 
+GRAPH_SIZES = (8, 50, 100, 200, 400)
+
+
+def highway_nodes(n: int, headway_m: float = 30.0, rsu_spacing_m: float = 800.0,
+                  seed: int = 0) -> Nodes:
+    """``n`` vehicles on a two-lane road, ``headway_m`` apart per lane (33 veh/km/lane),
+    speeds 18-30 m/s, RSUs every ``rsu_spacing_m``: the link-graph benchmark's layout."""
+    rng = np.random.default_rng(seed)
+    lane = np.arange(n) % 2
+    x = (np.arange(n) // 2) * headway_m + rng.uniform(-3.0, 3.0, n)
+    rsu_x = np.arange(0.0, x.max() + rsu_spacing_m, rsu_spacing_m)
+    pos = np.vstack([np.column_stack([x, np.where(lane == 0, -4.8, -1.6)]),
+                     np.column_stack([rsu_x, np.full(len(rsu_x), 15.0)])])
+    vel = np.vstack([np.column_stack([rng.uniform(18.0, 30.0, n), np.zeros(n)]),
+                     np.zeros((len(rsu_x), 2))])
+    m = len(pos)
+    return Nodes(tuple(f"n{i}" for i in range(m)), pos, vel,
+                 np.concatenate([lane, np.full(len(rsu_x), -1)]), np.full(m, ""),
+                 np.zeros(m, dtype=int), n)
+
+
+def link_graph_scaling(channel: ChannelConfig, repeat: int) -> dict:
+    """Time of building the link graph (arrays, then the networkx view) vs vehicles."""
+    out = {}
+    for n in GRAPH_SIZES:
+        nodes = highway_nodes(n)
+        arrays, view = [], []
+        for _ in range(repeat + 1):  # the first is a warm-up
+            t0 = time.perf_counter()
+            links = build_link_graph(nodes, channel, 30.0)
+            t1 = time.perf_counter()
+            _ = links.graph
+            t2 = time.perf_counter()
+            arrays.append(1e3 * (t1 - t0))
+            view.append(1e3 * (t2 - t1))
+        arrays, view = arrays[1:], view[1:]
+        out[str(n)] = {"edges": links.n_edges, "arrays_ms": _stats(arrays),
+                       "networkx_ms": _stats(view),
+                       "total_ms": _stats([a + b for a, b in zip(arrays, view, strict=True)])}
+    return out
+
+
 def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     """Run the benchmark, print a table, write ``out`` (JSON); return the report."""
     config = load_scenario(scenario_dir)
@@ -45,7 +90,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
                     "vehicles": len(Roster.from_config(config).ids), "backends": {}}
     for backend in BACKENDS:
         _one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
-        loop_s, parts = [], {"control": [], "commands": [], "sumo_step": [], "read_states": []}
+        loop_s, parts = [], {name: [] for name in ("comm", "control", "commands", "sumo_step", "read_states")}
         version = ""
         for _ in range(repeat):
             data = _one_run(config, net, backend)
@@ -61,6 +106,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
         }
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
+    report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["versions"] = versions(version)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -80,4 +126,10 @@ def _print(report: dict, out: Path) -> None:
             print(f"           {name:12s} {s['median']:.4f} ms/step "
                   f"({s['min']:.4f}-{s['max']:.4f})")
     print(f"  traci / libsumo loop time: {report['traci_over_libsumo']:.1f}x")
+    print("link graph (2 lanes, 30 m headway per lane), median (min-max) ms:")
+    print("  vehicles   edges   arrays              + networkx view      = total")
+    for n, r in report["link_graph"].items():
+        a, g, t = r["arrays_ms"], r["networkx_ms"], r["total_ms"]
+        print(f"  {n:>8} {r['edges']:>7}   {a['median']:6.2f} ({a['min']:.2f}-{a['max']:.2f})"
+              f"   {g['median']:6.2f} ({g['min']:.2f}-{g['max']:.2f})   {t['median']:6.2f}")
     print(f"report: {out}")

@@ -11,6 +11,7 @@ a ``networkx.DiGraph``, built on first use.
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -87,66 +88,113 @@ class LinkGraph:
 
     @cached_property
     def graph(self) -> nx.DiGraph:
-        """The same graph as a networkx DiGraph with node and edge attributes."""
+        # Tens of thousands of new dicts would trigger several cyclic garbage
+        # collections (none of them can free anything here): pause the collector.
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._networkx()
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _networkx(self) -> nx.DiGraph:
+        """The same graph as a networkx DiGraph with node and edge attributes.
+
+        Edges go straight into networkx's adjacency dicts, one source at a
+        time, each edge sharing one attribute dict between ``_succ`` and
+        ``_pred`` exactly as ``add_edge`` does: about 3x faster than
+        ``add_edges_from`` for the ~27,000 edges of 400 vehicles.
+        ``tests/test_linkgraph.py`` checks it equals the ``add_edges_from`` graph.
+        """
         n = self.nodes
         g = nx.DiGraph()
-        for i, name in enumerate(n.names):
-            g.add_node(name, position=tuple(n.position[i]), velocity=tuple(n.velocity[i]),
-                       lane=int(n.lane[i]), platoon=str(n.platoon[i]), queue=int(n.queue[i]),
-                       kind="vehicle" if i < n.n_vehicles else "rsu")
-        names = np.array(n.names, dtype=object)
-        columns = [getattr(self, a).tolist() for a in EDGE_ATTRIBUTES]
-        g.add_edges_from(
-            (u, v, dict(zip(EDGE_ATTRIBUTES, row, strict=True)))
-            for u, v, *row in zip(names[self.src], names[self.dst], *columns, strict=True))
+        kinds = ["vehicle"] * n.n_vehicles + ["rsu"] * (len(n.names) - n.n_vehicles)
+        g.add_nodes_from(
+            (name, {"position": tuple(p), "velocity": tuple(v), "lane": lane,
+                    "platoon": platoon, "queue": queue, "kind": kind})
+            for name, p, v, lane, platoon, queue, kind in zip(
+                n.names, n.position.tolist(), n.velocity.tolist(), n.lane.tolist(),
+                n.platoon.tolist(), n.queue.tolist(), kinds, strict=True))
+        a, b, c, d, e = (getattr(self, name).tolist() for name in EDGE_ATTRIBUTES)
+        k1, k2, k3, k4, k5 = EDGE_ATTRIBUTES
+        attrs = [{k1: v1, k2: v2, k3: v3, k4: v4, k5: v5}
+                 for v1, v2, v3, v4, v5 in zip(a, b, c, d, e, strict=True)]
+        names = n.names
+        count = len(names)
+        dst_names = [names[j] for j in self.dst.tolist()]
+        bounds = np.searchsorted(self.src, np.arange(count + 1)).tolist()
+        for u in range(count):
+            lo, hi = bounds[u], bounds[u + 1]
+            if hi > lo:
+                g._succ[names[u]].update(zip(dst_names[lo:hi], attrs[lo:hi], strict=True))
+        # Predecessors: every link exists in both directions (ranges and link
+        # budgets are symmetric), so v's predecessors are its successors, each
+        # holding the attribute dict of the reverse edge u -> v.
+        reverse = np.searchsorted(self.src * count + self.dst, self.dst * count + self.src)
+        attrs_reverse = [attrs[k] for k in reverse.tolist()]
+        for v in range(count):
+            lo, hi = bounds[v], bounds[v + 1]
+            if hi > lo:
+                g._pred[names[v]].update(zip(dst_names[lo:hi], attrs_reverse[lo:hi],
+                                             strict=True))
         return g
 
 
+def sinr_limited_range(channel: ChannelConfig, gain_db: float) -> float:
+    """Largest distance at which the interference-free SINR still reaches xi_0 [m].
+
+    SINR falls monotonically with distance (eq. 10), so "SINR >= xi_0" is
+    "d <= this range": the k-d tree query radius is the smaller of it and
+    the configured range, and no link needs filtering afterwards.
+    """
+    noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+    at_1m = ch.sinr_db(channel.tx_power_dbm + gain_db,
+                       ch.path_loss_db(1.0, channel.carrier_hz, channel.eta_los_db), noise)
+    return float(10.0 ** ((at_1m - channel.sinr_threshold_db) / 20.0))
+
+
 def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float) -> LinkGraph:
-    """All V2V and V2I links of one step with their attributes."""
-    nv = nodes.n_vehicles
+    """All V2V and V2I links of one step with their attributes, sorted by (src, dst)."""
+    nv, count = nodes.n_vehicles, len(nodes.names)
     pos, vel = nodes.position, nodes.velocity
     tree = cKDTree(pos[:nv])
-    pairs = tree.query_pairs(channel.v2v_range_m, output_type="ndarray")
-    v2v_src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    v2v_dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    rsu_pos = pos[nv:]
+    v2v_reach = min(channel.v2v_range_m, sinr_limited_range(channel, 0.0))
+    v2i_reach = min(channel.rsu_range_m,
+                    sinr_limited_range(channel, channel.rsu_antenna_gain_dbi))
+    pairs = tree.query_pairs(v2v_reach, output_type="ndarray")
     v2i_veh, v2i_rsu = [], []
-    for r, members in enumerate(tree.query_ball_point(rsu_pos, channel.rsu_range_m)
-                                if len(rsu_pos) else []):
-        v2i_veh.extend(members)
-        v2i_rsu.extend([nv + r] * len(members))
+    if count > nv:
+        for r, members in enumerate(tree.query_ball_point(pos[nv:], v2i_reach)):
+            v2i_veh.extend(members)
+            v2i_rsu.extend([nv + r] * len(members))
     v2i_veh, v2i_rsu = np.array(v2i_veh, dtype=np.int64), np.array(v2i_rsu, dtype=np.int64)
-    src = np.concatenate([v2v_src, v2i_veh, v2i_rsu])  # uplink then downlink
-    dst = np.concatenate([v2v_dst, v2i_rsu, v2i_veh])
-    v2i = np.arange(len(src)) >= len(v2v_src)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1], v2i_veh, v2i_rsu])  # V2I: up, then down
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0], v2i_rsu, v2i_veh])
+    order = np.argsort(src * count + dst)
+    src, dst = src[order], dst[order]
+    v2i = (src >= nv) | (dst >= nv)
 
     rel_p, rel_v = pos[dst] - pos[src], vel[dst] - vel[src]
     distance = np.hypot(rel_p[:, 0], rel_p[:, 1])
     gain = np.where(v2i, channel.rsu_antenna_gain_dbi, 0.0)
     loss = ch.path_loss_db(distance, channel.carrier_hz, channel.eta_los_db,
                            channel.min_distance_m)
-    noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
-    sinr = ch.sinr_db(channel.tx_power_dbm + gain, loss, noise)
-    keep = sinr >= channel.sinr_threshold_db
-    src, dst, v2i, distance, sinr = src[keep], dst[keep], v2i[keep], distance[keep], sinr[keep]
-    rel_p, rel_v = rel_p[keep], rel_v[keep]
-    order = np.lexsort((dst, src))
-    src, dst, v2i, distance, sinr = (a[order] for a in (src, dst, v2i, distance, sinr))
-    rel_p, rel_v = rel_p[order], rel_v[order]
-
+    sinr = ch.sinr_db(channel.tx_power_dbm + gain, loss,
+                      ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db))
     varpi = np.where(v2i, _varpi(channel, channel.rsu_antenna_gain_dbi), _varpi(channel, 0.0))
     l0 = np.where(v2i, channel.l0_v2i_m, channel.l0_v2v_m)
     prob = ch.success_probability(channel.beacon_bits, 1, channel.bandwidth_hz, channel.slot_s,
                                   varpi, distance, l0)
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    heading = np.arctan2(vel[:, 1], vel[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * (heading[dst] - heading[src]))))
-    same_heading = ~v2i & (turn < SAME_HEADING_RAD)
+    # Same heading (eq. 14 applies): velocity vectors less than 1 degree apart.
+    vs, vd = vel[src], vel[dst]
+    speed_s, speed_d = np.hypot(vs[:, 0], vs[:, 1]), np.hypot(vd[:, 0], vd[:, 1])
+    dot = vs[:, 0] * vd[:, 0] + vs[:, 1] * vd[:, 1]
+    same_heading = ~v2i & (dot >= np.cos(SAME_HEADING_RAD) * speed_s * speed_d) & (dot > 0)
     link_range = np.where(v2i, channel.rsu_range_m, channel.v2v_range_m)
     staying = np.where(
         same_heading,
-        staying_time(distance, channel.v2v_range_m, speed[src], speed[dst], horizon_s),
+        staying_time(distance, channel.v2v_range_m, speed_s, speed_d, horizon_s),
         link_expiration_time(rel_p, rel_v, link_range, horizon_s))
     return LinkGraph(nodes, src, dst, v2i, distance, sinr,
                      ch.shannon_rate_bps(channel.bandwidth_hz, sinr), prob, staying)
