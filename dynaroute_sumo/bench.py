@@ -27,6 +27,7 @@ from .sumo import build_network
 from .sumo.routes import write_routes
 
 BACKENDS = ("libsumo", "traci")
+STEP_BLOCKS = ("comm", "control", "commands", "sumo_step", "read_states")
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -90,7 +91,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
                     "vehicles": len(Roster.from_config(config).ids), "backends": {}}
     for backend in BACKENDS:
         _one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
-        loop_s, parts = [], {name: [] for name in ("comm", "control", "commands", "sumo_step", "read_states")}
+        loop_s, parts = [], {name: [] for name in STEP_BLOCKS}
         version = ""
         for _ in range(repeat):
             data = _one_run(config, net, backend)
