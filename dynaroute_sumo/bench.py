@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ChannelConfig, load_scenario
-from .cosim import RunData, run
+from .cosim import STEP_BLOCKS, RunData, run
 from .linkgraph import Nodes, build_link_graph
 from .platoon import Roster
 from .results import versions
@@ -27,7 +27,6 @@ from .sumo import build_network
 from .sumo.routes import write_routes
 
 BACKENDS = ("libsumo", "traci")
-STEP_BLOCKS = ("comm", "control", "commands", "sumo_step", "read_states")
 
 
 def _stats(values: list[float]) -> dict[str, float]:

@@ -19,6 +19,9 @@ from .states import Background, VehicleStates
 from .sumo.session import Collision, SumoSession
 from .vehicle import lagged_acceleration, next_speed
 
+# The timed blocks of one step, in loop order.
+STEP_BLOCKS = ("comm", "control", "commands", "sumo_step", "read_states")
+
 
 @dataclass
 class Recorder:
@@ -98,8 +101,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
     horizon = config.simulation.duration_s
-    timings = {name: np.zeros(steps) for name in ("comm", "control", "commands", "sumo_step",
-                                                   "read_states")}
+    timings = {name: np.zeros(steps) for name in STEP_BLOCKS}
     collisions: list[Collision] = []
     beacon_log: list[dict] = []
     most_background = 0
