@@ -1,13 +1,21 @@
 #!/usr/bin/env bash
-# Regenerate the figures shown in README.md from fresh runs of both scenarios.
+# Regenerate the figures shown in README.md from fresh runs of the scenarios.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 mkdir -p docs/figures
-for scenario in straight_road lane_merge; do
-    .venv/bin/dynaroute run "sumo_scenarios/$scenario" --out "$tmp" --run-id "$scenario"
-    cp "$tmp/$scenario/figures/platoon_dynamics.png" "docs/figures/${scenario}_cacc.png"
-done
+run() {  # run <name> <scenario> [args...]
+    local name=$1 scenario=$2
+    shift 2
+    .venv/bin/dynaroute run "sumo_scenarios/$scenario" --out "$tmp" --run-id "$name" "$@"
+}
+run straight_road straight_road
+run straight_road_case2 straight_road --case 2
+run lane_merge lane_merge
+cp "$tmp/straight_road/figures/platoon_dynamics.png" docs/figures/straight_road_cacc.png
+cp "$tmp/straight_road_case2/figures/platoon_dynamics.png" docs/figures/straight_road_case2_cacc.png
+cp "$tmp/straight_road_case2/figures/channel.png" docs/figures/channel_case2.png
+cp "$tmp/lane_merge/figures/platoon_dynamics.png" docs/figures/lane_merge_cacc.png
 cp "$tmp/lane_merge/figures/lanes.png" docs/figures/lane_merge_lanes.png
 echo "updated docs/figures/"
