@@ -33,37 +33,87 @@ BEACON_COLUMNS = ("t", "sender", "receiver", "distance_m", "sinr_db", "n_contend
                   "success")
 
 
+PLAN_FIELDS = ("s", "speed", "accel")  # the last axis of a plan
+
+
+def constant_acceleration_plans(states: VehicleStates, horizon: int, dt: float) -> np.ndarray:
+    """Plans (n, T+1, 3) that extrapolate each vehicle's current state (speed >= 0)."""
+    k = np.arange(horizon + 1) * dt
+    a = states.accel[:, None]
+    v = np.maximum(states.speed[:, None] + a * k, 0.0)
+    s = states.s[:, None] + 0.5 * (states.speed[:, None] + v) * k
+    return np.stack([s, v, np.where(v > 0, a, 0.0)], axis=-1)
+
+
+def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
+    """Plans advanced by ``steps`` (>= 0) each, padded at constant speed (Algorithm 1's
+    "prearrange" of a trajectory that did not arrive: shift the last one held).
+
+    ``plans``: (..., T+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to plans.shape[:-2].
+    """
+    horizon = plans.shape[-2] - 1
+    k = np.arange(horizon + 1)
+    steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), plans.shape[:-2])
+    src = np.minimum(k + steps[..., None], horizon)
+    shifted = np.take_along_axis(plans, src[..., None], axis=-2).copy()
+    beyond = (k + steps[..., None] - horizon).clip(min=0)
+    last = plans[..., horizon, :]
+    shifted[..., 0] += beyond * dt * last[..., None, 1]
+    shifted[..., 2] = np.where(beyond > 0, 0.0, shifted[..., 2])
+    return shifted
+
+
 @dataclass
 class Inbox:
-    """The newest beacon content each vehicle holds from each other: [receiver, sender].
+    """The newest beacon each vehicle holds from each other: ``[receiver, sender]``.
 
-    Starts from the true states at t = 0 (the platoon is formed with full
-    information); afterwards only delivered beacons update it.
+    A beacon carries the sender's plan: its state and predicted trajectory
+    over the horizon, ``(T+1, 3)`` rows of (s, speed, accel), and the time it
+    was made. Starts from every vehicle's plan at t = 0 (the platoon is formed
+    with full information); afterwards only delivered beacons update it.
     """
 
-    t: np.ndarray  # time the held beacon was sent [s]
-    s: np.ndarray  # sender position along the route [m]
-    speed: np.ndarray  # [m/s]
-    accel: np.ndarray  # [m/s^2]
+    t: np.ndarray  # (n, n) time the held plan was made [s]
+    plans: np.ndarray  # (n, n, T+1, 3)
 
     @classmethod
-    def from_states(cls, states: VehicleStates) -> Inbox:
-        n = len(states.s)
-        tile = lambda a: np.tile(np.asarray(a, dtype=float), (n, 1))  # noqa: E731
-        return cls(np.full((n, n), states.t), tile(states.s), tile(states.speed),
-                   tile(states.accel))
+    def from_plans(cls, plans: np.ndarray, t: float) -> Inbox:
+        n = plans.shape[0]
+        return cls(np.full((n, n), t), np.broadcast_to(plans, (n, *plans.shape)).copy())
 
-    def receive(self, delivered: np.ndarray, states: VehicleStates) -> None:
+    @classmethod
+    def from_states(cls, states: VehicleStates, horizon: int = 0, dt: float = 0.1) -> Inbox:
+        """An inbox holding constant-acceleration plans of ``states`` from every vehicle."""
+        return cls.from_plans(constant_acceleration_plans(states, horizon, dt), states.t)
+
+    @property
+    def s(self) -> np.ndarray:
+        """Sender position when the held plan was made [m]."""
+        return self.plans[:, :, 0, 0]
+
+    @property
+    def speed(self) -> np.ndarray:
+        return self.plans[:, :, 0, 1]
+
+    @property
+    def accel(self) -> np.ndarray:
+        return self.plans[:, :, 0, 2]
+
+    def receive(self, delivered: np.ndarray, plans: np.ndarray, plan_time: np.ndarray) -> None:
         """Store every beacon delivered this step (``delivered[receiver, sender]``)."""
         rows, cols = np.nonzero(delivered)
-        self.t[rows, cols] = states.t
-        self.s[rows, cols] = states.s[cols]
-        self.speed[rows, cols] = states.speed[cols]
-        self.accel[rows, cols] = states.accel[cols]
+        self.t[rows, cols] = plan_time[cols]
+        self.plans[rows, cols] = plans[cols]
 
     def age(self, now: float) -> np.ndarray:
-        """Age of each held beacon [s]."""
+        """Age of each held plan [s]."""
         return now - self.t
+
+    def assumed(self, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float
+                ) -> np.ndarray:
+        """What ``receiver`` assumes ``sender`` does from now on: (m, T+1, 3) plans."""
+        steps = np.rint((now - self.t[receiver, sender]) / dt).astype(np.int64)
+        return shift_plans(self.plans[receiver, sender], steps, dt)
 
 
 class BeaconExchange:

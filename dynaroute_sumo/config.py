@@ -118,10 +118,90 @@ class CaccConfig:
     omega_n_radps: float = _field(0.2, doc="bandwidth omega_n [rad/s]", check="positive")
 
 
+TOPOLOGIES = ("predecessor-leader", "predecessor", "two-predecessors")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DmpcConfig:
+    """Distributed MPC of each follower (paper eqs. 21-23, Algorithm 1)."""
+
+    horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive")
+    r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative")
+    f_position_weight: float = _field(
+        0.5, doc="F: weight of the deviation from the own assumed trajectory, position "
+        "[1/m^2]", check="nonnegative")
+    f_speed_weight: float = _field(0.5, doc="F: same for speed [1/(m/s)^2]",
+                                   check="nonnegative")
+    g_position_weight: float = _field(
+        10.0, doc="G: weight of the deviation from a neighbour's assumed trajectory plus "
+        "the desired spacing, position [1/m^2]", check="nonnegative")
+    g_speed_weight: float = _field(5.0, doc="G: same for speed [1/(m/s)^2]",
+                                   check="nonnegative")
+    gamma: float = _field(
+        1.0, doc="gamma of eq. 22: the largest deviation from the own assumed trajectory "
+        "may be at most 1/gamma of the last step's", check="positive")
+    self_deviation_floor_m: float = _field(
+        1.0, doc="eq. 22 never forces the deviation bound below this [m]", check="positive")
+    cbf_alpha: float = _field(0.3, doc="alpha of h(k+1) >= (1 - alpha) h(k), in (0, 1]",
+                              check="unit")
+    terminal_speed_margin_mps: float = _field(
+        0.5, doc="terminal condition: v_i(T) <= v_pred(T) + this [m/s]", check="nonnegative")
+    topology: str = _field("predecessor-leader", doc="whose trajectories a follower "
+                           "tracks: predecessor-leader, predecessor, two-predecessors")
+    eps: float = _field(1e-5, doc="OSQP absolute and relative tolerance [-]",
+                        check="positive")
+    max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetyConfig:
+    """Collision cone (eqs. 6-8) and the control barrier function of eq. 9."""
+
+    safe_radius_m: float = _field(
+        1.6, doc="W = max(W_1, W_2), half a 3.2 m lane: h >= 0 needs a gap of 2W [m]",
+        check="positive")
+    tau1_s: float = _field(0.3, doc="tau_1, response time of the braking mode D2 [s]",
+                           check="nonnegative")
+    tau2_s: float = _field(0.5, doc="tau_2, first stage of the lane-change mode D3 [s]",
+                           check="nonnegative")
+    tau3_s: float = _field(0.5, doc="tau_3, second stage of the lane-change mode D3 [s]",
+                           check="nonnegative")
+    brake_mode_mps2: float = _field(
+        0.8, doc="the braking mode is active while the predecessor plans to brake harder "
+        "than this within the horizon [m/s^2]", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PloegConfig:
+    """Ploeg et al. 2011 CACC (the defaults of Plexe)."""
+
+    time_headway_s: float = _field(0.5, doc="h of the spacing policy r + h v [s]",
+                                   check="positive")
+    standstill_m: float = _field(0.0, doc="r, the gap at standstill [m]",
+                                 check="nonnegative")
+    kp: float = _field(0.2, doc="k_p [1/s^2]", check="positive")
+    kd: float = _field(0.7, doc="k_d [1/s]", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class AccConfig:
+    """Radar-only ACC with a constant time gap (Plexe's ACC)."""
+
+    time_headway_s: float = _field(1.2, doc="h of the spacing policy r + h v [s]",
+                                   check="positive")
+    standstill_m: float = _field(2.0, doc="r, the gap at standstill [m]",
+                                 check="nonnegative")
+    spacing_gain: float = _field(0.1, doc="lambda, weight of the spacing error [1/s]",
+                            check="positive")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
     name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)")
     cacc: CaccConfig = _field(default_factory=CaccConfig, doc="gains of `cacc`")
+    ploeg: PloegConfig = _field(default_factory=PloegConfig, doc="gains of `ploeg`")
+    acc: AccConfig = _field(default_factory=AccConfig, doc="gains of `acc`")
+    dmpc: DmpcConfig = _field(default_factory=DmpcConfig, doc="settings of `dmpc`")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -142,6 +222,9 @@ class MergeConfig:
         10.0, doc="free road needed behind the changing vehicle in the target lane [m]",
         check="nonnegative",
     )
+    lane_change_time_s: float = _field(
+        1.0, doc="a vehicle counts as changing lanes this long after its command [s]",
+        check="nonnegative")
 
 
 LOSS_MODELS = ("paper", "markov", "perfect")
@@ -238,6 +321,7 @@ class ScenarioConfig:
     channel: ChannelConfig = _field(default_factory=ChannelConfig, doc="wireless channel")
     rsu: RsuConfig = _field(default_factory=RsuConfig, doc="roadside units")
     traffic: TrafficConfig = _field(default_factory=TrafficConfig, doc="background traffic")
+    safety: SafetyConfig = _field(default_factory=SafetyConfig, doc="collision cone and CBF")
     case: int = _field(1, doc="experiment case: 1 = packet loss, 2 = overload; selects the "
                        "fragment [cases.<case>] merged over this file", check="positive")
     directory: str = _field("", doc="scenario folder (set by the loader, not by TOML)")
@@ -444,6 +528,11 @@ def validate(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"platoons.{pid}.lane",
                               f"expected a lane index below network.lanes = "
                               f"{config.network.lanes}, got {platoon.lane}")
+    if config.controller.dmpc.topology not in TOPOLOGIES:
+        raise ConfigError(source, "controller.dmpc.topology", f"expected one of "
+                          f"{', '.join(TOPOLOGIES)}, got {config.controller.dmpc.topology!r}")
+    if config.controller.dmpc.cbf_alpha <= 0:
+        raise ConfigError(source, "controller.dmpc.cbf_alpha", "expected a number in (0, 1]")
     if config.channel.loss_model not in LOSS_MODELS:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")

@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .beacons import BeaconExchange, Inbox
+from . import safety as sf
+from .beacons import BeaconExchange, Inbox, constant_acceleration_plans
 from .config import ScenarioConfig
 from .control import Controller, make_controller
 from .linkgraph import LinkGraph, Nodes, build_link_graph
 from .maneuver import LaneMerge
-from .platoon import Roster, Topology, gap_to_predecessor, same_lane_gap
-from .profile import leader_acceleration, leader_speed
+from .platoon import NO_VEHICLE, Roster, Topology, gap_to_predecessor, same_lane_gap
+from .profile import leader_acceleration, leader_speed, planned_trajectory
 from .states import Background, VehicleStates
 from .sumo.session import Collision, SumoSession
 from .vehicle import lagged_acceleration, next_speed
@@ -34,14 +35,16 @@ class Recorder:
 
     def __post_init__(self) -> None:
         shape = (self.steps + 1, self.n)
-        names = ("s", "x", "y", "speed", "accel", "accel_cmd", "gap", "lane_gap", "spacing_error")
+        names = ("s", "x", "y", "speed", "accel", "accel_cmd", "gap", "lane_gap", "desired_gap",
+                 "spacing_error", "cbf_h")
         self.columns = {name: np.full(shape, np.nan) for name in names}
-        self.columns["lane"] = np.zeros(shape, dtype=np.int64)
-        self.columns["predecessor"] = np.zeros(shape, dtype=np.int64)
+        for name in ("lane", "predecessor", "cbf_mode"):
+            self.columns[name] = np.zeros(shape, dtype=np.int64)
         self.t = np.zeros(self.steps + 1)
 
     def record(self, states: VehicleStates, u: np.ndarray, topology: Topology,
-               length: float) -> None:
+               length: float, desired_gap: np.ndarray, cbf: tuple[np.ndarray, np.ndarray]
+               ) -> None:
         k, c = self.k, self.columns
         self.t[k] = states.t
         for name in ("s", "x", "y", "speed", "accel", "lane"):
@@ -49,9 +52,51 @@ class Recorder:
         c["accel_cmd"][k] = u
         c["gap"][k] = gap_to_predecessor(states.s, topology.predecessor, length)
         c["lane_gap"][k] = same_lane_gap(states.s, states.lane, length)
-        c["spacing_error"][k] = c["gap"][k] - topology.spacing
+        c["desired_gap"][k] = np.where(topology.profile_driven, np.nan, desired_gap)
+        c["spacing_error"][k] = c["gap"][k] - c["desired_gap"][k]
         c["predecessor"][k] = topology.predecessor
+        c["cbf_mode"][k], c["cbf_h"][k] = cbf
         self.k += 1
+
+
+def broadcast_plans(states: VehicleStates, topology: Topology, controller: Controller,
+                    config: ScenarioConfig) -> np.ndarray:
+    """What every vehicle broadcasts: leaders their planned profile, followers the
+    controller's predicted trajectory when it has one, else constant acceleration."""
+    horizon, dt = config.controller.dmpc.horizon_steps, config.simulation.step_s
+    plans = constant_acceleration_plans(states, horizon, dt)
+    own = getattr(controller, "plans", None)
+    followers = ~topology.profile_driven
+    if own is not None:
+        plans[followers] = own[followers]
+    led = np.flatnonzero(topology.profile_driven)
+    plans[led] = planned_trajectory(states.t, states.s[led], states.speed[led],
+                                    config.leader.profile, horizon, dt)
+    return plans
+
+
+def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
+                        config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor.
+
+    h is NaN for leaders and for a predecessor in another lane that the
+    vehicle is not changing towards (no conflict possible).
+    """
+    n = len(states.s)
+    mode, h = np.zeros(n, dtype=np.int64), np.full(n, np.nan)
+    f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+    if not len(f):
+        return mode, h
+    p = topology.predecessor[f]
+    assumed = inbox.assumed(f, p, states.t, config.simulation.step_s)
+    mode[f] = sf.active_mode(topology.changing_lane[f], assumed[:, :, 2].min(axis=1),
+                             config.safety)
+    gap = gap_to_predecessor(states.s, topology.predecessor, config.vehicle.length_m)[f]
+    guarded = topology.changing_lane[f] | (states.lane[f] == states.lane[p])
+    value = sf.cbf_value(mode[f], gap, states.speed[f], states.speed[p], config.safety,
+                         config.vehicle.a_max_mps2)
+    h[f] = np.where(guarded, value, np.nan)
+    return mode, h
 
 
 def link_nodes(roster: Roster, states: VehicleStates, background: Background,
@@ -78,6 +123,7 @@ class RunData:
     roster: Roster
     recorder: Recorder
     collisions: list[Collision]
+    controller_stats: dict
     timings_ms: dict[str, np.ndarray]
     beacons: dict[str, np.ndarray]
     background_vehicles: int
@@ -95,8 +141,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     lag = config.vehicle.actuator_lag_s
     roster = Roster.from_config(config)
     controller: Controller = make_controller(config)
-    merge = LaneMerge(config.merge, roster, config.vehicle) if config.merge.merging_platoon \
-        else None
+    merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
+             if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
     exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
@@ -108,13 +154,17 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     wall_start = time.perf_counter()
     with SumoSession(config, roster, net, routes, backend=backend, gui=gui, log=log) as sumo:
         states, background = sumo.read_states(), sumo.read_background()
-        inbox = Inbox.from_states(states)
+        plans = broadcast_plans(states, roster.topology, controller, config)
+        plan_time = np.full(len(roster.ids), states.t)
+        inbox = Inbox.from_plans(plans, states.t)
+        desired_gap = getattr(controller, "desired_gap", None)
         for k in range(steps + 1):
             t0 = time.perf_counter()
             links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
                                                 config.channel, horizon)
+            # Beacons carry the plans made at the previous step (Algorithm 1).
             delivered, beacons = exchange.step(states.t, links)
-            inbox.receive(delivered, states)
+            inbox.receive(delivered, plans, plan_time)
             beacon_log.append(beacons)
             most_background = max(most_background, len(background.ids))
             tc = time.perf_counter()
@@ -122,7 +172,12 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             u = controller.step(states, topology, inbox)
             led = topology.profile_driven
             u[led] = leader_acceleration(states.t, profile)
-            recorder.record(states, u, topology, length)
+            plans = broadcast_plans(states, topology, controller, config)
+            plan_time[:] = states.t
+            gap_policy = (desired_gap(states, topology) if desired_gap is not None
+                          else topology.spacing)
+            recorder.record(states, u, topology, length, gap_policy,
+                            barrier_diagnostics(states, topology, inbox, config))
             if k == steps:
                 break
             # Followers: commanded acceleration through the powertrain lag.
@@ -144,7 +199,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
         version = sumo.version()
     wall = time.perf_counter() - wall_start
     beacon_columns = {key: np.concatenate([b[key] for b in beacon_log]) for key in beacon_log[0]}
-    return RunData(config, roster, recorder, collisions,
+    stats = controller.stats() if hasattr(controller, "stats") else {}
+    return RunData(config, roster, recorder, collisions, stats,
                    {name: 1e3 * values for name, values in timings.items()}, beacon_columns,
                    most_background, wall, version, sumo.backend,
                    merge.completed_at_s if merge else None)

@@ -8,7 +8,13 @@ vehicles then change lanes one at a time, front to back, each only when
 - its new predecessor is already in the target lane,
 - the bumper-to-bumper gap to it is at least ``min_change_gap_m``,
 - the speed difference to it is at most ``max_relative_speed_mps``, and
-- the target lane is free for ``rear_clearance_m`` behind it.
+- the target lane is free for ``rear_clearance_m`` behind it, and
+- the lane-change barrier of eq. 9 (D3) w.r.t. the new predecessor holds and
+  the two are not on a collision course (Lemma 1).
+
+While a vehicle changes lanes (from the command until ``lane_change_time_s``
+later and it is in the target lane) its topology marks it ``changing_lane``,
+so controllers with a CBF apply the lane-change mode.
 
 The lane change itself is SUMO's (``changeLane``); this block only decides when.
 """
@@ -17,14 +23,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import MergeConfig, VehicleConfig
+from . import safety as sf
+from .config import MergeConfig, SafetyConfig, VehicleConfig
 from .platoon import Roster, Topology
 from .states import VehicleStates
 
 
 def lane_change_is_safe(i: int, pred: int, states: VehicleStates, target_lane: int,
-                        merge: MergeConfig, length: float) -> bool:
-    """The four conditions of the module docstring for vehicle ``i`` behind ``pred``."""
+                        merge: MergeConfig, length: float, safety: SafetyConfig,
+                        a_max: float) -> bool:
+    """The conditions of the module docstring for vehicle ``i`` behind ``pred``."""
     if states.lane[pred] != target_lane:
         return False
     gap = states.s[pred] - length - states.s[i]
@@ -35,20 +43,32 @@ def lane_change_is_safe(i: int, pred: int, states: VehicleStates, target_lane: i
     in_lane = states.lane == target_lane
     behind = (states.s <= states.s[i]) & (states.s >= states.s[i] - length - merge.rear_clearance_m)
     behind[i] = False
-    return not np.any(in_lane & behind)
+    if np.any(in_lane & behind):
+        return False
+    if sf.cbf_value(sf.LANE_CHANGE, gap, states.speed[i], states.speed[pred], safety,
+                    a_max) < 0:
+        return False
+    velocity = states.velocity()
+    return not bool(sf.on_collision_course(
+        np.array([[states.x[i], states.y[i]]]), velocity[[i]],
+        np.array([[states.x[pred], states.y[pred]]]), velocity[[pred]],
+        length + 2.0 * safety.safe_radius_m)[0])
 
 
 class LaneMerge:
     """Decides the topology and the lane-change commands of each step."""
 
-    def __init__(self, merge: MergeConfig, roster: Roster, vehicle: VehicleConfig):
+    def __init__(self, merge: MergeConfig, roster: Roster, vehicle: VehicleConfig,
+                 safety: SafetyConfig):
         self.merge = merge
+        self.safety = safety
+        self.a_max = vehicle.a_max_mps2
         self.length = vehicle.length_m
         self.members = roster.members(merge.merging_platoon)
         target = roster.members(merge.target_platoon)
         self.tail, self.target_leader = int(target[-1]), int(target[0])
         self.base = roster.topology
-        self.requested: set[int] = set()
+        self.requested: dict[int, float] = {}  # vehicle -> time its change was commanded
         self.completed_at_s: float | None = None
 
     def step(self, states: VehicleStates) -> tuple[Topology, dict[int, int]]:
@@ -63,10 +83,14 @@ class LaneMerge:
             i = pending[0]  # front to back: a vehicle waits for the one ahead of it
             pred = int(topology.predecessor[i])
             if lane_change_is_safe(i, pred, states, self.merge.target_lane, self.merge,
-                                   self.length):
+                                   self.length, self.safety, self.a_max):
                 changes[i] = self.merge.target_lane
-                self.requested.add(i)
+                self.requested[i] = states.t
         elif self.completed_at_s is None and np.all(states.lane[self.members]
                                                     == self.merge.target_lane):
             self.completed_at_s = states.t
-        return topology, changes
+        changing = np.zeros(len(states.s), dtype=bool)
+        for i, since in self.requested.items():
+            changing[i] = (states.lane[i] != self.merge.target_lane
+                           or states.t - since < self.merge.lane_change_time_s)
+        return topology.with_changing_lane(changing), changes

@@ -22,12 +22,21 @@ class Topology:
     predecessor: np.ndarray  # index of the vehicle it follows, or NO_VEHICLE
     leader: np.ndarray  # index of the leader whose data it uses, or NO_VEHICLE
     spacing: np.ndarray  # desired bumper-to-bumper spacing d_i to the predecessor [m]
+    changing_lane: np.ndarray | None = None  # True while a lane change is under way
+
+    def __post_init__(self) -> None:
+        if self.changing_lane is None:
+            object.__setattr__(self, "changing_lane", np.zeros(len(self.predecessor), bool))
 
     def with_predecessor(self, i: int, predecessor: int, leader: int) -> Topology:
         """A copy in which vehicle ``i`` follows ``predecessor`` and listens to ``leader``."""
         pred, lead = self.predecessor.copy(), self.leader.copy()
         pred[i], lead[i] = predecessor, leader
         return dataclasses.replace(self, predecessor=pred, leader=lead)
+
+    def with_changing_lane(self, mask: np.ndarray) -> Topology:
+        """A copy in which the vehicles in ``mask`` are changing lanes."""
+        return dataclasses.replace(self, changing_lane=np.asarray(mask, dtype=bool))
 
     @property
     def profile_driven(self) -> np.ndarray:

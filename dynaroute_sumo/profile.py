@@ -43,3 +43,24 @@ def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profil
     # Each row contributes a ramp while active, then a constant speed gain.
     gain = accel * (0.5 * inside**2 + duration * after)
     return s0 + v0 * t + gain.sum(axis=-1)
+
+
+def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: Profile,
+                       horizon: int, dt: float) -> np.ndarray:
+    """The leaders' plans from time ``t``: (m, T+1, 3) rows of (s, v, a).
+
+    Starts from each leader's measured position and speed and follows the
+    profile over the next ``horizon`` steps: what a leader broadcasts, since
+    it knows its own plan (Algorithm 1 "prearranges" the leader's x and u).
+    """
+    k = t + np.arange(horizon + 1) * dt
+    ds = leader_position(k, 0.0, 0.0, profile) - leader_position(t, 0.0, 0.0, profile)
+    dv = leader_speed(k, 0.0, profile) - leader_speed(t, 0.0, profile)
+    s_now, v_now = np.asarray(s_now, dtype=float), np.asarray(v_now, dtype=float)
+    # ds integrates the profile's speed gain g only; the rest of the speed,
+    # v_now - g(t), is constant.
+    base = v_now - leader_speed(t, 0.0, profile)
+    s = s_now[:, None] + ds[None, :] + base[:, None] * (k - t)[None, :]
+    v = v_now[:, None] + dv[None, :]
+    a = np.broadcast_to(leader_acceleration(k, profile), v.shape)
+    return np.stack([s, v, a], axis=-1)

@@ -25,12 +25,14 @@ from .config import to_toml_dict
 from .cosim import RunData
 from .metrics import platoon_metrics
 from .platoon import NO_VEHICLE
+from .safety import MODE_NAMES
 
 SUMMARY_KEYS = (
     "scenario", "controller", "seed", "duration_s", "steps", "collisions", "min_gap_m",
     "max_abs_spacing_error_m", "rms_spacing_error_m", "max_abs_accel_follower_mps2",
     "spacing_error_ratio_max", "accel_ratio_max", "wall_time_s", "real_time_factor",
     "median_step_time_ms", "versions", "beacon_delivery_ratio", "mean_link_sinr_db",
+    "cbf_violations", "solver_failures",
 )
 
 
@@ -52,7 +54,10 @@ def timeseries_frame(data: RunData) -> pd.DataFrame:
         "accel_cmd_mps2": c["accel_cmd"].ravel(),
         "predecessor": ids[np.where(c["predecessor"] == NO_VEHICLE, n, c["predecessor"])].ravel(),
         "gap_m": c["gap"].ravel(), "lane_gap_m": c["lane_gap"].ravel(),
+        "desired_gap_m": c["desired_gap"].ravel(),
         "spacing_error_m": c["spacing_error"].ravel(),
+        "cbf_mode": np.array(MODE_NAMES, dtype=object)[c["cbf_mode"].ravel()],
+        "cbf_h_m2": c["cbf_h"].ravel(),
     })
 
 
@@ -87,6 +92,12 @@ def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame) -> dict:
         "loss_model": cfg.channel.loss_model,
         "collisions": len(data.collisions),
         **platoon_metrics(ts),
+        "cbf_violations": int(np.sum(np.nanmin(np.where(np.isnan(data.recorder.columns["cbf_h"]),
+                                                          np.inf, data.recorder.columns["cbf_h"]),
+                                                 axis=1) < 0)),
+        "solver_failures": int(data.controller_stats.get("solver_failures", 0)),
+        "dmpc_solve_ms_median": data.controller_stats.get("dmpc_solve_ms_median"),
+        "dmpc_solve_ms_p99": data.controller_stats.get("dmpc_solve_ms_p99"),
         "beacon_delivery_ratio": float(beacons["success"].mean()) if len(beacons) else None,
         "mean_link_sinr_db": float(beacons["sinr_db"].mean()) if len(beacons) else None,
         "beacons_sent": int(len(beacons)),

@@ -3,8 +3,14 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
-from dynaroute_sumo.beacons import BeaconExchange, Inbox
+from dynaroute_sumo.beacons import (
+    BeaconExchange,
+    Inbox,
+    constant_acceleration_plans,
+    shift_plans,
+)
 from dynaroute_sumo.config import ChannelConfig, MarkovConfig
 from dynaroute_sumo.linkgraph import Nodes, build_link_graph
 from dynaroute_sumo.states import VehicleStates
@@ -66,8 +72,31 @@ def test_paper_model_loses_beacons_and_is_seeded():
 
 
 def test_inbox_keeps_the_last_delivered_value():
-    inbox = Inbox.from_states(_states(2))
+    inbox = Inbox.from_states(_states(2), horizon=5)
     later = _states(2, t=1.0, speed=25.0)
-    inbox.receive(np.array([[False, False], [True, False]]), later)  # 1 hears 0
+    plans = Inbox.from_states(later, horizon=5).plans[0]
+    inbox.receive(np.array([[False, False], [True, False]]), plans, np.full(2, 1.0))  # 1 hears 0
     assert inbox.speed[1, 0] == 25.0 and inbox.t[1, 0] == 1.0
     assert inbox.speed[0, 1] == 20.0 and inbox.age(1.0)[0, 1] == 1.0
+
+
+def test_shift_plans_by_hand():
+    # s = 0, 2, 4, 6 (v = 20 m/s, dt = 0.1): shifted by 2 -> 4, 6, then 8, 10 at constant speed
+    plan = np.array([[[0.0, 20.0, 0.0], [2.0, 20.0, 0.0], [4.0, 20.0, 0.0], [6.0, 20.0, 0.0]]])
+    out = shift_plans(plan, np.array([2]), 0.1)
+    assert out[0, :, 0] == pytest.approx([4.0, 6.0, 8.0, 10.0])
+    plan[0, :, 2] = 1.0
+    assert (shift_plans(plan, np.array([1]), 0.1)[0, :, 2] == [1.0, 1.0, 1.0, 0.0]).all()
+
+
+def test_assumed_trajectory_shifts_by_the_age_of_the_plan():
+    states = _states(2)
+    inbox = Inbox.from_states(states, horizon=4)  # plans made at t = 0, s_0 = 15 m
+    ahead = inbox.assumed(np.array([1]), np.array([0]), 0.3, 0.1)  # 3 steps old
+    assert ahead[0, 0, 0] == pytest.approx(15.0 + 3 * 2.0)  # 20 m/s * 0.3 s
+
+
+def test_constant_acceleration_plans_never_reverse():
+    states = dataclasses.replace(_states(1), speed=np.array([1.0]), accel=np.array([-2.0]))
+    plan = constant_acceleration_plans(states, 10, 0.1)[0]
+    assert (plan[:, 1] >= 0).all() and (np.diff(plan[:, 0]) >= 0).all()

@@ -5,11 +5,18 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..config import ConfigError, ScenarioConfig
+from .acc import AccController
 from .base import Controller
 from .cacc import CaccController
+from .dmpc import DmpcController
+from .ploeg import PloegController
 
 CONTROLLERS: dict[str, Callable[[ScenarioConfig], Controller]] = {
+    "dmpc": DmpcController,
     "cacc": lambda config: CaccController(config.controller.cacc, config.vehicle),
+    "ploeg": lambda config: PloegController(config.controller.ploeg, config.vehicle,
+                                            config.simulation.step_s),
+    "acc": lambda config: AccController(config.controller.acc, config.vehicle),
 }
 
 

@@ -58,6 +58,7 @@ def test_controller_uses_the_last_received_beacon_not_the_truth():
     inbox = Inbox.from_states(_two(0.0))  # last beacon: leader not accelerating
     now = _two(1.0)  # the leader now accelerates at 1 m/s^2, but the beacon was lost
     assert controller.step(now, topology, inbox)[1] == pytest.approx(0.0)
-    inbox.receive(np.array([[False, False], [True, False]]), now)  # follower hears the leader
+    inbox.receive(np.array([[False, False], [True, False]]),  # the follower hears the leader
+                  Inbox.from_states(now).plans[0], np.full(2, now.t))
     # a_p = a_0 = 1: u = 0.5 * 1 + 0.5 * 1
     assert controller.step(now, topology, inbox)[1] == pytest.approx(1.0)

@@ -1,0 +1,39 @@
+"""ACC: radar only, constant time gap (the ACC of Plexe):
+
+    u = -(v - v_p + lambda (r + h v - gap)) / h
+
+Needs no communication, so it must keep a larger, speed-dependent gap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..beacons import Inbox
+from ..config import AccConfig, VehicleConfig
+from ..platoon import NO_VEHICLE, Topology, gap_to_predecessor
+from ..states import VehicleStates
+
+
+def acc_acceleration(gap, v, v_pred, cfg: AccConfig) -> np.ndarray:
+    """ACC command [m/s^2], vectorised over followers."""
+    spacing_error = cfg.standstill_m + cfg.time_headway_s * v - gap
+    return -(v - v_pred + cfg.spacing_gain * spacing_error) / cfg.time_headway_s
+
+
+class AccController:
+    name = "acc"
+
+    def __init__(self, cfg: AccConfig, vehicle: VehicleConfig):
+        self.cfg, self.vehicle = cfg, vehicle
+
+    def desired_gap(self, states: VehicleStates, topology: Topology) -> np.ndarray:
+        return self.cfg.standstill_m + self.cfg.time_headway_s * states.speed
+
+    def step(self, states: VehicleStates, topology: Topology, inbox: Inbox) -> np.ndarray:
+        f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+        gap = gap_to_predecessor(states.s, topology.predecessor, self.vehicle.length_m)[f]
+        u = np.zeros_like(states.speed)
+        u[f] = acc_acceleration(gap, states.speed[f], states.speed[topology.predecessor[f]],
+                                self.cfg)
+        return np.clip(u, self.vehicle.a_min_mps2, self.vehicle.a_max_mps2)

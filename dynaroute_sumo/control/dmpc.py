@@ -1,0 +1,258 @@
+"""Distributed MPC with CBF safety for every follower (paper eqs. 21-23, Algorithm 1).
+
+Each follower i solves its own QP every step over a horizon of T steps, with
+the longitudinal model x(k+1) = A x(k) + F u(k) of ``vehicle.longitudinal_model``
+(x = [p, v, a], u the commanded acceleration, first-order powertrain lag).
+Condensed: the decision is U = (u(0), ..., u(T-1)) and x(k) = Phi x(0) + Gamma U.
+
+Cost (eq. 21), summed over k = 1..T:
+    R u^2
+  + F_p (p - p_hat_i)^2 + F_v (v - v_hat_i)^2           own assumed trajectory
+  + sum_j G_p (p - p_hat_j + Delta_ij)^2 + G_v (v - v_hat_j)^2   neighbours j
+where x_hat_i is the plan i broadcast last step, x_hat_j the newest plan of j
+that arrived, shifted to now ("prearrange" of Algorithm 1 when it did not
+arrive), and Delta_ij the desired front-to-front distance (sum of d + l^w
+along the chain from i to j). The predecessor's plan is re-anchored to the
+radar (gap and speed now), which is never lost.
+
+Constraints:
+  a_min <= u(k) <= a_max;  0 <= v(k) <= v_max;
+  eq. 22, read with the max-norm as a box (Dunbar and Caveney's compatibility
+  constraint): |p(k) - p_hat_i(k)| <= max(floor, dev_prev / gamma), with
+  dev_prev the largest such deviation of the previous step's solution;
+  the discrete-time CBF h(k+1) >= (1 - alpha) h(k), k = 0..T-1, for the
+  active behaviour of eq. 9 w.r.t. the predecessor, linearised around the
+  own assumed trajectory (h(0) is measured);
+  terminal condition v(T) <= v_pred(T) + margin: at the end of the horizon the
+  follower is not closing in, so the shifted plan stays feasible next step.
+
+Solver: the followers' QPs are set up together with vectorised numpy and
+solved in one call of a CasADi ``map`` over DAQP, an exact dual active-set
+solver for small dense QPs, through ``Function.buffer`` (no per-call argument
+conversion). Measured in ``make bench``: several times faster than one
+warm-started OSQP problem per follower, whose KKT factorisation must be redone
+every step because the CBF rows change (and OSQP's default tolerance gave
+wrong first inputs when the CBF was active). Every solution is checked
+against its own bounds and constraints; where the check fails (infeasible
+problem, solver failure) that follower applies the safe action
+u = clip(min(0, u_cbf), a_min, a_max), u_cbf being the largest u(0) that keeps
+h(1) >= (1 - alpha) h(0), and the failure is counted (``solver_failures``).
+A failure never crashes the run.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .. import safety as sf
+from ..beacons import Inbox, constant_acceleration_plans, shift_plans
+from ..config import ScenarioConfig
+from ..platoon import NO_VEHICLE, Topology, gap_to_predecessor
+from ..states import VehicleStates
+from ..vehicle import longitudinal_model, prediction_matrices
+
+FEASIBILITY_TOL = 1e-5
+
+
+def neighbours(topology: Topology, i: int, kind: str) -> list[int]:
+    """The vehicles whose plans follower ``i`` tracks (predecessor first), per
+    ``controller.dmpc.topology``."""
+    pred = int(topology.predecessor[i])
+    if kind == "predecessor":
+        return [pred]
+    if kind == "two-predecessors":
+        second = int(topology.predecessor[pred])
+        return [pred] if second == NO_VEHICLE else [pred, second]
+    lead = int(topology.leader[i])
+    return [pred] if lead in (pred, NO_VEHICLE) else [pred, lead]
+
+
+def desired_offset(topology: Topology, i: int, j: int, length: float) -> float:
+    """Delta_ij: desired front-to-front distance from i to j along the predecessor chain [m]."""
+    offset, cur = 0.0, i
+    while cur != j and cur != NO_VEHICLE:
+        offset += topology.spacing[cur] + length
+        cur = int(topology.predecessor[cur])
+    return offset
+
+
+class BatchedQP:
+    """``nf`` dense QPs  min 1/2 U'HU + g'U  s.t. lbx <= U <= ubx, lba <= A U <= uba,
+    solved in one call of CasADi's DAQP interface mapped over the problems."""
+
+    NAMES = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
+
+    def __init__(self, horizon: int, rows: int, count: int):
+        qp = ca.conic("dmpc_qp", "daqp", {"h": ca.Sparsity.dense(horizon, horizon),
+                                          "a": ca.Sparsity.dense(rows, horizon)},
+                      {"error_on_fail": False})
+        self.function = qp.map(count)
+        self.buffer, self.trigger = self.function.buffer()
+        self.index = {name: self.function.index_in(name) for name in self.NAMES}
+        self.x = np.zeros((count, horizon))
+        self.buffer.set_res(0, memoryview(self.x))
+
+    def solve(self, h, g, a, lba, uba, lbx, ubx) -> np.ndarray:
+        """Arrays with the problem index first; H and A per problem as (T, T), (m, T)."""
+        # CasADi reads column-major: problem f's matrix M is M.T in C order.
+        self._keep = [np.ascontiguousarray(np.swapaxes(h, 1, 2)), np.ascontiguousarray(g),
+                      np.ascontiguousarray(np.swapaxes(a, 1, 2)),
+                      *(np.ascontiguousarray(v) for v in (lba, uba, lbx, ubx))]
+        for name, value in zip(self.NAMES, self._keep, strict=True):
+            self.buffer.set_arg(self.index[name], memoryview(value))
+        self.trigger()
+        return self.x.copy()
+
+
+class DmpcController:
+    """DMPC + CBF for every follower; ``plans`` holds the trajectories it predicts."""
+
+    name = "dmpc"
+
+    def __init__(self, config: ScenarioConfig):
+        self.cfg = config.controller.dmpc
+        self.safety = config.safety
+        self.vehicle = config.vehicle
+        self.dt = config.simulation.step_s
+        T = self.horizon = self.cfg.horizon_steps
+        phi, gamma = prediction_matrices(*longitudinal_model(self.dt,
+                                                             config.vehicle.actuator_lag_s), T)
+        self.phi_p, self.phi_v, self.phi_a = phi[:, 0, :], phi[:, 1, :], phi[:, 2, :]
+        self.gp, self.gv, self.ga = gamma[:, 0, :], gamma[:, 1, :], gamma[:, 2, :]
+        self.gp2, self.gv2 = self.gp.T @ self.gp, self.gv.T @ self.gv
+        self.solvers: dict[int, BatchedQP] = {}
+        self.plans: np.ndarray | None = None  # (n, T+1, 3) made this step
+        self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
+        self.solver_failures = 0
+        self.step_times_ms: list[float] = []
+
+    def step(self, states: VehicleStates, topology: Topology, inbox: Inbox) -> np.ndarray:
+        t0 = time.perf_counter()
+        n, T = len(states.s), self.horizon
+        if self.plans is None:
+            own_all = constant_acceleration_plans(states, T, self.dt)
+            self.deviation = np.full(n, np.inf)
+        else:
+            own_all = shift_plans(self.plans, 1, self.dt)
+        plans = constant_acceleration_plans(states, T, self.dt)
+        u = np.zeros(n)
+        f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+        if len(f):
+            U, ok, (p, v, a) = self._solve(f, states, topology, inbox, own_all[f])
+            self.solver_failures += int(np.sum(~ok))
+            u[f] = U[:, 0]
+            plans[f] = np.stack([
+                np.column_stack([states.s[f], states.s[f][:, None] + p]),
+                np.column_stack([states.speed[f], v]),
+                np.column_stack([states.accel[f], a])], axis=-1)
+            self.deviation[f] = np.max(np.abs(p - (own_all[f, 1:, 0] - states.s[f][:, None])),
+                                       axis=1)
+            self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
+        self.plans = plans
+        return u
+
+    def _solve(self, f, states, topology, inbox, own):
+        cfg, sc, veh = self.cfg, self.safety, self.vehicle
+        T, nf, length = self.horizon, len(f), veh.length_m
+        s_i, v_i = states.s[f], states.speed[f]
+        x0 = np.column_stack([np.zeros(nf), v_i, states.accel[f]])
+        free_p, free_v, free_a = x0 @ self.phi_p.T, x0 @ self.phi_v.T, x0 @ self.phi_a.T
+        own_p, own_v = own[:, 1:, 0] - s_i[:, None], own[:, 1:, 1]
+
+        # Neighbours: slot 0 the predecessor (radar-anchored), slot 1 the leader or the
+        # second predecessor when the topology has one.
+        lists = [neighbours(topology, int(i), cfg.topology) for i in f]
+        second = np.array([js[1] if len(js) > 1 else js[0] for js in lists])
+        has_second = np.array([len(js) > 1 for js in lists])
+        pred = topology.predecessor[f]
+        off = np.array([[desired_offset(topology, int(i), js[0], length),
+                         desired_offset(topology, int(i), js[-1], length)]
+                        for i, js in zip(f, lists, strict=True)])
+        pp = inbox.assumed(f, pred, states.t, self.dt)
+        other = inbox.assumed(f, second, states.t, self.dt)
+        gap = gap_to_predecessor(states.s, topology.predecessor, length)[f]
+        p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
+        v_pred = states.speed[pred][:, None] + (pp[:, :, 1] - pp[:, :1, 1])
+        n_nb = 1 + has_second
+        wp = cfg.f_position_weight + n_nb * cfg.g_position_weight
+        wv = cfg.f_speed_weight + n_nb * cfg.g_speed_weight
+        m2 = has_second[:, None].astype(float)
+        tgt_p = (cfg.f_position_weight * own_p
+                 + cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
+                 + m2 * cfg.g_position_weight * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])
+                 ) / wp[:, None]
+        tgt_v = (cfg.f_speed_weight * own_v + cfg.g_speed_weight * v_pred[:, 1:]
+                 + m2 * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
+        h = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None] * self.gp2[None]
+                   + wv[:, None, None] * self.gv2[None])
+        g = 2.0 * (wp[:, None] * (free_p - tgt_p) @ self.gp
+                   + wv[:, None] * (free_v - tgt_v) @ self.gv)
+
+        # Speed bounds with the terminal condition, eq. 22's box.
+        same_lane = states.lane[f] == states.lane[pred]
+        guarded = topology.changing_lane[f] | same_lane
+        v_hi = np.full((nf, T), veh.max_speed_mps)
+        v_hi[:, -1] = np.where(guarded, np.minimum(v_hi[:, -1], v_pred[:, -1]
+                                                   + cfg.terminal_speed_margin_mps), v_hi[:, -1])
+        delta = np.maximum(cfg.self_deviation_floor_m, self.deviation[f] / cfg.gamma)[:, None]
+
+        # CBF rows h(k+1) - (1 - alpha) h(k) >= 0, linearised on the own assumed trajectory.
+        mode = sf.active_mode(topology.changing_lane[f], pp[:, :, 2].min(axis=1), sc)
+        a_max = veh.a_max_mps2
+        gap_bar = p_pred[:, 1:] - length - own_p
+        margin = sf.clearance_margin(mode[:, None], own_v, v_pred[:, 1:], sc, a_max)
+        slope = sf.barrier_slope(gap_bar, margin)
+        hp = -slope
+        hv = -slope * sf.margin_speed_gradient(mode[:, None], own_v, v_pred[:, 1:], sc, a_max)
+        h_const = (sf.barrier(gap_bar, margin, sc.safe_radius_m)
+                   + hp * (free_p - own_p) + hv * (free_v - own_v))  # h(k) at U = 0
+        h0 = sf.cbf_value(mode, gap, v_i, states.speed[pred], sc, a_max)
+        dh = hp[:, :, None] * self.gp[None] + hv[:, :, None] * self.gv[None]  # dh(k)/dU
+        keep = 1.0 - cfg.cbf_alpha
+        cbf = dh.copy()
+        cbf[:, 1:] -= keep * dh[:, :-1]
+        rhs = np.concatenate([keep * h0[:, None], keep * h_const[:, :-1]], axis=1) - h_const
+        rhs = np.where(guarded[:, None], rhs, -np.inf)
+
+        a_rows = np.concatenate([np.broadcast_to(self.gv, (nf, T, T)),
+                                 np.broadcast_to(self.gp, (nf, T, T)), cbf], axis=1)
+        lba = np.concatenate([-free_v, own_p - delta - free_p, rhs], axis=1)
+        uba = np.concatenate([v_hi - free_v, own_p + delta - free_p, np.full((nf, T), np.inf)],
+                             axis=1)
+        lbx, ubx = np.full((nf, T), veh.a_min_mps2), np.full((nf, T), veh.a_max_mps2)
+        solver = self.solvers.get(nf)
+        if solver is None:
+            solver = self.solvers[nf] = BatchedQP(T, a_rows.shape[1], nf)
+        U = solver.solve(h, g, a_rows, lba, uba, lbx, ubx)
+        ok = _feasible(U, a_rows, lba, uba, lbx, ubx)
+        if not ok.all():
+            u_cbf = np.where(guarded & (cbf[:, 0, 0] < 0), rhs[:, 0] / np.where(
+                cbf[:, 0, 0] < 0, cbf[:, 0, 0], -1.0), veh.a_max_mps2)
+            safe = np.clip(np.minimum(0.0, u_cbf), veh.a_min_mps2, veh.a_max_mps2)
+            U[~ok] = safe[~ok, None]
+        U = np.clip(U, veh.a_min_mps2, veh.a_max_mps2)
+        return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
+
+    def stats(self) -> dict:
+        times = np.asarray(self.step_times_ms)
+        return {"solver_failures": self.solver_failures,
+                "dmpc_solve_ms_median": float(np.median(times)) if times.size else None,
+                "dmpc_solve_ms_p99": float(np.percentile(times, 99)) if times.size else None}
+
+
+def _feasible(U, a_rows, lba, uba, lbx, ubx) -> np.ndarray:
+    """Per problem: is U finite and within its bounds and constraints (to a tolerance)?"""
+    if not np.all(np.isfinite(U)):
+        finite = np.all(np.isfinite(U), axis=1)
+    else:
+        finite = np.ones(len(U), dtype=bool)
+    Ux = np.nan_to_num(U)
+    au = np.einsum("fmt,ft->fm", a_rows, Ux)
+    tol = FEASIBILITY_TOL * (1.0 + np.abs(au))
+    with np.errstate(invalid="ignore"):
+        rows_ok = np.all((au >= lba - tol) & (au <= uba + tol), axis=1)
+    bounds_ok = np.all((Ux >= lbx - FEASIBILITY_TOL) & (Ux <= ubx + FEASIBILITY_TOL), axis=1)
+    return finite & rows_ok & bounds_ok
