@@ -11,11 +11,21 @@ def spacing_error(gap: np.ndarray, spacing: np.ndarray | float) -> np.ndarray:
     return np.asarray(gap, dtype=float) - spacing
 
 
-def successive_ratios(maxima: np.ndarray) -> np.ndarray:
-    """m[k+1] / m[k] along a platoon; NaN where m[k] is 0 (nothing to amplify)."""
+SPACING_RESOLUTION_M = 0.01  # below this, spacing errors are not told apart
+
+
+def successive_ratios(maxima: np.ndarray, resolution: float = 0.0) -> np.ndarray:
+    """m[k+1] / max(m[k], resolution) along a platoon.
+
+    NaN where both maxima are at or below ``resolution`` (no measurable
+    amplification: 3 mm growing to 6 mm is not string instability) or where
+    the denominator is 0.
+    """
     m = np.asarray(maxima, dtype=float)
+    below = (m[:-1] <= resolution) & (m[1:] <= resolution)
+    den = np.maximum(m[:-1], resolution)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(m[:-1] > 0, m[1:] / m[:-1], np.nan)
+        return np.where(~below & (den > 0), m[1:] / den, np.nan)
 
 
 def _max_ratio(ratios: list[np.ndarray]) -> float:
@@ -28,7 +38,8 @@ def string_stability(ts: pd.DataFrame) -> dict[str, float]:
     """Largest growth of max |spacing error| and of max |accel| down each platoon.
 
     ``spacing_error_ratio_max``: max over k of max|e_{k+1}| / max|e_k| over the
-    followers k = 1..n-1 of each platoon. ``accel_ratio_max``: max over
+    followers k = 1..n-1 of each platoon, with a 1 cm resolution
+    (:func:`successive_ratios`). ``accel_ratio_max``: max over
     followers of max|a_i| / max|a_{i-1}|, the leader included as i-1 = 0.
     Values above 1 mean a disturbance grows towards the tail.
     """
@@ -37,7 +48,8 @@ def string_stability(ts: pd.DataFrame) -> dict[str, float]:
         by_index = platoon.groupby("index")
         max_err = by_index["spacing_error_m"].apply(lambda e: e.abs().max()).sort_index()
         max_acc = by_index["accel_mps2"].apply(lambda a: a.abs().max()).sort_index()
-        spacing.append(successive_ratios(max_err[max_err.index >= 1].to_numpy()))
+        spacing.append(successive_ratios(max_err[max_err.index >= 1].to_numpy(),
+                                         SPACING_RESOLUTION_M))
         accel.append(successive_ratios(max_acc.to_numpy()))
     return {"spacing_error_ratio_max": _max_ratio(spacing), "accel_ratio_max": _max_ratio(accel)}
 

@@ -37,7 +37,8 @@ def test_unsafe_when_relative_speed_too_high():
 
 def test_unsafe_when_target_lane_occupied_behind():
     # vehicle 2 in lane 0 is 86 - 5 - 75 = 6 m behind vehicle 1's rear: < 10 m clearance
-    assert not lane_change_is_safe(1, 0, _states([100, 86, 75], [0, 1, 0]), 0, MERGE, 5.0, SAFETY, 2.5)
+    assert not lane_change_is_safe(1, 0, _states([100, 86, 75], [0, 1, 0]), 0, MERGE, 5.0,
+                                   SAFETY, 2.5)
 
 
 def test_merge_retargets_the_merging_leader_and_goes_front_to_back(lane_merge):

@@ -58,3 +58,12 @@ def test_platoon_metrics_on_hand_made_series():
     assert m["rms_spacing_error_m"] == pytest.approx(np.sqrt((0.09 + 0.16) / 2))
     assert m["max_abs_accel_follower_mps2"] == pytest.approx(0.7)
     assert m["accel_ratio_max"] == pytest.approx(0.7)
+
+
+def test_successive_ratios_with_a_resolution():
+    # 3 mm -> 6 mm is below 1 cm on both sides: no measurable ratio
+    r = successive_ratios(np.array([0.081, 0.003, 0.006]), 0.01)
+    assert r[0] == pytest.approx(0.003 / 0.081)
+    assert np.isnan(r[1])
+    # 5 mm -> 3 cm: measured against the 1 cm resolution, 3x
+    assert successive_ratios(np.array([0.005, 0.03]), 0.01)[0] == pytest.approx(3.0)

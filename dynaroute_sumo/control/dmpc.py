@@ -128,6 +128,9 @@ class DmpcController:
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
         self.solver_failures = 0
         self.step_times_ms: list[float] = []
+        n = sum(p.n_followers + 1 for p in config.platoons.values())
+        self.radar_pred = np.full(n, NO_VEHICLE)  # whom each follower's radar saw last step
+        self.radar_speed = np.zeros(n)  # and that vehicle's speed then [m/s]
 
     def step(self, states: VehicleStates, topology: Topology, inbox: Inbox) -> np.ndarray:
         t0 = time.perf_counter()
@@ -171,7 +174,7 @@ class DmpcController:
         off = np.array([[desired_offset(topology, int(i), js[0], length),
                          desired_offset(topology, int(i), js[-1], length)]
                         for i, js in zip(f, lists, strict=True)])
-        pp = inbox.assumed(f, pred, states.t, self.dt)
+        pp = self._predecessor_plans(f, pred, states, inbox)
         other = inbox.assumed(f, second, states.t, self.dt)
         gap = gap_to_predecessor(states.s, topology.predecessor, length)[f]
         p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
@@ -235,6 +238,26 @@ class DmpcController:
             U[~ok] = safe[~ok, None]
         U = np.clip(U, veh.a_min_mps2, veh.a_max_mps2)
         return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
+
+    def _predecessor_plans(self, f, pred, states, inbox) -> np.ndarray:
+        """The predecessors' assumed plans; where a plan has run out (its beacons were
+        lost for longer than the horizon), continued with the acceleration the radar
+        shows (the change of the predecessor's speed over the last step) instead of
+        constant speed."""
+        pp = inbox.assumed(f, pred, states.t, self.dt)
+        v_now = states.speed[pred]
+        same = self.radar_pred[f] == pred  # a radar reading of the same vehicle last step
+        a_radar = np.where(same, (v_now - self.radar_speed[f]) / self.dt, 0.0)
+        self.radar_pred[f], self.radar_speed[f] = pred, v_now
+        age = np.rint((states.t - inbox.t[f, pred]) / self.dt).astype(np.int64)
+        k = np.arange(self.horizon + 1)
+        beyond = np.clip(k[None, :] + age[:, None] - self.horizon, 0, None) * self.dt
+        v_end = pp[:, :, 1]
+        extra_v = np.maximum(v_end + a_radar[:, None] * beyond, 0.0) - v_end
+        pp[:, :, 0] += 0.5 * extra_v * beyond
+        pp[:, :, 1] += extra_v
+        pp[:, :, 2] = np.where(beyond > 0, a_radar[:, None], pp[:, :, 2])
+        return pp
 
     def stats(self) -> dict:
         times = np.asarray(self.step_times_ms)
