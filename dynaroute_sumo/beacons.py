@@ -52,15 +52,17 @@ def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
     ``plans``: (..., T+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to plans.shape[:-2].
     """
     horizon = plans.shape[-2] - 1
+    flat = plans.reshape(-1, horizon + 1, 3)
+    steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), plans.shape[:-2]).reshape(-1)
     k = np.arange(horizon + 1)
-    steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), plans.shape[:-2])
-    src = np.minimum(k + steps[..., None], horizon)
-    shifted = np.take_along_axis(plans, src[..., None], axis=-2).copy()
-    beyond = (k + steps[..., None] - horizon).clip(min=0)
-    last = plans[..., horizon, :]
-    shifted[..., 0] += beyond * dt * last[..., None, 1]
-    shifted[..., 2] = np.where(beyond > 0, 0.0, shifted[..., 2])
-    return shifted
+    ahead = k[None, :] + steps[:, None]
+    src = np.minimum(ahead, horizon)
+    shifted = flat[np.arange(len(flat))[:, None], src]
+    beyond = np.maximum(ahead - horizon, 0)
+    if beyond.any():
+        shifted[:, :, 0] += beyond * dt * flat[:, horizon, 1][:, None]
+        shifted[:, :, 2] *= beyond == 0
+    return shifted.reshape(plans.shape)
 
 
 @dataclass

@@ -72,7 +72,7 @@ def clearance_margin(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     braking = dv * safety.tau1_s + dv * dv / (2.0 * a_max)
     d2 = dv * safety.tau2_s + 0.5 * a_max * safety.tau2_s**2
     d3 = ((dv + a_max * safety.tau3_s) ** 2 - dv * dv) / (2.0 * a_max)
-    return np.select([mode == BRAKING, mode == LANE_CHANGE], [braking, d2 + d3], 0.0)
+    return (mode == BRAKING) * braking + (mode == LANE_CHANGE) * (d2 + d3)
 
 
 def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
@@ -80,9 +80,9 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     mode = np.asarray(mode)
     dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
     closing = dv > 0
-    braking = np.where(closing, safety.tau1_s + dv / a_max, 0.0)
-    lane = np.where(closing, safety.tau2_s + safety.tau3_s, 0.0)
-    return np.select([mode == BRAKING, mode == LANE_CHANGE], [braking, lane], 0.0)
+    braking = closing * (safety.tau1_s + dv / a_max)
+    lane = closing * (safety.tau2_s + safety.tau3_s)
+    return (mode == BRAKING) * braking + (mode == LANE_CHANGE) * lane
 
 
 def barrier(gap, margin, safe_radius: float):

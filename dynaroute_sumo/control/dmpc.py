@@ -81,7 +81,13 @@ def desired_offset(topology: Topology, i: int, j: int, length: float) -> float:
 
 class BatchedQP:
     """``nf`` dense QPs  min 1/2 U'HU + g'U  s.t. lbx <= U <= ubx, lba <= A U <= uba,
-    solved in one call of CasADi's DAQP interface mapped over the problems."""
+    solved in one call of CasADi's DAQP interface mapped over the problems.
+
+    The inputs live in arrays owned here and handed to CasADi once
+    (``Function.buffer``); callers write into them in place. CasADi reads
+    column-major, so problem f's matrices are stored transposed: ``h[f]`` is
+    H_f' (H_f is symmetric anyway) and ``a[f]`` is A_f', shape (T, m).
+    """
 
     NAMES = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
 
@@ -91,18 +97,17 @@ class BatchedQP:
                       {"error_on_fail": False})
         self.function = qp.map(count)
         self.buffer, self.trigger = self.function.buffer()
-        self.index = {name: self.function.index_in(name) for name in self.NAMES}
+        shapes = {"h": (count, horizon, horizon), "g": (count, horizon),
+                  "a": (count, horizon, rows), "lba": (count, rows), "uba": (count, rows),
+                  "lbx": (count, horizon), "ubx": (count, horizon)}
+        self.inputs = {name: np.zeros(shape) for name, shape in shapes.items()}
+        for name, value in self.inputs.items():
+            self.buffer.set_arg(self.function.index_in(name), memoryview(value))
         self.x = np.zeros((count, horizon))
         self.buffer.set_res(0, memoryview(self.x))
+        self.key: object = None  # what the constant parts of h and a were built for
 
-    def solve(self, h, g, a, lba, uba, lbx, ubx) -> np.ndarray:
-        """Arrays with the problem index first; H and A per problem as (T, T), (m, T)."""
-        # CasADi reads column-major: problem f's matrix M is M.T in C order.
-        self._keep = [np.ascontiguousarray(np.swapaxes(h, 1, 2)), np.ascontiguousarray(g),
-                      np.ascontiguousarray(np.swapaxes(a, 1, 2)),
-                      *(np.ascontiguousarray(v) for v in (lba, uba, lbx, ubx))]
-        for name, value in zip(self.NAMES, self._keep, strict=True):
-            self.buffer.set_arg(self.index[name], memoryview(value))
+    def solve(self) -> np.ndarray:
         self.trigger()
         return self.x.copy()
 
@@ -129,6 +134,7 @@ class DmpcController:
         self.solver_failures = 0
         self.step_times_ms: list[float] = []
         n = sum(p.n_followers + 1 for p in config.platoons.values())
+        self._neighbour_cache = None
         self.radar_pred = np.full(n, NO_VEHICLE)  # whom each follower's radar saw last step
         self.radar_speed = np.zeros(n)  # and that vehicle's speed then [m/s]
 
@@ -136,11 +142,15 @@ class DmpcController:
         t0 = time.perf_counter()
         n, T = len(states.s), self.horizon
         if self.plans is None:
-            own_all = constant_acceleration_plans(states, T, self.dt)
+            self.plans = np.zeros((n, T + 1, 3))
+            self.planned = np.zeros(n, dtype=bool)
             self.deviation = np.full(n, np.inf)
-        else:
-            own_all = shift_plans(self.plans, 1, self.dt)
-        plans = constant_acceleration_plans(states, T, self.dt)
+        own_all = shift_plans(self.plans, 1, self.dt)
+        fresh = ~self.planned  # no plan of its own yet (first step, or just became a follower)
+        if fresh.any():
+            own_all[fresh] = constant_acceleration_plans(states, T, self.dt)[fresh]
+            self.deviation[fresh] = np.inf
+        plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         u = np.zeros(n)
         f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
         if len(f):
@@ -155,6 +165,8 @@ class DmpcController:
                                        axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
+        self.planned = np.zeros(n, dtype=bool)
+        self.planned[f] = True
         return u
 
     def _solve(self, f, states, topology, inbox, own):
@@ -167,15 +179,12 @@ class DmpcController:
 
         # Neighbours: slot 0 the predecessor (radar-anchored), slot 1 the leader or the
         # second predecessor when the topology has one.
-        lists = [neighbours(topology, int(i), cfg.topology) for i in f]
-        second = np.array([js[1] if len(js) > 1 else js[0] for js in lists])
-        has_second = np.array([len(js) > 1 for js in lists])
+        second, has_second, off = self._neighbourhood(f, topology)
         pred = topology.predecessor[f]
-        off = np.array([[desired_offset(topology, int(i), js[0], length),
-                         desired_offset(topology, int(i), js[-1], length)]
-                        for i, js in zip(f, lists, strict=True)])
-        pp = self._predecessor_plans(f, pred, states, inbox)
-        other = inbox.assumed(f, second, states.t, self.dt)
+        both = inbox.assumed(np.concatenate([f, f]), np.concatenate([pred, second]), states.t,
+                             self.dt)
+        pp = self._continue_with_radar(both[:nf], f, pred, states, inbox)
+        other = both[nf:]
         gap = gap_to_predecessor(states.s, topology.predecessor, length)[f]
         p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
         v_pred = states.speed[pred][:, None] + (pp[:, :, 1] - pp[:, :1, 1])
@@ -189,10 +198,19 @@ class DmpcController:
                  ) / wp[:, None]
         tgt_v = (cfg.f_speed_weight * own_v + cfg.g_speed_weight * v_pred[:, 1:]
                  + m2 * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
-        h = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None] * self.gp2[None]
-                   + wv[:, None, None] * self.gv2[None])
-        g = 2.0 * (wp[:, None] * (free_p - tgt_p) @ self.gp
-                   + wv[:, None] * (free_v - tgt_v) @ self.gv)
+        solver = self.solvers.get(nf)
+        if solver is None:
+            solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
+        qp = solver.inputs
+        if solver.key != has_second.tobytes():  # H and the constant rows of A
+            solver.key = has_second.tobytes()
+            qp["h"][:] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None]
+                                * self.gp2[None] + wv[:, None, None] * self.gv2[None])
+            qp["a"][:, :, :T] = self.gv.T[None]
+            qp["a"][:, :, T:2 * T] = self.gp.T[None]
+            qp["lbx"][:], qp["ubx"][:] = veh.a_min_mps2, veh.a_max_mps2
+        qp["g"][:] = 2.0 * (wp[:, None] * (free_p - tgt_p) @ self.gp
+                            + wv[:, None] * (free_v - tgt_v) @ self.gv)
 
         # Speed bounds with the terminal condition, eq. 22's box.
         same_lane = states.lane[f] == states.lane[pred]
@@ -220,17 +238,12 @@ class DmpcController:
         rhs = np.concatenate([keep * h0[:, None], keep * h_const[:, :-1]], axis=1) - h_const
         rhs = np.where(guarded[:, None], rhs, -np.inf)
 
-        a_rows = np.concatenate([np.broadcast_to(self.gv, (nf, T, T)),
-                                 np.broadcast_to(self.gp, (nf, T, T)), cbf], axis=1)
-        lba = np.concatenate([-free_v, own_p - delta - free_p, rhs], axis=1)
-        uba = np.concatenate([v_hi - free_v, own_p + delta - free_p, np.full((nf, T), np.inf)],
-                             axis=1)
-        lbx, ubx = np.full((nf, T), veh.a_min_mps2), np.full((nf, T), veh.a_max_mps2)
-        solver = self.solvers.get(nf)
-        if solver is None:
-            solver = self.solvers[nf] = BatchedQP(T, a_rows.shape[1], nf)
-        U = solver.solve(h, g, a_rows, lba, uba, lbx, ubx)
-        ok = _feasible(U, a_rows, lba, uba, lbx, ubx)
+        qp["a"][:, :, 2 * T:] = np.swapaxes(cbf, 1, 2)
+        qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
+        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = own_p - delta - free_p, own_p + delta - free_p
+        qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+        U = solver.solve()
+        ok = _feasible(U, qp)
         if not ok.all():
             u_cbf = np.where(guarded & (cbf[:, 0, 0] < 0), rhs[:, 0] / np.where(
                 cbf[:, 0, 0] < 0, cbf[:, 0, 0], -1.0), veh.a_max_mps2)
@@ -239,12 +252,26 @@ class DmpcController:
         U = np.clip(U, veh.a_min_mps2, veh.a_max_mps2)
         return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
 
-    def _predecessor_plans(self, f, pred, states, inbox) -> np.ndarray:
-        """The predecessors' assumed plans; where a plan has run out (its beacons were
-        lost for longer than the horizon), continued with the acceleration the radar
-        shows (the change of the predecessor's speed over the last step) instead of
-        constant speed."""
-        pp = inbox.assumed(f, pred, states.t, self.dt)
+    def _neighbourhood(self, f: np.ndarray, topology: Topology):
+        """(second neighbour, has one, Delta to predecessor and second) per follower,
+        cached while the topology stays the same."""
+        key = (f.tobytes(), topology.predecessor.tobytes(), topology.leader.tobytes())
+        if self._neighbour_cache is None or self._neighbour_cache[0] != key:
+            length = self.vehicle.length_m
+            lists = [neighbours(topology, int(i), self.cfg.topology) for i in f]
+            second = np.array([js[-1] for js in lists])
+            has_second = np.array([len(js) > 1 for js in lists])
+            off = np.array([[desired_offset(topology, int(i), js[0], length),
+                             desired_offset(topology, int(i), js[-1], length)]
+                            for i, js in zip(f, lists, strict=True)])
+            self._neighbour_cache = (key, (second, has_second, off))
+        return self._neighbour_cache[1]
+
+    def _continue_with_radar(self, pp, f, pred, states, inbox) -> np.ndarray:
+        """The predecessors' assumed plans ``pp``; where a plan has run out (its beacons
+        were lost for longer than the horizon), continued with the acceleration the
+        radar shows (the change of the predecessor's speed over the last step) instead
+        of constant speed."""
         v_now = states.speed[pred]
         same = self.radar_pred[f] == pred  # a radar reading of the same vehicle last step
         a_radar = np.where(same, (v_now - self.radar_speed[f]) / self.dt, 0.0)
@@ -266,16 +293,13 @@ class DmpcController:
                 "dmpc_solve_ms_p99": float(np.percentile(times, 99)) if times.size else None}
 
 
-def _feasible(U, a_rows, lba, uba, lbx, ubx) -> np.ndarray:
+def _feasible(U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
     """Per problem: is U finite and within its bounds and constraints (to a tolerance)?"""
-    if not np.all(np.isfinite(U)):
-        finite = np.all(np.isfinite(U), axis=1)
-    else:
-        finite = np.ones(len(U), dtype=bool)
+    finite = np.all(np.isfinite(U), axis=1)
     Ux = np.nan_to_num(U)
-    au = np.einsum("fmt,ft->fm", a_rows, Ux)
+    au = np.matmul(Ux[:, None, :], qp["a"])[:, 0, :]
     tol = FEASIBILITY_TOL * (1.0 + np.abs(au))
-    with np.errstate(invalid="ignore"):
-        rows_ok = np.all((au >= lba - tol) & (au <= uba + tol), axis=1)
-    bounds_ok = np.all((Ux >= lbx - FEASIBILITY_TOL) & (Ux <= ubx + FEASIBILITY_TOL), axis=1)
+    rows_ok = np.all((au >= qp["lba"] - tol) & (au <= qp["uba"] + tol), axis=1)
+    bounds_ok = np.all((Ux >= qp["lbx"] - FEASIBILITY_TOL) & (Ux <= qp["ubx"] + FEASIBILITY_TOL),
+                       axis=1)
     return finite & rows_ok & bounds_ok
