@@ -57,6 +57,25 @@ def _parser() -> argparse.ArgumentParser:
                           description="Draw figures/*.png from a run folder's written files.")
     plot.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run's results folder")
 
+    exp = sub.add_parser("experiment", help="run one of the paper's experiments",
+                         description="Run a paper experiment over controllers, channel "
+                         "conditions and seeds on a process pool; write a table and figures.")
+    exp.add_argument("name", choices=("platoon",),
+                     help="platoon: experiment 2 (gap, speed, acceleration under loss)")
+    exp.add_argument("--scenario", type=Path, default=Path("sumo_scenarios/straight_road"),
+                     metavar="SCENARIO_DIR", help="default: sumo_scenarios/straight_road")
+    exp.add_argument("--seeds", type=int, default=5, help="seeds per point (default 5)")
+    exp.add_argument("--controllers", default="dmpc,cacc,ploeg,acc",
+                     help="comma-separated (default: dmpc,cacc,ploeg,acc)")
+    exp.add_argument("--conditions", default="case1,case2,iid30,bursty30",
+                     help="comma-separated: case1 (paper channel), case2 (overload), iid30 "
+                     "(30%% i.i.d. loss), bursty30 (30%% bursty Gilbert-Elliott loss)")
+    exp.add_argument("--duration", type=float, metavar="S", help="simulated time per run [s]")
+    exp.add_argument("--workers", type=int, help="processes (default: all cores)")
+    exp.add_argument("--out", type=Path, default=Path("results/experiment_platoon"),
+                     help="output folder; finished runs in it are reused "
+                     "(default: results/experiment_platoon)")
+
     bench = sub.add_parser("bench", help="time the co-simulation loop (libsumo vs traci)",
                            description="Run a scenario several times after a warm-up, with "
                            "libsumo and with traci; print medians and write a JSON report.")
@@ -68,13 +87,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .control import make_controller
-    from .cosim import run
-    from .platoon import Roster
-    from .plots import plot_run
-    from .results import RunFolder, new_run_id, write_results
-    from .sumo import build_network
-    from .sumo.routes import write_routes
+    from .results import new_run_id
+    from .runner import execute
 
     extra: dict = {}
     if args.controller:
@@ -86,20 +100,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.case is not None:
         extra["case"] = args.case
     config = load_scenario(args.scenario, args.override, extra)
-    make_controller(config, str(Path(args.scenario) / "scenario.toml"))
-    net = build_network(config.directory, config.network)
     parent = args.out if args.out is not None else Path("results") / config.name
     run_id = args.run_id or new_run_id(config.controller.name, config.simulation.seed)
-    with RunFolder(parent, run_id) as folder:
-        routes = write_routes(folder / "routes.rou.xml", config, Roster.from_config(config))
-        with tqdm(total=config.steps, desc=f"{config.name} ({config.controller.name})",
-                  unit="step", leave=False, disable=None) as bar:
-            data = run(config, net, routes, backend=args.backend, gui=args.gui,
-                       log=folder / "sumo.log", progress=lambda k: bar.update(k - bar.n))
-        result = write_results(folder, data)
-        if not args.no_plots:
-            plot_run(folder)
-    final = parent / run_id
+    with tqdm(total=config.steps, desc=f"{config.name} ({config.controller.name})",
+              unit="step", leave=False, disable=None) as bar:
+        result, final = execute(config, parent, run_id, backend=args.backend, gui=args.gui,
+                                plots=not args.no_plots,
+                                progress=lambda k: bar.update(k - bar.n))
     print(f"{config.name} case {config.case}: {result['steps']} steps, "
           f"{result['collisions']} collisions, min gap {result['min_gap_m']:.2f} m, "
           f"max |spacing error| {result['max_abs_spacing_error_m']:.3f} m, beacons delivered "
@@ -121,6 +128,28 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from .control import CONTROLLERS
+    from .experiment import CONDITIONS, platoon_experiment
+
+    controllers = tuple(c for c in args.controllers.split(",") if c)
+    conditions = tuple(c for c in args.conditions.split(",") if c)
+    for name, given, known in (("--controllers", controllers, CONTROLLERS),
+                               ("--conditions", conditions, CONDITIONS)):
+        unknown = [g for g in given if g not in known] or ([] if given else ["(none)"])
+        if unknown:
+            raise ConfigError(name, "", f"expected some of {', '.join(known)}, got "
+                              f"{', '.join(unknown)}")
+    if args.seeds < 1:
+        raise ConfigError("--seeds", "", f"expected a positive integer, got {args.seeds}")
+    load_scenario(args.scenario)  # fail early, in this process, on a bad scenario
+    table = platoon_experiment(args.scenario, args.out, args.seeds, controllers, conditions,
+                               args.duration, args.workers)
+    print((args.out / "table.md").read_text())
+    print(f"results: {args.out} ({len(table)} rows; figures in {args.out / 'figures'})")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import benchmark
 
@@ -132,7 +161,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    command = {"run": _cmd_run, "plot": _cmd_plot, "bench": _cmd_bench}[args.command]
+    command = {"run": _cmd_run, "plot": _cmd_plot, "experiment": _cmd_experiment,
+               "bench": _cmd_bench}[args.command]
     try:
         return command(args)
     except ConfigError as exc:

@@ -26,7 +26,7 @@ PANELS = (
 STYLES = ("-", "--", ":", "-.")
 
 
-def _lines(ax, ts: pd.DataFrame, column: str) -> None:
+def vehicle_lines(ax, ts: pd.DataFrame, column: str) -> None:
     """One line per vehicle: a colour each, a line style per platoon, leaders thicker."""
     platoons = list(dict.fromkeys(ts["platoon"]))
     for n, (vid, v) in enumerate(ts.groupby("vehicle", sort=False)):
@@ -40,7 +40,7 @@ def platoon_dynamics(ts: pd.DataFrame, title: str) -> Figure:
     fig = Figure(figsize=(15, 4.2), layout="constrained")
     axes = fig.subplots(1, 3)
     for ax, (column, label, name) in zip(axes, PANELS, strict=True):
-        _lines(ax, ts, column)
+        vehicle_lines(ax, ts, column)
         ax.set(xlabel="time [s]", ylabel=label, title=name)
         ax.grid(alpha=0.3)
     axes[0].axhline(0.0, color="k", lw=0.8)

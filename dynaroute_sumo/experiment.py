@@ -1,0 +1,173 @@
+"""Experiment 2 of the paper: platoon dynamics under packet loss, every controller.
+
+``dynaroute experiment platoon`` runs the straight road for each controller
+under each channel condition and seed, on a process pool, then writes
+
+- ``table.csv`` and ``table.md``: the summary metrics per controller and
+  condition, aggregated over the seeds (worst case where a bound matters);
+- ``figures/platoon_<controller>.png``: gap, speed and acceleration of the 8
+  vehicles, one row per case (the paper's figures 5-7 and 9-11), seed 0;
+- ``runs/<controller>-<condition>-seed<k>/``: every run folder.
+
+Conditions: ``case1`` and ``case2`` are the scenario's cases (the paper's
+channel; overload); ``iid30`` and ``bursty30`` pin the loss at 30% with the
+Gilbert-Elliott process alone, i.i.d. (p_gb + p_bg = 1) and bursty (mean bad
+spell 4.3 steps).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from tqdm import tqdm
+
+from .config import load_scenario
+
+CONTROLLERS = ("dmpc", "cacc", "ploeg", "acc")
+
+
+def _markov(p_gb: float, p_bg: float) -> dict:
+    return {"channel": {"loss_model": "markov",
+                        "markov": {"p_gb": p_gb, "p_bg": p_bg, "loss_good": 0.0,
+                                   "loss_bad": 1.0}}}
+
+
+CONDITIONS: dict[str, dict] = {
+    "case1": {"case": 1},
+    "case2": {"case": 2},
+    "iid30": {"case": 1, **_markov(0.3, 0.7)},
+    "bursty30": {"case": 1, **_markov(0.1, 0.7 / 3.0)},
+}
+
+# (summary key, how seeds are combined)
+TABLE_COLUMNS = (
+    ("collisions", "sum"), ("min_gap_m", "min"), ("max_abs_spacing_error_m", "max"),
+    ("rms_spacing_error_m", "mean"), ("max_abs_accel_follower_mps2", "max"),
+    ("spacing_error_ratio_max", "max"), ("accel_ratio_max", "max"),
+    ("cbf_violations", "sum"), ("solver_failures", "sum"), ("dmpc_solve_ms_median", "median"),
+    ("dmpc_solve_ms_p99", "max"), ("beacon_delivery_ratio", "mean"),
+)
+
+
+def _run_point(scenario: str, controller: str, condition: str, seed: int,
+               duration: float | None, runs_dir: str) -> dict:
+    """One run, in a worker process; returns its summary with the point's labels."""
+    from .runner import execute
+
+    extra = {**CONDITIONS[condition], "controller": {"name": controller},
+             "simulation": {"seed": seed}}
+    if duration is not None:
+        extra["simulation"]["duration_s"] = duration
+    config = load_scenario(scenario, extra=_nested(extra))
+    run_id = f"{controller}-{condition}-seed{seed}"
+    summary, _ = execute(config, Path(runs_dir), run_id, plots=False)
+    return {"controller": controller, "condition": condition, "seed": seed, **summary}
+
+
+def _nested(extra: dict) -> dict:
+    """Merge the condition's and the point's tables (both may hold 'simulation')."""
+    out: dict = {}
+    for key, value in extra.items():
+        out[key] = {**out.get(key, {}), **value} if isinstance(value, dict) else value
+    return out
+
+
+def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple[str, ...],
+                       conditions: tuple[str, ...], duration: float | None,
+                       workers: int | None) -> pd.DataFrame:
+    """Run every point (skipping run folders already complete), write table and figures."""
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    points = [(c, cond, s) for c in controllers for cond in conditions for s in range(seeds)]
+    rows, todo = [], []
+    for c, cond, s in points:
+        done = runs / f"{c}-{cond}-seed{s}" / "summary.json"
+        if done.is_file():
+            rows.append(_load_summary(done, c, cond, s))
+        else:
+            todo.append((c, cond, s))
+    workers = workers or os.cpu_count() or 1
+    context = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
+            tqdm(total=len(points), initial=len(rows), desc="experiment platoon",
+                 unit="run") as bar:
+        futures = [pool.submit(_run_point, str(scenario), c, cond, s, duration, str(runs))
+                   for c, cond, s in todo]
+        for future in cf.as_completed(futures):
+            rows.append(future.result())
+            bar.update(1)
+    table = aggregate(pd.DataFrame(rows), controllers, conditions)
+    table.to_csv(out / "table.csv", index=False)
+    (out / "table.md").write_text(markdown_table(table, seeds))
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    for controller in controllers:
+        cases = [cond for cond in ("case1", "case2") if cond in conditions]
+        if cases:
+            fig = platoon_cases_figure(runs, controller, cases)
+            fig.savefig(figures / f"platoon_{controller}.png", dpi=110)
+    return table
+
+
+def _load_summary(path: Path, controller: str, condition: str, seed: int) -> dict:
+    import json
+
+    return {"controller": controller, "condition": condition, "seed": seed,
+            **json.loads(path.read_text())}
+
+
+def aggregate(runs: pd.DataFrame, controllers, conditions) -> pd.DataFrame:
+    """One row per controller and condition: each metric combined over the seeds."""
+    out = []
+    for controller in controllers:
+        for condition in conditions:
+            part = runs[(runs["controller"] == controller) & (runs["condition"] == condition)]
+            row = {"controller": controller, "condition": condition, "seeds": len(part)}
+            for key, how in TABLE_COLUMNS:
+                values = pd.to_numeric(part[key], errors="coerce").dropna()
+                row[key] = getattr(values, how)() if len(values) else np.nan
+            out.append(row)
+    return pd.DataFrame(out)
+
+
+def markdown_table(table: pd.DataFrame, seeds: int) -> str:
+    """The table as Markdown, with the way each column combines the seeds."""
+    how = dict(TABLE_COLUMNS)
+    header = ["controller", "condition"] + [f"{k} ({how[k]})" for k, _ in TABLE_COLUMNS]
+    lines = [f"Straight road, {seeds} seeds per row.", "",
+             "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    for _, r in table.iterrows():
+        cells = [r["controller"], r["condition"]]
+        for key, _ in TABLE_COLUMNS:
+            v = r[key]
+            if pd.isna(v):
+                cells.append("-")
+            elif key in ("collisions", "cbf_violations", "solver_failures"):
+                cells.append(str(int(v)))
+            else:
+                cells.append(f"{v:.3f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def platoon_cases_figure(runs: Path, controller: str, cases: list[str]) -> Figure:
+    """Gap, speed, acceleration of every vehicle, one row per case (seed 0)."""
+    from .plots import PANELS, vehicle_lines
+
+    fig = Figure(figsize=(15, 3.8 * len(cases)), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(cases), 3))
+    for row, case in zip(axes, cases, strict=True):
+        ts = pd.read_parquet(runs / f"{controller}-{case}-seed0" / "timeseries.parquet")
+        for ax, (column, label, name) in zip(row, PANELS, strict=True):
+            vehicle_lines(ax, ts, column)
+            ax.set(xlabel="time [s]", ylabel=label, title=f"{name}, {case}")
+            ax.grid(alpha=0.3)
+        row[-1].legend(ncol=2, fontsize=7, loc="lower left")
+    fig.suptitle(f"Experiment 2, {controller}: platoon dynamics under packet loss")
+    return fig

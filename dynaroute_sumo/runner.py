@@ -1,0 +1,34 @@
+"""Run one scenario into a results folder: the one path every command uses."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from .config import ScenarioConfig
+from .control import make_controller
+from .cosim import run
+from .platoon import Roster
+from .plots import plot_run
+from .results import RunFolder, write_results
+from .sumo import build_network
+from .sumo.routes import write_routes
+
+
+def execute(config: ScenarioConfig, parent: Path, run_id: str, backend: str = "libsumo",
+            gui: bool = False, plots: bool = True,
+            progress: Callable[[int], None] | None = None) -> tuple[dict, Path]:
+    """Run ``config`` and write ``parent/run_id``; return (summary, run folder).
+
+    Nothing is left behind if anything fails: the folder appears only when complete.
+    """
+    make_controller(config, str(Path(config.directory) / "scenario.toml"))
+    net = build_network(config.directory, config.network)
+    with RunFolder(parent, run_id) as folder:
+        routes = write_routes(folder / "routes.rou.xml", config, Roster.from_config(config))
+        data = run(config, net, routes, backend=backend, gui=gui, log=folder / "sumo.log",
+                   progress=progress)
+        result = write_results(folder, data)
+        if plots:
+            plot_run(folder)
+    return result, Path(parent) / run_id
