@@ -240,7 +240,8 @@ class DmpcController:
 
         qp["a"][:, :, 2 * T:] = np.swapaxes(cbf, 1, 2)
         qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
-        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = own_p - delta - free_p, own_p + delta - free_p
+        box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
+        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
         qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
         U = solver.solve()
         ok = _feasible(U, qp)
