@@ -166,6 +166,9 @@ class SafetyConfig:
                            check="nonnegative")
     tau3_s: float = _field(0.5, doc="tau_3, second stage of the lane-change mode D3 [s]",
                            check="nonnegative")
+    cone_horizon_s: float = _field(
+        5.0, doc="a collision course (Lemma 1) counts only if contact would come within "
+        "this time [s]", check="positive")
     brake_mode_mps2: float = _field(
         0.8, doc="the braking mode is active while the predecessor plans to brake harder "
         "than this within the horizon [m/s^2]", check="positive")
@@ -222,6 +225,9 @@ class MergeConfig:
         10.0, doc="free road needed behind the changing vehicle in the target lane [m]",
         check="nonnegative",
     )
+    gap_rate_mps: float = _field(
+        2.5, doc="rate at which the merging leader's desired gap grows from its gap at "
+        "the start to the platoon spacing [m/s]", check="positive")
     lane_change_time_s: float = _field(
         1.0, doc="a vehicle counts as changing lanes this long after its command [s]",
         check="nonnegative")

@@ -2,7 +2,9 @@
 
 From ``merge.start_s`` the merging platoon's leader stops driving the leader
 profile and follows the target platoon's last vehicle (in the other lane)
-with the follower controller, which opens the longitudinal gap. The merging
+with the follower controller, which opens the longitudinal gap. Its desired
+gap is a ramp from the gap it has at the start to the platoon spacing, at
+``gap_rate_mps`` (a reference governor: no controller sees a 40 m step). The merging
 vehicles then change lanes one at a time, front to back, each only when
 
 - its new predecessor is already in the target lane,
@@ -20,6 +22,8 @@ The lane change itself is SUMO's (``changeLane``); this block only decides when.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -52,7 +56,7 @@ def lane_change_is_safe(i: int, pred: int, states: VehicleStates, target_lane: i
     return not bool(sf.on_collision_course(
         np.array([[states.x[i], states.y[i]]]), velocity[[i]],
         np.array([[states.x[pred], states.y[pred]]]), velocity[[pred]],
-        length + 2.0 * safety.safe_radius_m)[0])
+        length + 2.0 * safety.safe_radius_m, safety.cone_horizon_s)[0])
 
 
 class LaneMerge:
@@ -69,6 +73,8 @@ class LaneMerge:
         self.tail, self.target_leader = int(target[-1]), int(target[0])
         self.base = roster.topology
         self.requested: dict[int, float] = {}  # vehicle -> time its change was commanded
+        self.gap_at_start: float | None = None
+        self.start_time = 0.0
         self.completed_at_s: float | None = None
 
     def step(self, states: VehicleStates) -> tuple[Topology, dict[int, int]]:
@@ -77,6 +83,15 @@ class LaneMerge:
             return self.base, {}
         head = int(self.members[0])
         topology = self.base.with_predecessor(head, self.tail, self.target_leader)
+        # Reference governor: the head's desired gap starts at the gap it has and grows
+        # to the platoon spacing at gap_rate_mps, so no controller sees a 40 m jump.
+        if self.gap_at_start is None:
+            self.gap_at_start = float(states.s[self.tail] - self.length - states.s[head])
+            self.start_time = states.t
+        spacing = topology.spacing.copy()
+        spacing[head] = min(self.base.spacing[head], self.gap_at_start
+                            + self.merge.gap_rate_mps * (states.t - self.start_time))
+        topology = dataclasses.replace(topology, spacing=spacing)
         changes: dict[int, int] = {}
         pending = [int(i) for i in self.members if int(i) not in self.requested]
         if pending:

@@ -96,6 +96,7 @@ def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame) -> dict:
                                                           np.inf, data.recorder.columns["cbf_h"]),
                                                  axis=1) < 0)),
         "solver_failures": int(data.controller_stats.get("solver_failures", 0)),
+        "self_deviation_relaxed": int(data.controller_stats.get("self_deviation_relaxed", 0)),
         "dmpc_solve_ms_median": data.controller_stats.get("dmpc_solve_ms_median"),
         "dmpc_solve_ms_p99": data.controller_stats.get("dmpc_solve_ms_p99"),
         "beacon_delivery_ratio": float(beacons["success"].mean()) if len(beacons) else None,

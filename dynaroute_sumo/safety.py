@@ -54,11 +54,19 @@ def collision_cone(p_i, v_i, p_j, v_j, d_min):
     return beta, lam
 
 
-def on_collision_course(p_i, v_i, p_j, v_j, d_min) -> np.ndarray:
+def on_collision_course(p_i, v_i, p_j, v_j, d_min, horizon_s: float = np.inf) -> np.ndarray:
     """Lemma 1 negated: True where lambda_ij < beta_ij, i.e. keeping both velocities
-    would bring i within d_min of j."""
+    would bring i within d_min of j, and (with ``horizon_s``) would do so within
+    that time [s]: at 0.01 m/s of closing speed a 10 m gap closes in 1000 s,
+    which no manoeuvre needs to worry about."""
     beta, lam = collision_cone(p_i, v_i, p_j, v_j, d_min)
-    return lam < beta
+    r = np.atleast_2d(np.asarray(p_j, dtype=float) - np.asarray(p_i, dtype=float))
+    rel_v = np.atleast_2d(np.asarray(v_i, dtype=float) - np.asarray(v_j, dtype=float))
+    d = np.hypot(r[:, 0], r[:, 1])
+    closing = np.einsum("ij,ij->i", rel_v, r) / np.maximum(d, 1e-12)  # speed towards j
+    with np.errstate(divide="ignore"):
+        soon = np.maximum(d - d_min, 0.0) < closing * horizon_s
+    return (lam < beta) & soon
 
 
 # ---------------------------------------------------------------------------

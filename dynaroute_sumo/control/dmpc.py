@@ -33,11 +33,12 @@ conversion). Measured in ``make bench``: several times faster than one
 warm-started OSQP problem per follower, whose KKT factorisation must be redone
 every step because the CBF rows change (and OSQP's default tolerance gave
 wrong first inputs when the CBF was active). Every solution is checked
-against its own bounds and constraints; where the check fails (infeasible
-problem, solver failure) that follower applies the safe action
-u = clip(min(0, u_cbf), a_min, a_max), u_cbf being the largest u(0) that keeps
-h(1) >= (1 - alpha) h(0), and the failure is counted (``solver_failures``).
-A failure never crashes the run.
+against its own bounds and constraints. Where the check fails, the problem
+is solved again without eq. 22's box (safety comes before compatibility with
+the old plan; counted as ``self_deviation_relaxed``); where it still fails
+(the CBF cannot be met over the horizon, or the solver failed) that follower
+applies the safe action, maximum braking a_min, and the failure is counted
+(``solver_failures``). A failure never crashes the run.
 """
 
 from __future__ import annotations
@@ -132,6 +133,7 @@ class DmpcController:
         self.plans: np.ndarray | None = None  # (n, T+1, 3) made this step
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
         self.solver_failures = 0
+        self.relaxed = 0  # problems solved only after dropping eq. 22's box
         self.step_times_ms: list[float] = []
         n = sum(p.n_followers + 1 for p in config.platoons.values())
         self._neighbour_cache = None
@@ -246,17 +248,21 @@ class DmpcController:
         U = solver.solve()
         ok = _feasible(U, qp)
         if not ok.all():
-            u_cbf = np.where(guarded & (cbf[:, 0, 0] < 0), rhs[:, 0] / np.where(
-                cbf[:, 0, 0] < 0, cbf[:, 0, 0], -1.0), veh.a_max_mps2)
-            safe = np.clip(np.minimum(0.0, u_cbf), veh.a_min_mps2, veh.a_max_mps2)
-            U[~ok] = safe[~ok, None]
+            # Safety before compatibility: drop eq. 22's box where it made the problem
+            # infeasible and solve again.
+            qp["lba"][~ok, T:2 * T], qp["uba"][~ok, T:2 * T] = -np.inf, np.inf
+            U = np.where(ok[:, None], U, solver.solve())
+            self.relaxed += int(np.sum(~ok))
+            ok = _feasible(U, qp)
+        U[~ok] = veh.a_min_mps2  # the safe action: maximum braking
         U = np.clip(U, veh.a_min_mps2, veh.a_max_mps2)
         return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
 
     def _neighbourhood(self, f: np.ndarray, topology: Topology):
         """(second neighbour, has one, Delta to predecessor and second) per follower,
         cached while the topology stays the same."""
-        key = (f.tobytes(), topology.predecessor.tobytes(), topology.leader.tobytes())
+        key = (f.tobytes(), topology.predecessor.tobytes(), topology.leader.tobytes(),
+               topology.spacing.tobytes())
         if self._neighbour_cache is None or self._neighbour_cache[0] != key:
             length = self.vehicle.length_m
             lists = [neighbours(topology, int(i), self.cfg.topology) for i in f]
@@ -290,6 +296,7 @@ class DmpcController:
     def stats(self) -> dict:
         times = np.asarray(self.step_times_ms)
         return {"solver_failures": self.solver_failures,
+                "self_deviation_relaxed": self.relaxed,
                 "dmpc_solve_ms_median": float(np.median(times)) if times.size else None,
                 "dmpc_solve_ms_p99": float(np.percentile(times, 99)) if times.size else None}
 
