@@ -64,8 +64,8 @@ def on_collision_course(p_i, v_i, p_j, v_j, d_min, horizon_s: float = np.inf) ->
     rel_v = np.atleast_2d(np.asarray(v_i, dtype=float) - np.asarray(v_j, dtype=float))
     d = np.hypot(r[:, 0], r[:, 1])
     closing = np.einsum("ij,ij->i", rel_v, r) / np.maximum(d, 1e-12)  # speed towards j
-    with np.errstate(divide="ignore"):
-        soon = np.maximum(d - d_min, 0.0) < closing * horizon_s
+    with np.errstate(invalid="ignore"):
+        soon = (closing > 0) & (np.maximum(d - d_min, 0.0) < closing * horizon_s)
     return (lam < beta) & soon
 
 

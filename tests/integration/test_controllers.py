@@ -1,0 +1,69 @@
+"""Every controller in both cases in real SUMO (short runs), and DMPC's determinism."""
+
+import pandas as pd
+import pytest
+
+from .conftest import load, run_cli
+
+
+@pytest.mark.parametrize("case", ["1", "2"])
+@pytest.mark.parametrize("controller", ["dmpc", "cacc", "ploeg", "acc"])
+def test_controller_runs_both_cases_without_collision(straight_road, tmp_path, controller, case):
+    run_dir = run_cli(straight_road, tmp_path, "--controller", controller, "--case", case,
+                      "--duration", "12", "--no-plots")
+    ts, summary = load(run_dir)
+    assert summary["controller"] == controller
+    assert summary["collisions"] == 0 and summary["min_gap_m"] > 0
+    assert {"cbf_mode", "cbf_h_m2", "desired_gap_m"} <= set(ts.columns)
+    if controller == "dmpc":
+        assert summary["cbf_violations"] == 0
+        assert summary["solver_failures"] == 0
+        assert summary["min_gap_m"] > 9.0
+        assert summary["dmpc_solve_ms_median"] > 0
+    else:
+        assert summary["dmpc_solve_ms_median"] is None
+
+
+def test_dmpc_is_deterministic(straight_road, tmp_path):
+    a = run_cli(straight_road, tmp_path, "--case", "2", "--duration", "6", "--no-plots",
+                run_id="a")
+    b = run_cli(straight_road, tmp_path, "--case", "2", "--duration", "6", "--no-plots",
+                run_id="b")
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "timeseries.parquet"),
+                                  pd.read_parquet(b / "timeseries.parquet"), check_exact=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "beacons.parquet"),
+                                  pd.read_parquet(b / "beacons.parquet"), check_exact=True)
+
+
+def test_experiment_command_writes_table_and_figures(tmp_path):
+    from pathlib import Path
+
+    from dynaroute_sumo.cli import main
+
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "exp"
+    code = main(["experiment", "platoon", "--scenario", str(root / "sumo_scenarios" /
+                                                              "straight_road"),
+                 "--seeds", "1", "--duration", "3", "--controllers", "dmpc,acc",
+                 "--conditions", "case1,case2", "--workers", "2", "--out", str(out)])
+    assert code == 0
+    table = pd.read_csv(out / "table.csv")
+    assert len(table) == 4 and set(table["controller"]) == {"dmpc", "acc"}
+    assert "| dmpc | case2 |" in (out / "table.md").read_text()
+    assert (out / "figures" / "platoon_dmpc.png").stat().st_size > 10_000
+    # rerunning reuses the finished runs
+    before = sorted(p.stat().st_mtime for p in (out / "runs").glob("*/summary.json"))
+    assert main(["experiment", "platoon", "--scenario", str(root / "sumo_scenarios" /
+                                                              "straight_road"),
+                 "--seeds", "1", "--duration", "3", "--controllers", "dmpc,acc",
+                 "--conditions", "case1,case2", "--out", str(out)]) == 0
+    after = sorted(p.stat().st_mtime for p in (out / "runs").glob("*/summary.json"))
+    assert before == after
+
+
+def test_experiment_rejects_unknown_controller(tmp_path):
+    from dynaroute_sumo.cli import main
+
+    assert main(["experiment", "platoon", "--controllers", "magic", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
