@@ -81,6 +81,93 @@ def link_graph_scaling(channel: ChannelConfig, repeat: int) -> dict:
     return out
 
 
+def _osqp_problem(h, a, lbx, ubx):
+    """An OSQP problem for QPs in BatchedQP's layout (h[f] = H_f, a[f] = A_f'), with the
+    input bounds as rows: min 1/2 U'HU + g'U, [lbx; lba] <= [I; A] U <= [ubx; uba]."""
+    import osqp
+    import scipy.sparse as sp
+
+    blocks_p = [sp.csc_matrix(np.triu(hf)) for hf in h]
+    blocks_a = [sp.csc_matrix(np.vstack([np.eye(len(hf)), af.T])) for hf, af in zip(h, a,
+                                                                                     strict=True)]
+    P, A = sp.block_diag(blocks_p, format="csc"), sp.block_diag(blocks_a, format="csc")
+    solver = osqp.OSQP()
+    m = A.shape[0]
+    solver.setup(P, np.zeros(P.shape[0]), A, -np.full(m, 1e20), np.full(m, 1e20),
+                 verbose=False, eps_abs=1e-5, eps_rel=1e-5, warm_starting=True,
+                 polishing=False, max_iter=4000)
+    return solver, A
+
+
+def dmpc_solvers(config, net: Path, steps: int = 150) -> dict:
+    """The DMPC's QPs of a straight-road run, solved by DAQP (batched, as the controller
+    does), by OSQP one problem per follower and by OSQP in one block-diagonal problem:
+    median time per step for all followers, and the largest |u(0)| difference to DAQP."""
+    import dataclasses
+
+    from .control.dmpc import BatchedQP, DmpcController
+
+    short = dataclasses.replace(config, simulation=dataclasses.replace(
+        config.simulation, duration_s=steps * config.simulation.step_s))
+    controller = DmpcController(short)
+    controller.recorded = []
+    with tempfile.TemporaryDirectory(prefix="dynaroute-bench-") as tmp:
+        routes = write_routes(Path(tmp) / "r.rou.xml", short, Roster.from_config(short))
+        run(short, net, routes, controller=controller)
+    problems = controller.recorded
+    nf, T = problems[0]["g"].shape
+    batch = BatchedQP(T, problems[0]["lba"].shape[1], nf)
+    daqp_ms, daqp_u = [], []
+    for qp in problems:
+        for name, value in qp.items():
+            batch.inputs[name][:] = value
+        t0 = time.perf_counter()
+        x = batch.solve()
+        daqp_ms.append(1e3 * (time.perf_counter() - t0))
+        daqp_u.append(x[:, 0])
+    finite = lambda v: np.clip(v, -1e20, 1e20)  # noqa: E731
+    first = problems[0]
+    singles = [_osqp_problem(first["h"][f:f + 1], first["a"][f:f + 1], None, None)
+               for f in range(nf)]
+    block, block_a = _osqp_problem(first["h"], first["a"], None, None)
+    single_ms, block_ms, single_err, block_err = [], [], [], []
+    for qp, u_ref in zip(problems, daqp_u, strict=True):
+        lower = np.concatenate([qp["lbx"], finite(qp["lba"])], axis=1)
+        upper = np.concatenate([qp["ubx"], finite(qp["uba"])], axis=1)
+        t0 = time.perf_counter()
+        u0 = []
+        for f, (solver, a_f) in enumerate(singles):
+            data = sp_data(np.vstack([np.eye(T), qp["a"][f].T]), a_f)
+            solver.update(q=qp["g"][f], l=lower[f], u=upper[f], Ax=data)
+            u0.append(solver.solve().x[0])
+        single_ms.append(1e3 * (time.perf_counter() - t0))
+        single_err.append(np.max(np.abs(np.array(u0) - u_ref)))
+        t0 = time.perf_counter()
+        dense = [np.vstack([np.eye(T), qp["a"][f].T]) for f in range(nf)]
+        from scipy.linalg import block_diag
+
+        block.update(q=qp["g"].ravel(), l=lower.ravel(), u=upper.ravel(),
+                     Ax=sp_data(block_diag(*dense), block_a))
+        xb = block.solve().x.reshape(nf, T)
+        block_ms.append(1e3 * (time.perf_counter() - t0))
+        block_err.append(np.max(np.abs(xb[:, 0] - u_ref)))
+    steps_ms = controller.step_times_ms
+    return {"followers": nf, "horizon": T, "steps": len(problems),
+            "dmpc_step_ms": _stats(steps_ms),
+            "daqp_batched_ms": _stats(daqp_ms),
+            "osqp_per_follower_ms": _stats(single_ms),
+            "osqp_block_diagonal_ms": _stats(block_ms),
+            "osqp_per_follower_max_du0": float(np.max(single_err)),
+            "osqp_block_diagonal_max_du0": float(np.max(block_err))}
+
+
+def sp_data(dense: np.ndarray, pattern) -> np.ndarray:
+    """Values of ``dense`` at the (fixed) sparsity pattern of the CSC matrix ``pattern``."""
+    rows = pattern.indices
+    cols = np.repeat(np.arange(pattern.shape[1]), np.diff(pattern.indptr))
+    return dense[rows, cols]
+
+
 def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     """Run the benchmark, print a table, write ``out`` (JSON); return the report."""
     config = load_scenario(scenario_dir)
@@ -107,6 +194,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
+    report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["versions"] = versions(version)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -132,4 +220,15 @@ def _print(report: dict, out: Path) -> None:
         a, g, t = r["arrays_ms"], r["networkx_ms"], r["total_ms"]
         print(f"  {n:>8} {r['edges']:>7}   {a['median']:6.2f} ({a['min']:.2f}-{a['max']:.2f})"
               f"   {g['median']:6.2f} ({g['min']:.2f}-{g['max']:.2f})   {t['median']:6.2f}")
+    d = report["dmpc_solvers"]
+    print(f"DMPC QPs of {d['steps']} steps, {d['followers']} followers, T = {d['horizon']}: "
+          "median (min-max) ms per step, all followers together")
+    for key, label in (("dmpc_step_ms", "DMPC step (set-up + DAQP)"),
+                       ("daqp_batched_ms", "DAQP, one batched call"),
+                       ("osqp_per_follower_ms", "OSQP, one problem per follower"),
+                       ("osqp_block_diagonal_ms", "OSQP, one block-diagonal problem")):
+        r = d[key]
+        print(f"  {label:34s} {r['median']:7.3f} ({r['min']:.3f}-{r['max']:.3f})")
+    print(f"  largest |u(0) - u_DAQP(0)|: OSQP per follower {d['osqp_per_follower_max_du0']:.2e}"
+          f", block-diagonal {d['osqp_block_diagonal_max_du0']:.2e} m/s^2")
     print(f"report: {out}")

@@ -134,13 +134,15 @@ class RunData:
 
 
 def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo",
-        gui: bool = False, log: Path | None = None, progress=None) -> RunData:
-    """Run one scenario to the end. ``progress`` is called with the step count done."""
+        gui: bool = False, log: Path | None = None, progress=None,
+        controller: Controller | None = None) -> RunData:
+    """Run one scenario to the end. ``progress`` is called with the step count done;
+    ``controller`` replaces the one ``controller.name`` would make (benchmarks, tests)."""
     dt, steps = config.simulation.step_s, config.steps
     profile, length = config.leader.profile, config.vehicle.length_m
     lag = config.vehicle.actuator_lag_s
     roster = Roster.from_config(config)
-    controller: Controller = make_controller(config)
+    controller = controller if controller is not None else make_controller(config)
     merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))

@@ -134,6 +134,7 @@ class DmpcController:
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
         self.solver_failures = 0
         self.relaxed = 0  # problems solved only after dropping eq. 22's box
+        self.recorded: list[dict[str, np.ndarray]] | None = None  # set to [] to keep QPs
         self.step_times_ms: list[float] = []
         n = sum(p.n_followers + 1 for p in config.platoons.values())
         self._neighbour_cache = None
@@ -147,23 +148,22 @@ class DmpcController:
             self.plans = np.zeros((n, T + 1, 3))
             self.planned = np.zeros(n, dtype=bool)
             self.deviation = np.full(n, np.inf)
-        own_all = shift_plans(self.plans, 1, self.dt)
-        fresh = ~self.planned  # no plan of its own yet (first step, or just became a follower)
-        if fresh.any():
-            own_all[fresh] = constant_acceleration_plans(states, T, self.dt)[fresh]
-            self.deviation[fresh] = np.inf
-        plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         u = np.zeros(n)
         f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+        plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         if len(f):
-            U, ok, (p, v, a) = self._solve(f, states, topology, inbox, own_all[f])
+            own = shift_plans(self.plans[f], 1, self.dt)
+            fresh = ~self.planned[f]  # no plan of its own yet (first step, new follower)
+            if fresh.any():
+                own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
+                self.deviation[f[fresh]] = np.inf
+            U, ok, (p, v, a) = self._solve(f, states, topology, inbox, own)
             self.solver_failures += int(np.sum(~ok))
             u[f] = U[:, 0]
-            plans[f] = np.stack([
-                np.column_stack([states.s[f], states.s[f][:, None] + p]),
-                np.column_stack([states.speed[f], v]),
-                np.column_stack([states.accel[f], a])], axis=-1)
-            self.deviation[f] = np.max(np.abs(p - (own_all[f, 1:, 0] - states.s[f][:, None])),
+            plans[f, 0] = np.column_stack([states.s[f], states.speed[f], states.accel[f]])
+            plans[f, 1:, 0] = states.s[f][:, None] + p
+            plans[f, 1:, 1], plans[f, 1:, 2] = v, a
+            self.deviation[f] = np.max(np.abs(p - (own[:, 1:, 0] - states.s[f][:, None])),
                                        axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
@@ -245,6 +245,8 @@ class DmpcController:
         box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
         qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
         qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+        if self.recorded is not None:
+            self.recorded.append({name: value.copy() for name, value in qp.items()})
         U = solver.solve()
         ok = _feasible(U, qp)
         if not ok.all():
@@ -255,7 +257,7 @@ class DmpcController:
             self.relaxed += int(np.sum(~ok))
             ok = _feasible(U, qp)
         U[~ok] = veh.a_min_mps2  # the safe action: maximum braking
-        U = np.clip(U, veh.a_min_mps2, veh.a_max_mps2)
+        U = np.minimum(np.maximum(U, veh.a_min_mps2), veh.a_max_mps2)
         return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
 
     def _neighbourhood(self, f: np.ndarray, topology: Topology):
@@ -285,7 +287,7 @@ class DmpcController:
         self.radar_pred[f], self.radar_speed[f] = pred, v_now
         age = np.rint((states.t - inbox.t[f, pred]) / self.dt).astype(np.int64)
         k = np.arange(self.horizon + 1)
-        beyond = np.clip(k[None, :] + age[:, None] - self.horizon, 0, None) * self.dt
+        beyond = np.maximum(k[None, :] + age[:, None] - self.horizon, 0) * self.dt
         v_end = pp[:, :, 1]
         extra_v = np.maximum(v_end + a_radar[:, None] * beyond, 0.0) - v_end
         pp[:, :, 0] += 0.5 * extra_v * beyond
@@ -303,8 +305,9 @@ class DmpcController:
 
 def _feasible(U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
     """Per problem: is U finite and within its bounds and constraints (to a tolerance)?"""
-    finite = np.all(np.isfinite(U), axis=1)
-    Ux = np.nan_to_num(U)
+    isfinite = np.isfinite(U)
+    finite = np.all(isfinite, axis=1)
+    Ux = np.where(isfinite, U, 0.0)
     au = np.matmul(Ux[:, None, :], qp["a"])[:, 0, :]
     tol = FEASIBILITY_TOL * (1.0 + np.abs(au))
     rows_ok = np.all((au >= qp["lba"] - tol) & (au <= qp["uba"] + tol), axis=1)
