@@ -137,6 +137,9 @@ class DmpcConfig:
         "the desired spacing, position [1/m^2]", check="nonnegative")
     g_speed_weight: float = _field(5.0, doc="G: same for speed [1/(m/s)^2]",
                                    check="nonnegative")
+    stale_half_life_s: float = _field(
+        0.5, doc="while no beacon of the predecessor arrives, its weight halves every "
+        "this long (if the leader is tracked too) [s]", check="positive")
     gamma: float = _field(
         1.0, doc="gamma of eq. 22: the largest deviation from the own assumed trajectory "
         "may be at most 1/gamma of the last step's", check="positive")

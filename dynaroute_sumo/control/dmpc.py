@@ -13,7 +13,11 @@ where x_hat_i is the plan i broadcast last step, x_hat_j the newest plan of j
 that arrived, shifted to now ("prearrange" of Algorithm 1 when it did not
 arrive), and Delta_ij the desired front-to-front distance (sum of d + l^w
 along the chain from i to j). The predecessor's plan is re-anchored to the
-radar (gap and speed now), which is never lost.
+radar (gap and speed now), which is never lost; where it has run out it is
+continued with the acceleration the radar shows; and while it is stale its
+weight G halves every ``stale_half_life_s`` when the leader's plan is also
+tracked (eq. 23 weighs a neighbour's term by delta_ij: this is its smooth
+form).
 
 Constraints:
   a_min <= u(k) <= a_max;  0 <= v(k) <= v_max;
@@ -190,22 +194,26 @@ class DmpcController:
         gap = gap_to_predecessor(states.s, topology.predecessor, length)[f]
         p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
         v_pred = states.speed[pred][:, None] + (pp[:, :, 1] - pp[:, :1, 1])
-        n_nb = 1 + has_second
-        wp = cfg.f_position_weight + n_nb * cfg.g_position_weight
-        wv = cfg.f_speed_weight + n_nb * cfg.g_speed_weight
-        m2 = has_second[:, None].astype(float)
+        # A stale predecessor plan is trusted less, as long as there is a second
+        # neighbour (the leader) to follow: its weight halves every half-life of age.
+        age = states.t - self.dt - inbox.t[f, pred]
+        trust = np.where(has_second, 0.5 ** (np.maximum(age, 0.0) / cfg.stale_half_life_s),
+                         1.0)
+        m2 = has_second.astype(float)
+        wp = cfg.f_position_weight + (trust + m2) * cfg.g_position_weight
+        wv = cfg.f_speed_weight + (trust + m2) * cfg.g_speed_weight
         tgt_p = (cfg.f_position_weight * own_p
-                 + cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
-                 + m2 * cfg.g_position_weight * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])
-                 ) / wp[:, None]
-        tgt_v = (cfg.f_speed_weight * own_v + cfg.g_speed_weight * v_pred[:, 1:]
-                 + m2 * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
+                 + trust[:, None] * cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
+                 + m2[:, None] * cfg.g_position_weight
+                 * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
+        tgt_v = (cfg.f_speed_weight * own_v + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
+                 + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
         solver = self.solvers.get(nf)
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
         qp = solver.inputs
-        if solver.key != has_second.tobytes():  # H and the constant rows of A
-            solver.key = has_second.tobytes()
+        if solver.key != wp.tobytes():  # H and the constant rows of A
+            solver.key = wp.tobytes()
             qp["h"][:] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None]
                                 * self.gp2[None] + wv[:, None, None] * self.gv2[None])
             qp["a"][:, :, :T] = self.gv.T[None]
