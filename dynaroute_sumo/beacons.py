@@ -52,6 +52,13 @@ def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
     ``plans``: (..., T+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to plans.shape[:-2].
     """
     horizon = plans.shape[-2] - 1
+    if np.isscalar(steps) and 0 < steps <= horizon:  # one shift for all: plain slicing
+        shifted = np.concatenate([plans[..., steps:, :],
+                                  np.repeat(plans[..., -1:, :], steps, axis=-2)], axis=-2)
+        ahead = np.arange(1, steps + 1) * dt
+        shifted[..., horizon + 1 - steps:, 0] += ahead * plans[..., -1:, 1]
+        shifted[..., horizon + 1 - steps:, 2] = 0.0
+        return shifted
     flat = plans.reshape(-1, horizon + 1, 3)
     steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), plans.shape[:-2]).reshape(-1)
     k = np.arange(horizon + 1)

@@ -81,7 +81,7 @@ def link_graph_scaling(channel: ChannelConfig, repeat: int) -> dict:
     return out
 
 
-def _osqp_problem(h, a, lbx, ubx):
+def _osqp_problem(h, a, lbx, ubx) -> tuple:
     """An OSQP problem for QPs in BatchedQP's layout (h[f] = H_f, a[f] = A_f'), with the
     input bounds as rows: min 1/2 U'HU + g'U, [lbx; lba] <= [I; A] U <= [ubx; uba]."""
     import osqp
@@ -96,7 +96,7 @@ def _osqp_problem(h, a, lbx, ubx):
     solver.setup(P, np.zeros(P.shape[0]), A, -np.full(m, 1e20), np.full(m, 1e20),
                  verbose=False, eps_abs=1e-5, eps_rel=1e-5, warm_starting=True,
                  polishing=False, max_iter=4000)
-    return solver, A
+    return solver, A, P
 
 
 def dmpc_solvers(config, net: Path, steps: int = 150) -> dict:
@@ -129,16 +129,17 @@ def dmpc_solvers(config, net: Path, steps: int = 150) -> dict:
     first = problems[0]
     singles = [_osqp_problem(first["h"][f:f + 1], first["a"][f:f + 1], None, None)
                for f in range(nf)]
-    block, block_a = _osqp_problem(first["h"], first["a"], None, None)
+    block, block_a, block_p = _osqp_problem(first["h"], first["a"], None, None)
     single_ms, block_ms, single_err, block_err = [], [], [], []
     for qp, u_ref in zip(problems, daqp_u, strict=True):
         lower = np.concatenate([qp["lbx"], finite(qp["lba"])], axis=1)
         upper = np.concatenate([qp["ubx"], finite(qp["uba"])], axis=1)
         t0 = time.perf_counter()
         u0 = []
-        for f, (solver, a_f) in enumerate(singles):
+        for f, (solver, a_f, p_f) in enumerate(singles):
             data = sp_data(np.vstack([np.eye(T), qp["a"][f].T]), a_f)
-            solver.update(q=qp["g"][f], l=lower[f], u=upper[f], Ax=data)
+            solver.update(q=qp["g"][f], l=lower[f], u=upper[f], Ax=data,
+                          Px=sp_data(np.triu(qp["h"][f]), p_f))
             u0.append(solver.solve().x[0])
         single_ms.append(1e3 * (time.perf_counter() - t0))
         single_err.append(np.max(np.abs(np.array(u0) - u_ref)))
@@ -147,13 +148,12 @@ def dmpc_solvers(config, net: Path, steps: int = 150) -> dict:
         from scipy.linalg import block_diag
 
         block.update(q=qp["g"].ravel(), l=lower.ravel(), u=upper.ravel(),
-                     Ax=sp_data(block_diag(*dense), block_a))
+                     Ax=sp_data(block_diag(*dense), block_a),
+                     Px=sp_data(np.triu(block_diag(*qp["h"])), block_p))
         xb = block.solve().x.reshape(nf, T)
         block_ms.append(1e3 * (time.perf_counter() - t0))
         block_err.append(np.max(np.abs(xb[:, 0] - u_ref)))
-    steps_ms = controller.step_times_ms
     return {"followers": nf, "horizon": T, "steps": len(problems),
-            "dmpc_step_ms": _stats(steps_ms),
             "daqp_batched_ms": _stats(daqp_ms),
             "osqp_per_follower_ms": _stats(single_ms),
             "osqp_block_diagonal_ms": _stats(block_ms),
@@ -178,6 +178,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     for backend in BACKENDS:
         _one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
         loop_s, parts = [], {name: [] for name in STEP_BLOCKS}
+        dmpc_ms = []
         version = ""
         for _ in range(repeat):
             data = _one_run(config, net, backend)
@@ -186,10 +187,13 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
             loop_s.append(float(total.sum()) / 1e3)
             for name in parts:
                 parts[name].append(float(np.median(data.timings_ms[name])))
+            if data.controller_stats.get("dmpc_solve_ms_median") is not None:
+                dmpc_ms.append(data.controller_stats["dmpc_solve_ms_median"])
         report["backends"][backend] = {
             "loop_wall_s": _stats(loop_s),
             "real_time_factor": _stats([simulated / s for s in loop_s]),
             "per_step_ms": {name: _stats(v) for name, v in parts.items()},
+            "dmpc_step_ms": _stats(dmpc_ms) if dmpc_ms else None,
         }
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
@@ -223,8 +227,11 @@ def _print(report: dict, out: Path) -> None:
     d = report["dmpc_solvers"]
     print(f"DMPC QPs of {d['steps']} steps, {d['followers']} followers, T = {d['horizon']}: "
           "median (min-max) ms per step, all followers together")
-    for key, label in (("dmpc_step_ms", "DMPC step (set-up + DAQP)"),
-                       ("daqp_batched_ms", "DAQP, one batched call"),
+    lib = report["backends"]["libsumo"]["dmpc_step_ms"]
+    if lib is not None:
+        print(f"  {'DMPC step (set-up + DAQP), runs above':34s} {lib['median']:7.3f} "
+              f"({lib['min']:.3f}-{lib['max']:.3f})  [medians of the {report['repeat']} runs]")
+    for key, label in (("daqp_batched_ms", "DAQP, one batched call"),
                        ("osqp_per_follower_ms", "OSQP, one problem per follower"),
                        ("osqp_block_diagonal_ms", "OSQP, one block-diagonal problem")):
         r = d[key]

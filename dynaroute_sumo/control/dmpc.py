@@ -131,6 +131,7 @@ class DmpcController:
         phi, gamma = prediction_matrices(*longitudinal_model(self.dt,
                                                              config.vehicle.actuator_lag_s), T)
         self.phi_p, self.phi_v, self.phi_a = phi[:, 0, :], phi[:, 1, :], phi[:, 2, :]
+        self.phi_all = np.concatenate([self.phi_p.T, self.phi_v.T, self.phi_a.T], axis=1)
         self.gp, self.gv, self.ga = gamma[:, 0, :], gamma[:, 1, :], gamma[:, 2, :]
         self.gp2, self.gv2 = self.gp.T @ self.gp, self.gv.T @ self.gv
         self.solvers: dict[int, BatchedQP] = {}
@@ -180,7 +181,8 @@ class DmpcController:
         T, nf, length = self.horizon, len(f), veh.length_m
         s_i, v_i = states.s[f], states.speed[f]
         x0 = np.column_stack([np.zeros(nf), v_i, states.accel[f]])
-        free_p, free_v, free_a = x0 @ self.phi_p.T, x0 @ self.phi_v.T, x0 @ self.phi_a.T
+        free = x0 @ self.phi_all
+        free_p, free_v, free_a = free[:, :T], free[:, T:2 * T], free[:, 2 * T:]
         own_p, own_v = own[:, 1:, 0] - s_i[:, None], own[:, 1:, 1]
 
         # Neighbours: slot 0 the predecessor (radar-anchored), slot 1 the leader or the
