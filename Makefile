@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test straight-road lane-merge bench lint clean
+.PHONY: test straight-road lane-merge experiment-platoon bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ straight-road: $(STAMP)  ## paper section 6.1 scenario -> results/straight_road/
 
 lane-merge: $(STAMP)  ## two lanes narrow to one -> results/lane_merge/<run-id>/
 	$(BIN)/dynaroute run sumo_scenarios/lane_merge
+
+experiment-platoon: $(STAMP)  ## experiment 2: every controller x 4 channel conditions x 5 seeds
+	$(BIN)/dynaroute experiment platoon --seeds 5 --out results/experiment_platoon
 
 bench: $(STAMP)  ## timing of the loop, libsumo vs traci -> results/bench.json
 	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json

@@ -96,7 +96,7 @@ def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple
     context = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
             tqdm(total=len(points), initial=len(rows), desc="experiment platoon",
-                 unit="run") as bar:
+                 unit="run", disable=None) as bar:
         futures = [pool.submit(_run_point, str(scenario), c, cond, s, duration, str(runs))
                    for c, cond, s in todo]
         for future in cf.as_completed(futures):

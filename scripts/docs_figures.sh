@@ -13,9 +13,16 @@ run() {  # run <name> <scenario> [args...]
 run straight_road straight_road
 run straight_road_case2 straight_road --case 2
 run lane_merge lane_merge
-cp "$tmp/straight_road/figures/platoon_dynamics.png" docs/figures/straight_road_cacc.png
-cp "$tmp/straight_road_case2/figures/platoon_dynamics.png" docs/figures/straight_road_case2_cacc.png
+cp "$tmp/straight_road/figures/platoon_dynamics.png" docs/figures/straight_road.png
+cp "$tmp/straight_road_case2/figures/platoon_dynamics.png" docs/figures/straight_road_case2.png
 cp "$tmp/straight_road_case2/figures/channel.png" docs/figures/channel_case2.png
-cp "$tmp/lane_merge/figures/platoon_dynamics.png" docs/figures/lane_merge_cacc.png
+cp "$tmp/lane_merge/figures/platoon_dynamics.png" docs/figures/lane_merge.png
 cp "$tmp/lane_merge/figures/lanes.png" docs/figures/lane_merge_lanes.png
-echo "updated docs/figures/"
+
+# Experiment 2: every controller, 4 channel conditions, 5 seeds.
+.venv/bin/dynaroute experiment platoon --seeds 5 --out "$tmp/exp" > /dev/null
+for c in dmpc cacc ploeg acc; do
+    cp "$tmp/exp/figures/platoon_$c.png" "docs/figures/experiment2_$c.png"
+done
+cp "$tmp/exp/table.md" docs/experiment2_table.md
+echo "updated docs/figures/experiment2_*.png and docs/experiment2_table.md"
