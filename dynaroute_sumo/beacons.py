@@ -141,22 +141,39 @@ class BeaconExchange:
                                      channel.eta_los_db)
         self.noise_dbm = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
 
-    def step(self, t: float, links: LinkGraph) -> tuple[np.ndarray, dict]:
-        """(delivered[receiver, sender] for platoon vehicles, this step's beacon records)."""
+    def draw_access(self, senders: int) -> np.ndarray:
+        """Each vehicle's beacon slot and channel this step, as slot * C + channel."""
+        c = self.channel
+        return (self.rng_access.integers(self.slots_per_step, size=senders) * c.channels
+                + self.rng_access.integers(c.channels, size=senders))
+
+    def step(self, t: float, links: LinkGraph, access: np.ndarray | None = None,
+             data: list[tuple[int, int]] = ()) -> tuple[np.ndarray, dict]:
+        """(delivered[receiver, sender] for platoon vehicles, this step's beacon records).
+
+        ``access``: from :meth:`draw_access` (drawn here when None); ``data``: the
+        data transmissions of the step as (access code, sender), which contend
+        with the beacons on the same slot and channel.
+        """
         c, n = self.channel, self.n
         pos = links.nodes.position[: links.nodes.n_vehicles]
         senders = len(pos)
-        access = (self.rng_access.integers(self.slots_per_step, size=senders) * c.channels
-                  + self.rng_access.integers(c.channels, size=senders))
+        if access is None:
+            access = self.draw_access(senders)
+        column_node = np.arange(senders)
+        if data:
+            codes, nodes = (np.array(col) for col in zip(*data, strict=True))
+            access = np.concatenate([access, codes])
+            pos = np.vstack([pos, pos[nodes]])
+            column_node = np.concatenate([column_node, nodes])
         lost_markov = self.markov.step()
 
         pair = ~links.v2i & (links.src < n) & (links.dst < n)
         j, i, d = links.src[pair], links.dst[pair], links.distance_m[pair]
         # Concurrent senders: same slot and channel as j, within range of receiver i.
         same = access[None, :] == access[j][:, None]
-        rows = np.arange(len(j))
-        same[rows, j] = False
-        same[rows, i] = False  # the receiver's own beacon is not interference at itself
+        # Neither the sender's nor the receiver's own transmissions count against it.
+        same &= (column_node[None, :] != j[:, None]) & (column_node[None, :] != i[:, None])
         d_ki = np.hypot(*(pos[None, :, :] - pos[i][:, None, :]).transpose(2, 0, 1))
         concurrent = same & (d_ki <= c.v2v_range_m)
         rx_mw = ch.dbm_to_mw(c.tx_power_dbm - ch.path_loss_db(d_ki, c.carrier_hz, c.eta_los_db,

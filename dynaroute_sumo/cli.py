@@ -36,6 +36,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, metavar="S",
                      help="simulated time [s], a multiple of the step length "
                      "(default: the scenario's simulation.duration_s)")
+    run.add_argument("--router", metavar="NAME",
+                     help="turn data flows on and route them with: dynaroute, erp, "
+                     "dmpc_routing, gpsr (default: the scenario's data.router, flows as "
+                     "data.enabled says)")
     run.add_argument("--case", type=int, metavar="N",
                      help="experiment case: 1 = packet loss on the channel, 2 = overload "
                      "(dense background traffic, harsher Markov loss); default: the "
@@ -99,6 +103,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         extra.setdefault("simulation", {})["duration_s"] = args.duration
     if args.case is not None:
         extra["case"] = args.case
+    if args.router is not None:
+        extra["data"] = {"enabled": True, "router": args.router}
     config = load_scenario(args.scenario, args.override, extra)
     parent = args.out if args.out is not None else Path("results") / config.name
     run_id = args.run_id or new_run_id(config.controller.name, config.simulation.seed)

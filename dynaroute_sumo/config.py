@@ -316,6 +316,48 @@ class TrafficConfig:
                                      check="nonnegative")
 
 
+ROUTERS = ("dynaroute", "erp", "dmpc_routing", "gpsr")
+ARRIVALS = ("poisson", "periodic")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DataConfig:
+    """Data flows from vehicles to RSUs and the slotted packet network (section 4.3)."""
+
+    enabled: bool = _field(False, doc="data flows on; off, only control beacons use the channel")
+    router: str = _field("dynaroute", doc="next-hop choice: dynaroute, erp, dmpc_routing, "
+                         "gpsr")
+    sources: str = _field("platoon", doc="who sends data: platoon (the platoon vehicles) or "
+                          "all (background traffic too)")
+    arrival: str = _field("poisson", doc="packet generation: poisson (rate load_pps) or "
+                          "periodic (every interval_s)")
+    load_pps: float = _field(10.0, doc="network load: packets per second per source "
+                             "(poisson) [1/s]", check="nonnegative")
+    interval_s: float = _field(0.1, doc="time between packets of a source (periodic) [s]",
+                               check="positive")
+    packet_bits: int = _field(8000, doc="data packet size [bit]", check="positive")
+    bits_per_slot: int = _field(4000, doc="bits a link carries in one slot: a packet needs "
+                                "ceil(size / this) slots (K of eq. 18) [bit]",
+                                check="positive")
+    deadline_s: float = _field(1.0, doc="a packet not delivered this long after creation is "
+                               "dropped [s]", check="positive")
+    q_max: int = _field(20, doc="queue capacity of each vehicle per channel [packets]",
+                        check="positive")
+    retry_limit: int = _field(4, doc="failed attempts on one hop before the packet is "
+                              "dropped [-]", check="nonnegative")
+    route_wait_s: float = _field(0.5, doc="a packet with no next hop for this long is "
+                                 "dropped as no_route [s]", check="positive")
+    destination_rsu: int = _field(-1, doc="RSU index every flow sends to; -1 = the nearest "
+                                  "RSU to the source at creation")
+    direct_min_prob: float = _field(0.5, doc="send straight to the destination RSU when eq. 18 "
+                                    "gives at least this [-]", check="unit")
+    kappa1: float = _field(1.0, doc="kappa_1 of eq. 20 (vehicle status)", check="nonnegative")
+    kappa2: float = _field(0.05, doc="kappa_2 of eq. 20 (neighbours able to relay)",
+                           check="nonnegative")
+    kappa3: float = _field(1.0, doc="kappa_3 of eq. 20 (relay reliability)",
+                           check="nonnegative")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScenarioConfig:
     name: str = _field(doc="scenario name; results go to results/<name>/")
@@ -331,6 +373,7 @@ class ScenarioConfig:
     rsu: RsuConfig = _field(default_factory=RsuConfig, doc="roadside units")
     traffic: TrafficConfig = _field(default_factory=TrafficConfig, doc="background traffic")
     safety: SafetyConfig = _field(default_factory=SafetyConfig, doc="collision cone and CBF")
+    data: DataConfig = _field(default_factory=DataConfig, doc="data flows and routing")
     case: int = _field(1, doc="experiment case: 1 = packet loss, 2 = overload; selects the "
                        "fragment [cases.<case>] merged over this file", check="positive")
     directory: str = _field("", doc="scenario folder (set by the loader, not by TOML)")
@@ -542,6 +585,14 @@ def validate(config: ScenarioConfig, source: str) -> None:
                           f"{', '.join(TOPOLOGIES)}, got {config.controller.dmpc.topology!r}")
     if config.controller.dmpc.cbf_alpha <= 0:
         raise ConfigError(source, "controller.dmpc.cbf_alpha", "expected a number in (0, 1]")
+    for key, allowed in (("router", ROUTERS), ("arrival", ARRIVALS),
+                         ("sources", ("platoon", "all"))):
+        if getattr(config.data, key) not in allowed:
+            raise ConfigError(source, f"data.{key}", f"expected one of {', '.join(allowed)}, "
+                              f"got {getattr(config.data, key)!r}")
+    if config.data.destination_rsu >= len(config.rsu.positions_m):
+        raise ConfigError(source, "data.destination_rsu", f"expected -1 or an index below the "
+                          f"{len(config.rsu.positions_m)} RSUs of rsu.positions_m")
     if config.channel.loss_model not in LOSS_MODELS:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")

@@ -14,6 +14,7 @@ from .config import ScenarioConfig
 from .control import Controller, make_controller
 from .linkgraph import LinkGraph, Nodes, build_link_graph
 from .maneuver import LaneMerge
+from .network import Packet, PacketNetwork
 from .platoon import NO_VEHICLE, Roster, Topology, gap_to_predecessor, same_lane_gap
 from .profile import leader_acceleration, leader_speed, planned_trajectory
 from .states import Background, VehicleStates
@@ -99,6 +100,24 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
     return mode, h
 
 
+def routing_inputs(links: LinkGraph, states: VehicleStates, plans: np.ndarray,
+                   config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(acceleration, position predicted at the end of the DMPC horizon) per graph node.
+
+    Platoon vehicles: their broadcast plans (displacement along their heading);
+    background vehicles and RSUs: constant velocity, acceleration unknown (0).
+    """
+    n = len(states.s)
+    horizon_s = config.controller.dmpc.horizon_steps * config.simulation.step_s
+    accel = np.zeros(len(links.nodes.names))
+    accel[:n] = states.accel
+    predicted = links.nodes.position + links.nodes.velocity * horizon_s
+    ahead = plans[:, -1, 0] - plans[:, 0, 0]
+    predicted[:n] = links.nodes.position[:n] + ahead[:, None] * np.column_stack(
+        [np.cos(states.heading), np.sin(states.heading)])
+    return accel, predicted
+
+
 def link_nodes(roster: Roster, states: VehicleStates, background: Background,
                rsu_positions: np.ndarray, queue: np.ndarray | None = None) -> Nodes:
     """The link graph's nodes: platoon vehicles, then background vehicles, then RSUs."""
@@ -126,6 +145,7 @@ class RunData:
     controller_stats: dict
     timings_ms: dict[str, np.ndarray]
     beacons: dict[str, np.ndarray]
+    packets: list[Packet]
     background_vehicles: int
     wall_time_s: float
     sumo_version: str
@@ -147,6 +167,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
     exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
+    network = PacketNetwork(config, roster.ids, config.simulation.seed)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
     horizon = config.simulation.duration_s
     timings = {name: np.zeros(steps) for name in STEP_BLOCKS}
@@ -164,8 +185,12 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             t0 = time.perf_counter()
             links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
                                                 config.channel, horizon)
+            access = exchange.draw_access(links.nodes.n_vehicles)
+            data_tx = (network.step(states.t, links, access,
+                                    *routing_inputs(links, states, plans, config))
+                       if network.active else [])
             # Beacons carry the plans made at the previous step (Algorithm 1).
-            delivered, beacons = exchange.step(states.t, links)
+            delivered, beacons = exchange.step(states.t, links, access, data_tx)
             inbox.receive(delivered, plans, plan_time)
             beacon_log.append(beacons)
             most_background = max(most_background, len(background.ids))
@@ -204,5 +229,5 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     stats = controller.stats() if hasattr(controller, "stats") else {}
     return RunData(config, roster, recorder, collisions, stats,
                    {name: 1e3 * values for name, values in timings.items()}, beacon_columns,
-                   most_background, wall, version, sumo.backend,
+                   network.finish(), most_background, wall, version, sumo.backend,
                    merge.completed_at_s if merge else None)

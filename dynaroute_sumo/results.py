@@ -24,6 +24,7 @@ from .channel import gilbert_elliott_stationary_loss
 from .config import to_toml_dict
 from .cosim import RunData
 from .metrics import platoon_metrics
+from .network import DROP_REASONS, PACKET_COLUMNS
 from .platoon import NO_VEHICLE
 from .safety import MODE_NAMES
 
@@ -32,7 +33,9 @@ SUMMARY_KEYS = (
     "max_abs_spacing_error_m", "rms_spacing_error_m", "max_abs_accel_follower_mps2",
     "spacing_error_ratio_max", "accel_ratio_max", "wall_time_s", "real_time_factor",
     "median_step_time_ms", "versions", "beacon_delivery_ratio", "mean_link_sinr_db",
-    "cbf_violations", "solver_failures",
+    "cbf_violations", "solver_failures", "packets_created", "packets_delivered",
+    "packets_dropped", "pdr", "throughput_bps", "mean_e2e_delay_s", "p95_e2e_delay_s",
+    "packets_unaccounted",
 )
 
 
@@ -71,12 +74,49 @@ def beacons_frame(data: RunData) -> pd.DataFrame:
                          "success": b["success"].astype(bool)})
 
 
+def packets_frame(data: RunData) -> pd.DataFrame:
+    """One row per data packet (columns in network.PACKET_COLUMNS)."""
+    rows = [{"id": p.id, "flow": p.flow, "source": p.source, "destination": p.destination,
+             "size_bits": p.size_bits, "created_s": p.created_s, "finished_s": p.finished_s,
+             "outcome": p.outcome, "reason": p.reason, "hops": max(len(p.path) - 1, 0),
+             "path": " ".join(p.path),
+             "e2e_delay_s": p.finished_s - p.created_s if p.outcome == "delivered"
+             else float("nan")} for p in data.packets]
+    return pd.DataFrame(rows, columns=list(PACKET_COLUMNS)).astype(
+        {"id": "int64", "size_bits": "int64", "hops": "int64", "created_s": "float64",
+         "finished_s": "float64", "e2e_delay_s": "float64"})
+
+
+def network_metrics(packets: pd.DataFrame, duration_s: float) -> dict:
+    """Throughput, delivery ratio, delay and the drop reasons; every packet accounted for."""
+    created = len(packets)
+    outcome = packets["outcome"]
+    delivered = packets[outcome == "delivered"]
+    dropped = packets[outcome == "dropped"]
+    in_flight = int((outcome == "in_flight").sum())
+    delay = delivered["e2e_delay_s"]
+    return {
+        "packets_created": created,
+        "packets_delivered": len(delivered),
+        "packets_dropped": {reason: int((dropped["reason"] == reason).sum())
+                            for reason in DROP_REASONS},
+        "packets_in_flight": in_flight,
+        "packets_unaccounted": created - len(delivered) - len(dropped) - in_flight,
+        "pdr": len(delivered) / created if created else None,
+        "throughput_bps": float(delivered["size_bits"].sum()) / duration_s,
+        "mean_e2e_delay_s": float(delay.mean()) if len(delay) else None,
+        "p95_e2e_delay_s": float(delay.quantile(0.95)) if len(delay) else None,
+        "mean_hops": float(delivered["hops"].mean()) if len(delivered) else None,
+    }
+
+
 def versions(sumo_version: str) -> dict[str, str]:
     return {"python": platform.python_version(), "sumo": sumo_version,
             "dynaroute_sumo": metadata.version("dynaroute-sumo")}
 
 
-def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame) -> dict:
+def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame,
+            packets: pd.DataFrame) -> dict:
     """The run's summary.json content; NaN becomes null."""
     cfg = data.config
     step_ms = sum(data.timings_ms.values())
@@ -105,6 +145,8 @@ def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame) -> dict:
         "beacons_lost": int((~beacons["success"]).sum()),
         "markov_stationary_loss": gilbert_elliott_stationary_loss(**vars(cfg.channel.markov)),
         "background_vehicles": data.background_vehicles,
+        "router": cfg.data.router if cfg.data.enabled else None,
+        **network_metrics(packets, simulated),
         "wall_time_s": data.wall_time_s,
         "loop_time_s": loop_s,
         "real_time_factor": simulated / loop_s,
@@ -163,10 +205,12 @@ def write_results(folder: Path, data: RunData) -> dict:
     ts.to_parquet(folder / "timeseries.parquet", index=False)
     beacons = beacons_frame(data)
     beacons.to_parquet(folder / "beacons.parquet", index=False)
+    packets = packets_frame(data)
+    packets.to_parquet(folder / "packets.parquet", index=False)
     with open(folder / "config.toml", "wb") as fh:
         resolved = to_toml_dict(data.config)
         resolved.pop("directory")
         tomli_w.dump(resolved, fh)
-    result = summary(data, ts, beacons)
+    result = summary(data, ts, beacons, packets)
     (folder / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
     return result

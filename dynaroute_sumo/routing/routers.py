@@ -1,0 +1,220 @@
+"""Next-hop routers behind one interface: ``next_hop(view, i, packet) -> node | None``.
+
+``view`` is the step's :class:`RoutingView` (the link graph plus queues, relay
+records and predictions); ``i`` the graph index of the node holding the
+packet. A router returns the graph index of the next hop, or None to keep
+the packet and try again next slot. Every router sends straight to the
+destination RSU when it is a neighbour (the baselines whenever it is in
+range; DynaRoute when eq. 18 gives at least ``data.direct_min_prob`` or no
+vehicle is a better relay), never revisits a node (loop freedom), and skips
+vehicles whose queues are full.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..config import ChannelConfig, DataConfig
+from ..linkgraph import LinkGraph
+from . import metrics as m
+
+
+@dataclass
+class RoutingView:
+    """What a router may read at one step (arrays in link-graph node order)."""
+
+    links: LinkGraph
+    data: DataConfig
+    channel: ChannelConfig
+    queue: np.ndarray  # packets held by each node
+    relayed: np.ndarray  # packets each node forwarded successfully as a relay
+    received: np.ndarray  # packets each node received to relay
+    accel: np.ndarray  # [m/s^2]; 0 where unknown (background, RSUs)
+    predicted: np.ndarray  # (n, 2) positions at the end of the DMPC horizon [m]
+    varpi_v2v: float
+    varpi_v2i: float
+
+    def __post_init__(self) -> None:
+        links = self.links
+        count = len(links.nodes.names)
+        self.bounds = np.searchsorted(links.src, np.arange(count + 1))
+        self.speed = np.hypot(*links.nodes.velocity.T)
+        self.status = m.vehicle_status(self.queue, self.data.q_max)
+        self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
+        adjacency_count = np.bincount(links.src, weights=self.status[links.dst],
+                                      minlength=count)
+        self.n_path = adjacency_count  # N_i^path: neighbours able to relay
+        self.reliability = m.relay_reliability(self.relayed, self.received)
+        self.index = {name: k for k, name in enumerate(links.nodes.names)}
+
+    def out_edges(self, i: int) -> np.ndarray:
+        return np.arange(self.bounds[i], self.bounds[i + 1])
+
+    def is_rsu(self, k) -> np.ndarray:
+        return np.asarray(k) >= self.links.nodes.n_vehicles
+
+    def success(self, size_bits, distance, v2i) -> np.ndarray:
+        """Eq. 18 for one packet over a link with no other sender (N = 1)."""
+        d = self.data
+        varpi = np.where(v2i, self.varpi_v2i, self.varpi_v2v)
+        l0 = np.where(v2i, self.channel.l0_v2i_m, self.channel.l0_v2v_m)
+        return m.multi_slot_success_probability(size_bits, 1, distance, varpi, l0,
+                                                self.channel.bandwidth_hz,
+                                                self.channel.slot_s, d.bits_per_slot)
+
+
+class Packet(Protocol):
+    size_bits: int
+    destination: str
+    path: list[str]  # nodes visited so far, the source first
+    speeds: list[float]  # their speeds when they held it [m/s]
+
+
+class Router(Protocol):
+    name: str
+
+    def next_hop(self, view: RoutingView, i: int, packet: Packet) -> int | None: ...
+
+
+def _candidates(view: RoutingView, i: int, packet: Packet):
+    """(edge indices to vehicles not yet visited with room, edge to the destination or None)."""
+    edges = view.out_edges(i)
+    dst = view.links.dst[edges]
+    z = view.index.get(packet.destination)
+    direct = edges[dst == z] if z is not None else edges[:0]
+    visited = {view.index[name] for name in packet.path if name in view.index}
+    vehicle = ~view.is_rsu(dst) & (view.status[dst] > 0)
+    if visited:
+        vehicle &= ~np.isin(dst, list(visited))
+    return edges[vehicle], (int(direct[0]) if len(direct) else None), z
+
+
+class GpsrRouter:
+    """GPSR, greedy mode: the neighbour closest to the destination, if closer than i.
+
+    At a local maximum (no neighbour closer) the packet waits at i and tries
+    again next slot (perimeter mode is not modelled); it is dropped as
+    ``no_route`` after ``data.route_wait_s`` or by its deadline.
+    """
+
+    name = "gpsr"
+
+    def next_hop(self, view, i, packet):
+        edges, direct, z = _candidates(view, i, packet)
+        if direct is not None:
+            return z
+        if z is None or not len(edges):
+            return None
+        pos = view.links.nodes.position
+        to_z = np.hypot(*(pos[view.links.dst[edges]] - pos[z]).T)
+        best = int(np.argmin(to_z))
+        return int(view.links.dst[edges[best]]) if to_z[best] < np.hypot(*(pos[i] - pos[z])) \
+            else None
+
+
+class DmpcRouter:
+    """Greedy geographic forwarding on the positions the DMPC predicts for the end of
+    its horizon (the paper's DMPC-based routing baseline): the neighbour predicted
+    closest to the destination, if closer than i's own predicted position."""
+
+    name = "dmpc_routing"
+
+    def next_hop(self, view, i, packet):
+        edges, direct, z = _candidates(view, i, packet)
+        if direct is not None:
+            return z
+        if z is None or not len(edges):
+            return None
+        pos, pz = view.predicted, view.links.nodes.position[z]
+        to_z = np.hypot(*(pos[view.links.dst[edges]] - pz).T)
+        best = int(np.argmin(to_z))
+        return int(view.links.dst[edges[best]]) if to_z[best] < np.hypot(*(pos[i] - pz)) \
+            else None
+
+
+class ErpRouter:
+    """ERP, the AI emergency routing protocol: a belief-desire-intention choice on
+    current positions only (no prediction, no link lifetime).
+
+    Beliefs per neighbour j: geographic progress towards the destination
+    (fraction of the V2V range), queue congestion q_j / q_max, a hazard flag
+    (j braking harder than 2 m/s^2: an emergency manoeuvre or a collision
+    warning) and traffic density (j's neighbour count relative to the
+    densest). Desire: deliver; forward only with progress. Intention: the
+    neighbour maximising progress x (1 - congestion) x (1 - 0.8 hazard) x
+    (0.5 + 0.5 density).
+    """
+
+    name = "erp"
+    HAZARD_ACCEL_MPS2 = -2.0
+
+    def next_hop(self, view, i, packet):
+        edges, direct, z = _candidates(view, i, packet)
+        if direct is not None:
+            return z
+        if z is None or not len(edges):
+            return None
+        pos = view.links.nodes.position
+        j = view.links.dst[edges]
+        progress = (np.hypot(*(pos[i] - pos[z])) - np.hypot(*(pos[j] - pos[z]).T)) \
+            / view.channel.v2v_range_m
+        congestion = view.queue[j] / view.data.q_max
+        hazard = (view.accel[j] < self.HAZARD_ACCEL_MPS2).astype(float)
+        density = view.n_path[j] / max(float(view.n_path.max()), 1.0)
+        score = progress * (1 - congestion) * (1 - 0.8 * hazard) * (0.5 + 0.5 * density)
+        best = int(np.argmax(score))
+        return int(j[best]) if progress[best] > 0 and score[best] > 0 else None
+
+
+class DynaRouteRouter:
+    """DynaRoute (paper 4.1): the neighbour with the highest path value (eq. 19).
+
+    For each candidate j the link is evaluated where the vehicles will be when
+    the hop transmits: positions advanced by their velocities over the time the
+    packet waits in i's queue and the hop's slots; staying time (eq. 14 / 2-D
+    link expiration), node weight (eq. 20), direction ratio (eq. 15), the speed
+    spread along the path so far plus j (eq. 16) and eq. 18's success
+    probability multiply into Delta_path. Only candidates with progress
+    (direction ratio > 1) are taken.
+    """
+
+    name = "dynaroute"
+
+    def next_hop(self, view, i, packet):
+        edges, direct, z = _candidates(view, i, packet)
+        if z is None:
+            return None
+        links, data = view.links, view.data
+        pos, vel = links.nodes.position, links.nodes.velocity
+        k = m.slots_needed(packet.size_bits, data.bits_per_slot)
+        wait_i = (view.queue[i] + 1) * k * view.channel.slot_s
+        p_i = pos[i] + vel[i] * wait_i
+        if direct is not None:
+            d_z = np.hypot(*(p_i - pos[z]))
+            if view.success(packet.size_bits, d_z, True) >= data.direct_min_prob:
+                return z
+        if not len(edges):
+            return z if direct is not None else None
+        j = links.dst[edges]
+        p_j = pos[j] + vel[j] * wait_i
+        distance = np.hypot(*(p_j - p_i).T)
+        success = view.success(packet.size_bits, distance, False)
+        direction = m.direction_ratio(p_j, p_i, pos[z])
+        speeds = np.array(packet.speeds + [float(view.speed[i])])
+        sigma = m.velocity_std(np.concatenate([np.tile(speeds, (len(j), 1)),
+                                               view.speed[j][:, None]], axis=1))
+        weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
+                               data.kappa1, data.kappa2, data.kappa3)
+        value = m.path_value(links.staying_time_s[edges], weight, direction, sigma, success)
+        value = np.where(direction > 1.0, value, -np.inf)
+        best = int(np.argmax(value))
+        if np.isfinite(value[best]):
+            return int(j[best])
+        return z if direct is not None else None
+
+
+ROUTERS: dict[str, type] = {r.name: r for r in (DynaRouteRouter, ErpRouter, DmpcRouter,
+                                                 GpsrRouter)}
