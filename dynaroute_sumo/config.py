@@ -273,8 +273,8 @@ class ChannelConfig:
     eta_los_db: float = _field(24.0, doc="excess LoS loss eta_LoS of eq. 10 [dB]")
     min_distance_m: float = _field(1.0, doc="distance floor in eq. 10 [m]", check="positive")
     sinr_threshold_db: float = _field(
-        -10.0, doc="xi_0: a link enters the link graph only if its interference-free SINR "
-        "reaches it [dB]")
+        0.0, doc="xi_0: a link enters the link graph (and a router's neighbour table) only "
+        "if its interference-free SINR reaches it; 0 dB: 161 m V2V, 510 m V2I [dB]")
     v2v_range_m: float = _field(500.0, doc="V2V range R_v [m]", check="positive")
     rsu_range_m: float = _field(1000.0, doc="V2I range, ground distance to an RSU [m]",
                                 check="positive")

@@ -46,18 +46,22 @@ def relay_reliability(relayed, received, prior_relayed: float = 1.0,
             / (np.asarray(received, dtype=float) + prior_received))
 
 
-def direction_ratio(p_candidate, p_source, p_destination, min_distance_m: float = 1.0):
-    """d, eq. 15, read as progress: |p_s - p_z| / |p_j - p_z| [-].
+def direction_ratio(p_candidate, p_source, p_destination):
+    """d, eq. 15: the fraction of the source's distance to the destination that the hop
+    to the candidate removes, 1 - |p_j - p_z| / |p_s - p_z| [-].
 
-    Eq. 15 divides the candidate's distance vector to the destination z by
-    the source's; used as printed a candidate nearer z would lower the path
-    value, which eq. 19 maximises. We take the reciprocal: > 1 for a relay
-    nearer the destination than the source, < 1 for one farther away.
+    Eq. 15 relates the candidate's distance vector to the destination z to the
+    source's. Taken as a plain ratio it would be smaller for a candidate
+    nearer z and so lower the path value, which eq. 19 maximises; read as
+    the fraction covered, it rewards progress (1 for a hop straight to z,
+    0 for none, negative for a step away), and with eq. 18's success
+    probability in the product it balances long, lossy hops against short,
+    reliable ones.
     """
     pj, ps, pz = (np.atleast_2d(np.asarray(p, dtype=float)) for p in
                   (p_candidate, p_source, p_destination))
-    to_z = np.hypot(*(pj - pz).T)
-    return np.hypot(*(ps - pz).T) / np.maximum(to_z, min_distance_m)
+    source_to_z = np.maximum(np.hypot(*(ps - pz).T), 1e-9)
+    return 1.0 - np.hypot(*(pj - pz).T) / source_to_z
 
 
 def velocity_std(speeds, axis: int = -1) -> np.ndarray:

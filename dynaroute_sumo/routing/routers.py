@@ -49,6 +49,11 @@ class RoutingView:
         self.n_path = adjacency_count  # N_i^path: neighbours able to relay
         self.reliability = m.relay_reliability(self.relayed, self.received)
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
+        # Expected contention at each node: its neighbours holding packets, spread
+        # over the channels (N of eq. 17 is the number of same-channel senders).
+        busy = (self.queue[links.src] > 0).astype(float)
+        self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
+            / self.channel.channels
 
     def out_edges(self, i: int) -> np.ndarray:
         return np.arange(self.bounds[i], self.bounds[i + 1])
@@ -56,12 +61,12 @@ class RoutingView:
     def is_rsu(self, k) -> np.ndarray:
         return np.asarray(k) >= self.links.nodes.n_vehicles
 
-    def success(self, size_bits, distance, v2i) -> np.ndarray:
-        """Eq. 18 for one packet over a link with no other sender (N = 1)."""
+    def success(self, size_bits, distance, v2i, n_contending=1) -> np.ndarray:
+        """Eq. 18 for one packet over a link with N contending senders."""
         d = self.data
         varpi = np.where(v2i, self.varpi_v2i, self.varpi_v2v)
         l0 = np.where(v2i, self.channel.l0_v2i_m, self.channel.l0_v2v_m)
-        return m.multi_slot_success_probability(size_bits, 1, distance, varpi, l0,
+        return m.multi_slot_success_probability(size_bits, n_contending, distance, varpi, l0,
                                                 self.channel.bandwidth_hz,
                                                 self.channel.slot_s, d.bits_per_slot)
 
@@ -177,8 +182,9 @@ class DynaRouteRouter:
     packet waits in i's queue and the hop's slots; staying time (eq. 14 / 2-D
     link expiration), node weight (eq. 20), direction ratio (eq. 15), the speed
     spread along the path so far plus j (eq. 16) and eq. 18's success
-    probability multiply into Delta_path. Only candidates with progress
-    (direction ratio > 1) are taken.
+    probability, with N the expected contention around j (its neighbours
+    holding packets, per channel), multiply into Delta_path. Only candidates
+    with progress (direction ratio > 0) are taken.
     """
 
     name = "dynaroute"
@@ -201,7 +207,7 @@ class DynaRouteRouter:
         j = links.dst[edges]
         p_j = pos[j] + vel[j] * wait_i
         distance = np.hypot(*(p_j - p_i).T)
-        success = view.success(packet.size_bits, distance, False)
+        success = view.success(packet.size_bits, distance, False, view.contention[j])
         direction = m.direction_ratio(p_j, p_i, pos[z])
         speeds = np.array(packet.speeds + [float(view.speed[i])])
         sigma = m.velocity_std(np.concatenate([np.tile(speeds, (len(j), 1)),
@@ -209,7 +215,7 @@ class DynaRouteRouter:
         weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
                                data.kappa1, data.kappa2, data.kappa3)
         value = m.path_value(links.staying_time_s[edges], weight, direction, sigma, success)
-        value = np.where(direction > 1.0, value, -np.inf)
+        value = np.where(direction > 0.0, value, -np.inf)
         best = int(np.argmax(value))
         if np.isfinite(value[best]):
             return int(j[best])
