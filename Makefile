@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test straight-road lane-merge experiment-platoon bench lint clean
+.PHONY: test straight-road lane-merge experiment-platoon network-experiment bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,9 @@ lane-merge: $(STAMP)  ## two lanes narrow to one -> results/lane_merge/<run-id>/
 
 experiment-platoon: $(STAMP)  ## experiment 2: every controller x 4 channel conditions x 5 seeds
 	$(BIN)/dynaroute experiment platoon --seeds 5 --out results/experiment_platoon
+
+network-experiment: $(STAMP)  ## experiment 1: 4 routers x (5 loads + 5 intervals) x 3 seeds
+	$(BIN)/dynaroute experiment network --seeds 3 --duration 20 --out results/experiment_network
 
 bench: $(STAMP)  ## timing of the loop, libsumo vs traci -> results/bench.json
 	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json

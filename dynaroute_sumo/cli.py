@@ -64,11 +64,19 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("experiment", help="run one of the paper's experiments",
                          description="Run a paper experiment over controllers, channel "
                          "conditions and seeds on a process pool; write a table and figures.")
-    exp.add_argument("name", choices=("platoon",),
-                     help="platoon: experiment 2 (gap, speed, acceleration under loss)")
+    exp.add_argument("name", choices=("platoon", "network"),
+                     help="platoon: experiment 2 (gap, speed, acceleration under loss); "
+                     "network: experiment 1 (throughput and delay vs load and interval)")
     exp.add_argument("--scenario", type=Path, default=Path("sumo_scenarios/straight_road"),
                      metavar="SCENARIO_DIR", help="default: sumo_scenarios/straight_road")
-    exp.add_argument("--seeds", type=int, default=5, help="seeds per point (default 5)")
+    exp.add_argument("--seeds", type=int, help="seeds per point (default 5 for platoon, "
+                     "3 for network)")
+    exp.add_argument("--routers", default="dynaroute,erp,dmpc_routing,gpsr",
+                     help="network: comma-separated routers")
+    exp.add_argument("--loads", default="2,5,10,20,40",
+                     help="network: loads [packets/s per vehicle], comma-separated")
+    exp.add_argument("--intervals", default="0.5,0.2,0.1,0.05,0.025",
+                     help="network: packet intervals [s], comma-separated")
     exp.add_argument("--controllers", default="dmpc,cacc,ploeg,acc",
                      help="comma-separated (default: dmpc,cacc,ploeg,acc)")
     exp.add_argument("--conditions", default="case1,case2,iid30,bursty30",
@@ -134,9 +142,39 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _numbers(text: str, name: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v)
+    except ValueError:
+        raise ConfigError(name, "", f"expected comma-separated numbers, got {text!r}") from None
+    if not values or any(v <= 0 for v in values):
+        raise ConfigError(name, "", f"expected positive numbers, got {text!r}")
+    return values
+
+
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from .control import CONTROLLERS
-    from .experiment import CONDITIONS, platoon_experiment
+    from .experiment import CONDITIONS, ROUTER_NAMES, network_experiment, platoon_experiment
+
+    if args.name == "network":
+        routers = tuple(r for r in args.routers.split(",") if r)
+        unknown = [r for r in routers if r not in ROUTER_NAMES] or ([] if routers else ["-"])
+        if unknown:
+            raise ConfigError("--routers", "", f"expected some of {', '.join(ROUTER_NAMES)}, "
+                              f"got {', '.join(unknown)}")
+        seeds = args.seeds or 3
+        if seeds < 1:
+            raise ConfigError("--seeds", "", f"expected a positive integer, got {seeds}")
+        out = args.out if args.out != Path("results/experiment_platoon") \
+            else Path("results/experiment_network")
+        load_scenario(args.scenario)
+        network_experiment(args.scenario, out, seeds, routers, _numbers(args.loads, "--loads"),
+                           _numbers(args.intervals, "--intervals"), args.duration,
+                           args.workers)
+        print((out / "table.md").read_text())
+        print(f"results: {out} (figures 1-4 in {out / 'figures'})")
+        return 0
+    args.seeds = args.seeds or 5
 
     controllers = tuple(c for c in args.controllers.split(",") if c)
     conditions = tuple(c for c in args.conditions.split(",") if c)

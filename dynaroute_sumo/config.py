@@ -343,6 +343,10 @@ class DataConfig:
                                "dropped [s]", check="positive")
     q_max: int = _field(20, doc="queue capacity of each vehicle per channel [packets]",
                         check="positive")
+    processing_limit: int = _field(
+        40, doc="q_max of the vehicle status vs (eq. 20): a vehicle holding this many packets "
+        "counts as busy for DynaRoute's node weight; 40 = its two 20-packet queues full "
+        "[packets]", check="positive")
     retry_limit: int = _field(4, doc="failed attempts on one hop before the packet is "
                               "dropped [-]", check="nonnegative")
     route_wait_s: float = _field(0.5, doc="a packet with no next hop for this long is "
@@ -351,6 +355,11 @@ class DataConfig:
                                   "RSU to the source at creation")
     direct_min_prob: float = _field(0.5, doc="send straight to the destination RSU when eq. 18 "
                                     "gives at least this [-]", check="unit")
+    min_link_s: float = _field(0.05, doc="staying time counted for a packet about to expire "
+                               "[s]", check="positive")
+    sigma_floor_mps: float = _field(
+        1.0, doc="sigma_v of eq. 19 is taken as at least this: equal speeds along a path "
+        "(sigma_v = 0) would otherwise make its value infinite [m/s]", check="positive")
     kappa1: float = _field(1.0, doc="kappa_1 of eq. 20 (vehicle status)", check="nonnegative")
     kappa2: float = _field(0.05, doc="kappa_2 of eq. 20 (neighbours able to relay)",
                            check="nonnegative")

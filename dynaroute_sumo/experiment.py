@@ -58,16 +58,23 @@ TABLE_COLUMNS = (
 def _run_point(scenario: str, controller: str, condition: str, seed: int,
                duration: float | None, runs_dir: str) -> dict:
     """One run, in a worker process; returns its summary with the point's labels."""
-    from .runner import execute
-
     extra = {**CONDITIONS[condition], "controller": {"name": controller},
              "simulation": {"seed": seed}}
-    if duration is not None:
-        extra["simulation"]["duration_s"] = duration
-    config = load_scenario(scenario, extra=_nested(extra))
-    run_id = f"{controller}-{condition}-seed{seed}"
-    summary, _ = execute(config, Path(runs_dir), run_id, plots=False)
+    summary = _execute(scenario, extra, duration, runs_dir,
+                       f"{controller}-{condition}-seed{seed}")
     return {"controller": controller, "condition": condition, "seed": seed, **summary}
+
+
+def _execute(scenario: str, extra: dict, duration: float | None, runs_dir: str,
+             run_id: str) -> dict:
+    from .config import deep_merge
+    from .runner import execute
+
+    if duration is not None:
+        extra = deep_merge(extra, {"simulation": {"duration_s": duration}})
+    config = load_scenario(scenario, extra=_nested(extra))
+    summary, _ = execute(config, Path(runs_dir), run_id, plots=False)
+    return summary
 
 
 def _nested(extra: dict) -> dict:
@@ -170,4 +177,105 @@ def platoon_cases_figure(runs: Path, controller: str, cases: list[str]) -> Figur
             ax.grid(alpha=0.3)
         row[-1].legend(ncol=2, fontsize=7, loc="lower left")
     fig.suptitle(f"Experiment 2, {controller}: platoon dynamics under packet loss")
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Experiment 1: throughput and end-to-end delay vs network load and packet interval
+
+ROUTER_NAMES = ("dynaroute", "erp", "dmpc_routing", "gpsr")
+LOADS_PPS = (2.0, 5.0, 10.0, 20.0, 40.0)
+INTERVALS_S = (0.5, 0.2, 0.1, 0.05, 0.025)
+# Multi-hop on the straight road: case 2's background traffic relays for the
+# platoons, towards a single RSU 400 m to 1000 m ahead of them (V2V links
+# reach 161 m at xi_0 = 0 dB, so most packets need 2 to 5 hops).
+NETWORK_SETUP = {"case": 2, "rsu": {"positions_m": [[1500.0, 15.0]]},
+                 "channel": {"rsu_range_m": 400.0}, "data": {"enabled": True}}
+
+
+def _network_point(scenario: str, router: str, axis: str, value: float, seed: int,
+                   duration: float | None, runs_dir: str) -> dict:
+    data = {"router": router, **({"arrival": "poisson", "load_pps": value} if axis == "load"
+                                 else {"arrival": "periodic", "interval_s": value})}
+    extra = {**NETWORK_SETUP, "data": {**NETWORK_SETUP["data"], **data},
+             "simulation": {"seed": seed}}
+    summary = _execute(scenario, extra, duration, runs_dir,
+                       f"{router}-{axis}{value:g}-seed{seed}")
+    return {"router": router, "axis": axis, "value": value, "seed": seed,
+            **{k: summary[k] for k in ("throughput_bps", "mean_e2e_delay_s", "pdr",
+                                       "packets_created", "packets_delivered",
+                                       "packets_unaccounted", "mean_hops", "collisions")}}
+
+
+def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str, ...],
+                       loads: tuple[float, ...], intervals: tuple[float, ...],
+                       duration: float | None, workers: int | None) -> pd.DataFrame:
+    """Run the grid, write table.csv / table.md / figures 1-4; return the per-run rows."""
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    points = [(r, "load", v, s) for r in routers for v in loads for s in range(seeds)]
+    points += [(r, "interval", v, s) for r in routers for v in intervals for s in range(seeds)]
+    context = multiprocessing.get_context("spawn")
+    rows = []
+    with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                mp_context=context) as pool, \
+            tqdm(total=len(points), desc="experiment network", unit="run",
+                 disable=None) as bar:
+        futures = [pool.submit(_network_point, str(scenario), r, axis, v, s, duration,
+                               str(runs)) for r, axis, v, s in points]
+        for future in cf.as_completed(futures):
+            rows.append(future.result())
+            bar.update(1)
+    table = pd.DataFrame(rows).sort_values(["axis", "router", "value", "seed"])
+    table.to_csv(out / "runs.csv", index=False)
+    summary = (table.groupby(["axis", "router", "value"])
+               .agg(throughput_mbps=("throughput_bps", lambda x: x.mean() / 1e6),
+                    throughput_sd=("throughput_bps", lambda x: x.std(ddof=0) / 1e6),
+                    delay_ms=("mean_e2e_delay_s", lambda x: 1e3 * x.mean()),
+                    delay_sd=("mean_e2e_delay_s", lambda x: 1e3 * x.std(ddof=0)),
+                    pdr=("pdr", "mean"), hops=("mean_hops", "mean"),
+                    unaccounted=("packets_unaccounted", "sum"), seeds=("seed", "count"))
+               .reset_index())
+    summary.to_csv(out / "table.csv", index=False)
+    (out / "table.md").write_text(_network_markdown(summary))
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    for name, axis, column, label in (
+            ("fig1_throughput_vs_load", "load", "throughput", "throughput [Mbit/s]"),
+            ("fig2_delay_vs_load", "load", "delay", "mean end-to-end delay [ms]"),
+            ("fig3_throughput_vs_interval", "interval", "throughput", "throughput [Mbit/s]"),
+            ("fig4_delay_vs_interval", "interval", "delay", "mean end-to-end delay [ms]")):
+        fig = _network_figure(summary[summary["axis"] == axis], column, label, axis)
+        fig.savefig(figures / f"{name}.png", dpi=110)
+    return table
+
+
+def _network_markdown(summary: pd.DataFrame) -> str:
+    lines = ["| axis | value | router | throughput [Mbit/s] | e2e delay [ms] | PDR | hops |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for _, r in summary.iterrows():
+        unit = "pkt/s" if r["axis"] == "load" else "s"
+        lines.append(f"| {r['axis']} | {r['value']:g} {unit} | {r['router']} | "
+                     f"{r['throughput_mbps']:.3f} +- {r['throughput_sd']:.3f} | "
+                     f"{r['delay_ms']:.1f} +- {r['delay_sd']:.1f} | {r['pdr']:.3f} | "
+                     f"{r['hops']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _network_figure(part: pd.DataFrame, column: str, label: str, axis: str) -> Figure:
+    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    ax = fig.subplots()
+    key = "throughput_mbps" if column == "throughput" else "delay_ms"
+    sd = "throughput_sd" if column == "throughput" else "delay_sd"
+    for router, rows in part.groupby("router", sort=False):
+        rows = rows.sort_values("value")
+        ax.errorbar(rows["value"], rows[key], yerr=rows[sd], marker="o", capsize=3,
+                    label=router)
+    if axis == "load":
+        ax.set(xlabel="network load [packets/s per vehicle]", xscale="log")
+    else:
+        ax.set(xlabel="packet interval [s]", xscale="log")
+    ax.set(ylabel=label, title=f"{label.split(' [')[0]} vs {axis}")
+    ax.grid(alpha=0.3)
+    ax.legend()
     return fig

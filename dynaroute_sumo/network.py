@@ -129,13 +129,14 @@ class PacketNetwork:
                            np.array([self.held(n) for n in names]),
                            np.array([self.relayed.get(n, 0) for n in names]),
                            np.array([self.received.get(n, 0) for n in names]),
-                           accel, predicted, self.varpi_v2v, self.varpi_v2i)
+                           accel, predicted, t, self.varpi_v2v, self.varpi_v2i)
         data_access: list[tuple[int, int]] = []
         active: dict[int, list[int]] = {}  # access code -> senders busy on it this slot
         C = self.channel.channels
         for slot in range(self.slots):
             now = t + slot * self.channel.slot_s
             g = base + slot
+            view.now = now
             self._land(g, now)
             attempts = []
             for node, queues in self.queues.items():

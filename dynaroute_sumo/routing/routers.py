@@ -34,6 +34,7 @@ class RoutingView:
     received: np.ndarray  # packets each node received to relay
     accel: np.ndarray  # [m/s^2]; 0 where unknown (background, RSUs)
     predicted: np.ndarray  # (n, 2) positions at the end of the DMPC horizon [m]
+    now: float  # [s]
     varpi_v2v: float
     varpi_v2i: float
 
@@ -42,7 +43,8 @@ class RoutingView:
         count = len(links.nodes.names)
         self.bounds = np.searchsorted(links.src, np.arange(count + 1))
         self.speed = np.hypot(*links.nodes.velocity.T)
-        self.status = m.vehicle_status(self.queue, self.data.q_max)
+        self.status = m.vehicle_status(self.queue, self.data.processing_limit)
+        self.has_room = self.queue < self.data.q_max * self.channel.channels
         self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
         adjacency_count = np.bincount(links.src, weights=self.status[links.dst],
                                       minlength=count)
@@ -91,7 +93,7 @@ def _candidates(view: RoutingView, i: int, packet: Packet):
     z = view.index.get(packet.destination)
     direct = edges[dst == z] if z is not None else edges[:0]
     visited = {view.index[name] for name in packet.path if name in view.index}
-    vehicle = ~view.is_rsu(dst) & (view.status[dst] > 0)
+    vehicle = ~view.is_rsu(dst) & view.has_room[dst]
     if visited:
         vehicle &= ~np.isin(dst, list(visited))
     return edges[vehicle], (int(direct[0]) if len(direct) else None), z
@@ -166,7 +168,7 @@ class ErpRouter:
         j = view.links.dst[edges]
         progress = (np.hypot(*(pos[i] - pos[z])) - np.hypot(*(pos[j] - pos[z]).T)) \
             / view.channel.v2v_range_m
-        congestion = view.queue[j] / view.data.q_max
+        congestion = view.queue[j] / (view.data.q_max * view.channel.channels)
         hazard = (view.accel[j] < self.HAZARD_ACCEL_MPS2).astype(float)
         density = view.n_path[j] / max(float(view.n_path.max()), 1.0)
         score = progress * (1 - congestion) * (1 - 0.8 * hazard) * (0.5 + 0.5 * density)
@@ -183,8 +185,10 @@ class DynaRouteRouter:
     link expiration), node weight (eq. 20), direction ratio (eq. 15), the speed
     spread along the path so far plus j (eq. 16) and eq. 18's success
     probability, with N the expected contention around j (its neighbours
-    holding packets, per channel), multiply into Delta_path. Only candidates
-    with progress (direction ratio > 0) are taken.
+    holding packets, per channel), multiply into Delta_path. The staying time
+    counts up to the packet's remaining lifetime (a link outliving the
+    deadline is worth no more). Only candidates with progress (direction
+    ratio > 0) are taken.
     """
 
     name = "dynaroute"
@@ -214,7 +218,11 @@ class DynaRouteRouter:
                                                view.speed[j][:, None]], axis=1))
         weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
                                data.kappa1, data.kappa2, data.kappa3)
-        value = m.path_value(links.staying_time_s[edges], weight, direction, sigma, success)
+        # A link that outlives the packet's deadline is worth no more than one that
+        # lasts exactly that long.
+        remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
+        staying = np.minimum(links.staying_time_s[edges], remaining)
+        value = m.path_value(staying, weight, direction, sigma, success, data.sigma_floor_mps)
         value = np.where(direction > 0.0, value, -np.inf)
         best = int(np.argmax(value))
         if np.isfinite(value[best]):
