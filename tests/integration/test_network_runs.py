@@ -1,0 +1,62 @@
+"""Data flows in real SUMO: packets accounted for, shared channel, experiment 1 in small."""
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from dynaroute_sumo.cli import main
+from dynaroute_sumo.network import PACKET_COLUMNS
+
+from .conftest import load, run_cli
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("router", ["dynaroute", "erp", "dmpc_routing", "gpsr"])
+def test_run_with_data_accounts_for_every_packet(straight_road, tmp_path, router):
+    run_dir = run_cli(straight_road, tmp_path, "--router", router, "--case", "2",
+                      "--duration", "4", "--no-plots")
+    ts, summary = load(run_dir)
+    packets = pd.read_parquet(run_dir / "packets.parquet")
+    assert list(packets.columns) == list(PACKET_COLUMNS)
+    assert summary["router"] == router
+    assert summary["packets_created"] == len(packets) > 0
+    assert summary["packets_unaccounted"] == 0
+    dropped = sum(summary["packets_dropped"].values())
+    assert summary["packets_delivered"] + dropped + summary["packets_in_flight"] == len(packets)
+    delivered = packets[packets["outcome"] == "delivered"]
+    assert (delivered["e2e_delay_s"] > 0).all()
+    assert summary["throughput_bps"] == pytest.approx(delivered["size_bits"].sum() / 4.0)
+    assert summary["collisions"] == 0
+
+
+def test_data_load_costs_beacons(straight_road, tmp_path):
+    quiet = run_cli(straight_road, tmp_path, "--case", "2", "--duration", "5", "--no-plots",
+                    run_id="quiet")
+    busy_override = tmp_path / "busy.toml"
+    busy_override.write_text("[data]\nenabled = true\nload_pps = 200.0\n")
+    busy = run_cli(straight_road, tmp_path, "--case", "2", "--duration", "5", "--no-plots",
+                   "--override", str(busy_override), run_id="busy")
+    assert load(busy)[1]["beacon_delivery_ratio"] < load(quiet)[1]["beacon_delivery_ratio"]
+
+
+def test_network_experiment_in_small(tmp_path):
+    out = tmp_path / "net"
+    code = main(["experiment", "network", "--scenario", str(ROOT / "sumo_scenarios" /
+                                                          "straight_road"),
+                 "--seeds", "1", "--duration", "2", "--loads", "5,20", "--intervals", "0.1",
+                 "--workers", "2", "--out", str(out)])
+    assert code == 0
+    table = pd.read_csv(out / "table.csv")
+    assert set(table["router"]) == {"dynaroute", "erp", "dmpc_routing", "gpsr"}
+    assert len(table) == 4 * 3 and (table["unaccounted"] == 0).all()
+    for name in ("fig1_throughput_vs_load", "fig2_delay_vs_load",
+                 "fig3_throughput_vs_interval", "fig4_delay_vs_interval"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
+
+
+def test_bad_router_is_rejected(straight_road, tmp_path):
+    assert main(["run", str(straight_road), "--router", "magic", "--out",
+                 str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()

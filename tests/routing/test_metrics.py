@@ -1,0 +1,58 @@
+"""Path-value metrics (eqs. 14-20) against hand-computed values."""
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.routing import metrics as m
+
+
+def test_vehicle_status():
+    assert m.vehicle_status(np.array([0, 19, 20, 25]), 20).tolist() == [1, 1, 0, 0]
+
+
+def test_neighbour_relays_on_a_hand_placed_graph():
+    # 0 - 1 - 2, 1 - 3; node 2 is full
+    adjacency = np.array([[0, 1, 0, 0], [1, 0, 1, 1], [0, 1, 0, 0], [0, 1, 0, 0]])
+    status = np.array([1, 1, 0, 1])
+    assert m.neighbour_relays(adjacency, status).tolist() == [1, 2, 1, 1]
+
+
+def test_relay_reliability_with_its_prior():
+    assert m.relay_reliability(0, 0) == pytest.approx(0.5)  # (0 + 1) / (0 + 2)
+    assert m.relay_reliability(8, 10) == pytest.approx(9 / 12)
+
+
+def test_staying_time_is_eq_14():
+    assert m.staying_time(100.0, 161.0, 20.0, 22.0, 100.0) == pytest.approx(30.5)
+
+
+def test_direction_ratio_by_hand():
+    # source 600 m from z; j 450 m from z: the hop covers 1 - 450/600 = 0.25
+    assert m.direction_ratio([[150, 0]], [[0, 0]], [[600, 0]]) == pytest.approx([0.25])
+    assert m.direction_ratio([[-100, 0]], [[0, 0]], [[600, 0]]) == pytest.approx([-1 / 6])
+    assert m.direction_ratio([[600, 0]], [[0, 0]], [[600, 0]]) == pytest.approx([1.0])
+
+
+def test_velocity_std_by_hand():
+    assert m.velocity_std([20.0, 35.0]) == pytest.approx(7.5)
+    assert m.velocity_std([[20, 20, 20], [18, 20, 22]]) == pytest.approx([0.0, np.sqrt(8 / 3)])
+
+
+def test_slots_and_multi_slot_success_by_hand():
+    assert m.slots_needed(8000, 4000) == 2 and m.slots_needed(8001, 4000) == 3
+    # theta = 4000 bit per slot: gamma = 2^(4000 / (1e7 * 1e-3)) - 1 = 2^0.4 - 1
+    gamma = 2 ** 0.4 - 1
+    p = m.multi_slot_success_probability(8000, 1, 150.0, 18460.0, 50.0, 1e7, 1e-3, 4000)
+    assert p == pytest.approx(np.exp(-gamma * (150**2 + 50**2) / 18460.0) ** 2)
+
+
+def test_node_weight_by_hand():
+    w = m.node_weight(np.array([1, 0]), np.array([10, 10]), np.array([0.5, 0.5]), 1.0, 0.05,
+                      1.0)
+    assert w.tolist() == pytest.approx([1 + 0.5 + 0.5, 1.0])
+
+
+def test_path_value_by_hand():
+    assert m.path_value(2.0, 3.0, 0.25, 0.5, 0.8) == pytest.approx(2 * 3 * 0.25 / 0.5 * 0.8)
+    # equal speeds: sigma_v = 0 is floored
+    assert m.path_value(2.0, 3.0, 0.25, 0.0, 0.8, 1.0) == pytest.approx(1.2)

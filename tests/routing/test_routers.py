@@ -1,0 +1,92 @@
+"""Each router's choice on one constructed example.
+
+Source i at x = 0 (20 m/s), destination RSU at x = 600 m (out of i's reach).
+Relay A at 150 m, 35 m/s: the nearest to the destination, but leaving i's
+161 m range in (161 - 150) / 15 = 0.73 s. Relay B at 110 m, 22 m/s: less
+progress, but it stays, and its link is more reliable.
+"""
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.config import ChannelConfig, DataConfig
+from dynaroute_sumo.linkgraph import Nodes, build_link_graph
+from dynaroute_sumo.network import Packet
+from dynaroute_sumo.routing.routers import ROUTERS, RoutingView
+
+NAMES = ("i", "A", "B", "rsu0")
+
+
+def _view(queue=(0, 0, 0, 0), accel=(0, 0, 0, 0)):
+    pos = np.array([[0.0, 0.0], [150.0, 0.0], [110.0, 0.0], [600.0, 0.0]])
+    vel = np.array([[20.0, 0.0], [35.0, 0.0], [22.0, 0.0], [0.0, 0.0]])
+    nodes = Nodes(NAMES, pos, vel, np.zeros(4, int), np.full(4, ""), np.array(queue), 3)
+    links = build_link_graph(nodes, ChannelConfig(rsu_range_m=400.0), 30.0)
+    channel = ChannelConfig(rsu_range_m=400.0)
+    from dynaroute_sumo import channel as ch
+
+    varpi = ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0)
+    return RoutingView(links, DataConfig(), channel, np.array(queue), np.zeros(4), np.zeros(4),
+                       np.array(accel, dtype=float), pos + vel * 2.0, 0.0, varpi,
+                       ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0, 10.0))
+
+
+def _packet():
+    return Packet(0, "i->rsu0", "i", "rsu0", 8000, 0.0, path=["i"], speeds=[])
+
+
+def test_example_graph():
+    view = _view()
+    edges = set(zip(view.links.src.tolist(), view.links.dst.tolist(), strict=True))
+    assert (0, 1) in edges and (0, 2) in edges and (0, 3) not in edges
+
+
+def test_dynaroute_takes_the_relay_that_stays():
+    assert ROUTERS["dynaroute"]().next_hop(_view(), 0, _packet()) == 2
+
+
+def test_greedy_baselines_take_the_nearest_to_the_destination():
+    for name in ("gpsr", "erp", "dmpc_routing"):
+        assert ROUTERS[name]().next_hop(_view(), 0, _packet()) == 1, name
+
+
+def test_erp_avoids_a_congested_or_hazardous_relay():
+    assert ROUTERS["erp"]().next_hop(_view(queue=(0, 36, 0, 0)), 0, _packet()) == 2
+    assert ROUTERS["erp"]().next_hop(_view(accel=(0, -3.0, 0, 0)), 0, _packet()) == 2
+
+
+def test_routers_never_go_back_and_skip_full_queues():
+    packet = _packet()
+    packet.path = ["i", "B"]  # B already carried it
+    assert ROUTERS["dynaroute"]().next_hop(_view(), 0, packet) == 1
+    assert ROUTERS["gpsr"]().next_hop(_view(queue=(0, 40, 0, 0)), 0, _packet()) == 2
+
+
+def test_direct_to_the_destination_when_in_reach():
+    view = _view()
+    relay = 1  # A is 450 m from the RSU: within its 400 m V2I range? no; B neither
+    assert view.links.dst[view.out_edges(relay)].tolist().count(3) == 0
+    pos = view.links.nodes.position.copy()
+    pos[1] = [300.0, 0.0]  # A now 300 m from the RSU
+    nodes = Nodes(NAMES, pos, view.links.nodes.velocity, np.zeros(4, int), np.full(4, ""),
+                  np.zeros(4, int), 3)
+    links = build_link_graph(nodes, ChannelConfig(rsu_range_m=400.0), 30.0)
+    view2 = RoutingView(links, view.data, view.channel, view.queue, view.relayed,
+                        view.received, view.accel, view.predicted, 0.0, view.varpi_v2v,
+                        view.varpi_v2i)
+    packet = _packet()
+    packet.path = ["i", "A"]
+    for name in ROUTERS:
+        assert ROUTERS[name]().next_hop(view2, 1, packet) == 3, name
+
+
+@pytest.mark.parametrize("name", list(ROUTERS))
+def test_local_maximum_waits(name):
+    # i alone with the RSU out of reach: no next hop
+    pos = np.array([[0.0, 0.0], [600.0, 0.0]])
+    nodes = Nodes(("i", "rsu0"), pos, np.zeros((2, 2)), np.zeros(2, int), np.full(2, ""),
+                  np.zeros(2, int), 1)
+    links = build_link_graph(nodes, ChannelConfig(rsu_range_m=400.0), 30.0)
+    view = RoutingView(links, DataConfig(), ChannelConfig(), np.zeros(2), np.zeros(2),
+                       np.zeros(2), np.zeros(2), pos, 0.0, 1e4, 1e4)
+    assert ROUTERS[name]().next_hop(view, 0, _packet()) is None
