@@ -168,6 +168,26 @@ def sp_data(dense: np.ndarray, pattern) -> np.ndarray:
     return dense[rows, cols]
 
 
+def data_flow_runs(scenario_dir: Path, repeat: int) -> dict:
+    """The straight road with data flows (every platoon vehicle sends 10 packets/s to the
+    nearest RSU), per router: median real-time factor and comm time per step."""
+    out = {}
+    for router in ("dynaroute", "erp", "dmpc_routing", "gpsr"):
+        config = load_scenario(scenario_dir, extra={"data": {"enabled": True,
+                                                              "router": router}})
+        net = build_network(config.directory, config.network)
+        simulated = config.steps * config.simulation.step_s
+        rtf, comm = [], []
+        for _ in range(repeat):
+            data = _one_run(config, net, "libsumo")
+            loop = float(sum(data.timings_ms.values()).sum()) / 1e3
+            rtf.append(simulated / loop)
+            comm.append(float(np.median(data.timings_ms["comm"])))
+        out[router] = {"real_time_factor": _stats(rtf), "comm_ms": _stats(comm),
+                       "packets": len(data.packets)}
+    return out
+
+
 def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     """Run the benchmark, print a table, write ``out`` (JSON); return the report."""
     config = load_scenario(scenario_dir)
@@ -199,6 +219,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     report["traci_over_libsumo"] = tra / lib
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
+    report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
     report["versions"] = versions(version)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -238,4 +259,10 @@ def _print(report: dict, out: Path) -> None:
         print(f"  {label:34s} {r['median']:7.3f} ({r['min']:.3f}-{r['max']:.3f})")
     print(f"  largest |u(0) - u_DAQP(0)|: OSQP per follower {d['osqp_per_follower_max_du0']:.2e}"
           f", block-diagonal {d['osqp_block_diagonal_max_du0']:.2e} m/s^2")
+    print("straight road with data flows (10 packets/s per platoon vehicle), median "
+          "(min-max):")
+    for router, r in report["data_flows"].items():
+        f, c = r["real_time_factor"], r["comm_ms"]
+        print(f"  {router:12s} real-time factor {f['median']:5.1f}x ({f['min']:.1f}-"
+              f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
     print(f"report: {out}")

@@ -193,6 +193,14 @@ NETWORK_SETUP = {"case": 2, "rsu": {"positions_m": [[1500.0, 15.0]]},
                  "channel": {"rsu_range_m": 400.0}, "data": {"enabled": True}}
 
 
+NETWORK_KEYS = ("throughput_bps", "mean_e2e_delay_s", "pdr", "packets_created",
+                "packets_delivered", "packets_unaccounted", "mean_hops", "collisions")
+
+
+def _network_run_id(router: str, axis: str, value: float, seed: int) -> str:
+    return f"{router}-{axis}{value:g}-seed{seed}"
+
+
 def _network_point(scenario: str, router: str, axis: str, value: float, seed: int,
                    duration: float | None, runs_dir: str) -> dict:
     data = {"router": router, **({"arrival": "poisson", "load_pps": value} if axis == "load"
@@ -200,11 +208,9 @@ def _network_point(scenario: str, router: str, axis: str, value: float, seed: in
     extra = {**NETWORK_SETUP, "data": {**NETWORK_SETUP["data"], **data},
              "simulation": {"seed": seed}}
     summary = _execute(scenario, extra, duration, runs_dir,
-                       f"{router}-{axis}{value:g}-seed{seed}")
+                       _network_run_id(router, axis, value, seed))
     return {"router": router, "axis": axis, "value": value, "seed": seed,
-            **{k: summary[k] for k in ("throughput_bps", "mean_e2e_delay_s", "pdr",
-                                       "packets_created", "packets_delivered",
-                                       "packets_unaccounted", "mean_hops", "collisions")}}
+            **{k: summary[k] for k in NETWORK_KEYS}}
 
 
 def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str, ...],
@@ -216,13 +222,21 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
     points = [(r, "load", v, s) for r in routers for v in loads for s in range(seeds)]
     points += [(r, "interval", v, s) for r in routers for v in intervals for s in range(seeds)]
     context = multiprocessing.get_context("spawn")
-    rows = []
+    rows, todo = [], []
+    for r, axis, v, seed in points:  # finished runs are reused
+        done = runs / _network_run_id(r, axis, v, seed) / "summary.json"
+        if done.is_file():
+            summary = _load_summary(done, "", "", seed)
+            rows.append({"router": r, "axis": axis, "value": v, "seed": seed,
+                         **{k: summary[k] for k in NETWORK_KEYS}})
+        else:
+            todo.append((r, axis, v, seed))
     with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                 mp_context=context) as pool, \
-            tqdm(total=len(points), desc="experiment network", unit="run",
+            tqdm(total=len(points), initial=len(rows), desc="experiment network", unit="run",
                  disable=None) as bar:
         futures = [pool.submit(_network_point, str(scenario), r, axis, v, s, duration,
-                               str(runs)) for r, axis, v, s in points]
+                               str(runs)) for r, axis, v, s in todo]
         for future in cf.as_completed(futures):
             rows.append(future.result())
             bar.update(1)
@@ -271,10 +285,14 @@ def _network_figure(part: pd.DataFrame, column: str, label: str, axis: str) -> F
         rows = rows.sort_values("value")
         ax.errorbar(rows["value"], rows[key], yerr=rows[sd], marker="o", capsize=3,
                     label=router)
-    if axis == "load":
-        ax.set(xlabel="network load [packets/s per vehicle]", xscale="log")
-    else:
-        ax.set(xlabel="packet interval [s]", xscale="log")
+    from matplotlib.ticker import FixedLocator, NullLocator
+
+    values = sorted(part["value"].unique())
+    ax.set(xscale="log", xlabel="network load [packets/s per vehicle]" if axis == "load"
+           else "packet interval [s]")
+    ax.xaxis.set_major_locator(FixedLocator(values))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xticklabels([f"{v:g}" for v in values])
     ax.set(ylabel=label, title=f"{label.split(' [')[0]} vs {axis}")
     ax.grid(alpha=0.3)
     ax.legend()

@@ -26,3 +26,10 @@ for c in dmpc cacc ploeg acc; do
 done
 cp "$tmp/exp/table.md" docs/experiment2_table.md
 echo "updated docs/figures/experiment2_*.png and docs/experiment2_table.md"
+# Experiment 1: 4 routers x (5 loads + 5 intervals) x 3 seeds, 20 s each.
+.venv/bin/dynaroute experiment network --seeds 3 --duration 20 --out "$tmp/net" > /dev/null
+for f in fig1_throughput_vs_load fig2_delay_vs_load fig3_throughput_vs_interval fig4_delay_vs_interval; do
+    cp "$tmp/net/figures/$f.png" "docs/figures/experiment1_$f.png"
+done
+cp "$tmp/net/table.md" docs/experiment1_table.md
+echo "updated docs/figures/experiment1_*.png and docs/experiment1_table.md"
