@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test straight-road lane-merge experiment-platoon network-experiment bench lint clean
+.PHONY: test straight-road lane-merge experiment-platoon network-experiment sweep bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,9 @@ experiment-platoon: $(STAMP)  ## experiment 2: every controller x 4 channel cond
 
 network-experiment: $(STAMP)  ## experiment 1: 4 routers x (5 loads + 5 intervals) x 3 seeds
 	$(BIN)/dynaroute experiment network --seeds 3 --duration 20 --out results/experiment_network
+
+sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/
+	$(BIN)/dynaroute sweep sweeps/load_router.toml --out results/sweeps/load_router
 
 bench: $(STAMP)  ## timing of the loop, libsumo vs traci -> results/bench.json
 	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json

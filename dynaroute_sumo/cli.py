@@ -88,6 +88,20 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder; finished runs in it are reused "
                      "(default: results/experiment_platoon)")
 
+    sweep = sub.add_parser("sweep", help="run a parameter sweep (process pool or Dask)",
+                           description="Run every point x seed of a sweep spec (TOML) into "
+                           "OUT/runs/, skipping finished runs; write OUT/sweep.parquet and "
+                           "OUT/sweep.json.")
+    sweep.add_argument("spec", metavar="SPEC.toml", type=Path, nargs="?",
+                       help="the sweep spec (see dynaroute_sumo/sweep.py or sweeps/)")
+    sweep.add_argument("--workers", type=int, help="processes (default: all cores)")
+    sweep.add_argument("--dask", metavar="ADDRESS|local",
+                       help="run on a Dask scheduler at tcp://HOST:PORT, or 'local' for a "
+                       "LocalCluster (dashboard on a free port)")
+    sweep.add_argument("--out", type=Path, help="output folder (default: results/sweeps/<spec>)")
+    sweep.add_argument("--collect", type=Path, metavar="DIR",
+                       help="only rebuild DIR/sweep.parquet from DIR's run folders")
+
     bench = sub.add_parser("bench", help="time the co-simulation loop (libsumo vs traci)",
                            description="Run a scenario several times after a warm-up, with "
                            "libsumo and with traci; print medians and write a JSON report.")
@@ -194,6 +208,28 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import collect, load_spec, run_sweep
+
+    if args.collect is not None:
+        if not (args.collect / "runs").is_dir():
+            raise ConfigError(args.collect, "", "not a sweep folder: runs/ is missing")
+        table = collect(args.collect)
+        print(f"{args.collect / 'sweep.parquet'}: {len(table)} runs")
+        return 0
+    if args.spec is None:
+        raise ConfigError("dynaroute sweep", "", "expected SPEC.toml or --collect DIR")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", "", f"expected a positive integer, got {args.workers}")
+    spec = load_spec(args.spec)
+    out = args.out or Path("results") / "sweeps" / args.spec.stem
+    counts = run_sweep(spec, out, args.workers, args.dask)
+    print(f"sweep {args.spec}: {counts['points']} runs: {counts['done']} done, "
+          f"{counts['skipped']} skipped (already complete), {counts['failed']} failed")
+    print(f"results: {out / 'sweep.parquet'}")
+    return 1 if counts["failed"] else 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import benchmark
 
@@ -206,7 +242,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = {"run": _cmd_run, "plot": _cmd_plot, "experiment": _cmd_experiment,
-               "bench": _cmd_bench}[args.command]
+               "sweep": _cmd_sweep, "bench": _cmd_bench}[args.command]
     try:
         return command(args)
     except ConfigError as exc:

@@ -17,8 +17,11 @@ from .sumo.routes import write_routes
 
 def execute(config: ScenarioConfig, parent: Path, run_id: str, backend: str = "libsumo",
             gui: bool = False, plots: bool = True,
-            progress: Callable[[int], None] | None = None) -> tuple[dict, Path]:
+            progress: Callable[[int], None] | None = None,
+            extra_files: dict[str, str] | None = None) -> tuple[dict, Path]:
     """Run ``config`` and write ``parent/run_id``; return (summary, run folder).
+
+    ``extra_files``: more text files for the folder (name -> content).
 
     Nothing is left behind if anything fails: the folder appears only when complete.
     """
@@ -29,6 +32,8 @@ def execute(config: ScenarioConfig, parent: Path, run_id: str, backend: str = "l
         data = run(config, net, routes, backend=backend, gui=gui, log=folder / "sumo.log",
                    progress=progress)
         result = write_results(folder, data)
+        for name, text in (extra_files or {}).items():
+            (folder / name).write_text(text)
         if plots:
             plot_run(folder)
     return result, Path(parent) / run_id
