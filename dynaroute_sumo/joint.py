@@ -1,0 +1,196 @@
+"""Joint routing-control optimisation (paper eq. 25, section 5.1, Algorithm 2).
+
+Decision per step: for each of the step's packets (up to ``max_packets``,
+head-of-line at the platoon sources) the index of one of its candidate paths,
+and for each platoon the desired offsets (p*, v*, a*) that its followers'
+DMPC tracks: desired positions shifted by p* + v* t + a* t^2 / 2 and speeds by
+v* + a* t over the horizon, p* in [-3, 3] m, v* in [-6, 6] m/s (Table 1),
+a* in [a_min, a_max].
+
+Objectives (both minimised by pymoo): -Y, Y = sum of the chosen paths'
+values with each path's first hop evaluated where the platoon will be at the
+end of the horizon under the offsets; and J, the platoons' DMPC cost under
+the offsets. J comes from a surrogate that is exact for the unconstrained
+quadratic: for a follower with QP  min 1/2 U'HU + g'U + c, shifting its
+targets by delta changes g and c linearly and quadratically, and the
+unconstrained optimum is c - 1/2 g' H^-1 g, evaluated for the whole
+population in one vectorised call. Constraint (G <= 0): the gap the offsets
+leave between a leader and its first follower keeps the CBF's 2W:
+2W - (d - max_k delta_p(k)) <= 0.
+
+NSGA-II (pymoo, two objectives, tournament selection, SBX crossover and
+polynomial mutation on a real encoding whose path indices are rounded by a
+repair) runs through ask-and-tell, a few generations per step, its population
+carried over to the next step as the initial sampling (the paper's 55
+Das-Dennis reference points belong to the reference-point variant NSGA-III;
+with two objectives NSGA-II's crowding distance already spreads the front, so
+the faithful two-objective reading is NSGA-II). The executed point is the one
+of the front that maximises normalised Y - J.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ScenarioConfig
+
+
+@dataclass
+class FollowerCost:
+    """One follower's DMPC QP pieces, from the controller's last step."""
+
+    h_inv: np.ndarray  # (T, T)
+    r_p: np.ndarray  # free response minus target, positions (T,)
+    r_v: np.ndarray  # same for speeds
+    wp: float
+    wv: float
+    gp: np.ndarray  # Gamma_p (T, T)
+    gv: np.ndarray
+    platoon: int
+
+
+@dataclass
+class JointInstance:
+    values: list[np.ndarray]  # per packet: the candidate paths' values
+    first_hop: list[np.ndarray]  # per packet: first-hop distance now [m]
+    first_hop_dx: list[np.ndarray]  # per packet: next hop x minus source x [m]
+    source_platoon: np.ndarray  # per packet
+    success: callable  # eq. 18 as a function of distance (vectorised)
+    followers: list[FollowerCost]
+    n_platoons: int
+    horizon_t: np.ndarray  # (T,) times t_k [s]
+    spacing: float  # d [m]
+    safe_gap: float  # 2W [m]
+    bounds: np.ndarray  # (3, 2): p*, v*, a*
+
+
+def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(delta_p, delta_v) (..., T) of offsets (..., 3) = (p*, v*, a*) at times t."""
+    p, v, a = offsets[..., 0:1], offsets[..., 1:2], offsets[..., 2:3]
+    return p + v * t + 0.5 * a * t * t, v + a * t
+
+
+def dmpc_cost(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
+    """J for a population: offsets (n, platoons, 3) -> (n,), exact for the unconstrained QP."""
+    n = offsets.shape[0]
+    total = np.zeros(n)
+    for f in inst.followers:
+        dp, dv = offsets_shift(offsets[:, f.platoon], inst.horizon_t)
+        rp, rv = f.r_p[None] - dp, f.r_v[None] - dv  # targets move by +delta
+        g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
+        c = f.wp * np.sum(rp * rp, axis=1) + f.wv * np.sum(rv * rv, axis=1)
+        total += c - 0.5 * np.einsum("nt,ts,ns->n", g, f.h_inv, g)
+    return total
+
+
+def transmission_value(inst: JointInstance, choice: np.ndarray, offsets: np.ndarray
+                       ) -> np.ndarray:
+    """Y for a population: choice (n, packets) ints, offsets (n, platoons, 3) -> (n,)."""
+    n = choice.shape[0]
+    dp_end = offsets_shift(offsets, inst.horizon_t)[0][..., -1]  # (n, platoons)
+    y = np.zeros(n)
+    for g, values in enumerate(inst.values):
+        c = choice[:, g]
+        base = values[c]
+        d0 = inst.first_hop[g][c]
+        dx = inst.first_hop_dx[g][c] - dp_end[:, inst.source_platoon[g]]
+        d1 = np.sqrt(np.maximum(d0 * d0 - inst.first_hop_dx[g][c] ** 2, 0.0) + dx * dx)
+        y += base * inst.success(d1) / np.maximum(inst.success(d0), 1e-12)
+    return y
+
+
+class JointOptimizer:
+    """NSGA-II over (path choices, platoon offsets), ask-and-tell, warm-started each step."""
+
+    def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
+                 generations: int = 2, population: int = 40):
+        self.max_packets, self.generations, self.population = max_packets, generations, \
+            population
+        self.seed = seed
+        self.carried: np.ndarray | None = None
+        self.records: list[dict] = []
+        v = config.vehicle
+        self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
+
+    def solve(self, inst: JointInstance, t: float) -> tuple[np.ndarray, np.ndarray, dict]:
+        """(chosen path index per packet, offsets (platoons, 3), record of the step)."""
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.core.repair import Repair
+
+        t0 = time.perf_counter()
+        G, P = len(inst.values), inst.n_platoons
+        n_cand = np.array([len(v) for v in inst.values], dtype=float)
+        xl = np.concatenate([np.zeros(G), np.tile(self.bounds[:, 0], P)])
+        xu = np.concatenate([np.maximum(n_cand - 1, 0), np.tile(self.bounds[:, 1], P)])
+
+        def split(X):
+            choice = np.clip(np.rint(X[:, :G]), 0, np.maximum(n_cand - 1, 0)).astype(int)
+            return choice, X[:, G:].reshape(len(X), P, 3)
+
+        class _Problem(Problem):
+            def __init__(self):
+                super().__init__(n_var=G + 3 * P, n_obj=2, n_ieq_constr=1, xl=xl, xu=xu)
+
+            def _evaluate(self, X, out, *args, **kwargs):
+                choice, offsets = split(X)
+                out["F"] = np.column_stack([-transmission_value(inst, choice, offsets),
+                                            dmpc_cost(inst, offsets)])
+                dp = offsets_shift(offsets, inst.horizon_t)[0].max(axis=-1)  # (n, P)
+                out["G"] = (inst.safe_gap - (inst.spacing - dp)).max(axis=1, keepdims=True)
+
+        class _Round(Repair):
+            def _do(self, problem, X, **kwargs):
+                X[:, :G] = np.rint(X[:, :G])
+                return X
+
+        problem = _Problem()
+        sampling = self._sampling(xl, xu, G, P)
+        algorithm = NSGA2(pop_size=self.population, sampling=sampling, repair=_Round(),
+                          eliminate_duplicates=False)
+        algorithm.setup(problem, termination=("n_gen", self.generations), seed=self.seed,
+                        verbose=False)
+        while algorithm.has_next():
+            pop = algorithm.ask()
+            algorithm.evaluator.eval(problem, pop)
+            algorithm.tell(infills=pop)
+        pop = algorithm.pop
+        X, F, CV = pop.get("X"), pop.get("F"), pop.get("CV").ravel()
+        self.carried = X.copy()
+        front = _front(F, CV)
+        Yn, Jn = _normalise(-F[front, 0]), _normalise(F[front, 1])
+        best = front[int(np.argmax(Yn - Jn))]
+        choice, offsets = split(X[best:best + 1])
+        record = {"t": t, "front_size": int(len(front)), "Y": float(-F[best, 0]),
+                  "J": float(F[best, 1]), "generations": self.generations,
+                  "solve_ms": 1e3 * (time.perf_counter() - t0), "packets": G}
+        self.records.append(record)
+        self.last_front = (-F[front, 0], F[front, 1], best, front)
+        return choice[0], offsets[0], record
+
+    def _sampling(self, xl, xu, G, P) -> np.ndarray:
+        """Last step's population where its shape still fits (offsets kept, path choices
+        redrawn for the new packets), else a random one; always including the zero offsets."""
+        rng = np.random.default_rng(self.seed + len(self.records))
+        X = xl + rng.random((self.population, len(xl))) * (xu - xl)
+        if self.carried is not None and len(self.carried) == self.population:
+            X[:, G:] = self.carried[:, -3 * P:]
+        X[0, G:] = 0.0  # the plain DMPC point is always a candidate
+        return X
+
+
+def _front(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
+    """Indices of the feasible non-dominated points (all points if none is feasible)."""
+    ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
+    Fk = F[ok]
+    dominated = np.any(np.all(Fk[:, None, :] >= Fk[None, :, :], axis=2)
+                       & np.any(Fk[:, None, :] > Fk[None, :, :], axis=2), axis=1)
+    return ok[~dominated]
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    span = v.max() - v.min()
+    return (v - v.min()) / span if span > 1e-12 else np.zeros_like(v)
