@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test straight-road lane-merge experiment-platoon network-experiment sweep bench lint clean
+.PHONY: test straight-road lane-merge experiment-platoon network-experiment joint-experiment sweep bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,9 @@ experiment-platoon: $(STAMP)  ## experiment 2: every controller x 4 channel cond
 
 network-experiment: $(STAMP)  ## experiment 1: 4 routers x (5 loads + 5 intervals) x 3 seeds
 	$(BIN)/dynaroute experiment network --seeds 3 --duration 20 --out results/experiment_network
+
+joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 3 scenarios x 2 seeds
+	$(BIN)/dynaroute experiment joint --seeds 2 --duration 20 --out results/experiment_joint
 
 sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/
 	$(BIN)/dynaroute sweep sweeps/load_router.toml --out results/sweeps/load_router

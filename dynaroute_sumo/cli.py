@@ -40,6 +40,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="turn data flows on and route them with: dynaroute, erp, "
                      "dmpc_routing, gpsr (default: the scenario's data.router, flows as "
                      "data.enabled says)")
+    run.add_argument("--scheme", metavar="NAME",
+                     help="routing-control scheme, with data flows on: joint (NSGA-II over "
+                     "paths and platoon offsets), sequential (transmission IP, then DMPC), "
+                     "route-only, control-only")
     run.add_argument("--case", type=int, metavar="N",
                      help="experiment case: 1 = packet loss on the channel, 2 = overload "
                      "(dense background traffic, harsher Markov loss); default: the "
@@ -64,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("experiment", help="run one of the paper's experiments",
                          description="Run a paper experiment over controllers, channel "
                          "conditions and seeds on a process pool; write a table and figures.")
-    exp.add_argument("name", choices=("platoon", "network"),
+    exp.add_argument("name", choices=("platoon", "network", "joint"),
                      help="platoon: experiment 2 (gap, speed, acceleration under loss); "
                      "network: experiment 1 (throughput and delay vs load and interval)")
     exp.add_argument("--scenario", type=Path, default=Path("sumo_scenarios/straight_road"),
@@ -125,8 +129,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         extra.setdefault("simulation", {})["duration_s"] = args.duration
     if args.case is not None:
         extra["case"] = args.case
+    if args.scheme is not None:
+        from .scheme import SCHEME_ROUTER
+
+        extra["joint"] = {"scheme": args.scheme}
+        if args.scheme in SCHEME_ROUTER:
+            extra["data"] = {"enabled": True, "router": SCHEME_ROUTER[args.scheme]}
     if args.router is not None:
-        extra["data"] = {"enabled": True, "router": args.router}
+        extra.setdefault("data", {}).update({"enabled": True, "router": args.router})
     config = load_scenario(args.scenario, args.override, extra)
     parent = args.out if args.out is not None else Path("results") / config.name
     run_id = args.run_id or new_run_id(config.controller.name, config.simulation.seed)
@@ -170,6 +180,17 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     from .control import CONTROLLERS
     from .experiment import CONDITIONS, ROUTER_NAMES, network_experiment, platoon_experiment
 
+    if args.name == "joint":
+        from .experiment import joint_experiment
+        from .scheme import SCHEME_ROUTER
+
+        out = args.out if args.out != Path("results/experiment_platoon") \
+            else Path("results/experiment_joint")
+        joint_experiment(Path(args.scenario).parent, out, args.seeds or 2,
+                         tuple(SCHEME_ROUTER), args.duration, args.workers)
+        print((out / "table.md").read_text())
+        print(f"results: {out}")
+        return 0
     if args.name == "network":
         routers = tuple(r for r in args.routers.split(",") if r)
         unknown = [r for r in routers if r not in ROUTER_NAMES] or ([] if routers else ["-"])

@@ -367,6 +367,29 @@ class DataConfig:
                            check="nonnegative")
 
 
+SCHEME_NAMES = ("none", "joint", "sequential", "route-only", "control-only")
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointConfig:
+    """Routing-control scheme (eqs. 24-25); see dynaroute_sumo/scheme.py."""
+
+    scheme: str = _field("none", doc="none, joint, sequential, route-only, control-only")
+    max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
+                              check="positive")
+    candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
+    generations: int = _field(2, doc="NSGA-II generations per step (population carried "
+                              "over) [-]", check="positive")
+    population: int = _field(40, doc="NSGA-II population [-]", check="positive")
+    period_steps: int = _field(1, doc="re-optimise every this many steps [-]",
+                               check="positive")
+    gap_margin_m: float = _field(3.0, doc="offsets must leave the first follower 2W + this "
+                                 "from its leader [m]", check="nonnegative")
+    ip_slots: int = _field(10, doc="slots the transmission IP schedules (sequential) [-]",
+                           check="positive")
+    ip_time_limit_s: float = _field(0.02, doc="HiGHS time limit per IP [s]", check="positive")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScenarioConfig:
     name: str = _field(doc="scenario name; results go to results/<name>/")
@@ -383,6 +406,7 @@ class ScenarioConfig:
     traffic: TrafficConfig = _field(default_factory=TrafficConfig, doc="background traffic")
     safety: SafetyConfig = _field(default_factory=SafetyConfig, doc="collision cone and CBF")
     data: DataConfig = _field(default_factory=DataConfig, doc="data flows and routing")
+    joint: JointConfig = _field(default_factory=JointConfig, doc="routing-control scheme")
     case: int = _field(1, doc="experiment case: 1 = packet loss, 2 = overload; selects the "
                        "fragment [cases.<case>] merged over this file", check="positive")
     directory: str = _field("", doc="scenario folder (set by the loader, not by TOML)")
@@ -602,6 +626,12 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.data.destination_rsu >= len(config.rsu.positions_m):
         raise ConfigError(source, "data.destination_rsu", f"expected -1 or an index below the "
                           f"{len(config.rsu.positions_m)} RSUs of rsu.positions_m")
+    if config.joint.scheme not in SCHEME_NAMES:
+        raise ConfigError(source, "joint.scheme", f"expected one of {', '.join(SCHEME_NAMES)}, "
+                          f"got {config.joint.scheme!r}")
+    if config.joint.scheme == "joint" and config.controller.name != "dmpc":
+        raise ConfigError(source, "controller.name", "the joint scheme needs the dmpc "
+                          f"controller (its cost is objective 2), got {config.controller.name!r}")
     if config.channel.loss_model not in LOSS_MODELS:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")

@@ -17,6 +17,7 @@ from .maneuver import LaneMerge
 from .network import Packet, PacketNetwork
 from .platoon import NO_VEHICLE, Roster, Topology, gap_to_predecessor, same_lane_gap
 from .profile import leader_acceleration, leader_speed, planned_trajectory
+from .scheme import SchemeRunner
 from .states import Background, VehicleStates
 from .sumo.session import Collision, SumoSession
 from .vehicle import lagged_acceleration, next_speed
@@ -146,6 +147,8 @@ class RunData:
     timings_ms: dict[str, np.ndarray]
     beacons: dict[str, np.ndarray]
     packets: list[Packet]
+    scheme_records: list[dict]
+    pareto: list[dict]
     background_vehicles: int
     wall_time_s: float
     sumo_version: str
@@ -168,6 +171,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     recorder = Recorder(steps, len(roster.ids))
     exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
     network = PacketNetwork(config, roster.ids, config.simulation.seed)
+    scheme = SchemeRunner(config, roster, controller)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
     horizon = config.simulation.duration_s
     timings = {name: np.zeros(steps) for name in STEP_BLOCKS}
@@ -187,7 +191,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                                                 config.channel, horizon)
             access = exchange.draw_access(links.nodes.n_vehicles)
             data_tx = (network.step(states.t, links, access,
-                                    *routing_inputs(links, states, plans, config))
+                                    *routing_inputs(links, states, plans, config),
+                                    assign=scheme.assign if scheme.active else None)
                        if network.active else [])
             # Beacons carry the plans made at the previous step (Algorithm 1).
             delivered, beacons = exchange.step(states.t, links, access, data_tx)
@@ -229,5 +234,5 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     stats = controller.stats() if hasattr(controller, "stats") else {}
     return RunData(config, roster, recorder, collisions, stats,
                    {name: 1e3 * values for name, values in timings.items()}, beacon_columns,
-                   network.finish(), most_background, wall, version, sumo.backend,
-                   merge.completed_at_s if merge else None)
+                   network.finish(), scheme.records, scheme.fronts, most_background, wall,
+                   version, sumo.backend, merge.completed_at_s if merge else None)

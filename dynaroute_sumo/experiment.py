@@ -297,3 +297,80 @@ def _network_figure(part: pd.DataFrame, column: str, label: str, axis: str) -> F
     ax.grid(alpha=0.3)
     ax.legend()
     return fig
+
+
+# ---------------------------------------------------------------------------
+# The joint scheme against the decoupled ones (issue: eqs. 24-25)
+
+SCHEME_CONDITIONS = {
+    "straight_case1": ("straight_road", {"case": 1}),
+    "straight_case2": ("straight_road", {"case": 2}),
+    "lane_merge": ("lane_merge", {}),
+    # experiment 1's multi-hop set-up at 20 packets/s per vehicle: where paths differ
+    "multihop": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0}}),
+}
+JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_error_m",
+              "max_abs_accel_follower_mps2", "collisions", "cbf_violations",
+              "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m")
+
+
+def _joint_point(scenarios: str, scheme: str, condition: str, seed: int,
+                 duration: float | None, runs_dir: str) -> dict:
+    from .config import deep_merge
+    from .scheme import SCHEME_ROUTER
+
+    folder, extra = SCHEME_CONDITIONS[condition]
+    extra = deep_merge(extra, {"joint": {"scheme": scheme}, "simulation": {"seed": seed},
+                               "data": {"enabled": True, "router": SCHEME_ROUTER[scheme]}})
+    summary = _execute(str(Path(scenarios) / folder), extra, duration, runs_dir,
+                       f"{scheme}-{condition}-seed{seed}")
+    return {"scheme": scheme, "condition": condition, "seed": seed,
+            **{k: summary.get(k) for k in JOINT_KEYS}}
+
+
+def joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str, ...],
+                     duration: float | None, workers: int | None) -> pd.DataFrame:
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    points = [(sc, cond, s) for sc in schemes for cond in SCHEME_CONDITIONS
+              for s in range(seeds)]
+    context = multiprocessing.get_context("spawn")
+    rows = []
+    with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                mp_context=context) as pool, \
+            tqdm(total=len(points), desc="experiment joint", unit="run", disable=None) as bar:
+        futures = [pool.submit(_joint_point, str(scenarios), sc, cond, s, duration, str(runs))
+                   for sc, cond, s in points]
+        for future in cf.as_completed(futures):
+            rows.append(future.result())
+            bar.update(1)
+    table = pd.DataFrame(rows).sort_values(["condition", "scheme", "seed"])
+    table.to_csv(out / "runs.csv", index=False)
+    agg = table.groupby(["condition", "scheme"]).agg(
+        throughput_mbps=("throughput_bps", lambda x: x.mean() / 1e6),
+        throughput_sd=("throughput_bps", lambda x: x.std(ddof=0) / 1e6),
+        pdr=("pdr", "mean"), delay_ms=("mean_e2e_delay_s", lambda x: 1e3 * x.mean()),
+        max_err_m=("max_abs_spacing_error_m", "max"),
+        max_accel=("max_abs_accel_follower_mps2", "max"), min_gap_m=("min_gap_m", "min"),
+        collisions=("collisions", "sum"), cbf_violations=("cbf_violations", "sum"),
+        step_ms=("median_step_time_ms", "median"),
+        optimiser_ms=("scheme_solve_ms_median", "median")).reset_index()
+    agg.to_csv(out / "table.csv", index=False)
+    lines = ["| condition | scheme | throughput [Mbit/s] | PDR | e2e delay [ms] | max |e| [m] | "
+             "max |a| [m/s^2] | min gap [m] | collisions | CBF violations | step [ms] | "
+             "optimiser [ms] |", "|" + " --- |" * 12]
+    for _, r in agg.iterrows():
+        lines.append(f"| {r['condition']} | {r['scheme']} | {r['throughput_mbps']:.3f} +- "
+                     f"{r['throughput_sd']:.3f} | {r['pdr']:.3f} | {r['delay_ms']:.1f} | "
+                     f"{r['max_err_m']:.3f} | {r['max_accel']:.3f} | {r['min_gap_m']:.2f} | "
+                     f"{int(r['collisions'])} | {int(r['cbf_violations'])} | "
+                     f"{r['step_ms']:.2f} | {r['optimiser_ms']:.2f} |")
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    pareto = runs / "joint-straight_case1-seed0" / "pareto.parquet"
+    if pareto.is_file():
+        from .plots import pareto_figure
+
+        (out / "figures").mkdir(exist_ok=True)
+        pareto_figure(pd.read_parquet(pareto), "Joint optimiser, straight road case 1").savefig(
+            out / "figures" / "pareto.png", dpi=110)
+    return agg

@@ -15,8 +15,8 @@ quadratic: for a follower with QP  min 1/2 U'HU + g'U + c, shifting its
 targets by delta changes g and c linearly and quadratically, and the
 unconstrained optimum is c - 1/2 g' H^-1 g, evaluated for the whole
 population in one vectorised call. Constraint (G <= 0): the gap the offsets
-leave between a leader and its first follower keeps the CBF's 2W:
-2W - (d - max_k delta_p(k)) <= 0.
+leave between a leader and its first follower keeps the CBF's 2W plus a margin:
+2W + margin - (d - max_k delta_p(k)) <= 0.
 
 NSGA-II (pymoo, two objectives, tournament selection, SBX crossover and
 polynomial mutation on a real encoding whose path indices are rounded by a
@@ -25,7 +25,7 @@ carried over to the next step as the initial sampling (the paper's 55
 Das-Dennis reference points belong to the reference-point variant NSGA-III;
 with two objectives NSGA-II's crowding distance already spreads the front, so
 the faithful two-objective reading is NSGA-II). The executed point is the one
-of the front that maximises normalised Y - J.
+of the front that maximises normalised Y - J (:meth:`JointOptimizer.score`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ from .config import ScenarioConfig
 class FollowerCost:
     """One follower's DMPC QP pieces, from the controller's last step."""
 
-    h_inv: np.ndarray  # (T, T)
+    h: np.ndarray  # (T, T) Hessian of the follower's QP
+    h_inv: np.ndarray
     r_p: np.ndarray  # free response minus target, positions (T,)
     r_v: np.ndarray  # same for speeds
     wp: float
@@ -74,15 +75,24 @@ def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def dmpc_cost(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
-    """J for a population: offsets (n, platoons, 3) -> (n,), exact for the unconstrained QP."""
+    """J for a population: offsets (n, platoons, 3) -> (n,), exact for the unconstrained QP.
+
+    The followers' DMPC inputs U*(delta) are optimal for the targets shifted by
+    the offsets; J is the DMPC cost of those inputs against the formation's own
+    (unshifted) targets, so J is smallest at zero offsets and grows with any
+    departure from the formation (the cost of the shifted problem itself would
+    reward offsets that accept a drift the offsets caused).
+    """
     n = offsets.shape[0]
     total = np.zeros(n)
     for f in inst.followers:
         dp, dv = offsets_shift(offsets[:, f.platoon], inst.horizon_t)
+        g0 = 2.0 * (f.wp * f.r_p @ f.gp + f.wv * f.r_v @ f.gv)
+        c0 = f.wp * f.r_p @ f.r_p + f.wv * f.r_v @ f.r_v
         rp, rv = f.r_p[None] - dp, f.r_v[None] - dv  # targets move by +delta
         g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
-        c = f.wp * np.sum(rp * rp, axis=1) + f.wv * np.sum(rv * rv, axis=1)
-        total += c - 0.5 * np.einsum("nt,ts,ns->n", g, f.h_inv, g)
+        U = -g @ f.h_inv  # H symmetric
+        total += 0.5 * np.einsum("nt,ts,ns->n", U, f.h, U) + U @ g0 + c0
     return total
 
 
@@ -160,9 +170,17 @@ class JointOptimizer:
         pop = algorithm.pop
         X, F, CV = pop.get("X"), pop.get("F"), pop.get("CV").ravel()
         self.carried = X.copy()
+        # Every path choice of the population is also offered with zero offsets, so a
+        # point with offsets wins only where the offsets themselves buy Y.
+        plain = X.copy()
+        plain[:, G:] = 0.0
+        out: dict = {}
+        problem._evaluate(plain, out)
+        X = np.vstack([X, plain])
+        F = np.vstack([F, out["F"]])
+        CV = np.concatenate([CV, np.maximum(out["G"].ravel(), 0.0)])
         front = _front(F, CV)
-        Yn, Jn = _normalise(-F[front, 0]), _normalise(F[front, 1])
-        best = front[int(np.argmax(Yn - Jn))]
+        best = front[int(np.argmax(self.score(inst, -F[front, 0], F[front, 1], G, P)))]
         choice, offsets = split(X[best:best + 1])
         record = {"t": t, "front_size": int(len(front)), "Y": float(-F[best, 0]),
                   "J": float(F[best, 1]), "generations": self.generations,
@@ -170,6 +188,22 @@ class JointOptimizer:
         self.records.append(record)
         self.last_front = (-F[front, 0], F[front, 1], best, front)
         return choice[0], offsets[0], record
+
+    def score(self, inst: JointInstance, Y: np.ndarray, J: np.ndarray, G: int, P: int
+              ) -> np.ndarray:
+        """Normalised Y - J: each objective's change from the plain point (zero offsets,
+        every packet on its best candidate), Y relative to the plain Y, J in units of
+        the cost of holding the platoon 1 m off its desired position over the
+        horizon: 1 m of offset must buy a doubling of Y. (Normalising by the ranges on
+        the front instead makes a 0.1% gain in Y worth as much as the whole range of
+        J, and the executed offsets then wreck the platoon for nothing.)"""
+        zero = np.zeros((1, P, 3))
+        y0 = float(transmission_value(inst, np.zeros((1, G), dtype=int), zero)[0])
+        j0 = float(dmpc_cost(inst, zero)[0])
+        one = np.zeros((2, P, 3))
+        one[0, :, 0], one[1, :, 0] = 1.0, -1.0
+        j_unit = float(dmpc_cost(inst, one).mean()) - j0  # curvature: >= 0
+        return (Y - y0) / max(abs(y0), 1e-9) - (J - j0) / max(j_unit, 1e-9)
 
     def _sampling(self, xl, xu, G, P) -> np.ndarray:
         """Last step's population where its shape still fits (offsets kept, path choices
@@ -191,6 +225,3 @@ def _front(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     return ok[~dominated]
 
 
-def _normalise(v: np.ndarray) -> np.ndarray:
-    span = v.max() - v.min()
-    return (v - v.min()) / span if span > 1e-12 else np.zeros_like(v)

@@ -43,6 +43,7 @@ class Packet:
     created_s: float
     path: list[str] = field(default_factory=list)
     speeds: list[float] = field(default_factory=list)
+    route: list[str] = field(default_factory=list)  # a chosen path to follow, if any
     retries: int = 0
     waiting_since: float | None = None
     outcome: str = "in_flight"
@@ -105,12 +106,14 @@ class PacketNetwork:
     # -- one control step ----------------------------------------------------
 
     def step(self, t: float, links: LinkGraph, beacon_access: np.ndarray,
-             accel: np.ndarray, predicted: np.ndarray) -> list[tuple[int, int]]:
+             accel: np.ndarray, predicted: np.ndarray, assign=None) -> list[tuple[int, int]]:
         """Run the step's slots; return the data transmissions as (access code, sender),
         access code = slot * C + channel, for the beacons' contention.
 
         ``beacon_access``: the beacons' access code per vehicle (graph order);
-        ``accel``, ``predicted``: per node, for the routers.
+        ``accel``, ``predicted``: per node, for the routers; ``assign(view, heads)``,
+        when given, may set ``route`` on the head-of-line packets of the sources
+        (``heads``: (node index, packet) pairs) before the slots run.
         """
         names = links.nodes.names
         index = {name: k for k, name in enumerate(names)}
@@ -130,6 +133,10 @@ class PacketNetwork:
                            np.array([self.relayed.get(n, 0) for n in names]),
                            np.array([self.received.get(n, 0) for n in names]),
                            accel, predicted, t, self.varpi_v2v, self.varpi_v2i)
+        if assign is not None:
+            heads = [(index[s], q[0]) for s in self.sources if s in index
+                     for q in self.queues.get(s, ()) if q]
+            assign(view, heads)
         data_access: list[tuple[int, int]] = []
         active: dict[int, list[int]] = {}  # access code -> senders busy on it this slot
         C = self.channel.channels

@@ -115,6 +115,20 @@ def channel_figure(channel: ChannelConfig, beacons: pd.DataFrame, title: str) ->
     return fig
 
 
+def pareto_figure(front: pd.DataFrame, title: str) -> Figure:
+    """The joint optimiser's Pareto front (Y against J) at the recorded step."""
+    fig = Figure(figsize=(6.0, 4.4), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(front["J"], front["Y"], "o", label="Pareto front")
+    chosen = front[front["chosen"]]
+    ax.plot(chosen["J"], chosen["Y"], "r*", ms=14, label="executed: max normalised Y - J")
+    ax.set(xlabel="J, DMPC cost under the offsets", ylabel="Y, transmission value",
+           title=f"{title}, t = {front['t'].iat[0]:.1f} s")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return fig
+
+
 def plot_run(run_dir: str | Path) -> list[Path]:
     """Write ``figures/*.png`` of a run folder; return the files written."""
     run_dir = Path(run_dir)
@@ -129,9 +143,13 @@ def plot_run(run_dir: str | Path) -> list[Path]:
     channel = parse_section(ChannelConfig, tomllib.loads(config_path.read_text())["channel"],
                             "channel", str(config_path))
     beacons = pd.read_parquet(run_dir / "beacons.parquet")
-    for name, fig in (("platoon_dynamics", platoon_dynamics(ts, title)),
-                      ("lanes", lanes(ts, f"Lanes: {title}")),
-                      ("channel", channel_figure(channel, beacons, f"Channel: {title}"))):
+    figures = [("platoon_dynamics", platoon_dynamics(ts, title)),
+               ("lanes", lanes(ts, f"Lanes: {title}")),
+               ("channel", channel_figure(channel, beacons, f"Channel: {title}"))]
+    if (run_dir / "pareto.parquet").is_file():
+        figures.append(("pareto", pareto_figure(pd.read_parquet(run_dir / "pareto.parquet"),
+                                                "Joint optimiser")))
+    for name, fig in figures:
         path = out / f"{name}.png"
         fig.savefig(path, dpi=110)
         written.append(path)

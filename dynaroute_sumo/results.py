@@ -110,6 +110,21 @@ def network_metrics(packets: pd.DataFrame, duration_s: float) -> dict:
     }
 
 
+def scheme_metrics(records: list[dict]) -> dict:
+    """Per-step figures of the joint optimiser or the transmission IP."""
+    if not records:
+        return {"scheme_steps": 0}
+    frame = pd.DataFrame(records)
+    out = {"scheme_steps": len(frame),
+           "scheme_solve_ms_median": float(frame["solve_ms"].median()),
+           "scheme_solve_ms_p99": float(frame["solve_ms"].quantile(0.99)),
+           "pareto_front_size_median": float(frame["front_size"].median())}
+    if "ip_status" in frame and (frame["ip_status"] != "").any():
+        out["ip_status"] = {k: int(v) for k, v in frame["ip_status"].value_counts().items()
+                            if k}
+    return out
+
+
 def versions(sumo_version: str) -> dict[str, str]:
     return {"python": platform.python_version(), "sumo": sumo_version,
             "dynaroute_sumo": metadata.version("dynaroute-sumo")}
@@ -146,6 +161,8 @@ def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame,
         "markov_stationary_loss": gilbert_elliott_stationary_loss(**vars(cfg.channel.markov)),
         "background_vehicles": data.background_vehicles,
         "router": cfg.data.router if cfg.data.enabled else None,
+        "scheme": cfg.joint.scheme,
+        **scheme_metrics(data.scheme_records),
         **network_metrics(packets, simulated),
         "wall_time_s": data.wall_time_s,
         "loop_time_s": loop_s,
@@ -207,6 +224,13 @@ def write_results(folder: Path, data: RunData) -> dict:
     beacons.to_parquet(folder / "beacons.parquet", index=False)
     packets = packets_frame(data)
     packets.to_parquet(folder / "packets.parquet", index=False)
+    if data.scheme_records:
+        pd.DataFrame(data.scheme_records).to_parquet(folder / "scheme.parquet", index=False)
+    if data.pareto:
+        front = data.pareto[0]
+        pd.DataFrame({"t": front["t"], "Y": front["Y"], "J": front["J"],
+                      "chosen": front["chosen"]}).to_parquet(folder / "pareto.parquet",
+                                                             index=False)
     with open(folder / "config.toml", "wb") as fh:
         resolved = to_toml_dict(data.config)
         resolved.pop("directory")

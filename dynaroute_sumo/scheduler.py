@@ -1,15 +1,15 @@
 """Transmission scheduling integer program (paper eq. 24), solved with HiGHS.
 
-Binary y[g, l]: packet g takes its candidate path l; binary Z[e, m, k]: link e
-is active on channel m in slot k. Maximise sum y[g, l] * Delta_path[g, l]
+Binary y[g, c]: packet g takes its candidate path c; binary Z[e, m, k]: link e
+is active on channel m in slot k. Maximise sum y[g, c] * Delta_path[g, c]
 subject to
 
-- each packet on at most one path:        sum_l y[g, l] <= 1;
+- each packet on at most one path:        sum_c y[g, c] <= 1;
 - one independent set per slot and channel: Z[a, m, k] + Z[b, m, k] <= 1 for
   every conflicting pair of links (a shared node, or one's sender within
   interference range of the other's receiver);
 - link capacity within the horizon: the chosen paths' uses of link e are at
-  most its activations, sum_{g, l: e in path} y[g, l] <= sum_{m, k} Z[e, m, k]
+  most its activations, sum_{g, c: e in path} y[g, c] <= sum_{m, k} Z[e, m, k]
   (eq. 24's deadline window is read as the scheduling horizon, so every
   packet's window is the K slots scheduled).
 
@@ -32,8 +32,8 @@ from scipy.sparse import coo_matrix
 class Instance:
     """Candidate paths (tuples of link indices) per packet, their values, link conflicts."""
 
-    paths: tuple[tuple[tuple[int, ...], ...], ...]  # paths[g][l] = links of that path
-    values: tuple[tuple[float, ...], ...]  # Delta_path[g][l]
+    paths: tuple[tuple[tuple[int, ...], ...], ...]  # paths[g][c] = links of that path
+    values: tuple[tuple[float, ...], ...]  # Delta_path[g][c]
     n_links: int
     conflicts: tuple[tuple[int, int], ...]  # pairs of links that cannot share slot+channel
     slots: int
@@ -55,16 +55,16 @@ def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
     import time
 
     t0 = time.perf_counter()
-    pairs = [(g, l) for g, paths in enumerate(instance.paths) for l in range(len(paths))]
+    pairs = [(g, c) for g, paths in enumerate(instance.paths) for c in range(len(paths))]
     ny = len(pairs)
     L, M, K = instance.n_links, instance.channels, instance.slots
     nz = L * M * K
     z_index = lambda e, m, k: ny + (e * M + m) * K + k  # noqa: E731
-    cost = np.concatenate([-np.array([instance.values[g][l] for g, l in pairs], dtype=float),
+    cost = np.concatenate([-np.array([instance.values[g][c] for g, c in pairs], dtype=float),
                            np.full(nz, 1e-6)])  # a link activation nobody uses is not free
     rows, cols, vals, lo, hi = [], [], [], [], []
     r = 0
-    for g, paths in enumerate(instance.paths):  # at most one path per packet
+    for g in range(len(instance.paths)):  # at most one path per packet
         for k, (gg, _) in enumerate(pairs):
             if gg == g:
                 rows.append(r), cols.append(k), vals.append(1.0)
@@ -79,8 +79,8 @@ def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
                 lo.append(-np.inf), hi.append(1.0)
                 r += 1
     uses: dict[int, list[int]] = {}
-    for k, (g, l) in enumerate(pairs):
-        for e in instance.paths[g][l]:
+    for k, (g, c) in enumerate(pairs):
+        for e in instance.paths[g][c]:
             uses.setdefault(e, []).append(k)
     for e in range(L):  # capacity: uses <= activations
         for k in uses.get(e, []):
@@ -99,9 +99,9 @@ def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
                         time.perf_counter() - t0)
     x = np.round(result.x).astype(int)
     choice = [-1] * len(instance.paths)
-    for k, (g, l) in enumerate(pairs):
+    for k, (g, c) in enumerate(pairs):
         if x[k]:
-            choice[g] = l
+            choice[g] = c
     activations = {(e, m, s): bool(x[z_index(e, m, s)]) for e in range(L) for m in range(M)
                    for s in range(K) if x[z_index(e, m, s)]}
     value = float(sum(instance.values[g][c] for g, c in enumerate(choice) if c >= 0))
@@ -126,13 +126,13 @@ def greedy_schedule(instance: Instance) -> Schedule:
     used: dict[tuple[int, int], set[int]] = {}  # (channel, slot) -> active links
     activations: dict[tuple[int, int, int], bool] = {}
     choice = [-1] * len(instance.paths)
-    order = sorted(((v, g, l) for g, vals in enumerate(instance.values)
-                    for l, v in enumerate(vals)), reverse=True)
-    for value, g, l in order:
+    order = sorted(((v, g, c) for g, vals in enumerate(instance.values)
+                    for c, v in enumerate(vals)), reverse=True)
+    for value, g, c in order:
         if choice[g] >= 0 or value <= 0:
             continue
         tentative = []
-        for e in instance.paths[g][l]:
+        for e in instance.paths[g][c]:
             spot = next(((m, s) for s in range(K) for m in range(M)
                          if (m, s) not in [t[1:] for t in tentative if t[0] == e]
                          and e not in used.get((m, s), set())
@@ -144,7 +144,7 @@ def greedy_schedule(instance: Instance) -> Schedule:
                 break
             tentative.append((e, *spot))
         else:
-            choice[g] = l
+            choice[g] = c
             for e, m, s in tentative:
                 used.setdefault((m, s), set()).add(e)
                 activations[(e, m, s)] = True

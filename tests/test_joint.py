@@ -23,7 +23,7 @@ def _instance():
     gp, gv = gamma[:, 0, :], gamma[:, 1, :]
     wp, wv = 20.5, 10.5
     H = 2.0 * (np.eye(T) + wp * gp.T @ gp + wv * gv.T @ gv)
-    followers = [FollowerCost(np.linalg.inv(H), np.zeros(T), np.zeros(T), wp, wv, gp, gv, 0)]
+    followers = [FollowerCost(H, np.linalg.inv(H), np.zeros(T), np.zeros(T), wp, wv, gp, gv, 0)]
     success = lambda d: np.exp(-0.3 * (np.asarray(d) ** 2 + 2500) / 18460)  # noqa: E731
     return JointInstance(values=[np.array([1.0, 0.6]), np.array([0.8])],
                          first_hop=[np.array([120.0, 60.0]), np.array([100.0])],
@@ -43,17 +43,20 @@ def test_offset_shifts_by_hand():
 def test_dmpc_surrogate_is_exact_for_the_unconstrained_qp():
     inst = _instance()
     f = inst.followers[0]
+    f.r_p[:] = 0.3  # the follower is a little off its targets already
     offsets = np.array([[[0.7, -0.4, 0.3]]])
     dp, dv = offsets_shift(offsets[:, 0], inst.horizon_t)
-    rp, rv = -dp[0], -dv[0]
-    # brute force: minimise wp |rp + Gp U|^2 + wv |rv + Gv U|^2 + |U|^2 by least squares
+    rp, rv = f.r_p - dp[0], f.r_v - dv[0]
+    # brute force: the inputs minimising the shifted problem, by least squares ...
     A = np.vstack([np.sqrt(f.wp) * f.gp, np.sqrt(f.wv) * f.gv, np.eye(T)])
     b = -np.concatenate([np.sqrt(f.wp) * rp, np.sqrt(f.wv) * rv, np.zeros(T)])
     U = np.linalg.lstsq(A, b, rcond=None)[0]
-    direct = f.wp * np.sum((rp + f.gp @ U) ** 2) + f.wv * np.sum((rv + f.gv @ U) ** 2) \
+    # ... costed against the unshifted targets
+    direct = f.wp * np.sum((f.r_p + f.gp @ U) ** 2) + f.wv * np.sum((f.r_v + f.gv @ U) ** 2) \
         + U @ U
     assert dmpc_cost(inst, offsets)[0] == pytest.approx(direct, rel=1e-9)
-    assert dmpc_cost(inst, np.zeros((1, 1, 3)))[0] == pytest.approx(0.0, abs=1e-12)
+    zero = dmpc_cost(inst, np.zeros((1, 1, 3)))[0]
+    assert zero < dmpc_cost(inst, offsets)[0]  # the formation's own targets cost least
 
 
 def test_moving_towards_the_next_hop_raises_y():
@@ -72,9 +75,11 @@ def test_front_is_non_dominated_and_feasible_and_the_choice_maximises_y_minus_j(
     assert len(_front(F, np.zeros(len(F)))) == len(F)  # mutually non-dominated
     dp = offsets_shift(offsets, inst.horizon_t)[0].max()
     assert inst.safe_gap - (inst.spacing - dp) <= 1e-9  # feasible
-    yn = (Y - Y.min()) / max(np.ptp(Y), 1e-12)
-    jn = (J - J.min()) / max(np.ptp(J), 1e-12)
-    assert record["Y"] == pytest.approx(Y[int(np.argmax(yn - jn))])
+    score = opt.score(inst, Y, J, 2, 1)
+    assert record["Y"] == pytest.approx(Y[int(np.argmax(score))])
+    # the score is the relative change from the plain point (zero offsets)
+    plain = transmission_value(inst, np.zeros((1, 2), int), np.zeros((1, 1, 3)))[0]
+    assert opt.score(inst, np.array([plain]), np.array([0.0]), 2, 1)[0] == pytest.approx(0.0)
     assert record["front_size"] == len(front)
     assert choice.shape == (2,) and offsets.shape == (1, 3)
 

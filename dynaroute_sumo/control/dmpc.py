@@ -143,6 +143,8 @@ class DmpcController:
         self.step_times_ms: list[float] = []
         n = sum(p.n_followers + 1 for p in config.platoons.values())
         self._neighbour_cache = None
+        self.offsets = np.zeros((n, 3))  # (p*, v*, a*) per vehicle, set by the joint scheme
+        self.last_qp: dict | None = None
         self.radar_pred = np.full(n, NO_VEHICLE)  # whom each follower's radar saw last step
         self.radar_speed = np.zeros(n)  # and that vehicle's speed then [m/s]
 
@@ -210,6 +212,13 @@ class DmpcController:
                  * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
         tgt_v = (cfg.f_speed_weight * own_v + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
                  + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
+        # The joint optimiser's desired offsets (p*, v*, a*) shift the targets.
+        self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
+                        "wv": wv}
+        t_k = self.dt * np.arange(1, T + 1)
+        off = self.offsets[f]
+        tgt_p = tgt_p + off[:, :1] + off[:, 1:2] * t_k + 0.5 * off[:, 2:3] * t_k**2
+        tgt_v = tgt_v + off[:, 1:2] + off[:, 2:3] * t_k
         solver = self.solvers.get(nf)
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
@@ -257,6 +266,7 @@ class DmpcController:
         qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
         if self.recorded is not None:
             self.recorded.append({name: value.copy() for name, value in qp.items()})
+        self.last_qp["h"] = qp["h"]
         U = solver.solve()
         ok = _feasible(U, qp)
         if not ok.all():

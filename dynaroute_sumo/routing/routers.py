@@ -177,6 +177,7 @@ class ErpRouter:
 
 
 class DynaRouteRouter:
+    direct = False  # set by scores(): the destination is the only candidate
     """DynaRoute (paper 4.1): the neighbour with the highest path value (eq. 19).
 
     For each candidate j the link is evaluated where the vehicles will be when
@@ -194,40 +195,123 @@ class DynaRouteRouter:
     name = "dynaroute"
 
     def next_hop(self, view, i, packet):
+        route = getattr(packet, "route", None)
+        if route:  # a path chosen by the scheduler or the joint optimiser
+            hop = _follow_route(view, i, route)
+            if hop is not None:
+                return hop
+            packet.route = []  # the chosen path broke: back to hop-by-hop choice
+        hops, values, z = self.scores(view, i, packet)
+        if z is None or not len(hops):
+            return None
+        if self.direct:
+            return z
+        if np.isfinite(values.max()):
+            return int(hops[int(np.argmax(values))])
+        return z if z in hops else None
+
+    def scores(self, view, i, packet) -> tuple[np.ndarray, np.ndarray, int | None]:
+        """(candidate next hops, their path values, destination index).
+
+        When DynaRoute would send straight to the destination (eq. 18 at least
+        ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
+        destination as the relay (direction ratio 1) and ``self.direct`` is set;
+        candidates without progress have value -inf.
+        """
+        self.direct = False
         edges, direct, z = _candidates(view, i, packet)
         if z is None:
-            return None
+            return np.zeros(0, int), np.zeros(0), None
         links, data = view.links, view.data
         pos, vel = links.nodes.position, links.nodes.velocity
         k = m.slots_needed(packet.size_bits, data.bits_per_slot)
         wait_i = (view.queue[i] + 1) * k * view.channel.slot_s
         p_i = pos[i] + vel[i] * wait_i
+        remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
+        speeds = np.array(packet.speeds + [float(view.speed[i])])
         if direct is not None:
             d_z = np.hypot(*(p_i - pos[z]))
-            if view.success(packet.size_bits, d_z, True) >= data.direct_min_prob:
-                return z
+            p_z = float(view.success(packet.size_bits, d_z, True))
+            if p_z >= data.direct_min_prob:
+                self.direct = True
+                sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
+                value = m.path_value(min(float(links.staying_time_s[direct]), remaining), 1.0,
+                                     1.0, sigma, p_z, data.sigma_floor_mps)
+                return np.array([z]), np.array([float(value)]), z
         if not len(edges):
-            return z if direct is not None else None
+            return (np.array([z]), np.array([0.0]), z) if direct is not None else \
+                (np.zeros(0, int), np.zeros(0), z)
         j = links.dst[edges]
         p_j = pos[j] + vel[j] * wait_i
         distance = np.hypot(*(p_j - p_i).T)
         success = view.success(packet.size_bits, distance, False, view.contention[j])
         direction = m.direction_ratio(p_j, p_i, pos[z])
-        speeds = np.array(packet.speeds + [float(view.speed[i])])
         sigma = m.velocity_std(np.concatenate([np.tile(speeds, (len(j), 1)),
                                                view.speed[j][:, None]], axis=1))
         weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
                                data.kappa1, data.kappa2, data.kappa3)
         # A link that outlives the packet's deadline is worth no more than one that
         # lasts exactly that long.
-        remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         staying = np.minimum(links.staying_time_s[edges], remaining)
         value = m.path_value(staying, weight, direction, sigma, success, data.sigma_floor_mps)
         value = np.where(direction > 0.0, value, -np.inf)
-        best = int(np.argmax(value))
-        if np.isfinite(value[best]):
-            return int(j[best])
-        return z if direct is not None else None
+        if direct is not None and not np.any(np.isfinite(value)):
+            return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
+        return j, value, z
+
+
+def _follow_route(view: RoutingView, i: int, route: list[str]) -> int | None:
+    """The node after i on ``route`` if it is still i's neighbour, else None."""
+    name = view.links.nodes.names[i]
+    if name not in route:
+        return None
+    k = route.index(name)
+    if k + 1 >= len(route):
+        return None
+    nxt = view.index.get(route[k + 1])
+    if nxt is None or nxt not in view.links.dst[view.out_edges(i)]:
+        return None
+    return nxt
+
+
+def candidate_paths(view: RoutingView, i: int, packet, k: int = 3, max_hops: int = 6
+                    ) -> list[tuple[list[int], float]]:
+    """Up to k paths from i to the packet's destination, best first: a beam search on
+    DynaRoute's path values. A path's value is its first hop's Delta_path (eq. 19)
+    times the eq. 18 success of the hops after it (1 for a direct hop)."""
+    router = DynaRouteRouter()
+    beam = [([i], 1.0, None)]  # (nodes, product of later successes, first-hop value)
+    done: list[tuple[list[int], float]] = []
+    size = packet.size_bits
+    pos = view.links.nodes.position
+    for _ in range(max_hops):
+        grown = []
+        for nodes, prod, first in beam:
+            probe = type("P", (), {"size_bits": size, "destination": packet.destination,
+                                   "path": [view.links.nodes.names[n] for n in nodes],
+                                   "speeds": [float(view.speed[n]) for n in nodes[:-1]],
+                                   "created_s": packet.created_s})()
+            hops, values, z = router.scores(view, nodes[-1], probe)
+            if z is None:
+                continue
+            order = np.argsort(-np.where(np.isfinite(values), values, -1e300))[:k]
+            for h in order:
+                hop, value = int(hops[h]), float(values[h])
+                if value == -np.inf:
+                    continue
+                step_p = 1.0 if first is None else float(view.success(
+                    size, np.hypot(*(pos[hop] - pos[nodes[-1]])), hop >= view.links.nodes
+                    .n_vehicles))
+                hop_value = value if first is None else first
+                path = (nodes + [hop], prod * (step_p if first is not None else 1.0),
+                        hop_value)
+                (done if hop == z else grown).append(path)
+        beam = sorted(grown, key=lambda p: -p[1] * p[2])[:k]
+        if not beam:
+            break
+    ranked = sorted(((nodes, prod * first) for nodes, prod, first in done),
+                    key=lambda p: -p[1])
+    return ranked[:k]
 
 
 ROUTERS: dict[str, type] = {r.name: r for r in (DynaRouteRouter, ErpRouter, DmpcRouter,

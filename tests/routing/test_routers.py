@@ -90,3 +90,24 @@ def test_local_maximum_waits(name):
     view = RoutingView(links, DataConfig(), ChannelConfig(), np.zeros(2), np.zeros(2),
                        np.zeros(2), np.zeros(2), pos, 0.0, 1e4, 1e4)
     assert ROUTERS[name]().next_hop(view, 0, _packet()) is None
+
+
+def test_candidate_paths_reach_the_destination_best_first():
+    from dynaroute_sumo.routing.routers import candidate_paths
+
+    # a chain i (0) -> 150 -> 300 -> 450, RSU at 600 with 400 m reach
+    xs = [0.0, 150.0, 300.0, 450.0]
+    pos = np.array([[x, 0.0] for x in xs] + [[600.0, 0.0]])
+    vel = np.array([[20.0, 0.0]] * 4 + [[0.0, 0.0]])
+    names = ("i", "a", "b", "c", "rsu0")
+    nodes = Nodes(names, pos, vel, np.zeros(5, int), np.full(5, ""), np.zeros(5, int), 4)
+    links = build_link_graph(nodes, ChannelConfig(rsu_range_m=400.0), 30.0)
+    from dynaroute_sumo import channel as ch
+
+    view = RoutingView(links, DataConfig(), ChannelConfig(rsu_range_m=400.0), np.zeros(5),
+                       np.zeros(5), np.zeros(5), np.zeros(5), pos, 0.0,
+                       ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0),
+                       ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0, 10.0))
+    paths = candidate_paths(view, 0, _packet(), k=3)
+    assert paths and all(p[0][0] == 0 and p[0][-1] == 4 for p in paths)
+    assert [v for _, v in paths] == sorted((v for _, v in paths), reverse=True)
