@@ -188,6 +188,32 @@ def data_flow_runs(scenario_dir: Path, repeat: int) -> dict:
     return out
 
 
+JOINT_SETTINGS = ((1, 20), (2, 40), (4, 40))  # (generations, population) per step
+
+
+def joint_tradeoff(scenario_dir: Path) -> dict:
+    """The joint scheme on 10 s of the straight road per (generations, population):
+    median step and optimiser time against the front it keeps and the Y it executes."""
+    import pandas as pd
+
+    out = {}
+    for generations, population in JOINT_SETTINGS:
+        config = load_scenario(scenario_dir, extra={
+            "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
+            "joint": {"scheme": "joint", "generations": generations,
+                      "population": population}})
+        net = build_network(config.directory, config.network)
+        data = _one_run(config, net, "libsumo")
+        records = pd.DataFrame(data.scheme_records)
+        step = sum(data.timings_ms.values())
+        out[f"{generations}x{population}"] = {
+            "step_ms_median": float(np.median(step)),
+            "optimiser_ms_median": float(records["solve_ms"].median()),
+            "front_size_median": float(records["front_size"].median()),
+            "executed_Y_mean": float(records["Y"].mean())}
+    return out
+
+
 def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     """Run the benchmark, print a table, write ``out`` (JSON); return the report."""
     config = load_scenario(scenario_dir)
@@ -220,6 +246,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
+    report["joint"] = joint_tradeoff(scenario_dir)
     report["versions"] = versions(version)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -265,4 +292,9 @@ def _print(report: dict, out: Path) -> None:
         f, c = r["real_time_factor"], r["comm_ms"]
         print(f"  {router:12s} real-time factor {f['median']:5.1f}x ({f['min']:.1f}-"
               f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
+    print("joint scheme, 10 s straight road (generations x population per step):")
+    for key, r in report["joint"].items():
+        print(f"  {key:6s} step {r['step_ms_median']:6.2f} ms, optimiser "
+              f"{r['optimiser_ms_median']:5.2f} ms, front {r['front_size_median']:4.0f} points, "
+              f"executed Y {r['executed_Y_mean']:.3f}")
     print(f"report: {out}")

@@ -378,16 +378,20 @@ class JointConfig:
     max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
                               check="positive")
     candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
-    generations: int = _field(2, doc="NSGA-II generations per step (population carried "
-                              "over) [-]", check="positive")
-    population: int = _field(40, doc="NSGA-II population [-]", check="positive")
+    generations: int = _field(1, doc="NSGA-II generations per step (population carried "
+                              "over; make bench shows 1 x 20 executes the same Y as 4 x 40) "
+                              "[-]", check="positive")
+    population: int = _field(20, doc="NSGA-II population [-]", check="positive")
     period_steps: int = _field(1, doc="re-optimise every this many steps [-]",
                                check="positive")
     gap_margin_m: float = _field(3.0, doc="offsets must leave the first follower 2W + this "
                                  "from its leader [m]", check="nonnegative")
     ip_slots: int = _field(10, doc="slots the transmission IP schedules (sequential) [-]",
                            check="positive")
-    ip_time_limit_s: float = _field(0.02, doc="HiGHS time limit per IP [s]", check="positive")
+    ip_time_limit_s: float = _field(0.5, doc="HiGHS wall-clock limit per IP, a safety net "
+                                    "[s]", check="positive")
+    ip_node_limit: int = _field(50, doc="HiGHS branch-and-bound node limit per IP: "
+                                "deterministic, unlike a time limit [-]", check="positive")
 
 
 @dataclass(frozen=True, kw_only=True)

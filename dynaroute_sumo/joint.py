@@ -116,7 +116,7 @@ class JointOptimizer:
     """NSGA-II over (path choices, platoon offsets), ask-and-tell, warm-started each step."""
 
     def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
-                 generations: int = 2, population: int = 40):
+                 generations: int = 1, population: int = 20):
         self.max_packets, self.generations, self.population = max_packets, generations, \
             population
         self.seed = seed
@@ -206,19 +206,22 @@ class JointOptimizer:
         return (Y - y0) / max(abs(y0), 1e-9) - (J - j0) / max(j_unit, 1e-9)
 
     def _sampling(self, xl, xu, G, P) -> np.ndarray:
-        """Last step's population where its shape still fits (offsets kept, path choices
-        redrawn for the new packets), else a random one; always including the zero offsets."""
+        """Last step's population where its size still fits (offsets kept, path choices
+        redrawn for the new packets), else a random one; always including the point
+        with each packet on its best candidate and zero offsets."""
         rng = np.random.default_rng(self.seed + len(self.records))
         X = xl + rng.random((self.population, len(xl))) * (xu - xl)
         if self.carried is not None and len(self.carried) == self.population:
             X[:, G:] = self.carried[:, -3 * P:]
-        X[0, G:] = 0.0  # the plain DMPC point is always a candidate
+        X[0] = 0.0  # always a candidate: every packet on its best path, zero offsets
         return X
 
 
 def _front(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     """Indices of the feasible non-dominated points (all points if none is feasible)."""
     ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
+    _, first = np.unique(F[ok], axis=0, return_index=True)  # one of each distinct point
+    ok = ok[np.sort(first)]
     Fk = F[ok]
     dominated = np.any(np.all(Fk[:, None, :] >= Fk[None, :, :], axis=2)
                        & np.any(Fk[:, None, :] > Fk[None, :, :], axis=2), axis=1)

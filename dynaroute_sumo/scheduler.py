@@ -45,13 +45,18 @@ class Schedule:
     choice: tuple[int, ...]  # per packet: the path index taken, -1 for none
     value: float
     activations: dict[tuple[int, int, int], bool]  # (link, channel, slot) -> active
-    status: str  # "optimal", "time_limit", "greedy"
+    status: str  # "optimal", "limit" (node or time limit: best incumbent), "greedy"
     mip_gap: float | None
     solve_s: float
 
 
-def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
-    """The IP of eq. 24; greedy fallback when HiGHS returns no feasible point."""
+def solve(instance: Instance, time_limit_s: float = 0.05, node_limit: int | None = None
+          ) -> Schedule:
+    """The IP of eq. 24; greedy fallback when HiGHS returns no feasible point.
+
+    ``node_limit`` stops branch-and-bound after that many nodes: unlike the
+    wall-clock ``time_limit_s`` it gives the same schedule on a busy machine.
+    """
     import time
 
     t0 = time.perf_counter()
@@ -92,7 +97,9 @@ def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
         r += 1
     A = coo_matrix((vals, (rows, cols)), shape=(r, ny + nz)).tocsr()
     result = milp(cost, constraints=LinearConstraint(A, lo, hi), integrality=np.ones(ny + nz),
-                  bounds=Bounds(0, 1), options={"time_limit": time_limit_s, "disp": False})
+                  bounds=Bounds(0, 1),
+                  options={"time_limit": time_limit_s, "disp": False,
+                           **({"node_limit": node_limit} if node_limit is not None else {})})
     if result.x is None:
         greedy = greedy_schedule(instance)
         return Schedule(greedy.choice, greedy.value, greedy.activations, "greedy", None,
@@ -105,8 +112,8 @@ def solve(instance: Instance, time_limit_s: float = 0.05) -> Schedule:
     activations = {(e, m, s): bool(x[z_index(e, m, s)]) for e in range(L) for m in range(M)
                    for s in range(K) if x[z_index(e, m, s)]}
     value = float(sum(instance.values[g][c] for g, c in enumerate(choice) if c >= 0))
-    status = "optimal" if result.status == 0 else "time_limit"
-    if status == "time_limit":  # an early incumbent can be worse than the greedy schedule
+    status = "optimal" if result.status == 0 else "limit"  # node or time limit reached
+    if status == "limit":  # an early incumbent can be worse than the greedy schedule
         greedy = greedy_schedule(instance)
         if greedy.value > value:
             return Schedule(greedy.choice, greedy.value, greedy.activations, "greedy",

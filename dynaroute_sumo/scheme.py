@@ -89,7 +89,7 @@ class SchemeRunner:
                           or np.hypot(*(pos[b[0]] - pos[a[1]])) <= reach)
         schedule = solve(Instance(tuple(paths), tuple(values), len(links), conflicts,
                                   self.cfg.ip_slots, self.config.channel.channels),
-                         self.cfg.ip_time_limit_s)
+                         self.cfg.ip_time_limit_s, self.cfg.ip_node_limit)
         self.ip_status[schedule.status] = self.ip_status.get(schedule.status, 0) + 1
         for (_, packet, cands), c in zip(found, schedule.choice, strict=True):
             if c >= 0:

@@ -33,3 +33,8 @@ for f in fig1_throughput_vs_load fig2_delay_vs_load fig3_throughput_vs_interval 
 done
 cp "$tmp/net/table.md" docs/experiment1_table.md
 echo "updated docs/figures/experiment1_*.png and docs/experiment1_table.md"
+# The routing-control schemes: 4 schemes x 4 conditions x 2 seeds.
+.venv/bin/dynaroute experiment joint --seeds 2 --duration 20 --out "$tmp/joint" > /dev/null
+cp "$tmp/joint/figures/pareto.png" docs/figures/joint_pareto.png
+cp "$tmp/joint/table.md" docs/joint_table.md
+echo "updated docs/figures/joint_pareto.png and docs/joint_table.md"
