@@ -110,16 +110,22 @@ class GpsrRouter:
     name = "gpsr"
 
     def next_hop(self, view, i, packet):
-        edges, direct, z = _candidates(view, i, packet)
-        if direct is not None:
-            return z
-        if z is None or not len(edges):
-            return None
-        pos = view.links.nodes.position
-        to_z = np.hypot(*(pos[view.links.dst[edges]] - pos[z]).T)
-        best = int(np.argmin(to_z))
-        return int(view.links.dst[edges[best]]) if to_z[best] < np.hypot(*(pos[i] - pos[z])) \
-            else None
+        return _greedy(view, i, packet, view.links.nodes.position)
+
+
+def _greedy(view: RoutingView, i: int, packet, positions: np.ndarray) -> int | None:
+    """The destination if adjacent, else the neighbour whose ``positions`` entry is
+    closest to the destination, if closer than i's own; None at a local maximum."""
+    edges, direct, z = _candidates(view, i, packet)
+    if direct is not None:
+        return z
+    if z is None or not len(edges):
+        return None
+    pz = view.links.nodes.position[z]
+    to_z = np.hypot(*(positions[view.links.dst[edges]] - pz).T)
+    best = int(np.argmin(to_z))
+    return int(view.links.dst[edges[best]]) if to_z[best] < np.hypot(*(positions[i] - pz)) \
+        else None
 
 
 class DmpcRouter:
@@ -130,16 +136,7 @@ class DmpcRouter:
     name = "dmpc_routing"
 
     def next_hop(self, view, i, packet):
-        edges, direct, z = _candidates(view, i, packet)
-        if direct is not None:
-            return z
-        if z is None or not len(edges):
-            return None
-        pos, pz = view.predicted, view.links.nodes.position[z]
-        to_z = np.hypot(*(pos[view.links.dst[edges]] - pz).T)
-        best = int(np.argmin(to_z))
-        return int(view.links.dst[edges[best]]) if to_z[best] < np.hypot(*(pos[i] - pz)) \
-            else None
+        return _greedy(view, i, packet, view.predicted)
 
 
 class ErpRouter:
