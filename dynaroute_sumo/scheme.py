@@ -141,7 +141,6 @@ class SchemeRunner:
                                 for k, p in enumerate(self.platoons)
                                 for j, name in enumerate(("p_star", "v_star", "a_star"))}})
         Y, J, best, front = self.optimizer.last_front
-        if len(front) >= len(self.fronts[0]["Y"]) if self.fronts else True:
-            self.fronts = [{"t": view.now, "Y": Y, "J": J,
-                            "chosen": np.arange(len(front)) == int(np.flatnonzero(front
-                                                                                  == best)[0])}]
+        largest_so_far = not self.fronts or len(front) >= len(self.fronts[0]["Y"])
+        if largest_so_far:  # keep the run's largest front for pareto.parquet
+            self.fronts = [{"t": view.now, "Y": Y, "J": J, "chosen": front == best}]
