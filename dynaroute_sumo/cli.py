@@ -106,7 +106,8 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--collect", type=Path, metavar="DIR",
                        help="only rebuild DIR/sweep.parquet from DIR's run folders")
 
-    bench = sub.add_parser("bench", help="time the co-simulation loop (libsumo vs traci)",
+    bench = sub.add_parser("bench", help="time the loop (libsumo vs traci), link graph, DMPC "
+                           "solvers, routers and the joint optimiser",
                            description="Run a scenario several times after a warm-up, with "
                            "libsumo and with traci; print medians and write a JSON report.")
     bench.add_argument("scenario", metavar="SCENARIO_DIR", type=Path)

@@ -129,6 +129,26 @@ def pareto_figure(front: pd.DataFrame, title: str) -> Figure:
     return fig
 
 
+def packets_figure(packets: pd.DataFrame, title: str) -> Figure:
+    """Where the data packets ended (by outcome and drop reason) and the delay CDF."""
+    fig = Figure(figsize=(11, 4.0), layout="constrained")
+    ax_o, ax_d = fig.subplots(1, 2)
+    labels = np.where(packets["outcome"] == "dropped", "dropped: " + packets["reason"],
+                      packets["outcome"])
+    counts = pd.Series(labels).value_counts()
+    ax_o.barh(counts.index, counts.to_numpy())
+    ax_o.set(xlabel="packets", title=f"Outcomes of {len(packets)} packets")
+    delay = np.sort(packets.loc[packets["outcome"] == "delivered", "e2e_delay_s"].to_numpy())
+    if len(delay):
+        ax_d.plot(1e3 * delay, np.arange(1, len(delay) + 1) / len(delay))
+    ax_d.set(xlabel="end-to-end delay [ms]", ylabel="fraction of delivered packets",
+             title="Delay of delivered packets", ylim=(0, 1.02))
+    for ax in (ax_o, ax_d):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return fig
+
+
 def plot_run(run_dir: str | Path) -> list[Path]:
     """Write ``figures/*.png`` of a run folder; return the files written."""
     run_dir = Path(run_dir)
@@ -146,6 +166,11 @@ def plot_run(run_dir: str | Path) -> list[Path]:
     figures = [("platoon_dynamics", platoon_dynamics(ts, title)),
                ("lanes", lanes(ts, f"Lanes: {title}")),
                ("channel", channel_figure(channel, beacons, f"Channel: {title}"))]
+    packets_path = run_dir / "packets.parquet"
+    if packets_path.is_file():
+        packets = pd.read_parquet(packets_path)
+        if len(packets):
+            figures.append(("packets", packets_figure(packets, f"Data: {title}")))
     if (run_dir / "pareto.parquet").is_file():
         figures.append(("pareto", pareto_figure(pd.read_parquet(run_dir / "pareto.parquet"),
                                                 "Joint optimiser")))

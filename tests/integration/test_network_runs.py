@@ -31,6 +31,11 @@ def test_run_with_data_accounts_for_every_packet(straight_road, tmp_path, router
     assert summary["collisions"] == 0
 
 
+def test_packets_figure_is_drawn(straight_road, tmp_path):
+    run_dir = run_cli(straight_road, tmp_path, "--router", "gpsr", "--duration", "2")
+    assert (run_dir / "figures" / "packets.png").stat().st_size > 10_000
+
+
 def test_data_load_costs_beacons(straight_road, tmp_path):
     quiet = run_cli(straight_road, tmp_path, "--case", "2", "--duration", "5", "--no-plots",
                     run_id="quiet")
