@@ -85,6 +85,21 @@ def _nested(extra: dict) -> dict:
     return out
 
 
+def _pool_rows(fn, jobs: list[tuple], desc: str, workers: int | None, done: int = 0
+               ) -> list[dict]:
+    """Run ``fn(*job)`` for every job on a spawn process pool with a progress bar."""
+    rows: list[dict] = []
+    context = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                                mp_context=context) as pool, \
+            tqdm(total=len(jobs) + done, initial=done, desc=desc, unit="run",
+                 disable=None) as bar:
+        for future in cf.as_completed([pool.submit(fn, *job) for job in jobs]):
+            rows.append(future.result())
+            bar.update(1)
+    return rows
+
+
 def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple[str, ...],
                        conditions: tuple[str, ...], duration: float | None,
                        workers: int | None) -> pd.DataFrame:
@@ -99,16 +114,9 @@ def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple
             rows.append(_load_summary(done, c, cond, s))
         else:
             todo.append((c, cond, s))
-    workers = workers or os.cpu_count() or 1
-    context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
-            tqdm(total=len(points), initial=len(rows), desc="experiment platoon",
-                 unit="run", disable=None) as bar:
-        futures = [pool.submit(_run_point, str(scenario), c, cond, s, duration, str(runs))
-                   for c, cond, s in todo]
-        for future in cf.as_completed(futures):
-            rows.append(future.result())
-            bar.update(1)
+    rows += _pool_rows(_run_point, [(str(scenario), c, cond, s, duration, str(runs))
+                                    for c, cond, s in todo], "experiment platoon", workers,
+                       len(rows))
     table = aggregate(pd.DataFrame(rows), controllers, conditions)
     table.to_csv(out / "table.csv", index=False)
     (out / "table.md").write_text(markdown_table(table, seeds))
@@ -221,7 +229,6 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
     runs.mkdir(parents=True, exist_ok=True)
     points = [(r, "load", v, s) for r in routers for v in loads for s in range(seeds)]
     points += [(r, "interval", v, s) for r in routers for v in intervals for s in range(seeds)]
-    context = multiprocessing.get_context("spawn")
     rows, todo = [], []
     for r, axis, v, seed in points:  # finished runs are reused
         done = runs / _network_run_id(r, axis, v, seed) / "summary.json"
@@ -231,15 +238,9 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
                          **{k: summary[k] for k in NETWORK_KEYS}})
         else:
             todo.append((r, axis, v, seed))
-    with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                                mp_context=context) as pool, \
-            tqdm(total=len(points), initial=len(rows), desc="experiment network", unit="run",
-                 disable=None) as bar:
-        futures = [pool.submit(_network_point, str(scenario), r, axis, v, s, duration,
-                               str(runs)) for r, axis, v, s in todo]
-        for future in cf.as_completed(futures):
-            rows.append(future.result())
-            bar.update(1)
+    rows += _pool_rows(_network_point, [(str(scenario), r, axis, v, s, duration, str(runs))
+                                        for r, axis, v, s in todo], "experiment network",
+                       workers, len(rows))
     table = pd.DataFrame(rows).sort_values(["axis", "router", "value", "seed"])
     table.to_csv(out / "runs.csv", index=False)
     summary = (table.groupby(["axis", "router", "value"])
@@ -334,16 +335,8 @@ def joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str,
     runs.mkdir(parents=True, exist_ok=True)
     points = [(sc, cond, s) for sc in schemes for cond in SCHEME_CONDITIONS
               for s in range(seeds)]
-    context = multiprocessing.get_context("spawn")
-    rows = []
-    with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                                mp_context=context) as pool, \
-            tqdm(total=len(points), desc="experiment joint", unit="run", disable=None) as bar:
-        futures = [pool.submit(_joint_point, str(scenarios), sc, cond, s, duration, str(runs))
-                   for sc, cond, s in points]
-        for future in cf.as_completed(futures):
-            rows.append(future.result())
-            bar.update(1)
+    rows = _pool_rows(_joint_point, [(str(scenarios), sc, cond, s, duration, str(runs))
+                                     for sc, cond, s in points], "experiment joint", workers)
     table = pd.DataFrame(rows).sort_values(["condition", "scheme", "seed"])
     table.to_csv(out / "runs.csv", index=False)
     agg = table.groupby(["condition", "scheme"]).agg(
