@@ -45,14 +45,16 @@ def constant_acceleration_plans(states: VehicleStates, horizon: int, dt: float) 
     return np.stack([s, v, np.where(v > 0, a, 0.0)], axis=-1)
 
 
-def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
+def shift_plans(plans: np.ndarray, steps, dt: float, length: int | None = None) -> np.ndarray:
     """Plans advanced by ``steps`` (>= 0) each, padded at constant speed (Algorithm 1's
     "prearrange" of a trajectory that did not arrive: shift the last one held).
 
-    ``plans``: (..., T+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to plans.shape[:-2].
+    ``plans``: (..., H+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to
+    plans.shape[:-2]; ``length``: keep only the first length + 1 points (default H).
     """
     horizon = plans.shape[-2] - 1
-    if np.isscalar(steps) and 0 < steps <= horizon:  # one shift for all: plain slicing
+    length = horizon if length is None else length
+    if np.isscalar(steps) and 0 < steps <= horizon and length == horizon:  # plain slicing
         shifted = np.concatenate([plans[..., steps:, :],
                                   np.repeat(plans[..., -1:, :], steps, axis=-2)], axis=-2)
         ahead = np.arange(1, steps + 1) * dt
@@ -61,7 +63,7 @@ def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
         return shifted
     flat = plans.reshape(-1, horizon + 1, 3)
     steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), plans.shape[:-2]).reshape(-1)
-    k = np.arange(horizon + 1)
+    k = np.arange(length + 1)
     ahead = k[None, :] + steps[:, None]
     src = np.minimum(ahead, horizon)
     shifted = flat[np.arange(len(flat))[:, None], src]
@@ -69,7 +71,7 @@ def shift_plans(plans: np.ndarray, steps: np.ndarray, dt: float) -> np.ndarray:
     if beyond.any():
         shifted[:, :, 0] += beyond * dt * flat[:, horizon, 1][:, None]
         shifted[:, :, 2] *= beyond == 0
-    return shifted.reshape(plans.shape)
+    return shifted.reshape(*plans.shape[:-2], length + 1, 3)
 
 
 @dataclass
@@ -118,11 +120,11 @@ class Inbox:
         """Age of each held plan [s]."""
         return now - self.t
 
-    def assumed(self, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float
-                ) -> np.ndarray:
-        """What ``receiver`` assumes ``sender`` does from now on: (m, T+1, 3) plans."""
+    def assumed(self, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
+                length: int | None = None) -> np.ndarray:
+        """What ``receiver`` assumes ``sender`` does from now on: (m, length+1, 3) plans."""
         steps = np.rint((now - self.t[receiver, sender]) / dt).astype(np.int64)
-        return shift_plans(self.plans[receiver, sender], steps, dt)
+        return shift_plans(self.plans[receiver, sender], steps, dt, length)
 
 
 class BeaconExchange:

@@ -126,6 +126,10 @@ class DmpcConfig:
     """Distributed MPC of each follower (paper eqs. 21-23, Algorithm 1)."""
 
     horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive")
+    leader_plan_steps: int = _field(
+        50, doc="how far ahead a leader's broadcast plan reaches (>= T); a follower that "
+        "misses its beacons for a while still knows the leader's profile [steps]",
+        check="positive")
     r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative")
     f_position_weight: float = _field(
         0.5, doc="F: weight of the deviation from the own assumed trajectory, position "
@@ -620,6 +624,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.controller.dmpc.topology not in TOPOLOGIES:
         raise ConfigError(source, "controller.dmpc.topology", f"expected one of "
                           f"{', '.join(TOPOLOGIES)}, got {config.controller.dmpc.topology!r}")
+    if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
+        raise ConfigError(source, "controller.dmpc.leader_plan_steps",
+                          "expected at least controller.dmpc.horizon_steps")
     if config.controller.dmpc.cbf_alpha <= 0:
         raise ConfigError(source, "controller.dmpc.cbf_alpha", "expected a number in (0, 1]")
     for key, allowed in (("router", ROUTERS), ("arrival", ARRIVALS),

@@ -63,18 +63,33 @@ class Recorder:
 
 def broadcast_plans(states: VehicleStates, topology: Topology, controller: Controller,
                     config: ScenarioConfig) -> np.ndarray:
-    """What every vehicle broadcasts: leaders their planned profile, followers the
-    controller's predicted trajectory when it has one, else constant acceleration."""
-    horizon, dt = config.controller.dmpc.horizon_steps, config.simulation.step_s
-    plans = constant_acceleration_plans(states, horizon, dt)
+    """What every vehicle broadcasts: leaders their planned profile over
+    ``leader_plan_steps``, followers the controller's predicted trajectory over its
+    horizon when it has one (else constant acceleration), continued at constant
+    speed to the same length."""
+    dmpc, dt = config.controller.dmpc, config.simulation.step_s
+    length = dmpc.leader_plan_steps
+    plans = constant_acceleration_plans(states, length, dt)
     own = getattr(controller, "plans", None)
-    followers = ~topology.profile_driven
-    if own is not None:
-        plans[followers] = own[followers]
+    followers = np.flatnonzero(~topology.profile_driven)
+    if own is not None and len(followers):
+        plans[followers] = _extend(own[followers], length, dt)
     led = np.flatnonzero(topology.profile_driven)
     plans[led] = planned_trajectory(states.t, states.s[led], states.speed[led],
-                                    config.leader.profile, horizon, dt)
+                                    config.leader.profile, length, dt)
     return plans
+
+
+def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
+    """Plans (m, T+1, 3) continued at their last speed to (m, length+1, 3)."""
+    T = plans.shape[1] - 1
+    if length == T:
+        return plans
+    extra = np.arange(1, length - T + 1) * dt
+    tail = np.repeat(plans[:, -1:], length - T, axis=1)
+    tail[:, :, 0] += extra[None, :] * plans[:, -1:, 1]
+    tail[:, :, 2] = 0.0
+    return np.concatenate([plans, tail], axis=1)
 
 
 def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
@@ -90,7 +105,8 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
     if not len(f):
         return mode, h
     p = topology.predecessor[f]
-    assumed = inbox.assumed(f, p, states.t, config.simulation.step_s)
+    T = config.controller.dmpc.horizon_steps
+    assumed = inbox.assumed(f, p, states.t, config.simulation.step_s, T)
     mode[f] = sf.active_mode(topology.changing_lane[f], assumed[:, :, 2].min(axis=1),
                              config.safety)
     gap = gap_to_predecessor(states.s, topology.predecessor, config.vehicle.length_m)[f]
@@ -113,7 +129,8 @@ def routing_inputs(links: LinkGraph, states: VehicleStates, plans: np.ndarray,
     accel = np.zeros(len(links.nodes.names))
     accel[:n] = states.accel
     predicted = links.nodes.position + links.nodes.velocity * horizon_s
-    ahead = plans[:, -1, 0] - plans[:, 0, 0]
+    T = config.controller.dmpc.horizon_steps
+    ahead = plans[:, T, 0] - plans[:, 0, 0]
     predicted[:n] = links.nodes.position[:n] + ahead[:, None] * np.column_stack(
         [np.cos(states.heading), np.sin(states.heading)])
     return accel, predicted

@@ -192,8 +192,9 @@ class DmpcController:
         second, has_second, off = self._neighbourhood(f, topology)
         pred = topology.predecessor[f]
         both = inbox.assumed(np.concatenate([f, f]), np.concatenate([pred, second]), states.t,
-                             self.dt)
-        pp = self._continue_with_radar(both[:nf], f, pred, states, inbox)
+                             self.dt, T)
+        horizon = np.where(topology.profile_driven[pred], self.cfg.leader_plan_steps, T)
+        pp = self._continue_with_radar(both[:nf], f, pred, states, inbox, horizon)
         other = both[nf:]
         gap = gap_to_predecessor(states.s, topology.predecessor, length)[f]
         p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
@@ -296,18 +297,19 @@ class DmpcController:
             self._neighbour_cache = (key, (second, has_second, off))
         return self._neighbour_cache[1]
 
-    def _continue_with_radar(self, pp, f, pred, states, inbox) -> np.ndarray:
+    def _continue_with_radar(self, pp, f, pred, states, inbox, horizon) -> np.ndarray:
         """The predecessors' assumed plans ``pp``; where a plan has run out (its beacons
-        were lost for longer than the horizon), continued with the acceleration the
-        radar shows (the change of the predecessor's speed over the last step) instead
-        of constant speed."""
+        were lost for longer than its sender's ``horizon``: T for a follower, the
+        leader plan length for a leader), continued with the acceleration the radar
+        shows (the change of the predecessor's speed over the last step) instead of
+        constant speed."""
         v_now = states.speed[pred]
         same = self.radar_pred[f] == pred  # a radar reading of the same vehicle last step
         a_radar = np.where(same, (v_now - self.radar_speed[f]) / self.dt, 0.0)
         self.radar_pred[f], self.radar_speed[f] = pred, v_now
         age = np.rint((states.t - inbox.t[f, pred]) / self.dt).astype(np.int64)
         k = np.arange(self.horizon + 1)
-        beyond = np.maximum(k[None, :] + age[:, None] - self.horizon, 0) * self.dt
+        beyond = np.maximum(k[None, :] + age[:, None] - horizon[:, None], 0) * self.dt
         v_end = pp[:, :, 1]
         extra_v = np.maximum(v_end + a_radar[:, None] * beyond, 0.0) - v_end
         pp[:, :, 0] += 0.5 * extra_v * beyond
