@@ -1,8 +1,8 @@
 """Routing-control schemes (``--scheme``): how paths and platoon offsets are chosen.
 
 - ``joint``: NSGA-II (``joint.py``) chooses each head-of-line packet's path among
-  its candidates and the platoons' desired offsets together (eq. 25); the
-  packets follow the chosen paths, the DMPC tracks the offsets.
+  its candidate next hops and the platoons' desired offsets together (eq. 25);
+  the relays continue hop by hop with DynaRoute; the DMPC tracks the offsets.
 - ``sequential``: routing first, then control, as in the related work: the
   transmission IP (``scheduler.py``, eq. 24) chooses the paths from the same
   candidates, then the DMPC runs with no offsets (the cost-optimal offsets
@@ -12,8 +12,11 @@
   baseline router (GPSR).
 - ``none``: whatever ``[data]`` and the controller say (the default).
 
-Candidate paths: up to ``joint.candidates`` per packet from a beam search
-on DynaRoute's path values (``routing.routers.candidate_paths``).
+Candidates: for ``sequential`` up to ``joint.candidates`` whole paths per
+packet from a beam search on DynaRoute's path values
+(``routing.routers.candidate_paths``); for ``joint`` the best
+``joint.candidates`` next hops by path value (eq. 19), since eq. 25 decides
+the current node's next hop and the relays decide theirs.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 from .config import ScenarioConfig
 from .joint import FollowerCost, JointInstance, JointOptimizer
 from .platoon import Roster
-from .routing.routers import RoutingView, candidate_paths
+from .routing.routers import DynaRouteRouter, RoutingView, candidate_paths
 from .scheduler import Instance, solve
 
 SCHEMES = ("none", "joint", "sequential", "route-only", "control-only")
@@ -44,6 +47,7 @@ class SchemeRunner:
                                         generations=self.cfg.generations,
                                         population=self.cfg.population)
         self.platoons = list(dict.fromkeys(roster.platoon))
+        self.router = DynaRouteRouter()
         self.step = 0
         self.records: list[dict] = []
         self.fronts: list[dict] = []
@@ -60,7 +64,8 @@ class SchemeRunner:
         heads = [(i, p) for i, p in heads if not p.route][: self.cfg.max_packets]
         found = []
         for i, packet in heads:
-            paths = candidate_paths(view, i, packet, self.cfg.candidates)
+            paths = (candidate_paths(view, i, packet, self.cfg.candidates)
+                     if self.cfg.scheme == "sequential" else self._next_hops(view, i, packet))
             if paths:
                 found.append((i, packet, paths))
         if not found:
@@ -69,6 +74,15 @@ class SchemeRunner:
             self._sequential(view, found)
         else:
             self._joint(view, found)
+
+    def _next_hops(self, view: RoutingView, i: int, packet) -> list[tuple[list[int], float]]:
+        """The joint scheme's candidates: the best next hops by path value (eq. 19)."""
+        hops, values, z = self.router.scores(view, i, packet)
+        if z is None or not len(hops):
+            return []
+        ok = np.flatnonzero(np.isfinite(values))
+        best = ok[np.argsort(-values[ok])][: self.cfg.candidates]
+        return [([i, int(hops[b])], float(values[b])) for b in best]
 
     def _route(self, view, packet, nodes) -> None:
         packet.route = [view.links.nodes.names[n] for n in nodes]
@@ -131,6 +145,9 @@ class SchemeRunner:
                              self.optimizer.bounds)
         choice, offsets, record = self.optimizer.solve(inst, view.now)
         for (_, packet, cands), c in zip(found, choice, strict=True):
+            # The optimisation decides the current node's next hop (paper 5.1: "the
+            # next-hop node j ... selected based on the value of optimization in
+            # (25)"); the relays decide theirs hop by hop when the packet reaches them.
             self._route(view, packet, cands[int(c)][0])
         member = np.array([self.platoons.index(p) for p in self.roster.platoon])
         follower = self.roster.index > 0
