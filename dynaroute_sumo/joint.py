@@ -1,15 +1,16 @@
 """Joint routing-control optimisation (paper eq. 25, section 5.1, Algorithm 2).
 
 Decision per step: for each of the step's packets (up to ``max_packets``,
-head-of-line at the platoon sources) the index of one of its candidate paths,
+head-of-line at the platoon sources) the index of one of its candidates (the
+best next hops by path value, see ``scheme.py``),
 and for each platoon the desired offsets (p*, v*, a*) that its followers'
 DMPC tracks: desired positions shifted by p* + v* t + a* t^2 / 2 and speeds by
 v* + a* t over the horizon, p* in [-3, 3] m, v* in [-6, 6] m/s (Table 1),
 a* in [a_min, a_max].
 
-Objectives (both minimised by pymoo): -Y, Y = sum of the chosen paths'
-values with each path's first hop evaluated where the platoon will be at the
-end of the horizon under the offsets; and J, the platoons' DMPC cost under
+Objectives (both minimised by pymoo): -Y, Y = sum of the chosen candidates'
+values with each first hop evaluated where the platoon will be at the end of
+the horizon under the offsets; and J, the platoons' DMPC cost under
 the offsets. J comes from a surrogate that is exact for the unconstrained
 quadratic: for a follower with QP  min 1/2 U'HU + g'U + c, shifting its
 targets by delta changes g and c linearly and quadratically, and the
