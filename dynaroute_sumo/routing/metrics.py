@@ -27,12 +27,14 @@ def vehicle_status(queue, q_max: int) -> np.ndarray:
     return (np.asarray(queue) < q_max).astype(int)
 
 
-def neighbour_relays(adjacency, status) -> np.ndarray:
+def neighbour_relays(src, dst, status) -> np.ndarray:
     """N_i^path = sum of vs_j over i's neighbours j: how many of them could relay.
 
-    ``adjacency``: (n, n) 0/1 matrix of links i -> j; ``status``: vs per node.
+    ``src``, ``dst``: the links i -> j (index arrays); ``status``: vs per node.
     """
-    return np.asarray(adjacency) @ np.asarray(status)
+    status = np.asarray(status, dtype=float)
+    return np.bincount(np.asarray(src), weights=status[np.asarray(dst)],
+                       minlength=len(status))
 
 
 def relay_reliability(relayed, received, prior_relayed: float = 1.0,

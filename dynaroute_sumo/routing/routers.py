@@ -46,9 +46,7 @@ class RoutingView:
         self.status = m.vehicle_status(self.queue, self.data.processing_limit)
         self.has_room = self.queue < self.data.q_max * self.channel.channels
         self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
-        adjacency_count = np.bincount(links.src, weights=self.status[links.dst],
-                                      minlength=count)
-        self.n_path = adjacency_count  # N_i^path: neighbours able to relay
+        self.n_path = m.neighbour_relays(links.src, links.dst, self.status)
         self.reliability = m.relay_reliability(self.relayed, self.received)
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
         # Expected contention at each node: its neighbours holding packets, spread

@@ -14,7 +14,8 @@ def test_neighbour_relays_on_a_hand_placed_graph():
     # 0 - 1 - 2, 1 - 3; node 2 is full
     adjacency = np.array([[0, 1, 0, 0], [1, 0, 1, 1], [0, 1, 0, 0], [0, 1, 0, 0]])
     status = np.array([1, 1, 0, 1])
-    assert m.neighbour_relays(adjacency, status).tolist() == [1, 2, 1, 1]
+    src, dst = np.nonzero(adjacency)
+    assert m.neighbour_relays(src, dst, status).tolist() == [1, 2, 1, 1]
 
 
 def test_relay_reliability_with_its_prior():
