@@ -27,7 +27,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from .config import load_scenario
+from .config import deep_merge, load_scenario
 
 CONTROLLERS = ("dmpc", "cacc", "ploeg", "acc")
 
@@ -58,8 +58,8 @@ TABLE_COLUMNS = (
 def _run_point(scenario: str, controller: str, condition: str, seed: int,
                duration: float | None, runs_dir: str) -> dict:
     """One run, in a worker process; returns its summary with the point's labels."""
-    extra = {**CONDITIONS[condition], "controller": {"name": controller},
-             "simulation": {"seed": seed}}
+    extra = deep_merge(CONDITIONS[condition], {"controller": {"name": controller},
+                                               "simulation": {"seed": seed}})
     summary = _execute(scenario, extra, duration, runs_dir,
                        f"{controller}-{condition}-seed{seed}")
     return {"controller": controller, "condition": condition, "seed": seed, **summary}
@@ -67,22 +67,13 @@ def _run_point(scenario: str, controller: str, condition: str, seed: int,
 
 def _execute(scenario: str, extra: dict, duration: float | None, runs_dir: str,
              run_id: str) -> dict:
-    from .config import deep_merge
     from .runner import execute
 
     if duration is not None:
         extra = deep_merge(extra, {"simulation": {"duration_s": duration}})
-    config = load_scenario(scenario, extra=_nested(extra))
+    config = load_scenario(scenario, extra=extra)
     summary, _ = execute(config, Path(runs_dir), run_id, plots=False)
     return summary
-
-
-def _nested(extra: dict) -> dict:
-    """Merge the condition's and the point's tables (both may hold 'simulation')."""
-    out: dict = {}
-    for key, value in extra.items():
-        out[key] = {**out.get(key, {}), **value} if isinstance(value, dict) else value
-    return out
 
 
 def _pool_rows(fn, jobs: list[tuple], desc: str, workers: int | None, done: int = 0
@@ -111,7 +102,7 @@ def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple
     for c, cond, s in points:
         done = runs / f"{c}-{cond}-seed{s}" / "summary.json"
         if done.is_file():
-            rows.append(_load_summary(done, c, cond, s))
+            rows.append({"controller": c, "condition": cond, "seed": s, **_load_summary(done)})
         else:
             todo.append((c, cond, s))
     rows += _pool_rows(_run_point, [(str(scenario), c, cond, s, duration, str(runs))
@@ -130,11 +121,10 @@ def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple
     return table
 
 
-def _load_summary(path: Path, controller: str, condition: str, seed: int) -> dict:
+def _load_summary(path: Path) -> dict:
     import json
 
-    return {"controller": controller, "condition": condition, "seed": seed,
-            **json.loads(path.read_text())}
+    return json.loads(path.read_text())
 
 
 def aggregate(runs: pd.DataFrame, controllers, conditions) -> pd.DataFrame:
@@ -213,8 +203,7 @@ def _network_point(scenario: str, router: str, axis: str, value: float, seed: in
                    duration: float | None, runs_dir: str) -> dict:
     data = {"router": router, **({"arrival": "poisson", "load_pps": value} if axis == "load"
                                  else {"arrival": "periodic", "interval_s": value})}
-    extra = {**NETWORK_SETUP, "data": {**NETWORK_SETUP["data"], **data},
-             "simulation": {"seed": seed}}
+    extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
     summary = _execute(scenario, extra, duration, runs_dir,
                        _network_run_id(router, axis, value, seed))
     return {"router": router, "axis": axis, "value": value, "seed": seed,
@@ -233,7 +222,7 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
     for r, axis, v, seed in points:  # finished runs are reused
         done = runs / _network_run_id(r, axis, v, seed) / "summary.json"
         if done.is_file():
-            summary = _load_summary(done, "", "", seed)
+            summary = _load_summary(done)
             rows.append({"router": r, "axis": axis, "value": v, "seed": seed,
                          **{k: summary[k] for k in NETWORK_KEYS}})
         else:
