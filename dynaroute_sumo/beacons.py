@@ -33,9 +33,6 @@ BEACON_COLUMNS = ("t", "sender", "receiver", "distance_m", "sinr_db", "n_contend
                   "success")
 
 
-PLAN_FIELDS = ("s", "speed", "accel")  # the last axis of a plan
-
-
 def constant_acceleration_plans(states: VehicleStates, horizon: int, dt: float) -> np.ndarray:
     """Plans (n, T+1, 3) that extrapolate each vehicle's current state (speed >= 0)."""
     k = np.arange(horizon + 1) * dt

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
+from .beacons import BEACON_COLUMNS
 from .channel import gilbert_elliott_stationary_loss
 from .config import to_toml_dict
 from .cosim import RunData
@@ -68,10 +69,12 @@ def beacons_frame(data: RunData) -> pd.DataFrame:
     """One row per beacon between two platoon vehicles within range, per step."""
     b = data.beacons
     ids = np.array(data.roster.ids, dtype=object)
-    return pd.DataFrame({"t": b["t"], "sender": ids[b["sender"]], "receiver": ids[b["receiver"]],
-                         "distance_m": b["distance_m"], "sinr_db": b["sinr_db"],
-                         "n_contending": b["n_contending"].astype(np.int64),
-                         "success": b["success"].astype(bool)})
+    frame = pd.DataFrame({"t": b["t"], "sender": ids[b["sender"]],
+                          "receiver": ids[b["receiver"]], "distance_m": b["distance_m"],
+                          "sinr_db": b["sinr_db"],
+                          "n_contending": b["n_contending"].astype(np.int64),
+                          "success": b["success"].astype(bool)})
+    return frame[list(BEACON_COLUMNS)]
 
 
 def packets_frame(data: RunData) -> pd.DataFrame:

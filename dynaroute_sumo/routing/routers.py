@@ -269,6 +269,17 @@ def _follow_route(view: RoutingView, i: int, route: list[str]) -> int | None:
     return nxt
 
 
+@dataclass
+class _Probe:
+    """The packet as it would be at the end of a partial path (for the beam search)."""
+
+    size_bits: int
+    destination: str
+    path: list[str]
+    speeds: list[float]
+    created_s: float
+
+
 def candidate_paths(view: RoutingView, i: int, packet, k: int = 3, max_hops: int = 6
                     ) -> list[tuple[list[int], float]]:
     """Up to k paths from i to the packet's destination, best first: a beam search on
@@ -282,10 +293,9 @@ def candidate_paths(view: RoutingView, i: int, packet, k: int = 3, max_hops: int
     for _ in range(max_hops):
         grown = []
         for nodes, prod, first in beam:
-            probe = type("P", (), {"size_bits": size, "destination": packet.destination,
-                                   "path": [view.links.nodes.names[n] for n in nodes],
-                                   "speeds": [float(view.speed[n]) for n in nodes[:-1]],
-                                   "created_s": packet.created_s})()
+            probe = _Probe(size, packet.destination,
+                           [view.links.nodes.names[n] for n in nodes],
+                           [float(view.speed[n]) for n in nodes[:-1]], packet.created_s)
             hops, values, z = router.scores(view, nodes[-1], probe)
             if z is None:
                 continue
