@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Where the experiment targets write (scripts/docs_figures.sh sets it).
+RESULTS ?= results
 
 .PHONY: test straight-road lane-merge experiment-platoon network-experiment joint-experiment sweep bench lint clean
 
@@ -25,18 +27,18 @@ lane-merge: $(STAMP)  ## two lanes narrow to one -> results/lane_merge/<run-id>/
 	$(BIN)/dynaroute run sumo_scenarios/lane_merge
 
 experiment-platoon: $(STAMP)  ## experiment 2: every controller x 4 channel conditions x 5 seeds
-	$(BIN)/dynaroute experiment platoon --seeds 5 --out results/experiment_platoon
+	$(BIN)/dynaroute experiment platoon --seeds 5 --out $(RESULTS)/experiment_platoon
 
 network-experiment: $(STAMP)  ## experiment 1: 4 routers x (5 loads + 5 intervals) x 3 seeds
-	$(BIN)/dynaroute experiment network --seeds 3 --duration 20 --out results/experiment_network
+	$(BIN)/dynaroute experiment network --seeds 3 --duration 20 --out $(RESULTS)/experiment_network
 
 joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 3 scenarios x 2 seeds
-	$(BIN)/dynaroute experiment joint --seeds 2 --duration 20 --out results/experiment_joint
+	$(BIN)/dynaroute experiment joint --seeds 2 --duration 20 --out $(RESULTS)/experiment_joint
 
 sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/
 	$(BIN)/dynaroute sweep sweeps/load_router.toml --out results/sweeps/load_router
 
-bench: $(STAMP)  ## timing of the loop, libsumo vs traci -> results/bench.json
+bench: $(STAMP)  ## timing of the loop, link graph, DMPC solvers, routers, joint -> results/bench.json
 	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json
 
 lint: $(STAMP)  ## ruff
