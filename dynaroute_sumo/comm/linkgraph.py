@@ -4,13 +4,14 @@ Nodes are the vehicles (platoon members first, then background traffic) and
 the roadside units; a directed edge i -> j exists when j is within i's range
 and the link's interference-free SINR reaches xi_0. Neighbours are found with
 a k-d tree, so building the graph grows about linearly with the number of
-vehicles. The edge attributes live in numpy arrays (the form the routing and
+vehicles (for a handful of nodes, from one dense distance matrix: cheaper there). The edge attributes live in numpy arrays (the form the routing and
 packet network compute with); :meth:`LinkGraph.graph` gives the same graph as
 a ``networkx.DiGraph``, built on first use.
 """
 
 from __future__ import annotations
 
+import functools
 import gc
 from dataclasses import dataclass
 from functools import cached_property
@@ -154,14 +155,56 @@ def sinr_limited_range(channel: ChannelConfig, gain_db: float) -> float:
     return float(10.0 ** ((at_1m - channel.sinr_threshold_db) / 20.0))
 
 
-def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float) -> LinkGraph:
-    """All V2V and V2I links of one step with their attributes, sorted by (src, dst)."""
-    nv, count = nodes.n_vehicles, len(nodes.names)
-    pos, vel = nodes.position, nodes.velocity
+# Up to this many nodes the candidate links come from one dense distance matrix, which
+# for a handful of vehicles is several times cheaper than building and querying a k-d
+# tree (``make bench`` times both); above it the k-d tree's linear growth wins.
+DENSE_MAX_NODES = 128
+
+
+@dataclass(frozen=True)
+class _LinkConstants:
+    """What the link attributes need from the channel alone, computed once per channel."""
+
+    v2v_reach: float
+    v2i_reach: float
+    noise_dbm: float
+    varpi_v2v: float
+    varpi_v2i: float
+
+
+@functools.lru_cache(maxsize=16)
+def _constants(channel: ChannelConfig) -> _LinkConstants:
+    return _LinkConstants(
+        v2v_reach=min(channel.v2v_range_m, sinr_limited_range(channel, 0.0)),
+        v2i_reach=min(channel.rsu_range_m,
+                      sinr_limited_range(channel, channel.rsu_antenna_gain_dbi)),
+        noise_dbm=ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db),
+        varpi_v2v=_varpi(channel, 0.0),
+        varpi_v2i=_varpi(channel, channel.rsu_antenna_gain_dbi))
+
+
+def _candidates_dense(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(src, dst) of every link, sorted by (src, dst), from all pairwise distances; the
+    same pairs as :func:`_candidates_tree` (squared distance against the squared reach,
+    as the k-d tree compares)."""
+    dx = pos[:, 0][:, None] - pos[:, 0][None, :]
+    dy = pos[:, 1][:, None] - pos[:, 1][None, :]
+    d2 = dx * dx + dy * dy
+    vehicle = np.arange(len(pos)) < nv
+    v2v = vehicle[:, None] & vehicle[None, :]
+    reach2 = np.where(v2v, v2v_reach * v2v_reach, v2i_reach * v2i_reach)
+    linked = (d2 <= reach2) & (vehicle[:, None] | vehicle[None, :])
+    np.fill_diagonal(linked, False)
+    src, dst = np.nonzero(linked)
+    return src.astype(np.int64), dst.astype(np.int64)
+
+
+def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(src, dst) of every link, sorted by (src, dst), from a k-d tree of the vehicles."""
+    count = len(pos)
     tree = cKDTree(pos[:nv])
-    v2v_reach = min(channel.v2v_range_m, sinr_limited_range(channel, 0.0))
-    v2i_reach = min(channel.rsu_range_m,
-                    sinr_limited_range(channel, channel.rsu_antenna_gain_dbi))
     pairs = tree.query_pairs(v2v_reach, output_type="ndarray")
     v2i_veh, v2i_rsu = [], []
     if count > nv:
@@ -172,7 +215,23 @@ def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float) -> 
     src = np.concatenate([pairs[:, 0], pairs[:, 1], v2i_veh, v2i_rsu])  # V2I: up, then down
     dst = np.concatenate([pairs[:, 1], pairs[:, 0], v2i_rsu, v2i_veh])
     order = np.argsort(src * count + dst)
-    src, dst = src[order], dst[order]
+    return src[order], dst[order]
+
+
+def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float,
+                     dense: bool | None = None) -> LinkGraph:
+    """All V2V and V2I links of one step with their attributes, sorted by (src, dst).
+
+    ``dense``: find the links from the full distance matrix (True) or a k-d tree
+    (False); by default the matrix up to ``DENSE_MAX_NODES`` nodes."""
+    nv, count = nodes.n_vehicles, len(nodes.names)
+    pos, vel = nodes.position, nodes.velocity
+    const = _constants(channel)
+    v2v_reach, v2i_reach = const.v2v_reach, const.v2i_reach
+    if dense is None:
+        dense = count <= DENSE_MAX_NODES
+    src, dst = (_candidates_dense if dense else _candidates_tree)(pos, nv, v2v_reach,
+                                                                  v2i_reach)
     v2i = (src >= nv) | (dst >= nv)
 
     rel_p, rel_v = pos[dst] - pos[src], vel[dst] - vel[src]
@@ -180,9 +239,8 @@ def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float) -> 
     gain = np.where(v2i, channel.rsu_antenna_gain_dbi, 0.0)
     loss = ch.path_loss_db(distance, channel.carrier_hz, channel.eta_los_db,
                            channel.min_distance_m)
-    sinr = ch.sinr_db(channel.tx_power_dbm + gain, loss,
-                      ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db))
-    varpi = np.where(v2i, _varpi(channel, channel.rsu_antenna_gain_dbi), _varpi(channel, 0.0))
+    sinr = ch.sinr_db(channel.tx_power_dbm + gain, loss, const.noise_dbm)
+    varpi = np.where(v2i, const.varpi_v2i, const.varpi_v2v)
     l0 = np.where(v2i, channel.l0_v2i_m, channel.l0_v2v_m)
     prob = ch.success_probability(channel.beacon_bits, 1, channel.bandwidth_hz, channel.slot_s,
                                   varpi, distance, l0)

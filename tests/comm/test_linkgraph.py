@@ -97,3 +97,21 @@ def test_default_xi0_limits_v2v_links_to_the_sinr_range():
     assert sinr_limited_range(c, 0.0) == pytest.approx(10 ** (44.1352 / 20), rel=1e-3)
     links = build_link_graph(_nodes([(0, 0), (150, 0), (400, 0)], [(20, 0)] * 3), c, 30.0)
     assert set(zip(links.src.tolist(), links.dst.tolist(), strict=True)) == {(0, 1), (1, 0)}
+
+
+@pytest.mark.parametrize("n", [1, 3, 8, 40])
+def test_dense_and_tree_candidates_give_the_same_graph(n):
+    # vehicles spread so that some pairs and some RSUs are out of reach, a few in
+    # other directions (a lane change, an oncoming vehicle)
+    rng = np.random.default_rng(n)
+    xy = np.column_stack([rng.uniform(0.0, 3000.0, n), rng.choice([-4.8, -1.6], n)])
+    v = np.column_stack([rng.uniform(-30.0, 30.0, n), rng.uniform(-1.0, 1.0, n)])
+    nodes = _nodes(xy, v, rsu=[(500.0, 15.0), (2500.0, 15.0)])
+    channel = table1_channel(rsu_range_m=400.0)
+    dense = build_link_graph(nodes, channel, 30.0, dense=True)
+    tree = build_link_graph(nodes, channel, 30.0, dense=False)
+    assert dense.n_edges == tree.n_edges
+    for name in ("src", "dst", "v2i", "distance_m", "sinr_db", "rate_bps", "success_prob",
+                 "staying_time_s"):
+        np.testing.assert_array_equal(getattr(dense, name), getattr(tree, name), err_msg=name)
+    assert np.all(np.diff(dense.src * len(nodes.names) + dense.dst) > 0)  # sorted, unique
