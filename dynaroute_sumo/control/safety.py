@@ -181,10 +181,17 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     # are equal, at a change of phase, or where one of them stops.
     eq1 = np.clip((v_p - c) / b, 0.0, t1)  # i holds c, the predecessor brakes
     eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
+    # follower_braking_path(v_i, a_i, tau, B, t) - braking_path(v_p, b, max(t, 0)) at
+    # each candidate t, with the parts that do not depend on t computed once
+    v_e = v_i + np.maximum(a_i + B, 0.0) * tau
+    hold = np.maximum(v_e - c, 0.0) / B
+    stop_i, stop_p = c / B, v_p / b
     best = np.zeros(v_i.shape)
     for t in (t1, eq1, np.clip(eq2, t1, None), t_f, t_p):
-        closing = (follower_braking_path(v_i, a_i, tau, B, t)
-                   - braking_path(v_p, b, np.maximum(t, 0.0)))
+        tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
+        tp = np.minimum(np.maximum(t, 0.0), stop_p)
+        closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
+                   - (v_p * tp - 0.5 * b * tp * tp))
         best = np.maximum(best, closing)
     return best
 

@@ -91,11 +91,14 @@ def broadcast_plans(states: VehicleStates, topology: Topology, controller: Contr
     length = leader_plan_length(config)
     if leader is None:
         leader = ProfileLeader(config, np.zeros(len(states.s)))
-    plans = constant_acceleration_plans(states, length, dt)
     own = getattr(controller, "plans", None)
     followers = np.flatnonzero(~topology.profile_driven)
     if own is not None and len(followers):
+        # every row is a follower's or a leader's: nothing to extrapolate
+        plans = np.empty((len(states.s), length + 1, 3))
         plans[followers] = _extend(own[followers], length, dt)
+    else:
+        plans = constant_acceleration_plans(states, length, dt)
     led = np.flatnonzero(topology.profile_driven)
     plans[led] = leader.plans(states, led)
     return plans
@@ -127,8 +130,9 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
         return mode, h
     p = topology.predecessor[f]
     T = config.controller.dmpc.horizon_steps
-    assumed = inbox.assumed(f, p, states.t, config.simulation.step_s, T)
-    mode[f] = sf.active_mode(topology.changing_lane[f], assumed[:, :, 2].min(axis=1),
+    mode[f] = sf.active_mode(topology.changing_lane[f],
+                             _min_assumed_accel(inbox, f, p, states.t,
+                                                config.simulation.step_s, T),
                              config.safety)
     gap = gap_to_predecessor(states.s, topology.predecessor, config.vehicle.length_m)[f]
     guarded = topology.changing_lane[f] | (states.lane[f] == states.lane[p])
@@ -136,6 +140,20 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
                          config.vehicle.a_max_mps2)
     h[f] = np.where(guarded, value, np.nan)
     return mode, h
+
+
+def _min_assumed_accel(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, now: float,
+                       dt: float, length: int) -> np.ndarray:
+    """The lowest acceleration of ``inbox.assumed(receiver, sender, now, dt, length)`` per
+    pair, from the held plans' acceleration column alone (the same values, 0 past a plan's
+    end) without shifting whole plans."""
+    steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
+    held = inbox.plans[receiver, sender, :, 2]
+    last = held.shape[1] - 1
+    ahead = steps[:, None] + np.arange(length + 1)
+    accel = np.take_along_axis(held, np.minimum(ahead, last), axis=1)
+    accel *= ahead <= last
+    return accel.min(axis=1)
 
 
 def routing_inputs(links: LinkGraph, states: VehicleStates, background: Background,
