@@ -424,7 +424,7 @@ class DmpcController:
         allowed = sc.plan_deviation_mps2 * age + sc.plan_speed_tolerance_mps
         kept = v_measured >= held[:, 0, 1] - allowed - speed_bound
         fresh = (age <= sc.plan_max_age_s + 1e-9) & kept
-        self.plans_contradicted += int(np.sum((age <= sc.plan_max_age_s + 1e-9) & ~kept))
+        self.plans_contradicted += int(np.count_nonzero((age <= sc.plan_max_age_s + 1e-9) & ~kept))
         rule = np.where(fresh, RULE_PLAN, np.where(radar, RULE_RADAR, RULE_SAFE))
         self.rule[:] = -1
         self.rule[f] = rule

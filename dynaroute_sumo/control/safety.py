@@ -186,13 +186,15 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     v_e = v_i + np.maximum(a_i + B, 0.0) * tau
     hold = np.maximum(v_e - c, 0.0) / B
     stop_i, stop_p = c / B, v_p / b
+    # (all candidates at once: one array operation each instead of one per candidate)
+    t = np.stack(np.broadcast_arrays(t1, eq1, np.clip(eq2, t1, None), t_f, t_p))
+    tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
+    tp = np.minimum(np.maximum(t, 0.0), stop_p)
+    closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
+               - (v_p * tp - 0.5 * b * tp * tp))
     best = np.zeros(v_i.shape)
-    for t in (t1, eq1, np.clip(eq2, t1, None), t_f, t_p):
-        tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
-        tp = np.minimum(np.maximum(t, 0.0), stop_p)
-        closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
-                   - (v_p * tp - 0.5 * b * tp * tp))
-        best = np.maximum(best, closing)
+    for candidate in closing:
+        best = np.maximum(best, candidate)
     return best
 
 
@@ -200,11 +202,13 @@ def closing_gradients(v_i, a_i, v_p, lag_s: float, follower_brake: float,
                       predecessor_brake: float, eps: float = 1e-4):
     """(d/d v_i [s], d/d a_i [s^2]) of ``worst_case_closing``, by central differences:
     it is piecewise smooth in the follower's state."""
-    def closing(dv, da):
-        return worst_case_closing(np.asarray(v_i) + dv, np.asarray(a_i) + da, v_p, lag_s,
-                                  follower_brake, predecessor_brake)
-    return ((closing(eps, 0.0) - closing(-eps, 0.0)) / (2.0 * eps),
-            (closing(0.0, eps) - closing(0.0, -eps)) / (2.0 * eps))
+    v_i, a_i, v_p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (v_i, a_i, v_p)))
+    # the four evaluations (v_i +- eps, a_i +- eps) in one call
+    up, down = np.stack([v_i + eps, v_i + -eps, v_i + 0.0, v_i + 0.0]), np.stack(
+        [a_i + 0.0, a_i + 0.0, a_i + eps, a_i + -eps])
+    c = worst_case_closing(up, down, np.broadcast_to(v_p, up.shape), lag_s, follower_brake,
+                           predecessor_brake)
+    return (c[0] - c[1]) / (2.0 * eps), (c[2] - c[3]) / (2.0 * eps)
 
 
 def radar_safe_gap(v_i, a_i, v_p, lag_s: float, follower_brake: float,
