@@ -421,6 +421,18 @@ class TrafficConfig:
                                     check="positive")
     speed_behind_mps: float = _field(20.0, doc="initial speed of the vehicles behind [m/s]",
                                      check="nonnegative")
+    vehicles: int = _field(
+        0, doc="a scale scenario's total number of vehicles, platoon and background: "
+        "platoon_share of them drive in platoons shaped like the first [platoons] entry, "
+        "placed with the rest along every lane at headway_m (layout in config.scale_layout); "
+        "0 = the behind / ahead layout and the [platoons] as written", check="nonnegative")
+    platoon_share: float = _field(0.1, doc="share of traffic.vehicles in platoons (at least "
+                                  "one platoon) [-]", check="unit")
+    platoon_front_gap_m: float = _field(
+        60.0, doc="scale layout: free road ahead of each platoon leader; SUMO inserts a "
+        "background vehicle ahead of a platoon only where the leader, braking at "
+        "vehicle.a_min_mps2 (weaker than SUMO's default 4.5 m/s^2), could stop behind it "
+        "(about 56 m at 20 m/s) [m]", check="nonnegative")
 
 
 ROUTERS = ("dynaroute", "erp", "dmpc_routing", "gpsr")
@@ -703,7 +715,112 @@ def load_scenario(
     config = _build(ScenarioConfig, data, "", source)
     config = dataclasses.replace(config, directory=str(scenario_dir.resolve()))
     validate(config, source)
-    return config
+    return _apply_scale(config, source)
+
+
+def route_length_m(directory: str | Path, network: NetworkConfig) -> float:
+    """Length of ``network.route`` from the plain node and edge files: the straight
+    distance between each edge's end nodes, summed (edge shapes are not read) [m]."""
+    root = Path(directory)
+    nodes = {n.get("id"): (float(n.get("x")), float(n.get("y")))
+             for n in ET.parse(root / network.nodes).getroot().iter("node")}
+    edges = {e.get("id"): (e.get("from"), e.get("to"))
+             for e in ET.parse(root / network.edges).getroot().iter("edge")}
+    total = 0.0
+    for edge in network.route:
+        a, b = (nodes[n] for n in edges[edge])
+        total += math.dist(a, b)
+    return total
+
+
+@dataclass(frozen=True)
+class ScaleLayout:
+    """Where a scale scenario's vehicles start (``traffic.vehicles`` > 0)."""
+
+    platoons: dict[str, PlatoonConfig]
+    background: tuple[tuple[int, float], ...]  # (lane, front position [m]) per vehicle
+    rear_m: float  # rear bumper of the rearmost vehicle [m]; < 0: the road is too short
+    front_m: float  # where the foremost vehicles' fronts start [m]
+
+
+def scale_layout(config: ScenarioConfig, vehicles: int | None = None) -> ScaleLayout:
+    """The start of a scale scenario of ``vehicles`` (default ``traffic.vehicles``).
+
+    P = max(1, round(vehicles * platoon_share / size)) platoons of the first
+    [platoons] entry's size, the rest background. Platoons are spread evenly through
+    one sequence of items (a platoon or a background vehicle), dealt to the lanes in
+    turn and stacked in each lane from the front backwards: a background vehicle takes
+    ``traffic.headway_m`` of its lane (front to front), a platoon its own length plus
+    the same free gap behind it and ``platoon_front_gap_m`` ahead. The foremost fronts start ``simulation.duration_s``
+    at ``traffic.speed_ahead_mps`` (plus the clearance) before the end of the route, so
+    nothing drives off the road during the run; the density is the same at every size.
+    """
+    tr, length = config.traffic, config.vehicle.length_m
+    n = tr.vehicles if vehicles is None else vehicles
+    template = next(iter(config.platoons.values()))
+    size = template.n_followers + 1
+    count = max(1, round(n * tr.platoon_share / size))
+    items = n - count * (size - 1)  # each platoon is one item
+    at = {int((k + 0.5) * items / count) for k in range(count)}
+    lanes = config.network.lanes
+    front = (route_length_m(config.directory, config.network)
+             - config.simulation.duration_s * tr.speed_ahead_mps - tr.clearance_m)
+    head = [front] * lanes
+    platoons, background = {}, []
+    platoon_pitch = template.n_followers * (template.spacing_m + length) + tr.headway_m
+    rear = front
+    for item in range(items):
+        lane = item % lanes
+        x = head[lane]
+        if item in at:
+            if x < front:  # behind another vehicle of its lane: the gap SUMO needs
+                x -= max(tr.platoon_front_gap_m - (tr.headway_m - length), 0.0)
+            pid = f"p{len(platoons)}"
+            platoons[pid] = dataclasses.replace(template, lane=lane, leader_position_m=x)
+            head[lane] = x - platoon_pitch
+            rear = min(rear, x - platoon_pitch + tr.headway_m - length)
+        else:
+            background.append((lane, x))
+            head[lane] -= tr.headway_m
+            rear = min(rear, x - length)
+    return ScaleLayout(platoons, tuple(background), rear, front)
+
+
+def _apply_scale(config: ScenarioConfig, source: str) -> ScenarioConfig:
+    """A scale scenario's platoons from its layout; a one-line error when the vehicles do
+    not fit on the road (before anything runs)."""
+    tr = config.traffic
+    if tr.vehicles == 0:
+        return config
+    template = next(iter(config.platoons.values()))
+    if tr.vehicles < template.n_followers + 1:
+        raise ConfigError(source, "traffic.vehicles", f"expected at least one platoon's "
+                          f"{template.n_followers + 1} vehicles, got {tr.vehicles}")
+    if tr.behind or tr.ahead or config.leader.mode == "traffic" or config.merge.merging_platoon:
+        raise ConfigError(source, "traffic.vehicles", "expected traffic.behind = "
+                          "traffic.ahead = 0, no leader traffic and no merge with a scale "
+                          "layout (it places every vehicle itself)")
+    layout = scale_layout(config)
+    road = route_length_m(config.directory, config.network)
+    ahead = road - layout.front_m
+    if layout.rear_m < 0:
+        fits = 0
+        lo, hi = template.n_followers + 1, tr.vehicles  # largest count that fits
+        while lo <= hi:
+            mid = (lo + hi) // 2
+            if scale_layout(config, mid).rear_m >= 0:
+                fits, lo = mid, mid + 1
+            else:
+                hi = mid - 1
+        raise ConfigError(
+            source, "traffic.vehicles",
+            f"{tr.vehicles - fits} of {tr.vehicles} vehicles do not fit (at most {fits}): "
+            f"at traffic.headway_m = {tr.headway_m:g} on {config.network.lanes} lanes they "
+            f"take {layout.front_m - layout.rear_m:.0f} m of each lane, plus {ahead:.0f} m "
+            "kept free ahead to drive in for the run (simulation.duration_s at "
+            f"traffic.speed_ahead_mps, plus traffic.clearance_m), = "
+            f"{layout.front_m - layout.rear_m + ahead:.0f} m; the route is {road:.0f} m")
+    return dataclasses.replace(config, platoons=layout.platoons)
 
 
 def case_fragment_applied(data: dict, case, source: str) -> dict:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.config import ScenarioConfig, scale_layout
 from dynaroute_sumo.vehicles.platoon import Roster
 
 VEHICLE_TYPE = "cav"
@@ -46,9 +46,14 @@ def background_departures(config: ScenarioConfig, roster: Roster) -> list[tuple[
     ``traffic.clearance_m`` away from the platoons and ``traffic.headway_m``
     (``headway_ahead_m``) apart; positions before the start of the road are
     dropped. SUMO inserts them only where its car-following model finds the
-    gap safe, so headways must suit their speeds.
+    gap safe, so headways must suit their speeds. A scale scenario
+    (``traffic.vehicles`` > 0) takes them from ``config.scale_layout`` instead.
     """
     tr, length = config.traffic, config.vehicle.length_m
+    if tr.vehicles:  # a scale scenario: the layout places them, at the platoons' speed
+        speed = next(iter(config.platoons.values())).initial_speed_mps
+        return [(f"{BACKGROUND_PREFIX}{lane}.s{k}", lane, pos, speed)
+                for k, (lane, pos) in enumerate(scale_layout(config).background)]
     rear = float(roster.depart_pos.min()) - length
     front = float(roster.depart_pos.max())
     out = []
