@@ -46,5 +46,6 @@ make sweep RESULTS="$tmp" > /dev/null
 make validate-channel RESULTS="$tmp" > /dev/null
 copy validate_channel/pdr_vs_distance.png figures/validate_channel.png
 copy validate_channel/bin_errors.md validate_channel.md
+make bench > /dev/null  # results/bench.json and docs/bench_scale.md (cost against size)
 .venv/bin/python scripts/readme_tables.py
 echo "updated docs/ and the README's tables"

@@ -224,8 +224,143 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
     return out
 
 
-def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
-    """Run the benchmark, print a table, write ``out`` (JSON); return the report."""
+# -- cost against size: sumo_scenarios/highway_scale, one process per point -------------
+
+SCALE_SCENARIO = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "highway_scale"
+SIZES = (8, 100, 200, 400, 1000)
+# Simulated seconds per size: short at large sizes to keep the bench's total time
+# reasonable (the per-step medians need tens of steps, not hundreds).
+SIZE_DURATION_S = {8: 10.0, 100: 10.0, 200: 5.0, 400: 3.0, 1000: 2.0}
+
+
+def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float) -> dict:
+    """One highway_scale run in this (fresh) process: real-time factor, per-block medians,
+    peak memory of the process."""
+    import resource
+
+    config = load_scenario(Path(scenario_dir), extra={
+        "traffic": {"vehicles": vehicles}, "data": {"enabled": data},
+        "simulation": {"duration_s": duration_s}})
+    net = build_network(config.directory, config.network)
+    result = _one_run(config, net, "libsumo")
+    step = sum(result.timings_ms.values())
+    roster = Roster.from_config(config)
+    return {"vehicles": vehicles, "data_flows": data, "duration_s": duration_s,
+            "platoon_vehicles": len(roster.ids),
+            "background_vehicles": result.background_vehicles,
+            "background_not_inserted": result.background_not_inserted,
+            "packets": len(result.packets),
+            "real_time_factor": duration_s / (float(step.sum()) / 1e3),
+            "step_ms": float(np.median(step)),
+            "per_step_ms": {name: float(np.median(v)) for name, v in result.timings_ms.items()},
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES) -> list[dict]:
+    """highway_scale at each size, without and with data flows, each point in a process
+    of its own (peak memory only grows within a process)."""
+    import subprocess
+    import sys
+
+    points = []
+    for n in sizes:
+        for data in (False, True):
+            code = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
+                    f"print(json.dumps(_size_point({str(scenario_dir)!r}, {n}, {data}, "
+                    f"{SIZE_DURATION_S[n]!r})))")
+            proc = subprocess.run([sys.executable, "-c", code], check=True,
+                                  capture_output=True, text=True)
+            points.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    return points
+
+
+def size_table_markdown(points: list[dict], when: str, load: str) -> str:
+    """The size table as markdown (docs/bench_scale.md), one row per point."""
+    lines = [f"`make bench`, {when}, load average {load} (1, 5, 15 min) on a 2-core machine;"
+             " sumo_scenarios/highway_scale, one process per row, per-step medians:", "",
+             "| vehicles | platoon vehicles | data flows | simulated | real-time factor | "
+             "step | comm | control | SUMO step | read states | peak memory |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in points:
+        b = r["per_step_ms"]
+        lines.append(
+            f"| {r['vehicles']} | {r['platoon_vehicles']} | {'yes' if r['data_flows'] else 'no'}"
+            f" | {r['duration_s']:g} s | {r['real_time_factor']:.2f}x | {r['step_ms']:.1f} ms"
+            f" | {b['comm']:.1f} ms | {b['control']:.1f} ms | {b['sumo_step']:.1f} ms | "
+            f"{b['read_states']:.1f} ms | {r['peak_rss_mb']:.0f} MB |")
+    return "\n".join(lines) + "\n"
+
+
+# -- our overhead: the DMPC straight road against a bare libsumo loop ---------------------
+
+def bare_loop_overhead(config, net: Path, repeat: int) -> dict:
+    """The straight road with DMPC (our whole loop) against a bare libsumo loop that
+    only sets the same vehicles' speeds (those our run commanded) and steps SUMO, run
+    alternately in this process: loop times and their ratio (our overhead)."""
+    import libsumo
+
+    from dynaroute_sumo.sumo.session import sumo_command
+
+    ours, bare = [], []
+    for _ in range(repeat + 1):  # the first pair is a warm-up
+        result = _one_run(config, net, "libsumo")
+        ours.append(float(sum(result.timings_ms.values()).sum()) / 1e3)
+        speeds = result.recorder.columns["speed"][1:]  # what SUMO reached each step
+        ids = result.roster.ids
+        with tempfile.TemporaryDirectory(prefix="dynaroute-bench-") as tmp:
+            routes = write_routes(Path(tmp) / "routes.rou.xml", config, result.roster)
+            libsumo.start(sumo_command(config, net, routes, False, None))
+            try:
+                libsumo.simulationStep()
+                for vid in ids:
+                    libsumo.vehicle.setSpeedMode(vid, 0)
+                t0 = time.perf_counter()
+                for row in speeds.tolist():
+                    for vid, v in zip(ids, row, strict=True):
+                        libsumo.vehicle.setSpeed(vid, v)
+                    libsumo.simulationStep()
+                bare.append(time.perf_counter() - t0)
+            finally:
+                libsumo.close()
+    ours, bare = ours[1:], bare[1:]
+    return {"ours_loop_s": _stats(ours), "bare_loop_s": _stats(bare),
+            "ratio": _stats([a / b for a, b in zip(ours, bare, strict=True)]),
+            "vehicles": len(ids), "steps": len(speeds)}
+
+
+# -- sweep throughput: what a user waits for ---------------------------------------------
+
+def sweep_throughput(scenario_dir: Path, workers: int = 2, seeds: int = 4) -> dict:
+    """``dynaroute sweep`` of the straight road (10 s, DMPC and CACC x ``seeds`` seeds)
+    on ``workers`` processes, timed from outside: runs per hour, start-up included."""
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory(prefix="dynaroute-bench-") as tmp:
+        spec = Path(tmp) / "bench_sweep.toml"
+        spec.write_text(f"scenario = {json.dumps(str(Path(scenario_dir).resolve()))}\n"
+                        f"seeds = {list(range(seeds))}\n"
+                        "[base]\nsimulation = { duration_s = 10.0 }\n"
+                        '[grid]\n"controller.name" = ["dmpc", "cacc"]\n')
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "dynaroute_sumo.cli", "sweep", str(spec),
+                        "--workers", str(workers), "--out", str(Path(tmp) / "out")],
+                       check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+    runs = 2 * seeds
+    return {"runs": runs, "workers": workers, "simulated_s_per_run": 10.0, "wall_s": wall,
+            "runs_per_hour": runs / wall * 3600.0}
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = None) -> dict:
+    """Run the benchmark, print a table, write ``out`` (JSON) and the size table to
+    ``docs`` (markdown) when given; return the report."""
     config = load_scenario(scenario_dir)
     net = build_network(config.directory, config.network)
     simulated = config.steps * config.simulation.step_s
@@ -257,10 +392,18 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
     report["joint"] = joint_tradeoff(scenario_dir)
+    report["overhead"] = bare_loop_overhead(config, net, max(3, min(repeat, 5)))
+    report["sweep"] = sweep_throughput(scenario_dir)
+    report["sizes"] = size_scaling()
+    report["load_average"] = os.getloadavg()
+    report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     report["versions"] = versions(version)
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(report, indent=2) + "\n")
     os.replace(tmp, out)
+    if docs is not None:
+        load = ", ".join(f"{x:.1f}" for x in report["load_average"])
+        _write_atomic(docs, size_table_markdown(report["sizes"], report["date"], load))
     _print(report, out)
     return report
 
@@ -308,4 +451,22 @@ def _print(report: dict, out: Path) -> None:
         print(f"  {key:6s} step {r['step_ms_median']:6.2f} ms, optimiser "
               f"{r['optimiser_ms_median']:5.2f} ms, front {r['front_size_median']:4.0f} points, "
               f"executed Y {r['executed_Y_mean']:.3f}")
+    o = report["overhead"]
+    print(f"DMPC straight road ({o['vehicles']} vehicles, {o['steps']} steps) against a bare "
+          f"libsumo loop (set speeds, step): ours {o['ours_loop_s']['median'] * 1e3:.0f} ms, "
+          f"bare {o['bare_loop_s']['median'] * 1e3:.1f} ms, ratio {o['ratio']['median']:.0f}x "
+          f"({o['ratio']['min']:.0f}-{o['ratio']['max']:.0f})")
+    w = report["sweep"]
+    print(f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s on "
+          f"{w['workers']} workers in {w['wall_s']:.1f} s = {w['runs_per_hour']:.0f} runs/hour "
+          "(process start-up included)")
+    print("highway_scale, one process per row (per-step medians, ms):")
+    print("  vehicles platoon data  sim s   RTF     step    comm  control  sumo   read  peak MB")
+    for r in report["sizes"]:
+        b = r["per_step_ms"]
+        flows = "yes" if r["data_flows"] else "no"
+        print(f"  {r['vehicles']:8d} {r['platoon_vehicles']:7d} {flows:>4s}"
+              f" {r['duration_s']:5.1f} {r['real_time_factor']:6.2f}x {r['step_ms']:8.2f} "
+              f"{b['comm']:7.2f} {b['control']:7.2f} {b['sumo_step']:6.2f} "
+              f"{b['read_states']:6.2f} {r['peak_rss_mb']:7.0f}")
     print(f"report: {out}")
