@@ -751,9 +751,10 @@ def scale_layout(config: ScenarioConfig, vehicles: int | None = None) -> ScaleLa
     one sequence of items (a platoon or a background vehicle), dealt to the lanes in
     turn and stacked in each lane from the front backwards: a background vehicle takes
     ``traffic.headway_m`` of its lane (front to front), a platoon its own length plus
-    the same free gap behind it and ``platoon_front_gap_m`` ahead. The foremost fronts start ``simulation.duration_s``
-    at ``traffic.speed_ahead_mps`` (plus the clearance) before the end of the route, so
-    nothing drives off the road during the run; the density is the same at every size.
+    the same free gap behind it and ``platoon_front_gap_m`` ahead. The foremost fronts
+    start ``simulation.duration_s`` at ``traffic.speed_ahead_mps`` (plus the clearance)
+    before the end of the route, so nothing drives off the road during the run; the
+    density is the same at every size.
     """
     tr, length = config.traffic, config.vehicle.length_m
     n = tr.vehicles if vehicles is None else vehicles

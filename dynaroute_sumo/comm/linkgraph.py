@@ -4,9 +4,10 @@ Nodes are the vehicles (platoon members first, then background traffic) and
 the roadside units; a directed edge i -> j exists when j is within i's range
 and the link's interference-free SINR reaches xi_0. Neighbours are found with
 a k-d tree, so building the graph grows about linearly with the number of
-vehicles (for a handful of nodes, from one dense distance matrix: cheaper there). The edge attributes live in numpy arrays (the form the routing and
-packet network compute with); :meth:`LinkGraph.graph` gives the same graph as
-a ``networkx.DiGraph``, built on first use.
+vehicles (up to ``DENSE_MAX_NODES`` nodes, from one dense distance matrix, which
+is cheaper there). The edge attributes live in numpy arrays (the form the
+routing and packet network compute with); :meth:`LinkGraph.graph` gives the
+same graph as a ``networkx.DiGraph``, built on first use.
 """
 
 from __future__ import annotations
