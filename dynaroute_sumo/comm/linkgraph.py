@@ -156,10 +156,11 @@ def sinr_limited_range(channel: ChannelConfig, gain_db: float) -> float:
     return float(10.0 ** ((at_1m - channel.sinr_threshold_db) / 20.0))
 
 
-# Up to this many nodes the candidate links come from one dense distance matrix, which
-# for a handful of vehicles is several times cheaper than building and querying a k-d
-# tree (``make bench`` times both); above it the k-d tree's linear growth wins.
-DENSE_MAX_NODES = 128
+# Up to this many nodes the links come from one dense distance matrix, computed per
+# directed link: for a handful of vehicles that is cheaper than building and querying a
+# k-d tree (0.16 against 0.22 ms at 8 vehicles and 2 RSUs); above it the k-d tree's pairs,
+# computed once per pair and mirrored, win (about 45% less at 1,000 vehicles).
+DENSE_MAX_NODES = 48
 
 
 @dataclass(frozen=True)
@@ -186,9 +187,9 @@ def _constants(channel: ChannelConfig) -> _LinkConstants:
 
 def _candidates_dense(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """(src, dst) of every link, sorted by (src, dst), from all pairwise distances; the
-    same pairs as :func:`_candidates_tree` (squared distance against the squared reach,
-    as the k-d tree compares)."""
+    """(src, dst) of every link in both directions, sorted by (src, dst), from all
+    pairwise distances; the same pairs as :func:`_candidates_tree` (squared distance
+    against the squared reach, as the k-d tree compares)."""
     dx = pos[:, 0][:, None] - pos[:, 0][None, :]
     dy = pos[:, 1][:, None] - pos[:, 1][None, :]
     d2 = dx * dx + dy * dy
@@ -203,7 +204,8 @@ def _candidates_dense(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: flo
 
 def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(src, dst) of every link, sorted by (src, dst), from a k-d tree of the vehicles."""
+    """(i, j) with i < j of every link, one row per node pair, from a k-d tree of the
+    vehicles."""
     count = len(pos)
     tree = cKDTree(pos[:nv])
     pairs = tree.query_pairs(v2v_reach, output_type="ndarray")
@@ -212,30 +214,19 @@ def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: floa
         for r, members in enumerate(tree.query_ball_point(pos[nv:], v2i_reach)):
             v2i_veh.extend(members)
             v2i_rsu.extend([nv + r] * len(members))
-    v2i_veh, v2i_rsu = np.array(v2i_veh, dtype=np.int64), np.array(v2i_rsu, dtype=np.int64)
-    src = np.concatenate([pairs[:, 0], pairs[:, 1], v2i_veh, v2i_rsu])  # V2I: up, then down
-    dst = np.concatenate([pairs[:, 1], pairs[:, 0], v2i_rsu, v2i_veh])
-    order = np.argsort(src * count + dst)
-    return src[order], dst[order]
+    return (np.concatenate([pairs[:, 0], np.array(v2i_veh, dtype=np.int64)]),
+            np.concatenate([pairs[:, 1], np.array(v2i_rsu, dtype=np.int64)]))
 
 
-def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float,
-                     dense: bool | None = None) -> LinkGraph:
-    """All V2V and V2I links of one step with their attributes, sorted by (src, dst).
-
-    ``dense``: find the links from the full distance matrix (True) or a k-d tree
-    (False); by default the matrix up to ``DENSE_MAX_NODES`` nodes."""
-    nv, count = nodes.n_vehicles, len(nodes.names)
-    pos, vel = nodes.position, nodes.velocity
-    const = _constants(channel)
-    v2v_reach, v2i_reach = const.v2v_reach, const.v2i_reach
-    if dense is None:
-        dense = count <= DENSE_MAX_NODES
-    src, dst = (_candidates_dense if dense else _candidates_tree)(pos, nv, v2v_reach,
-                                                                  v2i_reach)
-    v2i = (src >= nv) | (dst >= nv)
-
-    rel_p, rel_v = pos[dst] - pos[src], vel[dst] - vel[src]
+def _attributes(i: np.ndarray, j: np.ndarray, nodes: Nodes, channel: ChannelConfig,
+                const: _LinkConstants, horizon_s: float) -> tuple[np.ndarray, ...]:
+    """(v2i, distance, SINR, rate, success probability, staying time of i -> j, staying
+    time of j -> i) of the links between nodes i and j. All but the staying time are
+    symmetric; the staying time differs only through eq. 14's same-heading test, which
+    is made per direction as written."""
+    nv, pos, vel = nodes.n_vehicles, nodes.position, nodes.velocity
+    v2i = (i >= nv) | (j >= nv)
+    rel_p, rel_v = pos[j] - pos[i], vel[j] - vel[i]
     distance = np.hypot(rel_p[:, 0], rel_p[:, 1])
     gain = np.where(v2i, channel.rsu_antenna_gain_dbi, 0.0)
     loss = ch.path_loss_db(distance, channel.carrier_hz, channel.eta_los_db,
@@ -246,24 +237,52 @@ def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float,
     prob = ch.success_probability(channel.beacon_bits, 1, channel.bandwidth_hz, channel.slot_s,
                                   varpi, distance, l0)
     # Same heading (eq. 14 applies): velocity vectors less than 1 degree apart.
-    vs, vd = vel[src], vel[dst]
-    speed_s, speed_d = np.hypot(vs[:, 0], vs[:, 1]), np.hypot(vd[:, 0], vd[:, 1])
-    dot = vs[:, 0] * vd[:, 0] + vs[:, 1] * vd[:, 1]
-    same_heading = ~v2i & (dot >= np.cos(SAME_HEADING_RAD) * speed_s * speed_d) & (dot > 0)
+    vi, vj = vel[i], vel[j]
+    speed_i, speed_j = np.hypot(vi[:, 0], vi[:, 1]), np.hypot(vj[:, 0], vj[:, 1])
+    dot = vi[:, 0] * vj[:, 0] + vi[:, 1] * vj[:, 1]
+    cos_limit = np.cos(SAME_HEADING_RAD)
     # Eq. 14 is the expiry of vehicles drawing apart; one closing in on the other
     # (a faster vehicle behind) keeps the link until it has passed and drawn R_v
     # ahead, which the link expiration time gives.
-    same_heading &= np.einsum("ij,ij->i", rel_p, rel_v) >= 0.0
+    apart = ~v2i & (dot > 0) & (np.einsum("ij,ij->i", rel_p, rel_v) >= 0.0)
     # R_v of eq. 14 is the reach that bounds the link (the k-d tree radius), not the
     # nominal range: with the 500 m range a 161 m link "lasted" 20 s and the factor
     # never fell below a packet's remaining lifetime (DESIGN.md, staying time).
-    link_range = np.where(v2i, v2i_reach, v2v_reach)
-    staying = np.where(
-        same_heading,
-        staying_time(distance, v2v_reach, speed_s, speed_d, horizon_s),
-        link_expiration_time(rel_p, rel_v, link_range, horizon_s))
-    return LinkGraph(nodes, src, dst, v2i, distance, sinr,
-                     ch.shannon_rate_bps(channel.bandwidth_hz, sinr), prob, staying)
+    link_range = np.where(v2i, const.v2i_reach, const.v2v_reach)
+    eq14 = staying_time(distance, const.v2v_reach, speed_i, speed_j, horizon_s)
+    expiry = link_expiration_time(rel_p, rel_v, link_range, horizon_s)
+    staying_ij = np.where(apart & (dot >= cos_limit * speed_i * speed_j), eq14, expiry)
+    staying_ji = np.where(apart & (dot >= cos_limit * speed_j * speed_i), eq14, expiry)
+    return (v2i, distance, sinr, ch.shannon_rate_bps(channel.bandwidth_hz, sinr), prob,
+            staying_ij, staying_ji)
+
+
+def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float,
+                     dense: bool | None = None) -> LinkGraph:
+    """All V2V and V2I links of one step with their attributes, sorted by (src, dst).
+
+    ``dense``: find the links from the full distance matrix (True: every directed link
+    computed as it is) or a k-d tree (False: links found and computed once per node
+    pair, then mirrored, which halves the work at scale); by default the matrix up to
+    ``DENSE_MAX_NODES`` nodes. Both give the same graph."""
+    count = len(nodes.names)
+    const = _constants(channel)
+    if dense is None:
+        dense = count <= DENSE_MAX_NODES
+    if dense:
+        src, dst = _candidates_dense(nodes.position, nodes.n_vehicles, const.v2v_reach,
+                                     const.v2i_reach)
+        *attrs, _ = _attributes(src, dst, nodes, channel, const, horizon_s)
+        return LinkGraph(nodes, src, dst, *attrs)
+    i, j = _candidates_tree(nodes.position, nodes.n_vehicles, const.v2v_reach,
+                            const.v2i_reach)
+    *symmetric, staying_ij, staying_ji = _attributes(i, j, nodes, channel, const, horizon_s)
+    # Both directions, sorted by (src, dst) (V2I: up, then down).
+    src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+    order = np.argsort(src * count + dst)
+    mirrored = [np.concatenate([a, a])[order] for a in symmetric]
+    return LinkGraph(nodes, src[order], dst[order], *mirrored,
+                     np.concatenate([staying_ij, staying_ji])[order])
 
 
 def _varpi(channel: ChannelConfig, gain_db: float) -> float:
