@@ -110,7 +110,8 @@ def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
     if length == T:
         return plans
     extra = np.arange(1, length - T + 1) * dt
-    tail = np.repeat(plans[:, -1:], length - T, axis=1)
+    tail = np.empty((len(plans), length - T, 3))
+    tail[:] = plans[:, -1:]
     tail[:, :, 0] += extra[None, :] * plans[:, -1:, 1]
     tail[:, :, 2] = 0.0
     return np.concatenate([plans, tail], axis=1)

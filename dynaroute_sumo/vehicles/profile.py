@@ -7,14 +7,29 @@ rows add up.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 Profile = tuple[tuple[float, float, float], ...]
 
 
-def _rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _table(profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     table = np.asarray(profile, dtype=float).reshape(-1, 3)
+    table.flags.writeable = False
     return table[:, 0], table[:, 1], table[:, 2]
+
+
+_cached_table = functools.lru_cache(maxsize=32)(_table)
+
+
+def _rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_start, t_end, accel) columns, read-only; built once per profile (the loop asks
+    several times a step)."""
+    try:
+        return _cached_table(profile)
+    except TypeError:  # a profile given as lists (unhashable)
+        return _table(profile)
 
 
 def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
