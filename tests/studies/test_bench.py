@@ -13,3 +13,31 @@ def test_dmpc_solver_comparison_survives_a_lane_merge(lane_merge):
     assert report["followers"] == 7 and report["steps_other_follower_count"] > 0
     assert report["steps"] + report["steps_other_follower_count"] == 31
     assert report["osqp_per_follower_max_du0"] < 1e-3
+
+
+def test_size_point_runs_in_a_fresh_process_and_reports_its_peak_memory(tmp_path):
+    import dynaroute_sumo.studies.bench as bench
+    from dynaroute_sumo.studies.bench import SCALE_SCENARIO, size_scaling, size_table_markdown
+
+    saved = dict(bench.SIZE_DURATION_S)
+    bench.SIZE_DURATION_S[8] = 0.5
+    try:
+        points = size_scaling(SCALE_SCENARIO, sizes=(8,))
+    finally:
+        bench.SIZE_DURATION_S.clear()
+        bench.SIZE_DURATION_S.update(saved)
+    assert [(p["vehicles"], p["data_flows"]) for p in points] == [(8, False), (8, True)]
+    assert all(p["platoon_vehicles"] == 5 and p["background_vehicles"] == 3 for p in points)
+    assert points[0]["packets"] == 0 < points[1]["packets"]
+    assert all(100 < p["peak_rss_mb"] < 2000 and p["real_time_factor"] > 0 for p in points)
+    table = size_table_markdown(points, "today", "1.0, 1.0, 1.0")
+    assert table.count("\n| 8 | 5 |") == 2
+
+
+def test_bare_loop_is_cheaper_than_ours(straight_road):
+    from dynaroute_sumo.studies.bench import bare_loop_overhead
+
+    config = load_scenario(straight_road, extra={"simulation": {"duration_s": 2.0}})
+    report = bare_loop_overhead(config, build_network(config.directory, config.network), 1)
+    assert report["vehicles"] == 8 and report["steps"] == 20
+    assert report["ratio"]["median"] > 2  # our blocks cost more than SUMO stepping alone
