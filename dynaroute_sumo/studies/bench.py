@@ -274,19 +274,49 @@ def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES) -> list[dict]
     return points
 
 
-def size_table_markdown(points: list[dict], when: str, load: str) -> str:
-    """The size table as markdown (docs/bench_scale.md), one row per point."""
-    lines = [f"`make bench`, {when}, load average {load} (1, 5, 15 min) on a 2-core machine;"
-             " sumo_scenarios/highway_scale, one process per row, per-step medians:", "",
+def bench_markdown(report: dict) -> str:
+    """docs/bench_scale.md: the straight road's loop, our overhead over bare libsumo, the
+    sweep throughput and the size table, from one ``make bench``."""
+    load = ", ".join(f"{x:.1f}" for x in report["load_average"])
+    lib = report["backends"]["libsumo"]
+    blocks = ", ".join(f"{name.replace('_', ' ')} {v['median']:.3f} ms"
+                       for name, v in lib["per_step_ms"].items())
+    o, w = report["overhead"], report["sweep"]
+    dmpc = lib["dmpc_step_ms"]
+    lines = [
+        f"`make bench`, {report['date']}, load average {load} (1, 5, 15 min) when it ended,"
+        " on a 2-core machine.", "",
+        f"- {report['scenario']} ({report['vehicles']} vehicles, DMPC and the channel, "
+        f"{report['steps']} steps), libsumo, median of {report['repeat']} runs: "
+        f"{lib['real_time_factor']['median']:.0f}x real time "
+        f"({lib['real_time_factor']['min']:.0f}-{lib['real_time_factor']['max']:.0f}); per step "
+        f"{blocks}" + (f"; DMPC step {dmpc['median']:.3f} ms" if dmpc else "") + ".",
+        f"- Our overhead: the same road's whole loop against a bare libsumo loop that only "
+        f"sets the same {o['vehicles']} vehicles' speeds and steps SUMO, alternately in one "
+        f"process: {o['ours_loop_s']['median'] * 1e3:.0f} ms against "
+        f"{o['bare_loop_s']['median'] * 1e3:.1f} ms, ratio {o['ratio']['median']:.0f}x "
+        f"({o['ratio']['min']:.0f}-{o['ratio']['max']:.0f}).",
+        f"- Sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s "
+        f"(straight road, DMPC and CACC) on {w['workers']} workers in {w['wall_s']:.1f} s: "
+        f"{w['runs_per_hour']:.0f} runs per hour, process start-up included.", "",
+        size_table_markdown(report["sizes"])]
+    return "\n".join(lines)
+
+
+def size_table_markdown(points: list[dict]) -> str:
+    """The size table as markdown, one row per point."""
+    lines = ["sumo_scenarios/highway_scale (`traffic.vehicles`; 10% of them in platoons of 5 "
+             "under DMPC, the channel; data flows: DynaRoute routing from every platoon "
+             "vehicle), one process per row, per-step medians:", "",
              "| vehicles | platoon vehicles | data flows | simulated | real-time factor | "
-             "step | comm | control | SUMO step | read states | peak memory |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "step | step per vehicle | comm | control | SUMO step | read states | peak memory |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in points:
         b = r["per_step_ms"]
         lines.append(
             f"| {r['vehicles']} | {r['platoon_vehicles']} | {'yes' if r['data_flows'] else 'no'}"
             f" | {r['duration_s']:g} s | {r['real_time_factor']:.2f}x | {r['step_ms']:.1f} ms"
-            f" | {b['comm']:.1f} ms | {b['control']:.1f} ms | {b['sumo_step']:.1f} ms | "
+            f" | {1e3 * r['step_ms'] / r['vehicles']:.0f} us | {b['comm']:.1f} ms | {b['control']:.1f} ms | {b['sumo_step']:.1f} ms | "
             f"{b['read_states']:.1f} ms | {r['peak_rss_mb']:.0f} MB |")
     return "\n".join(lines) + "\n"
 
@@ -402,8 +432,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     tmp.write_text(json.dumps(report, indent=2) + "\n")
     os.replace(tmp, out)
     if docs is not None:
-        load = ", ".join(f"{x:.1f}" for x in report["load_average"])
-        _write_atomic(docs, size_table_markdown(report["sizes"], report["date"], load))
+        _write_atomic(docs, bench_markdown(report))
     _print(report, out)
     return report
 

@@ -30,7 +30,7 @@ def test_size_point_runs_in_a_fresh_process_and_reports_its_peak_memory(tmp_path
     assert all(p["platoon_vehicles"] == 5 and p["background_vehicles"] == 3 for p in points)
     assert points[0]["packets"] == 0 < points[1]["packets"]
     assert all(100 < p["peak_rss_mb"] < 2000 and p["real_time_factor"] > 0 for p in points)
-    table = size_table_markdown(points, "today", "1.0, 1.0, 1.0")
+    table = size_table_markdown(points)
     assert table.count("\n| 8 | 5 |") == 2
 
 
