@@ -316,8 +316,9 @@ def size_table_markdown(points: list[dict]) -> str:
         lines.append(
             f"| {r['vehicles']} | {r['platoon_vehicles']} | {'yes' if r['data_flows'] else 'no'}"
             f" | {r['duration_s']:g} s | {r['real_time_factor']:.2f}x | {r['step_ms']:.1f} ms"
-            f" | {1e3 * r['step_ms'] / r['vehicles']:.0f} us | {b['comm']:.1f} ms | {b['control']:.1f} ms | {b['sumo_step']:.1f} ms | "
-            f"{b['read_states']:.1f} ms | {r['peak_rss_mb']:.0f} MB |")
+            f" | {1e3 * r['step_ms'] / r['vehicles']:.0f} us | {b['comm']:.1f} ms"
+            f" | {b['control']:.1f} ms | {b['sumo_step']:.1f} ms"
+            f" | {b['read_states']:.1f} ms | {r['peak_rss_mb']:.0f} MB |")
     return "\n".join(lines) + "\n"
 
 
