@@ -44,8 +44,8 @@ joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 
 sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/
 	$(BIN)/dynaroute sweep sweeps/load_router.toml --out $(RESULTS)/sweeps/load_router
 
-bench: $(STAMP)  ## timing of the loop, our overhead over bare libsumo, cost against size (8-1000 vehicles), sweep throughput, DMPC solvers, routers, joint -> results/bench.json, docs/bench_scale.md
-	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json --table docs/bench_scale.md
+bench: $(STAMP)  ## timing of the loop, our overhead over bare libsumo, cost against size (8-1000 vehicles), sweep throughput, DMPC solvers, routers, joint -> results/bench.json, docs/bench_*.md
+	$(BIN)/dynaroute bench sumo_scenarios/straight_road --repeat 5 --out results/bench.json --docs docs
 
 validate-channel: $(STAMP)  ## the abstract channel against the committed ns-3 reference -> results/validate_channel/
 	$(BIN)/dynaroute validate channel --out $(RESULTS)/validate_channel

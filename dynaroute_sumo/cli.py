@@ -151,9 +151,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeat", type=int, default=5, help="timed runs per backend (default 5)")
     bench.add_argument("--out", type=Path, default=Path("results/bench.json"),
                        help="JSON report (default: results/bench.json)")
-    bench.add_argument("--table", type=Path, metavar="FILE.md",
-                       help="also write the cost-against-size table as markdown (make bench: "
-                       "docs/bench_scale.md, shown in the README)")
+    bench.add_argument("--docs", type=Path, metavar="DIR",
+                       help="also write DIR/bench_overhead.md and DIR/bench_scale.md (make "
+                       "bench: docs/, shown in the README)")
 
     validate = sub.add_parser("validate", help="check a model against a reference: the "
                               "abstract channel against ns-3's 802.11p",
@@ -433,13 +433,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.out.is_dir():
         raise ConfigError(args.out, "--out", "expected a JSON file name, got a folder")
     ensure_folder(args.out.parent)
-    if args.table is not None:
-        if args.table.is_dir():
-            raise ConfigError(args.table, "--table", "expected a markdown file name, got a "
-                              "folder")
-        ensure_folder(args.table.parent)
+    if args.docs is not None:
+        ensure_folder(args.docs, "--docs")
     load_scenario(args.scenario)  # fail before the first run
-    benchmark(args.scenario, args.repeat, args.out, args.table)
+    benchmark(args.scenario, args.repeat, args.out, args.docs)
     return 0
 
 

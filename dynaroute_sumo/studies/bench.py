@@ -274,33 +274,33 @@ def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES) -> list[dict]
     return points
 
 
-def bench_markdown(report: dict) -> str:
-    """docs/bench_scale.md: the straight road's loop, our overhead over bare libsumo, the
-    sweep throughput and the size table, from one ``make bench``."""
+def overhead_markdown(report: dict) -> str:
+    """docs/bench_overhead.md: the straight road's loop, our overhead over bare libsumo and
+    the sweep throughput, from one ``make bench``, as a table."""
     load = ", ".join(f"{x:.1f}" for x in report["load_average"])
     lib = report["backends"]["libsumo"]
-    blocks = ", ".join(f"{name.replace('_', ' ')} {v['median']:.3f} ms"
-                       for name, v in lib["per_step_ms"].items())
     o, w = report["overhead"], report["sweep"]
-    dmpc = lib["dmpc_step_ms"]
-    lines = [
-        f"`make bench`, {report['date']}, load average {load} (1, 5, 15 min) when it ended,"
-        " on a 2-core machine.", "",
-        f"- {report['scenario']} ({report['vehicles']} vehicles, DMPC and the channel, "
-        f"{report['steps']} steps), libsumo, median of {report['repeat']} runs: "
-        f"{lib['real_time_factor']['median']:.0f}x real time "
-        f"({lib['real_time_factor']['min']:.0f}-{lib['real_time_factor']['max']:.0f}); per step "
-        f"{blocks}" + (f"; DMPC step {dmpc['median']:.3f} ms" if dmpc else "") + ".",
-        f"- Our overhead: the same road's whole loop against a bare libsumo loop that only "
-        f"sets the same {o['vehicles']} vehicles' speeds and steps SUMO, alternately in one "
-        f"process: {o['ours_loop_s']['median'] * 1e3:.0f} ms against "
-        f"{o['bare_loop_s']['median'] * 1e3:.1f} ms, ratio {o['ratio']['median']:.0f}x "
-        f"({o['ratio']['min']:.0f}-{o['ratio']['max']:.0f}).",
-        f"- Sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s "
-        f"(straight road, DMPC and CACC) on {w['workers']} workers in {w['wall_s']:.1f} s: "
-        f"{w['runs_per_hour']:.0f} runs per hour, process start-up included.", "",
-        size_table_markdown(report["sizes"])]
-    return "\n".join(lines)
+    rtf, dmpc = lib["real_time_factor"], lib["dmpc_step_ms"]
+    rows = [
+        ("when, load average (1, 5, 15 min) at the end", f"{report['date']}, {load}"),
+        (f"{report['scenario']}, {report['vehicles']} vehicles, DMPC + channel: real-time "
+         f"factor, median (min-max) of {report['repeat']} runs",
+         f"{rtf['median']:.0f}x ({rtf['min']:.0f}-{rtf['max']:.0f})"),
+        *((f"  per step: {name.replace('_', ' ')}", f"{v['median']:.3f} ms")
+          for name, v in lib["per_step_ms"].items()),
+        *((("  of control: the DMPC step (set-up + DAQP)", f"{dmpc['median']:.3f} ms"),)
+          if dmpc else ()),
+        (f"our loop against a bare libsumo loop (set the {o['vehicles']} speeds, step), "
+         "same road, alternately in one process",
+         f"{o['ours_loop_s']['median'] * 1e3:.0f} ms against "
+         f"{o['bare_loop_s']['median'] * 1e3:.1f} ms: {o['ratio']['median']:.0f}x "
+         f"({o['ratio']['min']:.0f}-{o['ratio']['max']:.0f})"),
+        (f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s (straight "
+         f"road, DMPC and CACC) on {w['workers']} workers, start-up included",
+         f"{w['runs_per_hour']:.0f} runs per hour ({w['wall_s']:.1f} s)")]
+    lines = ["| measure | value |", "| --- | --- |"]
+    lines += [f"| {name} | {value} |" for name, value in rows]
+    return "\n".join(lines) + "\n"
 
 
 def size_table_markdown(points: list[dict]) -> str:
@@ -390,8 +390,8 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = None) -> dict:
-    """Run the benchmark, print a table, write ``out`` (JSON) and the size table to
-    ``docs`` (markdown) when given; return the report."""
+    """Run the benchmark, print a table, write ``out`` (JSON) and, when ``docs`` (a
+    folder) is given, docs/bench_overhead.md and docs/bench_scale.md; return the report."""
     config = load_scenario(scenario_dir)
     net = build_network(config.directory, config.network)
     simulated = config.steps * config.simulation.step_s
@@ -433,7 +433,8 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     tmp.write_text(json.dumps(report, indent=2) + "\n")
     os.replace(tmp, out)
     if docs is not None:
-        _write_atomic(docs, bench_markdown(report))
+        _write_atomic(docs / "bench_overhead.md", overhead_markdown(report))
+        _write_atomic(docs / "bench_scale.md", size_table_markdown(report["sizes"]))
     _print(report, out)
     return report
 
