@@ -396,6 +396,31 @@ class ChannelConfig:
     markov: MarkovConfig = _field(default_factory=MarkovConfig, doc="Gilbert-Elliott loss")
 
 
+RELAY_MODES = ("none", "platoon", "platoon+rsu")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BeaconsConfig:
+    """Control messages beyond the single-hop beacon (comm/beacons.py, routing/control_relay.py).
+
+    The beacon's size and the channel it crosses are ``channel.beacon_bits`` and
+    ``[channel]``; whether a held plan is fresh enough for a follower (delta_ij) is
+    ``safety.plan_max_age_s``.
+    """
+
+    relay: str = _field(
+        "none", doc="how the leader's and predecessor's messages reach a follower besides "
+        "the single-hop beacon: none; platoon (also relayed vehicle by vehicle along the "
+        "platoon, V2V); platoon+rsu (and through an RSU, V2I then I2V). Relayed copies are "
+        "packets of the packet network: they share queues, slots and contention with data")
+    period_s: float = _field(
+        0.1, doc="time between two beacons (and relay rounds) of a vehicle, a multiple of "
+        "simulation.step_s [s]", check="positive")
+    relay_max_age_s: float = _field(
+        0.2, doc="a relayed copy still queued this long after its plan was made is dropped "
+        "(a newer one is on its way) [s]", check="positive")
+
+
 @dataclass(frozen=True, kw_only=True)
 class RsuConfig:
     positions_m: tuple[tuple[float, float], ...] = _field(
@@ -531,6 +556,8 @@ class ScenarioConfig:
     controller: ControllerConfig = _field(default_factory=ControllerConfig, doc="controller")
     merge: MergeConfig = _field(default_factory=MergeConfig, doc="lane-merge manoeuvre")
     channel: ChannelConfig = _field(default_factory=ChannelConfig, doc="wireless channel")
+    beacons: BeaconsConfig = _field(default_factory=BeaconsConfig,
+                                    doc="control-message rate and relaying")
     rsu: RsuConfig = _field(default_factory=RsuConfig, doc="roadside units")
     traffic: TrafficConfig = _field(default_factory=TrafficConfig, doc="background traffic")
     safety: SafetyConfig = _field(default_factory=SafetyConfig, doc="collision cone and CBF")
@@ -789,6 +816,7 @@ def validate(config: ScenarioConfig, source: str) -> None:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
     _validate_leader(config, source)
+    _validate_beacons(config, source)
     merge = config.merge
     if merge.merging_platoon:
         for key in ("merging_platoon", "target_platoon"):
@@ -798,6 +826,20 @@ def validate(config: ScenarioConfig, source: str) -> None:
         if merge.merging_platoon == merge.target_platoon:
             raise ConfigError(source, "merge.target_platoon",
                               "expected a platoon other than merge.merging_platoon")
+
+
+def _validate_beacons(config: ScenarioConfig, source: str) -> None:
+    """Relay mode known; the beacon period a whole number of control steps."""
+    b = config.beacons
+    if b.relay not in RELAY_MODES:
+        raise ConfigError(source, "beacons.relay", f"expected one of {', '.join(RELAY_MODES)}, "
+                          f"got {b.relay!r}")
+    ratio = b.period_s / config.simulation.step_s
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        raise ConfigError(source, "beacons.period_s", f"expected a multiple of "
+                          f"simulation.step_s = {config.simulation.step_s}, got {b.period_s:g}")
+    if b.relay == "platoon+rsu" and not config.rsu.positions_m:
+        raise ConfigError(source, "beacons.relay", "platoon+rsu needs RSUs in rsu.positions_m")
 
 
 def _validate_leader(config: ScenarioConfig, source: str) -> None:

@@ -113,6 +113,18 @@ class Inbox:
         self.t[rows, cols] = plan_time[cols]
         self.plans[rows, cols] = plans[cols]
 
+    def receive_copies(self, receiver: np.ndarray, sender: np.ndarray, plan_time: np.ndarray,
+                       plans: np.ndarray) -> int:
+        """Store relayed copies (one per row) that are newer than what is held; return how
+        many were: the freshest copy from any path is kept, with its age."""
+        updated = 0
+        for r, s_, t, plan in zip(receiver, sender, plan_time, plans, strict=True):
+            if t > self.t[r, s_] + 1e-9:
+                self.t[r, s_] = t
+                self.plans[r, s_] = plan
+                updated += 1
+        return updated
+
     def age(self, now: float) -> np.ndarray:
         """Age of each held plan [s]."""
         return now - self.t
@@ -122,6 +134,17 @@ class Inbox:
         """What ``receiver`` assumes ``sender`` does from now on: (m, length+1, 3) plans."""
         steps = np.rint((now - self.t[receiver, sender]) / dt).astype(np.int64)
         return shift_plans(self.plans[receiver, sender], steps, dt, length)
+
+
+def reception(loss_model: str, fading_ok, markov_ok):
+    """Whether a control message gets through one hop, single-hop beacon and relayed copy
+    alike, per ``channel.loss_model``: paper = eq. 17's draw and the link's Gilbert-Elliott
+    state, markov = the Gilbert-Elliott state alone, perfect = always (within range)."""
+    if loss_model == "paper":
+        return np.logical_and(fading_ok, markov_ok)
+    if loss_model == "markov":
+        return np.asarray(markov_ok, dtype=bool)
+    return np.ones(np.shape(markov_ok), dtype=bool)
 
 
 class BeaconExchange:
@@ -139,6 +162,14 @@ class BeaconExchange:
         self.varpi = ch.varpi_linear(channel.varpi_dbm, channel.tx_power_dbm, channel.carrier_hz,
                                      channel.eta_los_db)
         self.noise_dbm = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        self.lost_markov: np.ndarray | None = None  # this step's, once advance_links ran
+
+    def advance_links(self) -> None:
+        """Advance the links' Gilbert-Elliott states to this step (``step`` does it when this
+        was not called): relayed copies crossing a link this step see the same state as the
+        step's beacon on it. The chain has its own generator, so calling this earlier in the
+        step draws exactly what ``step`` would have drawn."""
+        self.lost_markov = self.markov.step()
 
     def draw_access(self, senders: int) -> np.ndarray:
         """Each vehicle's beacon slot and channel this step, as slot * C + channel."""
@@ -163,9 +194,10 @@ class BeaconExchange:
         if data:
             codes, nodes = (np.array(col) for col in zip(*data, strict=True))
             access = np.concatenate([access, codes])
-            pos = np.vstack([pos, pos[nodes]])
+            pos = np.vstack([pos, links.nodes.position[nodes]])  # RSUs relay control (I2V)
             column_node = np.concatenate([column_node, nodes])
-        lost_markov = self.markov.step()
+        lost_markov = self.lost_markov if self.lost_markov is not None else self.markov.step()
+        self.lost_markov = None
 
         pair = ~links.v2i & (links.src < n) & (links.dst < n)
         j, i, d = links.src[pair], links.dst[pair], links.distance_m[pair]
@@ -185,10 +217,54 @@ class BeaconExchange:
                                    self.varpi, d, c.l0_v2v_m)
         fading_ok = self.rng_access.random(len(j)) < p
         markov_ok = ~lost_markov[j, i]
-        success = {"paper": fading_ok & markov_ok, "markov": markov_ok,
-                   "perfect": np.ones(len(j), dtype=bool)}[c.loss_model]
+        success = reception(c.loss_model, fading_ok, markov_ok)
         delivered = np.zeros((n, n), dtype=bool)
         delivered[i[success], j[success]] = True
         records = {"t": np.full(len(j), t), "sender": j, "receiver": i, "distance_m": d,
                    "sinr_db": sinr, "n_contending": n_contending, "success": success}
         return delivered, records
+
+
+class RelayLoss:
+    """Loss of one hop of a relayed control message (``beacons.relay``), by the beacons' rule.
+
+    A hop between two platoon vehicles sees the Gilbert-Elliott state of that link in
+    this step, the one the step's beacon on it sees (``BeaconExchange.advance_links``);
+    a hop to or from an RSU has a chain of its own per (vehicle, RSU, up / down), with the
+    same ``channel.markov`` parameters. Each hop draws its own loss from its link's state
+    (``loss_good`` or ``loss_bad``) and, for the paper model, its own eq. 17 / 18 draw
+    from the packet network's success probability; :func:`reception` combines them. So
+    an i.i.d. loss level L (``loss_good = loss_bad = L``) loses every transmission,
+    each hop of a relayed message and each retry included, with probability L.
+    """
+
+    def __init__(self, channel: ChannelConfig, exchange: BeaconExchange, n_rsu: int,
+                 seed: int):
+        self.channel = channel
+        self.exchange = exchange
+        seeds = np.random.SeedSequence([seed, 14]).spawn(2)
+        self.rng = np.random.default_rng(seeds[0])
+        m = channel.markov
+        self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
+                                           m.loss_bad, np.random.default_rng(seeds[1]))
+
+    def advance(self) -> None:
+        """Advance the RSU links' states one step (their own loss draws are not used)."""
+        self.rsu_links.step()
+
+    def passes(self, sender: int, receiver: int, p_fading: float, n_vehicles: int) -> bool:
+        """One hop from graph node ``sender`` to ``receiver`` (platoon vehicles first, RSUs
+        from ``n_vehicles`` on); ``p_fading``: the packet network's success probability."""
+        n = self.exchange.n
+        if sender < n and receiver < n:
+            bad = self.exchange.markov.bad[sender, receiver]
+        elif sender < n <= n_vehicles <= receiver:
+            bad = self.rsu_links.bad[sender, receiver - n_vehicles, 0]
+        elif receiver < n <= n_vehicles <= sender:
+            bad = self.rsu_links.bad[receiver, sender - n_vehicles, 1]
+        else:  # control messages travel between platoon vehicles and RSUs only
+            return False
+        m = self.channel.markov
+        markov_ok = self.rng.random() >= (m.loss_bad if bad else m.loss_good)
+        fading_ok = self.rng.random() < p_fading
+        return bool(reception(self.channel.loss_model, fading_ok, markov_ok))

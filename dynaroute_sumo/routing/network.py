@@ -28,6 +28,7 @@ from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.linkgraph import LinkGraph
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.routing import metrics as m
+from dynaroute_sumo.routing.control_relay import control_next_hop
 from dynaroute_sumo.routing.routers import ROUTERS, RoutingView
 
 PACKET_COLUMNS = ("id", "flow", "source", "destination", "size_bits", "created_s",
@@ -53,12 +54,19 @@ class Packet:
     outcome: str = "in_flight"
     reason: str = ""
     finished_s: float = float("nan")
+    # A relayed control message (beacons.relay) instead of data: the copy of ``origin``'s
+    # beacon (platoon index), its plan ``payload`` made at ``plan_time`` [s].
+    kind: str = "data"
+    origin: int = -1
+    plan_time: float = float("nan")
+    payload: np.ndarray | None = None
 
 
 class PacketNetwork:
     """Owns the queues, the packets and the relay records; ``step`` runs one control step."""
 
-    def __init__(self, config: ScenarioConfig, sources: tuple[str, ...], seed: int):
+    def __init__(self, config: ScenarioConfig, sources: tuple[str, ...], seed: int,
+                 control_loss=None):
         self.cfg = config.data
         self.channel = config.channel
         self.dt = config.simulation.step_s
@@ -90,10 +98,17 @@ class PacketNetwork:
         self.planned: list[Packet] = []  # packets with a schedule still to execute
         self.reserved: dict[str, set[int]] = {}  # node -> global slots its schedule holds
         self.on_air_scheduled: set[int] = set()  # packets sent this slot by the schedule
+        # Relayed control messages (issue 14): their loss rule (comm.beacons.RelayLoss),
+        # the copies that reached a platoon vehicle (node name, packet), and counts.
+        self.relay = config.beacons.relay
+        self.control_loss = control_loss
+        self.control_max_age_s = config.beacons.relay_max_age_s
+        self.control_landed: list[tuple[str, Packet]] = []
+        self.control_counts: dict[str, int] = {}
 
     @property
     def active(self) -> bool:
-        return self.cfg.enabled
+        return self.cfg.enabled or self.relay != "none"
 
     # -- bookkeeping ---------------------------------------------------------
 
@@ -104,6 +119,8 @@ class PacketNetwork:
 
     def _drop(self, packet: Packet, reason: str, t: float) -> None:
         packet.outcome, packet.reason, packet.finished_s = "dropped", reason, t
+        if packet.kind == "control":
+            self._control_count(f"dropped_{reason}")
 
     def _enqueue(self, node: str, packet: Packet, t: float) -> bool:
         queues = self._queues(node)
@@ -128,14 +145,16 @@ class PacketNetwork:
     # -- one control step ----------------------------------------------------
 
     def step(self, t: float, links: LinkGraph, beacon_access: np.ndarray,
-             accel: np.ndarray, predicted: np.ndarray, assign=None) -> list[tuple[int, int]]:
+             accel: np.ndarray, predicted: np.ndarray, assign=None,
+             control=None) -> list[tuple[int, int]]:
         """Run the step's slots; return the data transmissions as (access code, sender),
         access code = slot * C + channel, for the beacons' contention.
 
         ``beacon_access``: the beacons' access code per vehicle (graph order);
         ``accel``, ``predicted``: per node, for the routers; ``assign(view, heads)``,
         when given, may set ``route`` on the head-of-line packets of the sources
-        (``heads``: (node index, packet) pairs) before the slots run.
+        (``heads``: (node index, packet) pairs) before the slots run; ``control(view)``,
+        when given, returns the control copies to send this step (:meth:`send_control`).
         """
         names = links.nodes.names
         index = {name: k for k, name in enumerate(names)}
@@ -161,9 +180,11 @@ class PacketNetwork:
                            heard_queue=held, heard_at=t)
         self.view = view
         view.first_slot = base
+        if control is not None:
+            self.send_control(t, links, control(view))
         if assign is not None:
             heads = [(index[s], q[0]) for s in self.sources if s in index
-                     for q in self.queues.get(s, ()) if q]
+                     for q in self.queues.get(s, ()) if q and q[0].kind == "data"]
             assign(view, heads)
             self._take_plans(heads)
         data_access: list[tuple[int, int]] = []
@@ -183,12 +204,13 @@ class PacketNetwork:
                 if held_for and any(g <= s < g + self._k for s in held_for):
                     continue  # its radio is booked by the schedule: no MAC attempt now
                 i = index.get(node)
-                if i is None or i >= nv:
-                    continue
+                if i is None or (i >= nv and self.relay != "platoon+rsu"):
+                    continue  # an RSU sends only relayed control messages (I2V)
                 channel, packet = self._head(node, queues, now)
                 if packet is None:
                     continue
-                hop = self.router.next_hop(view, i, packet)
+                hop = (control_next_hop(view, i, packet) if packet.kind == "control"
+                       else self.router.next_hop(view, i, packet))
                 if hop is None:
                     if packet.waiting_since is None:
                         packet.waiting_since = now
@@ -281,13 +303,16 @@ class PacketNetwork:
         """Oldest head-of-line packet still within its deadline (expired ones dropped)."""
         best = None
         for c, q in enumerate(queues):
-            while q and now - q[0].created_s > self.cfg.deadline_s:
+            while q and now - q[0].created_s > self._deadline(q[0]):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
             if q and q[0].created_s <= now and (best is None
                                                  or q[0].created_s < queues[best][0].created_s):
                 best = c
         return (best, queues[best][0]) if best is not None else (None, None)
+
+    def _deadline(self, packet: Packet) -> float:
+        return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
                   beacon_access, active, names) -> None:
@@ -309,7 +334,9 @@ class PacketNetwork:
         sender = names[i]
         scheduled = packet.id in self.on_air_scheduled
         self.on_air_scheduled.discard(packet.id)
-        if self.rng.random() < p:
+        got_through = (self.control_loss.passes(i, hop, p, nv) if packet.kind == "control"
+                       else self.rng.random() < p)
+        if got_through:
             if scheduled:
                 self._stat("ip_succeeded")
             queue.remove(packet)
@@ -339,15 +366,52 @@ class PacketNetwork:
             return
         self.arrivals = [a for a in self.arrivals if a[0] > g]
         for _, node, packet in due:
-            if node == packet.destination:
+            if packet.kind == "control":
+                self._land_control(node, packet, now)
+            elif node == packet.destination:
                 packet.path.append(node)
                 packet.outcome, packet.finished_s = "delivered", now
             else:
                 self.received[node] = self.received.get(node, 0) + 1
                 self._enqueue(node, packet, now)
 
+    # -- relayed control messages (issue 14) ------------------------------------
+
+    def send_control(self, t: float, links: LinkGraph, copies) -> None:
+        """Queue control copies at their origins: ``copies`` are (route as graph node
+        indices, origin first; origin's platoon index; plan; plan time) tuples. They take
+        the queues, slots and retries of data packets; a full queue refuses them."""
+        names = links.nodes.names
+        for route, origin, plan, plan_time in copies:
+            self._control_count("sent")
+            packet = Packet(-1, "control", names[route[0]], names[route[-1]],
+                            self.channel.beacon_bits, t, route=[names[k] for k in route],
+                            kind="control", origin=origin, plan_time=plan_time, payload=plan)
+            self._enqueue(names[route[0]], packet, t)
+
+    def _land_control(self, node: str, packet: Packet, now: float) -> None:
+        """A copy reached ``node``: a vehicle keeps it; it goes on unless this is its end."""
+        if node != packet.destination and node in packet.route:
+            self.received[node] = self.received.get(node, 0) + 1
+            self._enqueue(node, packet, now)
+        else:
+            packet.path.append(node)
+            packet.outcome, packet.finished_s = "delivered", now
+        self.control_landed.append((node, packet))
+        self._control_count("hops_delivered")
+
+    def _control_count(self, key: str) -> None:
+        self.control_counts[key] = self.control_counts.get(key, 0) + 1
+
+    def take_control_landed(self) -> list[tuple[str, Packet]]:
+        """The copies that reached a node since the last call, in landing order."""
+        landed, self.control_landed = self.control_landed, []
+        return landed
+
     def _generate(self, t: float, links: LinkGraph, index: dict[str, int]) -> None:
         cfg, nv = self.cfg, links.nodes.n_vehicles
+        if not cfg.enabled:
+            return
         rsu_names = links.nodes.names[nv:]
         if not rsu_names:
             return
@@ -384,7 +448,10 @@ class PacketNetwork:
     def routing_stats(self) -> dict:
         """The router's decision counts (``summary.json`` "routing")."""
         stats = getattr(self.router, "stats", None)
-        return {"router": self.router.name, **(stats() if stats else {}), **self.extra_stats}
+        control = {"control": dict(sorted(self.control_counts.items()))} \
+            if self.relay != "none" else {}
+        return {"router": self.router.name, **(stats() if stats else {}), **self.extra_stats,
+                **control}
 
     def finish(self) -> list[Packet]:
         """All packets that entered the network (``source_drops`` counts the others);

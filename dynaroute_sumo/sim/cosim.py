@@ -9,13 +9,19 @@ from pathlib import Path
 
 import numpy as np
 
-from dynaroute_sumo.comm.beacons import BeaconExchange, Inbox, constant_acceleration_plans
+from dynaroute_sumo.comm.beacons import (
+    BeaconExchange,
+    Inbox,
+    RelayLoss,
+    constant_acceleration_plans,
+)
 from dynaroute_sumo.comm.linkgraph import LinkGraph, Nodes, build_link_graph
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.control import Controller, make_controller
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.control.maneuver import LaneMerge
 from dynaroute_sumo.joint.scheme import SchemeRunner
+from dynaroute_sumo.routing.control_relay import control_routes
 from dynaroute_sumo.routing.network import Packet, PacketNetwork
 from dynaroute_sumo.sumo.routes import background_departures, leader_traffic_id
 from dynaroute_sumo.sumo.session import Collision, SumoSession
@@ -175,6 +181,27 @@ def link_nodes(roster: Roster, states: VehicleStates, background: Background,
         n_vehicles=nv)
 
 
+def relayed_copies(view, topology: Topology, plans: np.ndarray, plan_time: np.ndarray,
+                   config: ScenarioConfig) -> list[tuple]:
+    """The control copies of this beacon round (``beacons.relay``): each origin's beacon
+    content, the plan made at the previous step, along the routes of control_relay."""
+    return [(route, origin, plans[origin], float(plan_time[origin]))
+            for origin, route in control_routes(view, topology, config.beacons.relay,
+                                                config.channel.beacon_bits)]
+
+
+def receive_relayed(inbox: Inbox, landed, index: dict[str, int]) -> int:
+    """Put the copies that reached platoon vehicles into their inboxes (the freshest copy
+    of each sender is kept); return how many made a held plan newer."""
+    rows = [(index[node], p.origin, p.plan_time, p.payload) for node, p in landed
+            if node in index and index[node] != p.origin]
+    if not rows:
+        return 0
+    receiver, sender, plan_time, plans = zip(*rows, strict=True)
+    return inbox.receive_copies(np.array(receiver), np.array(sender), np.array(plan_time),
+                                np.stack(plans))
+
+
 def _front_programs(config: ScenarioConfig, steps: int) -> dict[str, np.ndarray]:
     """The speed program of the front vehicle of each leader's traffic (``leader.mode =
     "traffic"``), by SUMO vehicle id; seeded, one independent stream per platoon."""
@@ -229,9 +256,15 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
     exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
-    network = PacketNetwork(config, roster.ids, config.simulation.seed)
-    scheme = SchemeRunner(config, roster, controller)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
+    # Relayed control messages travel as packets of the network (beacons.relay).
+    relay_loss = (RelayLoss(config.channel, exchange, len(rsus), config.simulation.seed)
+                  if config.beacons.relay != "none" else None)
+    network = PacketNetwork(config, roster.ids, config.simulation.seed, relay_loss)
+    scheme = SchemeRunner(config, roster, controller)
+    period = int(round(config.beacons.period_s / dt))  # steps between beacon rounds
+    platoon_index = {vid: k for k, vid in enumerate(roster.ids)}
+    relay_updates = 0
     horizon = config.simulation.duration_s
     timings = {name: np.zeros(steps) for name in STEP_BLOCKS}
     collisions: list[Collision] = []
@@ -244,19 +277,35 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
         plan_time = np.full(len(roster.ids), states.t)
         inbox = Inbox.from_plans(plans, states.t)
         desired_gap = getattr(controller, "desired_gap", None)
+        topology = roster.topology
         for k in range(steps + 1):
             t0 = time.perf_counter()
             links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
                                                 config.channel, horizon)
-            access = exchange.draw_access(links.nodes.n_vehicles)
+            beaconing = k % period == 0
+            access = (exchange.draw_access(links.nodes.n_vehicles) if beaconing
+                      else np.full(links.nodes.n_vehicles, -1))
+            exchange.advance_links()
+            control = None
+            if relay_loss is not None:
+                relay_loss.advance()
+                if beaconing:
+                    control = functools.partial(relayed_copies, topology=topology,
+                                                plans=plans, plan_time=plan_time.copy(),
+                                                config=config)
             data_tx = (network.step(states.t, links, access,
                                     *routing_inputs(links, states, background, plans, config),
-                                    assign=scheme.assign if scheme.active else None)
+                                    assign=scheme.assign if scheme.active else None,
+                                    control=control)
                        if network.active else [])
-            # Beacons carry the plans made at the previous step (Algorithm 1).
-            delivered, beacons = exchange.step(states.t, links, access, data_tx)
-            inbox.receive(delivered, plans, plan_time)
-            beacon_log.append(beacons)
+            if beaconing:
+                # Beacons carry the plans made at the previous step (Algorithm 1).
+                delivered, beacons = exchange.step(states.t, links, access, data_tx)
+                inbox.receive(delivered, plans, plan_time)
+                beacon_log.append(beacons)
+            if relay_loss is not None:
+                relay_updates += receive_relayed(inbox, network.take_control_landed(),
+                                                 platoon_index)
             most_background = max(most_background, len(background.ids))
             tc = time.perf_counter()
             # The lane merge checks a change on the radar's reading of the new predecessor,
@@ -297,6 +346,9 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     wall = time.perf_counter() - wall_start
     beacon_columns = {key: np.concatenate([b[key] for b in beacon_log]) for key in beacon_log[0]}
     stats = controller.stats() if hasattr(controller, "stats") else {}
+    routing_stats = network.routing_stats() if network.active else {}
+    if relay_loss is not None:
+        routing_stats["control"]["inbox_updates"] = relay_updates
     return RunData(config=config, roster=roster, recorder=recorder, collisions=collisions,
                    controller_stats=stats,
                    timings_ms={name: 1e3 * values for name, values in timings.items()},
@@ -306,4 +358,4 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                    source_drops=dict(network.source_drops), wall_time_s=wall, sumo_version=version,
                    backend=sumo.backend,
                    merge_completed_s=merge.completed_at_s if merge else None,
-                   routing_stats=network.routing_stats() if network.active else {})
+                   routing_stats=routing_stats)
