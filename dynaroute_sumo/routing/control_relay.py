@@ -29,7 +29,6 @@ from dynaroute_sumo.routing.routers import RoutingView, _follow_route
 from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
 
 
-
 def tracked_pairs(topology: Topology) -> list[tuple[int, int]]:
     """(follower, origin) for every origin whose messages a follower uses: its
     predecessor and its leader (once if they are the same vehicle)."""

@@ -90,3 +90,21 @@ def test_lane_merge_with_the_automotive_radar(tmp_path):
     assert summary["merge_completed_s"] is not None
     assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
     assert set(summary["final_lanes"].values()) == {0}
+
+
+def test_relayed_control_messages_in_sumo_are_seeded_and_matter(straight_road, tmp_path):
+    """Stochastic leader, 50% i.i.d. loss on every transmission: relaying along the platoon
+    and through the RSUs refreshes the followers' plans (inbox updates the beacons could not
+    make) and changes how they drive; the same seed gives the same run."""
+    loss = NO_BEACONS.replace("1.0\nloss_bad = 1.0", "0.5\nloss_bad = 0.5")
+    text = '[leader]\nmode = "stochastic"\n[controller]\nname = "dmpc"\n' + RADAR + loss
+    relay = text + '[beacons]\nrelay = "platoon+rsu"\n'
+    a = _run(straight_road, tmp_path, relay, "--duration", "5", run_id="relay_a")
+    b = _run(straight_road, tmp_path, relay, "--duration", "5", run_id="relay_b")
+    none = _run(straight_road, tmp_path, text, "--duration", "5", run_id="none")
+    ts_a, summary = load(a)
+    pd.testing.assert_frame_equal(ts_a, load(b)[0])
+    control = summary["routing"]["control"]
+    assert control["inbox_updates"] > 0 and control["hops_delivered"] > control["sent"]
+    assert not ts_a["accel_mps2"].equals(load(none)[0]["accel_mps2"])
+    assert summary["collisions"] == 0 and summary["cbf_violations"] == 0

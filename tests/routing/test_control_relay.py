@@ -1,0 +1,186 @@
+"""Relayed control messages (beacons.relay, issue 14) on constructed cases, no SUMO."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.comm.beacons import (
+    BeaconExchange,
+    Inbox,
+    RelayLoss,
+    constant_acceleration_plans,
+    reception,
+)
+from dynaroute_sumo.comm.linkgraph import Nodes, build_link_graph
+from dynaroute_sumo.config import ConfigError, load_scenario
+from dynaroute_sumo.routing.control_relay import control_routes, platoon_chain, tracked_pairs
+from dynaroute_sumo.routing.network import PacketNetwork
+from dynaroute_sumo.routing.routers import RoutingView
+from dynaroute_sumo.sim.cosim import receive_relayed, relayed_copies
+from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
+from dynaroute_sumo.vehicles.states import VehicleStates
+
+IDS = ("p0.0", "p0.1", "p0.2")
+TOPOLOGY = Topology(np.array([NO_VEHICLE, 0, 1]), np.array([NO_VEHICLE, 0, 0]),
+                    np.full(3, 10.0))
+# Links that never change state: the leader -> second follower link is down for good.
+STUCK = {"loss_model": "markov",
+         "markov": {"p_gb": 0.0, "p_bg": 0.0, "loss_good": 0.0, "loss_bad": 1.0}}
+
+
+def _config(straight_road, relay, data=None, channel=STUCK):
+    return load_scenario(straight_road, extra={
+        "beacons": {"relay": relay}, "channel": channel,
+        "rsu": {"positions_m": [[700.0, 15.0]]},
+        "data": {"enabled": data is not None, **(data or {})}})
+
+
+def _states(t):
+    s = np.array([700.0, 685.0, 670.0]) + 20.0 * t
+    return VehicleStates(t=t, s=s, x=s, y=np.zeros(3), speed=np.full(3, 20.0),
+                         accel=np.zeros(3), heading=np.zeros(3), lane=np.zeros(3, dtype=int))
+
+
+def _links(states, config):
+    pos = np.vstack([np.column_stack([states.x, states.y]), [[700.0, 15.0]]])
+    vel = np.vstack([np.tile([20.0, 0.0], (3, 1)), [[0.0, 0.0]]])
+    nodes = Nodes(IDS + ("rsu0",), pos, vel, np.zeros(4, int), np.array(["p0"] * 3 + [""]),
+                  np.zeros(4, int), 3)
+    return build_link_graph(nodes, config.channel, 30.0)
+
+
+class _Comm:
+    """One platoon's comm block as cosim wires it: beacons, then relayed copies."""
+
+    def __init__(self, config, down=((0, 2),)):
+        self.config = config
+        self.exchange = BeaconExchange(config.channel, 3, 0.1, 0)
+        self.exchange.markov.bad[:] = False
+        for sender, receiver in down:
+            self.exchange.markov.bad[sender, receiver] = True
+        self.loss = RelayLoss(config.channel, self.exchange, 1, 0)
+        self.loss.rsu_links.bad[:] = False
+        self.network = PacketNetwork(config, IDS, 0, self.loss)
+        self.inbox = Inbox.from_plans(constant_acceleration_plans(_states(0.0), 50, 0.1), 0.0)
+        self.updates = 0
+
+    def step(self, t):
+        states = _states(t)
+        links = _links(states, self.config)
+        plans = constant_acceleration_plans(states, 50, 0.1)
+        plan_time = np.full(3, t)
+        access = self.exchange.draw_access(links.nodes.n_vehicles)
+        self.exchange.advance_links()
+        self.loss.advance()
+        control = functools.partial(relayed_copies, topology=TOPOLOGY, plans=plans,
+                                    plan_time=plan_time, config=self.config) \
+            if self.config.beacons.relay != "none" else None
+        data_tx = self.network.step(t, links, access, np.zeros(4),
+                                    links.nodes.position, control=control) \
+            if self.network.active else []
+        delivered, _ = self.exchange.step(t, links, access, data_tx)
+        self.inbox.receive(delivered, plans, plan_time)
+        landed = self.network.take_control_landed() if self.network.active else []
+        self.updates += receive_relayed(self.inbox, landed, {v: k for k, v in enumerate(IDS)})
+        return landed
+
+
+def test_tracked_pairs_and_the_chain():
+    assert tracked_pairs(TOPOLOGY) == [(1, 0), (2, 1), (2, 0)]
+    assert platoon_chain(TOPOLOGY, 0, 2) == [0, 1, 2]
+    assert platoon_chain(TOPOLOGY, 2, 0) is None
+
+
+def test_leader_message_arrives_over_two_hops_when_the_direct_link_is_down(straight_road):
+    """The leader -> second follower link loses everything; relayed along the platoon, the
+    leader's plan of this step reaches the second follower over the first."""
+    none = _Comm(_config(straight_road, "none"))
+    none.step(0.1)
+    assert none.inbox.t[2, 0] == 0.0  # only the t = 0 plan: the direct beacon is lost
+    assert none.inbox.t[1, 0] == pytest.approx(0.1)
+    relayed = _Comm(_config(straight_road, "platoon"))
+    landed = relayed.step(0.1)
+    assert relayed.inbox.t[2, 0] == pytest.approx(0.1)
+    chain = [p for node, p in landed if node == "p0.2" and p.origin == 0]
+    assert len(chain) == 1 and chain[0].path == ["p0.0", "p0.1", "p0.2"]
+    np.testing.assert_array_equal(relayed.inbox.plans[2, 0], relayed.inbox.plans[1, 0])
+    assert relayed.updates == 1  # only the copy the beacon could not bring changed a plan
+
+
+def test_rsu_path_when_the_platoon_link_is_down_too(straight_road):
+    """Leader -> follower 2 and follower 1 -> follower 2 both down: only V2I then I2V
+    brings the leader's plan (and the predecessor's)."""
+    config = _config(straight_road, "platoon+rsu")
+    comm = _Comm(config, down=((0, 2), (1, 2)))
+    landed = comm.step(0.1)
+    assert comm.inbox.t[2, 0] == pytest.approx(0.1) and comm.inbox.t[2, 1] == pytest.approx(0.1)
+    paths = {tuple(p.path) for node, p in landed if node == "p0.2"}
+    assert ("p0.0", "rsu0", "p0.2") in paths and ("p0.1", "rsu0", "p0.2") in paths
+    platoon_only = _Comm(_config(straight_road, "platoon"), down=((0, 2), (1, 2)))
+    platoon_only.step(0.1)
+    assert platoon_only.inbox.t[2, 0] == 0.0
+
+
+def test_routes_by_mode(straight_road):
+    config = _config(straight_road, "platoon+rsu")
+    states = _states(0.0)
+    links = _links(states, config)
+    view = RoutingView(links, config.data, config.channel, np.zeros(4), np.zeros(4),
+                       np.zeros(4), np.zeros(4), links.nodes.position, 0.0, 1.0, 1.0)
+    routes = control_routes(view, TOPOLOGY, "platoon+rsu", 2400)
+    assert (0, [0, 1, 2]) in routes and (1, [1, 2]) in routes
+    assert sorted(r for o, r in routes if 3 in r) == [[0, 3, 1], [0, 3, 2], [1, 3, 2]]
+    assert [r for _, r in control_routes(view, TOPOLOGY, "platoon", 2400)] == [[0, 1, 2],
+                                                                              [1, 2]]
+    assert control_routes(view, TOPOLOGY, "none", 2400) == []
+
+
+def test_data_load_delays_and_drops_control_copies(straight_road):
+    """The relaying follower's queues full of data: the leader's copy waits behind the data
+    (FIFO, shared slots) and arrives later or not at all."""
+    perfect = {"loss_model": "perfect"}
+
+    def chain_delays(data):
+        comm = _Comm(_config(straight_road, "platoon", data, channel=perfect))
+        delays = []
+        for k in range(1, 8):
+            for node, p in comm.step(0.1 * k):
+                if node == "p0.2" and p.origin == 0:
+                    delays.append(p.finished_s - p.created_s)
+        return delays, comm.network.control_counts
+
+    idle, idle_counts = chain_delays(None)
+    loaded, loaded_counts = chain_delays({"load_pps": 900.0, "destination_rsu": 0})
+    assert len(idle) == 7 and "dropped_deadline" not in idle_counts
+    assert len(loaded) < len(idle) or np.mean(loaded) > 2 * np.mean(idle)
+    assert sum(v for k, v in loaded_counts.items() if k.startswith("dropped")) > 0
+
+
+def test_one_reception_rule():
+    fading = np.array([True, False, True, False])
+    markov = np.array([True, True, False, False])
+    assert reception("paper", fading, markov).tolist() == [True, False, False, False]
+    assert reception("markov", fading, markov).tolist() == [True, True, False, False]
+    assert reception("perfect", fading, markov).all()
+
+
+def test_iid_loss_applies_to_each_relayed_hop(straight_road):
+    """loss_good = loss_bad = 0.3: every hop of a relayed copy is lost with p = 0.3."""
+    config = _config(straight_road, "platoon", channel={
+        "loss_model": "markov", "markov": {"p_gb": 0.0, "p_bg": 1.0, "loss_good": 0.3,
+                                           "loss_bad": 0.3}})
+    loss = RelayLoss(config.channel, BeaconExchange(config.channel, 3, 0.1, 0), 1, 7)
+    got = [loss.passes(0, 1, 1.0, 3) for _ in range(4000)] + \
+        [loss.passes(1, 3, 1.0, 3) for _ in range(4000)]
+    assert np.mean(got) == pytest.approx(0.7, abs=0.03)
+
+
+def test_bad_beacon_fields(straight_road):
+    with pytest.raises(ConfigError, match="beacons.relay"):
+        load_scenario(straight_road, extra={"beacons": {"relay": "flood"}})
+    with pytest.raises(ConfigError, match="beacons.period_s"):
+        load_scenario(straight_road, extra={"beacons": {"period_s": 0.15}})
+    with pytest.raises(ConfigError, match="beacons.relay"):
+        load_scenario(straight_road, extra={"beacons": {"relay": "platoon+rsu"},
+                                            "rsu": {"positions_m": []}})
