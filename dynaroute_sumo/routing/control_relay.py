@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynaroute_sumo.routing.routers import RoutingView, _follow_route
+from dynaroute_sumo.routing.routers import RoutingView
 from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
 
 
@@ -54,23 +54,25 @@ def platoon_chain(topology: Topology, origin: int, last: int) -> list[int] | Non
     return chain[::-1]
 
 
-def best_rsu(view: RoutingView, origin: int, follower: int, size_bits: int) -> int | None:
-    """The RSU linked to both vehicles with the best eq. 18 product of the two hops."""
+def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.ndarray:
+    """(vehicles, RSUs) eq. 18 success of one control message between each vehicle and each
+    RSU (0 where there is no link); up- and downlink share distance and model."""
     links, nv = view.links, view.links.nodes.n_vehicles
-    up = view.out_edges(origin)
-    up = up[links.dst[up] >= nv]
-    best, value = None, 0.0
-    for e in up:
-        r = int(links.dst[e])
-        down = view.out_edges(r)
-        down = down[links.dst[down] == follower]
-        if not len(down):
-            continue
-        p = float(view.success(size_bits, links.distance_m[e], True)) * float(
-            view.success(size_bits, links.distance_m[down[0]], True))
-        if p > value:
-            best, value = r, p
-    return best
+    out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
+    edges = np.concatenate([view.out_edges(v) for v in vehicles]) if len(vehicles) else []
+    edges = np.asarray(edges, dtype=np.int64)
+    edges = edges[links.dst[edges] >= nv]
+    if len(edges):
+        row = np.searchsorted(vehicles, links.src[edges])
+        out[row, links.dst[edges] - nv] = view.success(size_bits, links.distance_m[edges], True)
+    return out
+
+
+def best_rsu(success: np.ndarray, origin: int, follower: int, n_vehicles: int) -> int | None:
+    """The RSU (graph index) with the best product of the two hops origin -> RSU ->
+    follower; ``success`` from :func:`rsu_success` over the platoon vehicles."""
+    p = success[origin] * success[follower]
+    return int(n_vehicles + np.argmax(p)) if len(p) and p.max() > 0 else None
 
 
 def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits: int
@@ -87,8 +89,9 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
         if chains:
             routes.append((origin, max(chains, key=len)))
     if relay == "platoon+rsu":
+        success = rsu_success(view, np.arange(len(topology.predecessor)), size_bits)
         for f, origin in pairs:
-            r = best_rsu(view, origin, f, size_bits)
+            r = best_rsu(success, origin, f, view.links.nodes.n_vehicles)
             if r is not None:
                 routes.append((origin, [origin, r, f]))
     return routes
@@ -97,4 +100,12 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
 def control_next_hop(view: RoutingView, i: int, packet) -> int | None:
     """The next node of a control copy held at node ``i``: the one after i on its route
     if still i's neighbour, else None (the copy waits, then expires)."""
-    return _follow_route(view, i, packet.route)
+    route = packet.route
+    try:
+        k = route.index(view.links.nodes.names[i])
+    except ValueError:
+        return None
+    nxt = view.index.get(route[k + 1]) if k + 1 < len(route) else None
+    if nxt is None or not (view.links.dst[view.bounds[i]:view.bounds[i + 1]] == nxt).any():
+        return None
+    return nxt

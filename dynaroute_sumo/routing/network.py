@@ -193,6 +193,9 @@ class PacketNetwork:
         for slot in range(self.slots):
             now = t + slot * self.channel.slot_s
             g = base + slot
+            if not self.arrivals and not self.planned and not any(
+                    q for queues in self.queues.values() for q in queues):
+                break  # nothing queued, nothing on the air: the rest of the step is idle
             view.now = now
             self._land(g, now)
             attempts = self._scheduled(g, index) if self.planned else []
