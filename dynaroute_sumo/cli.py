@@ -20,13 +20,14 @@ EXPERIMENT_OPTIONS = {
     "loads": ("network",), "intervals": ("network",), "saturation_loads": ("network",),
     "saturation_seeds": ("network",), "no_ablation": ("network",),
     "no_queue_aware": ("network",), "controllers": ("platoon",), "conditions": ("platoon",),
-    "leaders": ("sensitivity",), "losses": ("sensitivity",),
+    "leaders": ("sensitivity",), "losses": ("sensitivity",), "relays": ("sensitivity",),
 }
 DEFAULTS = {"routers": "dynaroute,erp,dmpc_routing,gpsr", "loads": "0.1,0.25,0.5,1,2,4",
             "intervals": "0.5,2", "saturation_loads": "5,10,20,40,80", "saturation_seeds": 2,
             "no_ablation": False, "no_queue_aware": False,
             "controllers": "dmpc,cacc,ploeg,acc", "conditions": "all",
-            "leaders": "profile,stochastic,traffic", "losses": "0,0.1,0.3,0.5,0.7,0.9,0.99,1"}
+            "leaders": "profile,stochastic,traffic", "losses": "0,0.1,0.3,0.5,0.7,0.9,0.99,1",
+            "relays": "none,platoon+rsu"}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -118,11 +119,16 @@ def _parser() -> argparse.ArgumentParser:
                      "after t = 0), table1 (the paper's Table-1 channel); the same prefixed "
                      "stoch_ (stochastic leader) or traffic_ (traffic leader), with the "
                      "automotive radar; stoch_case2data (case 2 with data flows); "
-                     "stoch_ideal_iid30 (stoch_iid30, ideal radar)")
+                     "stoch_ideal_iid30 (stoch_iid30, ideal radar); stoch_case1data, "
+                     "stoch_iid50data (50%% loss per transmission), traffic_case1data, "
+                     "traffic_iid50data (data flows on), each also with _relay (beacons "
+                     "relayed along the platoon and through the RSUs)")
     exp.add_argument("--leaders", help="sensitivity: comma-separated leader modes "
                      "(default profile,stochastic,traffic)")
     exp.add_argument("--losses", help="sensitivity: beacon loss levels in [0, 1], "
                      "comma-separated (default 0,0.1,0.3,0.5,0.7,0.9,0.99,1)")
+    exp.add_argument("--relays", help="sensitivity: comma-separated beacons.relay modes "
+                     "(default none,platoon+rsu)")
     exp.add_argument("--duration", type=float, metavar="S", help="simulated time per run [s]")
     exp.add_argument("--workers", type=int, help="processes (default: all cores)")
     exp.add_argument("--out", type=Path,
@@ -375,10 +381,16 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
         raise ConfigError("--losses", "", f"expected numbers in [0, 1], got {args.losses!r}")
     if args.seeds < 2:
         raise ConfigError("--seeds", "", "expected at least 2 (for confidence intervals)")
+    from dynaroute_sumo.config import RELAY_MODES
+
+    relays = tuple(dict.fromkeys(r for r in args.relays.split(",") if r))
+    if not relays or any(r not in RELAY_MODES for r in relays):
+        raise ConfigError("--relays", "", f"expected some of {', '.join(RELAY_MODES)}, got "
+                          f"{args.relays!r}")
     out = args.out
     load_scenario(args.scenario)
     sensitivity_experiment(args.scenario, out, args.seeds, modes, losses, args.duration,
-                           args.workers)
+                           args.workers, relays)
     print((out / "table.md").read_text())
     print((out / "timing.txt").read_text().strip())
     print(f"results: {out} (figure in {out / 'figures' / 'sensitivity.png'})")

@@ -24,7 +24,17 @@ vehicles/sensors.py. ``stoch_case2data`` is case 2 with data flows on (every pla
 vehicle sends 10 packets/s to the nearest RSU, routed by DynaRoute), so the overload
 includes data traffic; ``stoch_ideal_iid30`` is ``stoch_iid30`` with the ideal radar,
 to tell the radar's noise from the leader's unpredictability. Beacons are single-hop
-(``relay = none``).
+(``relay = none``) in all of these.
+
+Where routing can help control: ``stoch_case1data``, ``stoch_case2data``,
+``stoch_iid50data``, ``traffic_case1data`` and ``traffic_iid50data`` have data flows on
+(as ``stoch_case2data``) and single-hop beacons; the same with ``_relay`` appended relay
+the leader's and the predecessor's beacons along the platoon and through the RSUs
+(``beacons.relay = "platoon+rsu"``), as packets that share queues, slots and contention
+with the data. ``iid50`` is the loss level of the sensitivity study (:func:`loss_fragment`:
+every transmission, each relayed hop and retry included, lost with probability 0.5),
+whereas ``iid30`` and the other Gilbert-Elliott conditions hold a link's state for the
+step (a retry on the same link within the step fares as the first attempt did).
 """
 
 from __future__ import annotations
@@ -75,6 +85,14 @@ CONDITIONS: dict[str, dict] = {
 }
 
 
+def loss_fragment(loss: float) -> dict:
+    """The override that loses every transmission of a control message, beacon or relayed
+    hop, with probability ``loss``, independently (the loss level of the sensitivity study
+    and of the ``iid50`` conditions)."""
+    return {"channel": {"loss_model": "markov", "markov": {
+        "p_gb": 0.0, "p_bg": 1.0, "loss_good": loss, "loss_bad": loss}}}
+
+
 def _leader(mode: str) -> dict:
     """An unforeseeable leader and the automotive radar (module docstring)."""
     from dynaroute_sumo.vehicles.sensors import AUTOMOTIVE_RADAR
@@ -95,6 +113,22 @@ LEADER_CONDITIONS["stoch_case2data"] = deep_merge(
 LEADER_CONDITIONS["stoch_ideal_iid30"] = deep_merge(CONDITIONS["iid30"],
                                                    {"leader": {"mode": "stochastic"}})
 CONDITIONS.update(LEADER_CONDITIONS)
+
+# Where routing can help control: data flows on, beacons single-hop or also relayed.
+DATA_FLOWS = {"data": {"enabled": True, "router": "dynaroute"}}
+RELAYED = {"beacons": {"relay": "platoon+rsu"}}
+RELAY_CONDITIONS: dict[str, dict] = {}
+for _name, _base in (
+        ("stoch_case1data", LEADER_CONDITIONS["stoch_case1"]),
+        ("stoch_case2data", LEADER_CONDITIONS["stoch_case2"]),
+        ("stoch_iid50data", deep_merge({"case": 1, **loss_fragment(0.5)},
+                                       _leader("stochastic"))),
+        ("traffic_case1data", LEADER_CONDITIONS["traffic_case1"]),
+        ("traffic_iid50data", deep_merge({"case": 1, **loss_fragment(0.5)},
+                                         _leader("traffic")))):
+    RELAY_CONDITIONS[_name] = deep_merge(_base, DATA_FLOWS)
+    RELAY_CONDITIONS[f"{_name}_relay"] = deep_merge(RELAY_CONDITIONS[_name], RELAYED)
+CONDITIONS.update(RELAY_CONDITIONS)
 
 # (summary key, how seeds are combined)
 TABLE_COLUMNS = (

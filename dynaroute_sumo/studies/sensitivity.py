@@ -3,20 +3,23 @@
 ``dynaroute experiment sensitivity`` (``make sensitivity``) runs the straight road with
 DMPC for every leader mode (``profile``, ``stochastic``, ``traffic``; vehicles/leader.py)
 and every beacon loss level, 5 seeds each, with the automotive radar of
-vehicles/sensors.py (150 m, sigma 0.1 m and 0.1 m/s, 10 Hz) and single-hop beacons
-(``relay = none``). A loss level L is i.i.d.: every beacon is lost with probability L
-(``channel.loss_model = "markov"`` with the Gilbert-Elliott chain held in its good state
-and ``loss_good = loss_bad = L``), so 0 is a perfect channel and 1 means no beacon after
-t = 0. It writes
+vehicles/sensors.py (150 m, sigma 0.1 m and 0.1 m/s, 10 Hz), once with single-hop beacons
+only (``beacons.relay = "none"``) and once with the beacons also relayed along the
+platoon and through the RSUs (``"platoon+rsu"``, routing/control_relay.py). A loss level
+L is i.i.d. per transmission: every beacon, and every hop and retry of a relayed copy, is
+lost with probability L (``channel.loss_model = "markov"`` with the Gilbert-Elliott
+chain held in its good state and ``loss_good = loss_bad = L``; comm.beacons.RelayLoss
+applies it to relayed hops), so 0 is a perfect channel and 1 means no control message
+after t = 0. It writes
 
 - ``runs.csv``: one row per run (the summary metrics below);
-- ``table.csv`` and ``table.md``: per leader mode and loss, the mean over the seeds with
+- ``table.csv`` and ``table.md``: per leader mode, relay mode and loss, the mean over the seeds with
   the half-width of its 95% confidence interval (Student t with seeds - 1 degrees of
   freedom: mean +- t s / sqrt(n)), the worst run, and the collisions and CBF violations
   summed over the seeds;
 - ``figures/sensitivity.png``: max |spacing error|, max follower |accel| and min gap vs
-  loss, one line per leader mode with its 95% confidence band of the mean, and the
-  collisions + CBF violations summed over the seeds.
+  loss, one line per leader mode (solid: no relay; dashed: platoon+rsu) with its 95%
+  confidence band of the mean, and the collisions + CBF violations summed over the seeds.
 """
 
 from __future__ import annotations
@@ -30,11 +33,17 @@ from matplotlib.figure import Figure
 from scipy import stats
 
 from dynaroute_sumo.config import deep_merge
-from dynaroute_sumo.studies.experiment import _execute, _load_summary, _pool_rows
+from dynaroute_sumo.studies.experiment import (
+    _execute,
+    _load_summary,
+    _pool_rows,
+    loss_fragment,
+)
 from dynaroute_sumo.vehicles.sensors import AUTOMOTIVE_RADAR
 
 LEADER_MODES = ("profile", "stochastic", "traffic")
 LOSS_LEVELS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 0.99, 1.0)
+RELAYS = ("none", "platoon+rsu")
 METRICS = ("max_abs_spacing_error_m", "max_abs_accel_follower_mps2", "min_gap_m",
            "accel_ratio_max")
 COUNTS = ("collisions", "cbf_violations", "steps_barrier_safe", "solver_failures")
@@ -42,33 +51,31 @@ WORST = {"max_abs_spacing_error_m": "max", "max_abs_accel_follower_mps2": "max",
          "min_gap_m": "min", "accel_ratio_max": "max"}
 
 
-def loss_fragment(loss: float) -> dict:
-    """The override that makes every beacon lost with probability ``loss`` (i.i.d.)."""
-    return {"channel": {"loss_model": "markov", "markov": {
-        "p_gb": 0.0, "p_bg": 1.0, "loss_good": loss, "loss_bad": loss}}}
-
-
-def point_override(mode: str, loss: float, seed: int) -> dict:
-    return deep_merge(loss_fragment(loss), {
+def point_override(mode: str, loss: float, seed: int, relay: str = "none") -> dict:
+    extra = deep_merge(loss_fragment(loss), {
         "leader": {"mode": mode}, "sensors": dict(AUTOMOTIVE_RADAR),
         "controller": {"name": "dmpc"}, "simulation": {"seed": seed}})
+    return extra if relay == "none" else deep_merge(extra, {"beacons": {"relay": relay}})
 
 
-def run_id(mode: str, loss: float, seed: int) -> str:
-    return f"{mode}-loss{loss:g}-seed{seed}"
+def run_id(mode: str, loss: float, seed: int, relay: str = "none") -> str:
+    tag = "" if relay == "none" else f"-{relay.replace('+', '_')}"
+    return f"{mode}{tag}-loss{loss:g}-seed{seed}"
 
 
 def _point(scenario: str, mode: str, loss: float, seed: int, duration: float | None,
-           runs_dir: str) -> dict:
-    summary = _execute(scenario, point_override(mode, loss, seed), duration, runs_dir,
-                       run_id(mode, loss, seed))
-    return _row(mode, loss, seed, summary)
+           runs_dir: str, relay: str = "none") -> dict:
+    summary = _execute(scenario, point_override(mode, loss, seed, relay), duration, runs_dir,
+                       run_id(mode, loss, seed, relay))
+    return _row(mode, loss, seed, summary, relay)
 
 
-def _row(mode: str, loss: float, seed: int, summary: dict) -> dict:
-    return {"leader": mode, "loss": loss, "seed": seed,
+def _row(mode: str, loss: float, seed: int, summary: dict, relay: str = "none") -> dict:
+    control = (summary.get("routing") or {}).get("control", {})
+    return {"leader": mode, "relay": relay, "loss": loss, "seed": seed,
             **{k: summary.get(k) for k in METRICS + COUNTS},
-            "beacon_delivery_ratio": summary.get("beacon_delivery_ratio")}
+            "beacon_delivery_ratio": summary.get("beacon_delivery_ratio"),
+            "relay_inbox_updates": control.get("inbox_updates", 0)}
 
 
 def confidence_halfwidth(values: np.ndarray, level: float = 0.95) -> float:
@@ -81,11 +88,13 @@ def confidence_halfwidth(values: np.ndarray, level: float = 0.95) -> float:
 
 
 def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per leader mode and loss: mean, 95% CI half-width and worst of each metric; sums of
-    the counts."""
+    """Per leader mode, relay mode and loss: mean, 95% CI half-width and worst of each
+    metric; sums of the counts."""
     out = []
-    for (mode, loss), part in runs.groupby(["leader", "loss"], sort=False):
-        row = {"leader": mode, "loss": loss, "seeds": len(part)}
+    if "relay" not in runs:
+        runs = runs.assign(relay="none")
+    for (mode, relay, loss), part in runs.groupby(["leader", "relay", "loss"], sort=False):
+        row = {"leader": mode, "relay": relay, "loss": loss, "seeds": len(part)}
         for key in METRICS:
             values = pd.to_numeric(part[key], errors="coerce").dropna().to_numpy()
             row[f"{key}_mean"] = float(values.mean()) if len(values) else np.nan
@@ -95,6 +104,8 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
         for key in COUNTS:
             row[key] = int(pd.to_numeric(part[key], errors="coerce").fillna(0).sum())
         row["beacon_delivery_ratio"] = float(part["beacon_delivery_ratio"].mean())
+        if "relay_inbox_updates" in part:
+            row["relay_inbox_updates"] = float(part["relay_inbox_updates"].mean())
         out.append(row)
     return pd.DataFrame(out)
 
@@ -103,12 +114,12 @@ def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float) -> str:
     lines = [f"Straight road, DMPC, automotive radar, i.i.d. beacon loss, {seeds} seeds of "
              f"{duration_s:g} s per row: mean +- 95% CI half-width (Student t) over the seeds, "
              "worst run in brackets; collisions and CBF violations summed.", "",
-             "| leader | loss | max abs spacing error [m] | max follower abs accel [m/s^2] | "
-             "min gap [m] | accel ratio max | collisions | CBF violations | "
-             "safe-mode steps | beacons delivered |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| leader | relay | loss | max abs spacing error [m] | "
+             "max follower abs accel [m/s^2] | min gap [m] | accel ratio max | collisions | "
+             "CBF violations | safe-mode steps | beacons delivered |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for _, r in table.iterrows():
-        cells = [r["leader"], f"{100 * r['loss']:g}%"]
+        cells = [r["leader"], r.get("relay", "none"), f"{100 * r['loss']:g}%"]
         for key in METRICS:
             cells.append(f"{r[key + '_mean']:.3f} +- {r[key + '_ci95']:.3f} "
                          f"({r[key + '_worst']:.3f})")
@@ -120,17 +131,23 @@ def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float) -> str:
 
 def sensitivity_figure(table: pd.DataFrame) -> Figure:
     """Three metrics vs loss with 95% confidence bands of the mean, and the counts."""
-    fig = Figure(figsize=(15, 4.2), layout="constrained")
-    axes = fig.subplots(1, 4)
+    relayed = "relay" in table and table["relay"].nunique() > 1
+    fig = Figure(figsize=(19 if relayed else 15, 4.2), layout="constrained")
+    axes = fig.subplots(1, 5 if relayed else 4)
     panels = (("max_abs_spacing_error_m", "max |spacing error| [m]"),
               ("max_abs_accel_follower_mps2", "max follower |accel| [m/s^2]"),
               ("min_gap_m", "min gap [m]"))
+    if "relay" not in table:
+        table = table.assign(relay="none")
+    colours = {mode: f"C{k}" for k, mode in enumerate(dict.fromkeys(table["leader"]))}
     for ax, (key, label) in zip(axes[:3], panels, strict=True):
-        for mode, part in table.groupby("leader", sort=False):
+        for (mode, relay), part in table.groupby(["leader", "relay"], sort=False):
             part = part.sort_values("loss")
             x = 100 * part["loss"].to_numpy()
             mean, ci = part[f"{key}_mean"].to_numpy(), part[f"{key}_ci95"].to_numpy()
-            (line,) = ax.plot(x, mean, marker="o", label=mode)
+            (line,) = ax.plot(x, mean, marker="o", color=colours[mode],
+                              linestyle="-" if relay == "none" else "--",
+                              label=mode if relay == "none" else f"{mode}, {relay}")
             low = mean - ci
             if key == "max_abs_spacing_error_m":  # metres to centimetres: log scale
                 low = np.maximum(low, 0.5 * np.nanmin(mean))
@@ -139,15 +156,17 @@ def sensitivity_figure(table: pd.DataFrame) -> Figure:
             ax.set_yscale("log")
         ax.set(xlabel="beacon loss [%]", ylabel=label, title=label.split(" [")[0])
         ax.grid(alpha=0.3)
-    axes[0].legend(title="leader (band: 95% CI of the mean)", fontsize=8)
+    axes[0].legend(title="leader, relay (band: 95% CI of the mean)", fontsize=8)
     ax = axes[3]
-    modes = list(dict.fromkeys(table["leader"]))
-    width = 0.8 / max(len(modes), 1)
+    groups = list(dict.fromkeys(zip(table["leader"], table["relay"], strict=True)))
+    width = 0.8 / max(len(groups), 1)
     losses = sorted(table["loss"].unique())
-    for m, mode in enumerate(modes):
-        part = table[table["leader"] == mode].set_index("loss").reindex(losses)
+    for m, (mode, relay) in enumerate(groups):
+        part = table[(table["leader"] == mode) & (table["relay"] == relay)]
+        part = part.set_index("loss").reindex(losses)
         ax.bar(np.arange(len(losses)) + m * width,
-               (part["collisions"] + part["cbf_violations"]).to_numpy(), width, label=mode)
+               (part["collisions"] + part["cbf_violations"]).to_numpy(), width,
+               color=colours[mode], hatch="" if relay == "none" else "//")
     ax.set_xticks(np.arange(len(losses)) + 0.4 - width / 2,
                   [f"{100 * v:g}" for v in losses])
     total = int((table["collisions"] + table["cbf_violations"]).sum())
@@ -155,30 +174,55 @@ def sensitivity_figure(table: pd.DataFrame) -> Figure:
            title=f"safety: {total} in all runs")
     ax.set_ylim(bottom=0, top=max(1.0, ax.get_ylim()[1]))
     ax.grid(alpha=0.3)
+    if relayed:
+        relay_gain_panel(axes[4], table, colours)
     fig.suptitle("Loss sensitivity: DMPC on the straight road, automotive radar")
     return fig
 
 
+def relay_gain_panel(ax, table: pd.DataFrame, colours: dict) -> None:
+    """Mean max |spacing error| with each relay mode over that without, vs loss: below 1
+    relaying helps; where the line meets 1 it stops helping."""
+    key = "max_abs_spacing_error_m_mean"
+    for mode, part in table.groupby("leader", sort=False):
+        base = part[part["relay"] == "none"].set_index("loss")[key]
+        for relay, other in part[part["relay"] != "none"].groupby("relay", sort=False):
+            ratio = (other.set_index("loss")[key] / base).dropna().sort_index()
+            ax.plot(100 * ratio.index.to_numpy(), ratio.to_numpy(), marker="o",
+                    color=colours[mode], linestyle="--", label=f"{mode}, {relay}")
+    ax.axhline(1.0, color="k", linewidth=0.8)
+    ax.axhline(0.7, color="k", linewidth=0.8, linestyle=":")
+    ax.set(xlabel="beacon loss [%]", ylabel="max |spacing error|: relayed / single-hop",
+           title="what relaying changes (dotted: -30%)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
 def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[str, ...],
                            losses: tuple[float, ...], duration: float | None,
-                           workers: int | None) -> pd.DataFrame:
+                           workers: int | None, relays: tuple[str, ...] = RELAYS
+                           ) -> pd.DataFrame:
     """Run every point (reusing finished run folders), write runs, table and figure."""
     start = time.perf_counter()
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     rows, todo = [], []
     for mode in modes:
-        for loss in losses:
-            for seed in range(seeds):
-                done = runs / run_id(mode, loss, seed) / "summary.json"
-                if done.is_file():
-                    rows.append(_row(mode, loss, seed, _load_summary(done)))
-                else:
-                    todo.append((str(scenario), mode, loss, seed, duration, str(runs)))
+        for relay in relays:
+            for loss in losses:
+                for seed in range(seeds):
+                    done = runs / run_id(mode, loss, seed, relay) / "summary.json"
+                    if done.is_file():
+                        rows.append(_row(mode, loss, seed, _load_summary(done), relay))
+                    else:
+                        todo.append((str(scenario), mode, loss, seed, duration, str(runs),
+                                     relay))
     rows += _pool_rows(_point, todo, "experiment sensitivity", workers, len(rows))
     frame = pd.DataFrame(rows)
     frame["leader"] = pd.Categorical(frame["leader"], categories=list(modes), ordered=True)
-    frame = frame.sort_values(["leader", "loss", "seed"]).reset_index(drop=True)
+    frame["relay"] = pd.Categorical(frame["relay"], categories=list(relays), ordered=True)
+    frame = frame.sort_values(["leader", "relay", "loss", "seed"]).reset_index(drop=True)
+    frame["relay"] = frame["relay"].astype(str)
     frame["leader"] = frame["leader"].astype(str)
     frame.to_csv(out / "runs.csv", index=False)
     table = aggregate(frame)
