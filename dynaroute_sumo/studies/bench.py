@@ -198,6 +198,44 @@ def data_flow_runs(scenario_dir: Path, repeat: int) -> dict:
     return out
 
 
+RELAY_BENCH = ("none", "platoon", "platoon+rsu")
+
+
+def relay_runs(scenario_dir: Path, repeat: int) -> dict:
+    """The straight road (case 1, DMPC) per ``beacons.relay`` mode, the relay modes timed in
+    turn within each repetition so that load on the machine falls on all alike: median
+    real-time factor, comm per step and what the relays add to it (comm minus the
+    single-hop comm of the same repetition), and the control copies sent per step."""
+    configs = {relay: load_scenario(scenario_dir, extra={"beacons": {"relay": relay}})
+               for relay in RELAY_BENCH}
+    net = build_network(configs["none"].directory, configs["none"].network)
+    simulated = configs["none"].steps * configs["none"].simulation.step_s
+    rtf = {r: [] for r in RELAY_BENCH}
+    comm = {r: [] for r in RELAY_BENCH}
+    sent = {}
+    _one_run(configs["platoon+rsu"], net, "libsumo")  # warm-up
+    for _ in range(repeat):
+        for relay, config in configs.items():
+            data = _one_run(config, net, "libsumo")
+            rtf[relay].append(simulated / (float(sum(data.timings_ms.values()).sum()) / 1e3))
+            comm[relay].append(float(np.median(data.timings_ms["comm"])))
+            control = data.routing_stats.get("control", {})
+            sent[relay] = control.get("sent", 0) / (config.steps + 1)
+    return {relay: {"real_time_factor": _stats(rtf[relay]), "comm_ms": _stats(comm[relay]),
+                    "relay_ms": _stats([c - b for c, b in zip(comm[relay], comm["none"],
+                                                              strict=True)]),
+                    "copies_per_step": sent[relay]} for relay in RELAY_BENCH}
+
+
+def _print_relays(report: dict) -> None:
+    print("straight road, case 1, beacons relayed (beacons.relay), median (min-max):")
+    for relay, r in report["relays"].items():
+        f, c, x = r["real_time_factor"], r["comm_ms"], r["relay_ms"]
+        print(f"  {relay:12s} real-time factor {f['median']:5.1f}x ({f['min']:.1f}-"
+              f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, of which relays "
+              f"{x['median']:.3f} ms, {r['copies_per_step']:.1f} copies/step")
+
+
 JOINT_SETTINGS = ((1, 20), (2, 40), (4, 40))  # (generations, population) per step
 
 
@@ -257,6 +295,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path) -> dict:
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
     report["joint"] = joint_tradeoff(scenario_dir)
+    report["relays"] = relay_runs(scenario_dir, max(3, min(repeat, 5)))
     report["versions"] = versions(version)
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(report, indent=2) + "\n")
@@ -303,6 +342,7 @@ def _print(report: dict, out: Path) -> None:
         f, c = r["real_time_factor"], r["comm_ms"]
         print(f"  {router:12s} real-time factor {f['median']:5.1f}x ({f['min']:.1f}-"
               f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
+    _print_relays(report)
     print("joint scheme, 10 s straight road (generations x population per step):")
     for key, r in report["joint"].items():
         print(f"  {key:6s} step {r['step_ms_median']:6.2f} ms, optimiser "
