@@ -28,6 +28,7 @@ for c in dmpc cacc ploeg acc; do
     copy "experiment_platoon/figures/platoon_$c.png" "figures/experiment2_$c.png"
 done
 copy experiment_platoon/figures/platoon_dmpc_leaders.png figures/experiment2_dmpc_leaders.png
+copy experiment_platoon/figures/platoon_dmpc_relays.png figures/experiment2_dmpc_relays.png
 copy experiment_sensitivity/table.md sensitivity_table.md
 copy experiment_sensitivity/timing.txt sensitivity_timing.txt
 copy experiment_sensitivity/figures/sensitivity.png figures/sensitivity.png

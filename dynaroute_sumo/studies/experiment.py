@@ -237,7 +237,8 @@ def _platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tupl
     figures.mkdir(exist_ok=True)
     for controller in controllers:
         for suffix, wanted in (("", ("case1", "case2")),
-                               ("_leaders", ("stoch_iid30", "traffic_iid30"))):
+                               ("_leaders", ("stoch_iid30", "traffic_iid30")),
+                               ("_relays", ("stoch_case2data", "stoch_case2data_relay"))):
             cases = [cond for cond in wanted if cond in conditions]
             if cases:
                 fig = platoon_cases_figure(runs, controller, cases)
