@@ -33,15 +33,19 @@ def test_sensitivity_command_in_small(tmp_path):
             "--losses", "0,1", "--workers", "2", "--out", str(out)]
     assert main(args) == 0
     runs = pd.read_csv(out / "runs.csv")
-    assert len(runs) == 4
+    assert len(runs) == 8  # with and without relays
     table = pd.read_csv(out / "table.csv")
-    assert len(table) == 2 and (table["seeds"] == 2).all()
+    assert len(table) == 4 and (table["seeds"] == 2).all()
+    assert sorted(table["relay"].unique()) == ["none", "platoon+rsu"]
     full_loss = runs[runs["loss"] == 1.0]
     assert (full_loss["beacon_delivery_ratio"] == 0.0).all()
     assert (runs[runs["loss"] == 0.0]["beacon_delivery_ratio"] == 1.0).all()
-    assert "| stochastic | 100% |" in (out / "table.md").read_text()
+    assert "| stochastic | platoon+rsu | 100% |" in (out / "table.md").read_text()
+    relayed = runs[(runs["relay"] == "platoon+rsu") & (runs["loss"] == 0.0)]
+    assert (relayed["relay_inbox_updates"] == 0).all()  # nothing lost, nothing to refresh
     assert (out / "figures" / "sensitivity.png").stat().st_size > 10_000
     before = sorted(p.stat().st_mtime for p in (out / "runs").glob("*/summary.json"))
     assert main(args) == 0  # reuses the finished runs
     assert before == sorted(p.stat().st_mtime for p in (out / "runs").glob("*/summary.json"))
     assert main(args[:-2] + ["--losses", "2", "--out", str(tmp_path / "bad")]) == 2
+    assert main(args[:-2] + ["--relays", "flood", "--out", str(tmp_path / "bad")]) == 2
