@@ -29,7 +29,7 @@ straight-road: $(STAMP)  ## paper section 6.1 scenario -> results/straight_road/
 lane-merge: $(STAMP)  ## two lanes narrow to one -> results/lane_merge/<run-id>/
 	$(BIN)/dynaroute run sumo_scenarios/lane_merge
 
-experiment-platoon: $(STAMP)  ## experiment 2: every controller x 28 conditions (leaders, channels, relays) x 5 seeds
+experiment-platoon: $(STAMP)  ## experiment 2: every controller x 30 conditions (leaders, channels, relays) x 5 seeds
 	$(BIN)/dynaroute experiment platoon --seeds 5 --out $(RESULTS)/experiment_platoon
 
 sensitivity: $(STAMP)  ## DMPC vs beacon loss 0-100% x 3 leader modes x relay none/platoon+rsu x 5 seeds

@@ -34,7 +34,8 @@ the leader's and the predecessor's beacons along the platoon and through the RSU
 with the data. ``iid50`` is the loss level of the sensitivity study (:func:`loss_fragment`:
 every transmission, each relayed hop and retry included, lost with probability 0.5),
 whereas ``iid30`` and the other Gilbert-Elliott conditions hold a link's state for the
-step (a retry on the same link within the step fares as the first attempt did).
+step (a retry on the same link within the step fares as the first attempt did);
+``stoch_ge50`` and ``stoch_ge50_relay`` (no data flows) are 50% loss of that kind.
 """
 
 from __future__ import annotations
@@ -128,6 +129,11 @@ for _name, _base in (
                                          _leader("traffic")))):
     RELAY_CONDITIONS[_name] = deep_merge(_base, DATA_FLOWS)
     RELAY_CONDITIONS[f"{_name}_relay"] = deep_merge(RELAY_CONDITIONS[_name], RELAYED)
+# The same 50% as a Gilbert-Elliott state held for the step (as iid30): relaying then
+# helps only over other links, not by retrying the lost one.
+RELAY_CONDITIONS["stoch_ge50"] = deep_merge({"case": 1, **_markov(0.5, 0.5)},
+                                           _leader("stochastic"))
+RELAY_CONDITIONS["stoch_ge50_relay"] = deep_merge(RELAY_CONDITIONS["stoch_ge50"], RELAYED)
 CONDITIONS.update(RELAY_CONDITIONS)
 
 # (summary key, how seeds are combined)
