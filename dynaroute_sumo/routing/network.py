@@ -60,6 +60,7 @@ class Packet:
     origin: int = -1
     plan_time: float = float("nan")
     payload: np.ndarray | None = None
+    fanout: list[str] = field(default_factory=list)  # an RSU sends it on to each of these
 
 
 class PacketNetwork:
@@ -327,7 +328,7 @@ class PacketNetwork:
         near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
                 if np.hypot(*(pos[k] - pos[hop])) <= self.channel.v2v_range_m]
         n = 1 + len(near)
-        v2i = hop >= nv
+        v2i = hop >= nv or i >= nv  # an RSU sends too (I2V: relayed control messages)
         distance = float(np.hypot(*(pos[hop] - pos[i])))
         p = 1.0 if self.channel.loss_model == "perfect" else m.multi_slot_success_probability(
             packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,
@@ -384,12 +385,24 @@ class PacketNetwork:
         """Queue control copies at their origins: ``copies`` are (route as graph node
         indices, origin first; origin's platoon index; plan; plan time) tuples. They take
         the queues, slots and retries of data packets; a full queue refuses them."""
-        names = links.nodes.names
+        names, nv = links.nodes.names, links.nodes.n_vehicles
+        # Copies of one origin through one RSU share the uplink; the RSU sends one
+        # downlink per follower.
+        uplinks: dict[tuple[int, int], Packet] = {}
         for route, origin, plan, plan_time in copies:
             self._control_count("sent")
-            packet = Packet(-1, "control", names[route[0]], names[route[-1]],
-                            self.channel.beacon_bits, t, route=[names[k] for k in route],
-                            kind="control", origin=origin, plan_time=plan_time, payload=plan)
+            via_rsu = len(route) == 3 and route[1] >= nv
+            key = (route[0], route[1])
+            if via_rsu and key in uplinks:
+                uplinks[key].fanout.append(names[route[2]])
+                continue
+            hops = route[:2] if via_rsu else route
+            packet = Packet(-1, "control", names[route[0]], names[hops[-1]],
+                            self.channel.beacon_bits, t, route=[names[k] for k in hops],
+                            kind="control", origin=origin, plan_time=plan_time, payload=plan,
+                            fanout=[names[route[2]]] if via_rsu else [])
+            if via_rsu:
+                uplinks[key] = packet
             self._enqueue(names[route[0]], packet, t)
 
     def _land_control(self, node: str, packet: Packet, now: float) -> None:
@@ -400,6 +413,13 @@ class PacketNetwork:
         else:
             packet.path.append(node)
             packet.outcome, packet.finished_s = "delivered", now
+            for follower in packet.fanout:  # an RSU: one downlink (I2V) per follower
+                down = Packet(-1, "control", node, follower, packet.size_bits,
+                              packet.created_s, path=list(packet.path),
+                              route=[node, follower], kind="control", origin=packet.origin,
+                              plan_time=packet.plan_time, payload=packet.payload)
+                self._enqueue(node, down, now)
+                down.path.pop()  # the RSU is on the path once
         self.control_landed.append((node, packet))
         self._control_count("hops_delivered")
 
