@@ -122,8 +122,8 @@ def _parser() -> argparse.ArgumentParser:
                      "stoch_ideal_iid30 (stoch_iid30, ideal radar); stoch_case1data, "
                      "stoch_iid50data (50%% loss per transmission), traffic_case1data, "
                      "traffic_iid50data (data flows on), each also with _relay (beacons "
-                     "relayed along the platoon and through the RSUs); stoch_ge50 (50%% loss held per "
-                     "step, as iid30) and stoch_ge50_relay")
+                     "relayed along the platoon and through the RSUs); stoch_ge50 (50%% "
+                     "loss held per step, as iid30) and stoch_ge50_relay")
     exp.add_argument("--leaders", help="sensitivity: comma-separated leader modes "
                      "(default profile,stochastic,traffic)")
     exp.add_argument("--losses", help="sensitivity: beacon loss levels in [0, 1], "
