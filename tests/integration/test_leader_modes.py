@@ -108,3 +108,16 @@ def test_relayed_control_messages_in_sumo_are_seeded_and_matter(straight_road, t
     assert control["inbox_updates"] > 0 and control["hops_delivered"] > control["sent"]
     assert not ts_a["accel_mps2"].equals(load(none)[0]["accel_mps2"])
     assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
+
+
+def test_beacon_period_apart_from_the_control_step(straight_road, tmp_path):
+    """beacons.period_s = 0.3: beacons (and relay rounds) every third 0.1 s step only; the
+    followers' plans then age up to 0.3 s between rounds and the run stays safe."""
+    text = '[controller]\nname = "dmpc"\n[beacons]\nperiod_s = 0.3\nrelay = "platoon"\n'
+    run = _run(straight_road, tmp_path, text, "--duration", "3", run_id="period")
+    beacons = pd.read_parquet(run / "beacons.parquet")
+    steps = np.unique(np.rint(beacons["t"].to_numpy() / 0.1).astype(int))
+    assert steps.tolist() == list(range(0, 31, 3))
+    summary = load(run)[1]
+    assert summary["routing"]["control"]["sent"] == 11 * 6  # 6 copies per round
+    assert summary["collisions"] == 0
