@@ -16,6 +16,11 @@ Beacons only travel over V2V links of the step's link graph (within range).
 A beacon is assumed to arrive within the step it is sent in (1 ms slots in
 a 100 ms step); half-duplex conflicts (the receiver sending in the same slot)
 are not modelled.
+
+With ``beacons.relay`` on, copies of the beacons also travel as packets of the
+packet network (routing/control_relay.py); each of their hops is decided by the
+same :func:`reception` rule (:class:`RelayLoss`), and :meth:`Inbox.receive_copies`
+keeps the freshest copy of each sender from any path.
 """
 
 from __future__ import annotations

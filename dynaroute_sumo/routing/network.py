@@ -15,6 +15,14 @@ hop for ``route_wait_s``, or its holder left the road) or ``in_flight`` at
 the end of the run. A packet its source's full queues refuse at creation is
 counted per source (``source_drops``) rather than kept as a record, so memory
 stays flat under any overload.
+
+Relayed control messages (``beacons.relay``, ``kind = "control"``) are packets
+too: copies of a beacon queued at their origin (:meth:`PacketNetwork.send_control`),
+following the route routing/control_relay.py gave them, through the same queues,
+slots, contention and retries as data; an RSU sends them on (I2V); each hop's
+success is the beacons' rule (``comm.beacons.RelayLoss``) on this network's
+success probability. They are counted in ``routing_stats()["control"]``, not
+kept as packet records.
 """
 
 from __future__ import annotations
