@@ -90,3 +90,34 @@ def test_lane_merge_with_the_automotive_radar(tmp_path):
     assert summary["merge_completed_s"] is not None
     assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
     assert set(summary["final_lanes"].values()) == {0}
+
+
+def test_relayed_control_messages_in_sumo_are_seeded_and_matter(straight_road, tmp_path):
+    """Stochastic leader, 50% i.i.d. loss on every transmission: relaying along the platoon
+    and through the RSUs refreshes the followers' plans (inbox updates the beacons could not
+    make) and changes how they drive; the same seed gives the same run."""
+    loss = NO_BEACONS.replace("1.0\nloss_bad = 1.0", "0.5\nloss_bad = 0.5")
+    text = '[leader]\nmode = "stochastic"\n[controller]\nname = "dmpc"\n' + RADAR + loss
+    relay = text + '[beacons]\nrelay = "platoon+rsu"\n'
+    a = _run(straight_road, tmp_path, relay, "--duration", "5", run_id="relay_a")
+    b = _run(straight_road, tmp_path, relay, "--duration", "5", run_id="relay_b")
+    none = _run(straight_road, tmp_path, text, "--duration", "5", run_id="none")
+    ts_a, summary = load(a)
+    pd.testing.assert_frame_equal(ts_a, load(b)[0])
+    control = summary["routing"]["control"]
+    assert control["inbox_updates"] > 0 and control["hops_delivered"] > control["sent"]
+    assert not ts_a["accel_mps2"].equals(load(none)[0]["accel_mps2"])
+    assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
+
+
+def test_beacon_period_apart_from_the_control_step(straight_road, tmp_path):
+    """beacons.period_s = 0.3: beacons (and relay rounds) every third 0.1 s step only; the
+    followers' plans then age up to 0.3 s between rounds and the run stays safe."""
+    text = '[controller]\nname = "dmpc"\n[beacons]\nperiod_s = 0.3\nrelay = "platoon"\n'
+    run = _run(straight_road, tmp_path, text, "--duration", "3", run_id="period")
+    beacons = pd.read_parquet(run / "beacons.parquet")
+    steps = np.unique(np.rint(beacons["t"].to_numpy() / 0.1).astype(int))
+    assert steps.tolist() == list(range(0, 31, 3))
+    summary = load(run)[1]
+    assert summary["routing"]["control"]["sent"] == 11 * 6  # 6 copies per round
+    assert summary["collisions"] == 0

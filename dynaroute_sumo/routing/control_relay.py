@@ -1,0 +1,111 @@
+"""Routes of the relayed control messages (``beacons.relay``, issue 14).
+
+Besides its single-hop beacon, every platoon vehicle whose state and plan a
+follower tracks (its predecessor, its leader: ``Topology``) sends copies of that
+beacon as packets of the packet network, each along a route fixed when it is
+sent:
+
+- ``platoon``: down the platoon, vehicle by vehicle (V2V), from the origin to
+  the farthest vehicle that tracks it; every vehicle on the way keeps the copy
+  (the leader's message reaches the third follower over the first and the
+  second);
+- ``platoon+rsu``: also, for every follower that tracks the origin, origin ->
+  RSU -> follower (V2I, then I2V), through the RSU that gives the two hops the
+  best product of eq. 18 success probabilities.
+
+A copy follows its route hop by hop (:func:`control_next_hop`); each hop is a
+transmission of the packet network, with its queues, slots, contention and
+retries, and crosses the link with the beacons' loss rule
+(``comm.beacons.RelayLoss``). The routes are chosen here only: a scheme that
+decides how control messages travel replaces :func:`control_routes` (the whole
+choice) or :func:`control_next_hop` (the per-hop one).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dynaroute_sumo.routing.routers import RoutingView
+from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
+
+
+def tracked_pairs(topology: Topology) -> list[tuple[int, int]]:
+    """(follower, origin) for every origin whose messages a follower uses: its
+    predecessor and its leader (once if they are the same vehicle)."""
+    pairs = []
+    for f in np.flatnonzero(topology.predecessor != NO_VEHICLE):
+        for origin in dict.fromkeys((int(topology.predecessor[f]), int(topology.leader[f]))):
+            if origin != NO_VEHICLE:
+                pairs.append((int(f), origin))
+    return pairs
+
+
+def platoon_chain(topology: Topology, origin: int, last: int) -> list[int] | None:
+    """The vehicles from ``origin`` back to ``last`` through predecessor links, origin
+    first; None when ``last`` is not behind ``origin``."""
+    chain = [last]
+    seen = {last}
+    while chain[-1] != origin:
+        ahead = int(topology.predecessor[chain[-1]])
+        if ahead == NO_VEHICLE or ahead in seen:
+            return None
+        chain.append(ahead)
+        seen.add(ahead)
+    return chain[::-1]
+
+
+def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.ndarray:
+    """(vehicles, RSUs) eq. 18 success of one control message between each vehicle and each
+    RSU (0 where there is no link); up- and downlink share distance and model."""
+    links, nv = view.links, view.links.nodes.n_vehicles
+    out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
+    edges = np.concatenate([view.out_edges(v) for v in vehicles]) if len(vehicles) else []
+    edges = np.asarray(edges, dtype=np.int64)
+    edges = edges[links.dst[edges] >= nv]
+    if len(edges):
+        row = np.searchsorted(vehicles, links.src[edges])
+        out[row, links.dst[edges] - nv] = view.success(size_bits, links.distance_m[edges], True)
+    return out
+
+
+def best_rsu(success: np.ndarray, origin: int, follower: int, n_vehicles: int) -> int | None:
+    """The RSU (graph index) with the best product of the two hops origin -> RSU ->
+    follower; ``success`` from :func:`rsu_success` over the platoon vehicles."""
+    p = success[origin] * success[follower]
+    return int(n_vehicles + np.argmax(p)) if len(p) and p.max() > 0 else None
+
+
+def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits: int
+                   ) -> list[tuple[int, list[int]]]:
+    """(origin, route as graph node indices, origin first) of every copy to send this
+    beacon round. Platoon vehicles are the graph's first nodes, in roster order."""
+    if relay == "none":
+        return []
+    pairs = tracked_pairs(topology)
+    routes: list[tuple[int, list[int]]] = []
+    for origin in dict.fromkeys(o for _, o in pairs):
+        trackers = [f for f, o in pairs if o == origin]
+        chains = [c for c in (platoon_chain(topology, origin, f) for f in trackers) if c]
+        if chains:
+            routes.append((origin, max(chains, key=len)))
+    if relay == "platoon+rsu":
+        success = rsu_success(view, np.arange(len(topology.predecessor)), size_bits)
+        for f, origin in pairs:
+            r = best_rsu(success, origin, f, view.links.nodes.n_vehicles)
+            if r is not None:
+                routes.append((origin, [origin, r, f]))
+    return routes
+
+
+def control_next_hop(view: RoutingView, i: int, packet) -> int | None:
+    """The next node of a control copy held at node ``i``: the one after i on its route
+    if still i's neighbour, else None (the copy waits, then expires)."""
+    route = packet.route
+    try:
+        k = route.index(view.links.nodes.names[i])
+    except ValueError:
+        return None
+    nxt = view.index.get(route[k + 1]) if k + 1 < len(route) else None
+    if nxt is None or not (view.links.dst[view.bounds[i]:view.bounds[i + 1]] == nxt).any():
+        return None
+    return nxt
