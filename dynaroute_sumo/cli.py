@@ -143,6 +143,11 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--collect", type=Path, metavar="DIR",
                        help="only rebuild DIR/sweep.parquet from DIR's run folders")
 
+    sub.add_parser("fields", help="print every scenario field (type, unit, default, allowed "
+                   "values, paper reference) as Markdown",
+                   description="Print the scenario field reference generated from the config "
+                   "dataclasses (docs/configuration.md is this output).")
+
     bench = sub.add_parser("bench", help="time the loop (libsumo vs traci), link graph, DMPC "
                            "solvers, routers and the joint optimiser",
                            description="Run a scenario several times after a warm-up, with "
@@ -421,6 +426,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if counts["failed"] else 0
 
 
+def _cmd_fields(args: argparse.Namespace) -> int:
+    from dynaroute_sumo.config import field_reference
+
+    print(field_reference(), end="")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from dynaroute_sumo.sim.folders import ensure_folder
     from dynaroute_sumo.studies.bench import benchmark
@@ -440,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
     raise_on_sigterm()
     command = {"run": _cmd_run, "plot": _cmd_plot, "experiment": _cmd_experiment,
                "sweep": _cmd_sweep, "bench": _cmd_bench,
-               "validate": _cmd_validate}[args.command]
+               "validate": _cmd_validate, "fields": _cmd_fields}[args.command]
     try:
         return command(args)
     except ConfigError as exc:

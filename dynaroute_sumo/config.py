@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 import tomllib
 import typing
 import xml.etree.ElementTree as ET
@@ -33,9 +34,18 @@ class ConfigError(ValueError):
         super().__init__(f"{self.source}: {where}{expected}")
 
 
-def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = None, **kw):
-    """A dataclass field carrying its documentation (with units) and a value check."""
-    meta = {"doc": doc, "check": check}
+def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = None,
+           choices: tuple | None = None, ref: str = "", unit: str | None = None, **kw):
+    """A dataclass field carrying its documentation and what ``dynaroute fields`` lists.
+
+    ``check`` names a value check of ``_CHECKS``; ``choices`` are the allowed values
+    (of every item, for a list field); ``ref`` is the paper's equation or section the
+    field belongs to; ``unit`` defaults to the ``[...]`` that ends ``doc``.
+    """
+    if unit is None:
+        found = re.search(r"\[([^\[\]]*)\]\s*$", doc)
+        unit = found.group(1) if found else ""
+    meta = {"doc": doc, "check": check, "choices": choices, "ref": ref, "unit": unit}
     if default is dataclasses.MISSING and "default_factory" not in kw:
         return field(metadata=meta, **kw)
     return field(default=default, metadata=meta, **kw)
@@ -43,8 +53,10 @@ def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = 
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationConfig:
-    step_s: float = _field(0.1, doc="control and SUMO step length [s]", check="positive")
-    duration_s: float = _field(30.0, doc="simulated time K [s]", check="positive")
+    step_s: float = _field(0.1, doc="control and SUMO step length [s]", check="positive",
+                            ref="Table 1")
+    duration_s: float = _field(30.0, doc="simulated time K [s]", check="positive",
+                                ref="Table 1")
     seed: int = _field(0, doc="seed for SUMO and every random draw of ours", check="nonnegative")
 
 
@@ -73,22 +85,25 @@ class SumoConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class VehicleConfig:
-    length_m: float = _field(5.0, doc="vehicle length l^w [m]", check="positive")
+    length_m: float = _field(5.0, doc="vehicle length l^w [m]", check="positive",
+                              ref="eq. 9")
     width_m: float = _field(1.8, doc="vehicle width [m]", check="positive")
     min_gap_m: float = _field(
         1.0, doc="SUMO minGap; with the mingap factor it sets the collision threshold [m]",
         check="nonnegative",
     )
     max_speed_mps: float = _field(40.0, doc="v_max [m/s]", check="positive")
-    a_min_mps2: float = _field(-2.5, doc="a_min, strongest braking [m/s^2]", check="negative")
-    a_max_mps2: float = _field(2.5, doc="a_max [m/s^2]", check="positive")
+    a_min_mps2: float = _field(-2.5, doc="a_min, strongest braking [m/s^2]",
+                                check="negative", ref="Table 1, eq. 21")
+    a_max_mps2: float = _field(2.5, doc="a_max [m/s^2]", check="positive",
+                                ref="Table 1, eq. 21")
     actuator_lag_s: float = _field(
         0.5, doc="first-order powertrain lag from commanded to actual acceleration; "
         "0 = none [s]", check="nonnegative",
     )
 
 
-LEADER_MODES = ("profile", "stochastic", "traffic")
+LEADER_MODES = ("profile", "stochastic", "traffic", "sinusoid")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,13 +144,14 @@ class TrafficLeaderConfig:
 class LeaderConfig:
     profile: tuple[tuple[float, float, float], ...] = _field(
         (), doc="leader acceleration profile: rows [t_start s, t_end s, accel m/s^2]; "
-        "0 outside every row"
-    )
+        "0 outside every row", ref="section 6.1")
     mode: str = _field("profile", doc="profile (the prearranged profile, broadcast "
                        "controller.dmpc.leader_plan_steps ahead), stochastic (profile + "
                        "Ornstein-Uhlenbeck acceleration) or traffic (SUMO car-following "
-                       "behind background traffic); the last two broadcast their own "
-                       "prediction over the horizon T only")
+                       "behind background traffic) or sinusoid (speed oscillating around "
+                       "the initial speed, Plexe's string-stability test); all but profile "
+                       "broadcast their own prediction over the horizon T only",
+                       choices=LEADER_MODES)
     stochastic: StochasticLeaderConfig = _field(default_factory=StochasticLeaderConfig,
                                                 doc="mode = stochastic")
     traffic: TrafficLeaderConfig = _field(default_factory=TrafficLeaderConfig,
@@ -172,8 +188,8 @@ class PlatoonConfig:
     )
     n_followers: int = _field(3, doc="followers behind the leader", check="nonnegative")
     spacing_m: float = _field(
-        10.0, doc="desired bumper-to-bumper spacing d_i [m]", check="positive"
-    )
+        10.0, doc="desired bumper-to-bumper spacing d_i [m]", check="positive",
+        ref="Table 1, eq. 21")
     initial_speed_mps: float = _field(20.0, doc="speed of every member at t = 0 [m/s]",
                                       check="nonnegative")
 
@@ -195,12 +211,14 @@ TOPOLOGIES = ("predecessor-leader", "predecessor", "two-predecessors")
 class DmpcConfig:
     """Distributed MPC of each follower (paper eqs. 21-23, Algorithm 1)."""
 
-    horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive")
+    horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive",
+                                ref="eq. 21")
     leader_plan_steps: int = _field(
         50, doc="how far ahead a leader's broadcast plan reaches (>= T); a follower that "
         "misses its beacons for a while still knows the leader's profile [steps]",
         check="positive")
-    r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative")
+    r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative",
+                             ref="eq. 21")
     f_position_weight: float = _field(
         0.5, doc="F: weight of the deviation from the own assumed trajectory, position "
         "[1/m^2]", check="nonnegative")
@@ -220,11 +238,12 @@ class DmpcConfig:
     self_deviation_floor_m: float = _field(
         1.0, doc="eq. 22 never forces the deviation bound below this [m]", check="positive")
     cbf_alpha: float = _field(0.3, doc="alpha of h(k+1) >= (1 - alpha) h(k), in (0, 1]",
-                              check="unit")
+                              check="unit_positive", ref="eq. 9")
     terminal_speed_margin_mps: float = _field(
         0.5, doc="terminal condition: v_i(T) <= v_pred(T) + this [m/s]", check="nonnegative")
     topology: str = _field("predecessor-leader", doc="whose trajectories a follower "
-                           "tracks: predecessor-leader, predecessor, two-predecessors")
+                           "tracks: predecessor-leader, predecessor, two-predecessors",
+                           choices=TOPOLOGIES, ref="eq. 21 (neighbour set)")
     eps: float = _field(1e-5, doc="OSQP absolute and relative tolerance [-]",
                         check="positive")
     max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
@@ -295,9 +314,13 @@ class AccConfig:
                             check="positive")
 
 
+CONTROLLER_NAMES = ("dmpc", "cacc", "ploeg", "acc")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
-    name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)")
+    name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)",
+                       choices=CONTROLLER_NAMES)
     cacc: CaccConfig = _field(default_factory=CaccConfig, doc="gains of `cacc`")
     ploeg: PloegConfig = _field(default_factory=PloegConfig, doc="gains of `ploeg`")
     acc: AccConfig = _field(default_factory=AccConfig, doc="gains of `acc`")
@@ -360,7 +383,8 @@ class ChannelConfig:
 
     loss_model: str = _field(
         "paper", doc="control-message loss: 'paper' (eq. 17 x Gilbert-Elliott), 'markov' "
-        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)")
+        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)",
+        choices=LOSS_MODELS, ref="eq. 17, section 6.1")
     carrier_hz: float = _field(5.9e9, doc="carrier frequency f_c [Hz]", check="positive")
     bandwidth_hz: float = _field(10e6, doc="channel bandwidth B [Hz]", check="positive")
     tx_power_dbm: float = _field(20.0, doc="vehicle transmit power P_TX [dBm]")
@@ -435,11 +459,12 @@ class DataConfig:
 
     enabled: bool = _field(False, doc="data flows on; off, only control beacons use the channel")
     router: str = _field("dynaroute", doc="next-hop choice: dynaroute, erp, dmpc_routing, "
-                         "gpsr")
+                         "gpsr", choices=ROUTERS, ref="eq. 19, section 6.2")
     sources: str = _field("platoon", doc="who sends data: platoon (the platoon vehicles) or "
-                          "all (background traffic too)")
+                          "all (background traffic too)", choices=("platoon", "all"))
     arrival: str = _field("poisson", doc="packet generation: poisson (rate load_pps) or "
-                          "periodic (every interval_s)")
+                          "periodic (every interval_s)", choices=ARRIVALS,
+                          ref="section 6.2")
     load_pps: float = _field(10.0, doc="network load: packets per second per source "
                              "(poisson) [1/s]", check="nonnegative")
     interval_s: float = _field(0.1, doc="time between packets of a source (periodic) [s]",
@@ -463,7 +488,7 @@ class DataConfig:
     path_factors: tuple[str, ...] = _field(
         PATH_FACTORS, doc="factors of eq. 19 that enter DynaRoute's path value (the "
         "ablation drops one): staying_time, node_weight, direction_ratio, "
-        "velocity_variance, success_probability")
+        "velocity_variance, success_probability", choices=PATH_FACTORS, ref="eq. 19")
     queue_aware: bool = _field(
         False, doc="opt-in variant, not in the paper: DynaRoute's path value divided by "
         "1 + q_j, the relay's heard backlog in hop airtimes (a latency term)")
@@ -494,7 +519,8 @@ SCHEME_NAMES = ("none", "joint", "sequential", "route-only", "control-only")
 class JointConfig:
     """Routing-control scheme (eqs. 24-25); see dynaroute_sumo/joint/scheme.py."""
 
-    scheme: str = _field("none", doc="none, joint, sequential, route-only, control-only")
+    scheme: str = _field("none", doc="none, joint, sequential, route-only, control-only",
+                         choices=SCHEME_NAMES, ref="eqs. 24-25")
     max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
                               check="positive")
     candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
@@ -555,6 +581,7 @@ _CHECKS = {
     "nonnegative": (lambda v: v >= 0, "a number >= 0"),
     "negative": (lambda v: v < 0, "a negative number"),
     "unit": (lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+    "unit_positive": (lambda v: 0 < v <= 1, "a number in (0, 1]"),
     "at_least_one": (lambda v: v >= 1, "a number >= 1"),
 }
 
@@ -631,8 +658,23 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
             ok, what = _CHECKS[check]
             if not ok(value):
                 raise ConfigError(source, dotted, f"expected {what}, got {value!r}")
+        _check_choices(f.metadata.get("choices"), value, dotted, source)
         values[name] = value
     return cls(**values)
+
+
+def _check_choices(choices: tuple | None, value: Any, name: str, source: str) -> None:
+    """The field's allowed values (for a list field, of each item), or a ConfigError."""
+    if not choices:
+        return
+    if isinstance(value, tuple):
+        unknown = [v for v in value if v not in choices]
+        if unknown:
+            raise ConfigError(source, name, f"expected names among {', '.join(choices)}, "
+                              f"got {sorted(unknown)}")
+    elif value not in choices:
+        raise ConfigError(source, name, f"expected one of {', '.join(choices)}, "
+                          f"got {value!r}")
 
 
 def parse_section(cls: type, data: dict, prefix: str, source: str) -> Any:
@@ -754,9 +796,6 @@ def validate(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"platoons.{pid}.lane",
                               f"expected a lane index below network.lanes = "
                               f"{config.network.lanes}, got {platoon.lane}")
-    if config.controller.dmpc.topology not in TOPOLOGIES:
-        raise ConfigError(source, "controller.dmpc.topology", f"expected one of "
-                          f"{', '.join(TOPOLOGIES)}, got {config.controller.dmpc.topology!r}")
     if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
         raise ConfigError(source, "controller.dmpc.leader_plan_steps",
                           "expected at least controller.dmpc.horizon_steps")
@@ -765,29 +804,12 @@ def validate(config: ScenarioConfig, source: str) -> None:
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2} (a predecessor "
                           f"can brake as hard as any vehicle), got "
                           f"{config.safety.predecessor_max_brake_mps2}")
-    if config.controller.dmpc.cbf_alpha <= 0:
-        raise ConfigError(source, "controller.dmpc.cbf_alpha", "expected a number in (0, 1]")
-    for key, allowed in (("router", ROUTERS), ("arrival", ARRIVALS),
-                         ("sources", ("platoon", "all"))):
-        if getattr(config.data, key) not in allowed:
-            raise ConfigError(source, f"data.{key}", f"expected one of {', '.join(allowed)}, "
-                              f"got {getattr(config.data, key)!r}")
-    unknown = set(config.data.path_factors) - set(PATH_FACTORS)
-    if unknown:
-        raise ConfigError(source, "data.path_factors", f"expected names among "
-                          f"{', '.join(PATH_FACTORS)}, got {sorted(unknown)}")
     if config.data.destination_rsu >= len(config.rsu.positions_m):
         raise ConfigError(source, "data.destination_rsu", f"expected -1 or an index below the "
                           f"{len(config.rsu.positions_m)} RSUs of rsu.positions_m")
-    if config.joint.scheme not in SCHEME_NAMES:
-        raise ConfigError(source, "joint.scheme", f"expected one of {', '.join(SCHEME_NAMES)}, "
-                          f"got {config.joint.scheme!r}")
     if config.joint.scheme == "joint" and config.controller.name != "dmpc":
         raise ConfigError(source, "controller.name", "the joint scheme needs the dmpc "
                           f"controller (its cost is objective 2), got {config.controller.name!r}")
-    if config.channel.loss_model not in LOSS_MODELS:
-        raise ConfigError(source, "channel.loss_model", f"expected one of "
-                          f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
     _validate_leader(config, source)
     merge = config.merge
     if merge.merging_platoon:
@@ -803,9 +825,6 @@ def validate(config: ScenarioConfig, source: str) -> None:
 def _validate_leader(config: ScenarioConfig, source: str) -> None:
     """Leader modes (issue 14): a known mode, braking within the vehicle's limits."""
     mode = config.leader.mode
-    if mode not in LEADER_MODES:
-        raise ConfigError(source, "leader.mode", f"expected one of {', '.join(LEADER_MODES)}, "
-                          f"got {mode!r}")
     if config.leader.traffic.brake_mps2 > -config.vehicle.a_min_mps2 + 1e-9:
         raise ConfigError(source, "leader.traffic.brake_mps2", "expected at most "
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2}")
@@ -952,3 +971,92 @@ def to_toml_dict(config: ScenarioConfig) -> dict:
         return value
 
     return plain(config)
+
+
+# ---------------------------------------------------------------------------
+# Field reference (``dynaroute fields``, docs/configuration.md)
+
+_CHECK_TEXT = {"positive": "> 0", "nonnegative": ">= 0", "negative": "< 0",
+               "unit": "[0, 1]", "unit_positive": "(0, 1]", "at_least_one": ">= 1"}
+# Paper references a field's doc or its section's docstring already names.
+_REF_PATTERN = re.compile(r"\b(?:eqs?\. \d+(?:-\d+)?|Table \d|Algorithm \d|section \d(?:\.\d)?)")
+
+
+def _type_text(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"list of {_type_text(args[0])}"
+        return "[" + ", ".join(_type_text(a) for a in args) + "]"
+    return {float: "float", int: "int", str: "string", bool: "bool"}.get(tp, str(tp))
+
+
+def _default_text(f: dataclasses.Field) -> str:
+    if f.default is dataclasses.MISSING:
+        return "required"
+    value = f.default
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_default_text(dataclasses.field(default=v)) for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def field_rows(cls: type = None, prefix: str = "") -> list[tuple[str, list[dict]]]:
+    """Every scenario field as (section, rows); a row has name, type, unit, default,
+    allowed, paper and doc. Sections are TOML tables (``[controller.dmpc]``)."""
+    cls = cls or ScenarioConfig
+    hints = typing.get_type_hints(cls)
+    section_refs = _REF_PATTERN.findall(cls.__doc__ or "") if cls.__doc__ and \
+        not cls.__doc__.startswith(cls.__name__ + "(") else []
+    rows, nested = [], []
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        dotted = f"{prefix}.{f.name}" if prefix else f.name
+        if f.name == "directory":
+            continue
+        if dataclasses.is_dataclass(tp):
+            nested += field_rows(tp, dotted)
+            continue
+        if typing.get_origin(tp) is dict:
+            nested += field_rows(typing.get_args(tp)[1], f"{dotted}.<id>")
+            continue
+        meta = f.metadata
+        if meta.get("choices"):
+            allowed = ", ".join(str(c) for c in meta["choices"])
+        else:
+            allowed = _CHECK_TEXT.get(meta.get("check") or "", "")
+        refs = [meta.get("ref")] if meta.get("ref") else \
+            list(dict.fromkeys(_REF_PATTERN.findall(meta["doc"]))) or section_refs
+        rows.append({"name": f.name, "type": _type_text(tp), "unit": meta.get("unit", ""),
+                     "default": _default_text(f), "allowed": allowed,
+                     "paper": "; ".join(dict.fromkeys(refs)), "doc": meta["doc"]})
+    return ([(prefix, rows)] if rows else []) + nested
+
+
+def field_reference() -> str:
+    """The Markdown field reference: one table per TOML section."""
+
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|").replace("\n", " ")
+
+    lines = ["# Scenario configuration reference", "",
+             "Every field of `scenario.toml` (and of an `--override` fragment), generated by "
+             "`dynaroute fields` from the dataclasses in `dynaroute_sumo/config.py`; "
+             "regenerate with `dynaroute fields > docs/configuration.md` "
+             "(`tests/test_config_reference.py` fails when this file is out of date). "
+             "*allowed*: the values the loader accepts (anything else is refused with the "
+             "field's name, exit 2); *paper*: the equation, table or section of the DynaRoute "
+             "paper the field belongs to (a section's fields inherit its docstring's).", ""]
+    for section, rows in field_rows():
+        lines += [f"## [{section}]" if section else "## top level", "",
+                  "| field | type | unit | default | allowed | paper | description |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ["| " + " | ".join(cell(r[k]) for k in ("name", "type", "unit", "default",
+                                                          "allowed", "paper", "doc")) + " |"
+                  for r in rows]
+        lines.append("")
+    return "\n".join(lines)
