@@ -19,7 +19,7 @@ EXPERIMENT_OPTIONS = {
     "scenario": ("platoon", "network", "sensitivity"), "routers": ("network",),
     "loads": ("network",), "intervals": ("network",), "saturation_loads": ("network",),
     "saturation_seeds": ("network",), "no_ablation": ("network",),
-    "no_queue_aware": ("network",), "controllers": ("platoon",), "conditions": ("platoon",),
+    "no_queue_aware": ("network",), "controllers": ("platoon",), "conditions": ("platoon", "joint"),
     "leaders": ("sensitivity",), "losses": ("sensitivity",),
 }
 DEFAULTS = {"routers": "dynaroute,erp,dmpc_routing,gpsr", "loads": "0.1,0.25,0.5,1,2,4",
@@ -118,7 +118,14 @@ def _parser() -> argparse.ArgumentParser:
                      "after t = 0), table1 (the paper's Table-1 channel); the same prefixed "
                      "stoch_ (stochastic leader) or traffic_ (traffic leader), with the "
                      "automotive radar; stoch_case2data (case 2 with data flows); "
-                     "stoch_ideal_iid30 (stoch_iid30, ideal radar)")
+                     "stoch_ideal_iid30 (stoch_iid30, ideal radar); joint: straight_case1, "
+                     "straight_case2, lane_merge, multihop. An item FILE.toml adds the "
+                     "conditions of a conditions file: each table [NAME] is a TOML fragment "
+                     "merged over the scenario (joint: may name its own scenario = DIR)")
+    exp.add_argument("--override", type=Path, metavar="FILE.toml",
+                     help="TOML fragment merged into the scenario of every run (each point's "
+                     "own settings still win); it changes the runs' key, so runs made "
+                     "without it are not reused")
     exp.add_argument("--leaders", help="sensitivity: comma-separated leader modes "
                      "(default profile,stochastic,traffic)")
     exp.add_argument("--losses", help="sensitivity: beacon loss levels in [0, 1], "
@@ -313,13 +320,21 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                           f"expected a positive finite number, got {args.duration}")
     args.scenario = args.scenario or Path("sumo_scenarios/straight_road")
     args.out = args.out or Path("results") / f"experiment_{args.name}"
+    if args.override is not None:
+        load_scenario(args.scenario, args.override)  # fail early on a bad override
     if args.name == "joint":
         from dynaroute_sumo.joint.scheme import SCHEME_ROUTER
-        from dynaroute_sumo.studies.experiment import joint_experiment
+        from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS, joint_experiment
 
+        names, files = _conditions(args.conditions, SCHEME_CONDITIONS, args)
+        root = Path(args.scenario).parent
+        conditions = {n: SCHEME_CONDITIONS[n] for n in names} | {
+            n: (str(f.get("scenario", root / "straight_road")),
+                {k: v for k, v in f.items() if k != "scenario"}) for n, f in files.items()}
         out = args.out
-        joint_experiment(Path(args.scenario).parent, out, args.seeds or 2,
-                         tuple(SCHEME_ROUTER), args.duration, args.workers)
+        joint_experiment(root, out, args.seeds or 2,
+                         tuple(SCHEME_ROUTER), args.duration, args.workers, conditions,
+                         args.override)
         print((out / "table.md").read_text())
         print(f"results: {out}")
         return 0
@@ -337,7 +352,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                            args.workers,
                            _numbers(args.saturation_loads, "--saturation-loads"),
                            args.saturation_seeds, queue_aware=not args.no_queue_aware,
-                           ablation=not args.no_ablation)
+                           ablation=not args.no_ablation, override=args.override)
         print((out / "table.md").read_text())
         print(f"results: {out} (figures 1-4 in {out / 'figures'})")
         return 0
@@ -346,20 +361,44 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         return _cmd_sensitivity(args)
 
     controllers = tuple(c for c in args.controllers.split(",") if c)
-    conditions = (tuple(CONDITIONS) if args.conditions == "all"
-                  else tuple(c for c in args.conditions.split(",") if c))
-    for name, given, known in (("--controllers", controllers, CONTROLLERS),
-                               ("--conditions", conditions, CONDITIONS)):
-        unknown = [g for g in given if g not in known] or ([] if given else ["(none)"])
-        if unknown:
-            raise ConfigError(name, "", f"expected some of {', '.join(known)}, got "
-                              f"{', '.join(unknown)}")
+    unknown = [g for g in controllers if g not in CONTROLLERS] or (
+        [] if controllers else ["(none)"])
+    if unknown:
+        raise ConfigError("--controllers", "", f"expected some of {', '.join(CONTROLLERS)}, "
+                          f"got {', '.join(unknown)}")
     load_scenario(args.scenario)  # fail early, in this process, on a bad scenario
-    table = platoon_experiment(args.scenario, args.out, args.seeds, controllers, conditions,
-                               args.duration, args.workers)
+    names, files = _conditions(args.conditions, CONDITIONS, args)
+    table = platoon_experiment(args.scenario, args.out, args.seeds, controllers,
+                               names + tuple(files), args.duration, args.workers, files,
+                               args.override)
     print((args.out / "table.md").read_text())
     print(f"results: {args.out} ({len(table)} rows; figures in {args.out / 'figures'})")
     return 0
+
+
+def _conditions(text: str, known: dict, args: argparse.Namespace
+                ) -> tuple[tuple[str, ...], dict[str, dict]]:
+    """``--conditions``: built-in names (or all) and conditions files (items ending in
+    .toml); returns the built-in names and the files' conditions, name -> fragment."""
+    from dynaroute_sumo.studies.experiment import read_conditions
+
+    items = tuple(c for c in text.split(",") if c)
+    names = tuple(known) if items == ("all",) else tuple(
+        c for c in items if not c.endswith(".toml"))
+    unknown = [c for c in names if c not in known] or ([] if items else ["(none)"])
+    if unknown:
+        raise ConfigError("--conditions", "", f"expected some of {', '.join(known)} or a "
+                          f"conditions file FILE.toml, got {', '.join(unknown)}")
+    files: dict[str, dict] = {}
+    for item in items:
+        if item.endswith(".toml"):
+            for name, fragment in read_conditions(Path(item), args.scenario,
+                                                  args.override).items():
+                if name in known or name in files:
+                    raise ConfigError(item, name, "expected a condition name not already "
+                                      "defined (built in or in another file)")
+                files[name] = fragment
+    return names, files
 
 
 def _cmd_sensitivity(args: argparse.Namespace) -> int:
@@ -383,7 +422,7 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
     out = args.out
     load_scenario(args.scenario)
     sensitivity_experiment(args.scenario, out, args.seeds, modes, losses, args.duration,
-                           args.workers)
+                           args.workers, args.override)
     print((out / "table.md").read_text())
     print((out / "timing.txt").read_text().strip())
     print(f"results: {out} (figure in {out / 'figures' / 'sensitivity.png'})")

@@ -109,38 +109,42 @@ TABLE_COLUMNS = (
 
 
 def _run_point(scenario: str, controller: str, condition: str, seed: int,
-               duration: float | None, runs_dir: str) -> dict:
-    """One run, in a worker process; returns its summary with the point's labels."""
-    summary = _execute(scenario, _platoon_point_extra(controller, condition, seed), duration,
-                       runs_dir,
-                       f"{controller}-{condition}-seed{seed}")
+               duration: float | None, runs_dir: str, fragment: dict | None = None,
+               override: str | None = None) -> dict:
+    """One run, in a worker process; returns its summary with the point's labels.
+    ``fragment``: the condition's TOML fragment (default: ``CONDITIONS[condition]``)."""
+    summary = _execute(scenario, _platoon_point_extra(controller, condition, seed, fragment),
+                       duration, runs_dir, f"{controller}-{condition}-seed{seed}", override)
     return {"controller": controller, "condition": condition, "seed": seed, **summary}
 
 
-def _config(scenario: str, extra: dict, duration: float | None):
+def _config(scenario: str, extra: dict, duration: float | None, override: str | None = None):
+    """The point's config: the scenario, the user's ``--override`` file applied to every
+    run, then the point's own settings (which win)."""
     if duration is not None:
         extra = deep_merge(extra, {"simulation": {"duration_s": duration}})
-    return load_scenario(scenario, extra=extra)
+    return load_scenario(scenario, override, extra=extra)
 
 
 def _execute(scenario: str, extra: dict, duration: float | None, runs_dir: str,
-             run_id: str) -> dict:
+             run_id: str, override: str | None = None) -> dict:
     from dynaroute_sumo.sim.runner import execute
 
-    summary, _ = execute(_config(scenario, extra, duration), Path(runs_dir), run_id,
+    summary, _ = execute(_config(scenario, extra, duration, override), Path(runs_dir), run_id,
                          plots=False)
     return summary
 
 
-def _reused(runs: Path, run_id: str, scenario: str, extra: dict, duration: float | None
-            ) -> dict | None:
+def _reused(runs: Path, run_id: str, scenario: str, extra: dict, duration: float | None,
+            override: str | None = None) -> dict | None:
     """The summary of ``runs/run_id`` if it was made from this very config and code.
 
     A folder of the same name made otherwise (another duration, an edited
-    scenario or code) is moved into ``stale/`` beside ``runs/``, never reused.
+    scenario, another override or code) is moved into ``stale/`` beside ``runs/``,
+    never reused.
     """
     folder = runs / run_id
-    if reusable(folder, run_key(_config(scenario, extra, duration))):
+    if reusable(folder, run_key(_config(scenario, extra, duration, override))):
         return _load_summary(folder / "summary.json")
     if folder.is_dir() and any(folder.iterdir()):
         move_aside(folder, runs.parent / "stale")
@@ -167,38 +171,48 @@ def _pool_rows(fn, jobs: list[tuple], desc: str, workers: int | None, done: int 
 
 def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple[str, ...],
                        conditions: tuple[str, ...], duration: float | None,
-                       workers: int | None) -> pd.DataFrame:
+                       workers: int | None, user_conditions: dict[str, dict] | None = None,
+                       override: Path | None = None) -> pd.DataFrame:
     """Run every point (reusing run folders made from the same config and code), write
-    table and figures. One experiment per ``out`` at a time."""
+    table and figures. One experiment per ``out`` at a time. ``user_conditions``: name ->
+    TOML fragment, conditions of the user's conditions file; ``override``: a TOML file
+    merged into the scenario for every run (each point's settings still win)."""
     with FolderLock(out, "experiment"):
         return _platoon_experiment(scenario, out, seeds, controllers, conditions, duration,
-                                   workers)
+                                   workers, user_conditions or {},
+                                   None if override is None else str(override))
 
 
-def _platoon_point_extra(controller: str, condition: str, seed: int) -> dict:
-    return deep_merge(CONDITIONS[condition], {"controller": {"name": controller},
-                                              "simulation": {"seed": seed}})
+def _platoon_point_extra(controller: str, condition: str, seed: int,
+                         fragment: dict | None = None) -> dict:
+    fragment = CONDITIONS[condition] if fragment is None else fragment
+    return deep_merge(fragment, {"controller": {"name": controller},
+                                 "simulation": {"seed": seed}})
 
 
 def _platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple[str, ...],
                         conditions: tuple[str, ...], duration: float | None,
-                        workers: int | None) -> pd.DataFrame:
+                        workers: int | None, user_conditions: dict[str, dict],
+                        override: str | None) -> pd.DataFrame:
     runs = _prepare(out)
+    fragments = {cond: user_conditions.get(cond, CONDITIONS.get(cond)) for cond in conditions}
     points = [(c, cond, s) for c in controllers for cond in conditions for s in range(seeds)]
     rows, todo = [], []
     for c, cond, s in points:
         summary = _reused(runs, f"{c}-{cond}-seed{s}", str(scenario),
-                          _platoon_point_extra(c, cond, s), duration)
+                          _platoon_point_extra(c, cond, s, fragments[cond]), duration, override)
         if summary is not None:
             rows.append({"controller": c, "condition": cond, "seed": s, **summary})
         else:
             todo.append((c, cond, s))
-    rows += _pool_rows(_run_point, [(str(scenario), c, cond, s, duration, str(runs))
+    rows += _pool_rows(_run_point, [(str(scenario), c, cond, s, duration, str(runs),
+                                     fragments[cond], override)
                                     for c, cond, s in todo], "experiment platoon", workers,
                        len(rows))
     table = aggregate(pd.DataFrame(rows), controllers, conditions)
     table.to_csv(out / "table.csv", index=False)
-    (out / "table.md").write_text(markdown_table(table, seeds))
+    (out / "table.md").write_text(markdown_table(
+        table, seeds, scenario_title(scenario, override)))
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     for controller in controllers:
@@ -231,11 +245,17 @@ def aggregate(runs: pd.DataFrame, controllers, conditions) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def markdown_table(table: pd.DataFrame, seeds: int) -> str:
+def scenario_title(scenario: Path | str, override: str | Path | None = None) -> str:
+    """How a table names the scenario actually run: its ``name``, and the override."""
+    name = load_scenario(scenario, override).name
+    return name + (f" with {Path(override).name}" if override is not None else "")
+
+
+def markdown_table(table: pd.DataFrame, seeds: int, title: str = "straight_road") -> str:
     """The table as Markdown, with the way each column combines the seeds."""
     how = dict(TABLE_COLUMNS)
     header = ["controller", "condition"] + [f"{k} ({how[k]})" for k, _ in TABLE_COLUMNS]
-    lines = [f"Straight road, {seeds} seeds per row.", "",
+    lines = [f"Scenario {title}, {seeds} seeds per row.", "",
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     for _, r in table.iterrows():
         cells = [r["controller"], r["condition"]]
@@ -304,9 +324,9 @@ METRICS = (("pdr", "pdr", 1.0), ("throughput_bps", "throughput_mbps", 1e-6),
 
 
 def _network_point(scenario: str, run_id: str, data: dict, seed: int,
-                   duration: float | None, runs_dir: str) -> dict:
+                   duration: float | None, runs_dir: str, override: str | None = None) -> dict:
     extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
-    summary = _execute(scenario, extra, duration, runs_dir, run_id)
+    summary = _execute(scenario, extra, duration, runs_dir, run_id, override)
     return _network_row(run_id, summary)
 
 
@@ -328,17 +348,18 @@ def _network_row(run_id: str, summary: dict) -> dict:
 
 
 def _run_points(scenario: Path, runs: Path, points: list[tuple[str, dict, int, dict]],
-                duration: float | None, workers: int | None, desc: str) -> pd.DataFrame:
+                duration: float | None, workers: int | None, desc: str,
+                override: str | None = None) -> pd.DataFrame:
     """points: (run id, [data] settings, seed, labels); finished runs are reused."""
     rows, todo = [], []
     for run_id, data, seed, labels in points:
         extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
-        summary = _reused(runs, run_id, str(scenario), extra, duration)
+        summary = _reused(runs, run_id, str(scenario), extra, duration, override)
         if summary is not None:
             rows.append({**labels, "seed": seed, **_network_row(run_id, summary)})
         else:
             todo.append((run_id, data, seed, labels))
-    fresh = _pool_rows(_network_point, [(str(scenario), r, d, s, duration, str(runs))
+    fresh = _pool_rows(_network_point, [(str(scenario), r, d, s, duration, str(runs), override)
                                         for r, d, s, _ in todo], desc, workers, len(rows))
     by_id = {r["run_id"]: r for r in fresh}
     rows += [{**labels, "seed": seed, **by_id[run_id]} for run_id, _, seed, labels in todo]
@@ -402,7 +423,8 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
                        relative_intervals: tuple[float, ...], duration: float | None,
                        workers: int | None, saturation_loads: tuple[float, ...] =
                        SATURATION_LOADS_PPS, saturation_seeds: int = 2,
-                       queue_aware: bool = True, ablation: bool = True) -> pd.DataFrame:
+                       queue_aware: bool = True, ablation: bool = True,
+                       override: Path | None = None) -> pd.DataFrame:
     """Experiment 1 at operating points relative to each variant's saturation load.
 
     1. L_sat per variant from a Poisson load sweep (``saturation.csv/md``).
@@ -411,16 +433,18 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
     3. The ablation at ``ABLATION_AT`` x DynaRoute's L_sat: each factor of eq. 19
        removed in turn, with the share of relay decisions it changes
        (``ablation.csv/md``); ``verdict.md``: the ratios the README quotes.
+    ``override``: a TOML file merged into the scenario for every run (under the set-up).
     """
     with FolderLock(out, "experiment"):
         return _network_experiment(scenario, out, seeds, routers, relative_loads,
                                    relative_intervals, duration, workers, saturation_loads,
-                                   saturation_seeds, queue_aware, ablation)
+                                   saturation_seeds, queue_aware, ablation,
+                                   None if override is None else str(override))
 
 
 def _network_experiment(scenario, out, seeds, routers, relative_loads, relative_intervals,
                         duration, workers, saturation_loads, saturation_seeds, queue_aware,
-                        ablation) -> pd.DataFrame:
+                        ablation, override=None) -> pd.DataFrame:
     runs = _prepare(out)
     variants = [v for v in VARIANTS if VARIANTS[v]["router"] in routers
                 and (queue_aware or v != "dynaroute_qa")]
@@ -428,7 +452,7 @@ def _network_experiment(scenario, out, seeds, routers, relative_loads, relative_
                    {"variant": v, "load_pps": x})
                   for v in variants for x in saturation_loads for s in range(saturation_seeds)]
     sat_rows = _run_points(scenario, runs, sat_points, duration, workers,
-                           "experiment network: saturation")
+                           "experiment network: saturation", override)
     curve = sat_rows.groupby(["variant", "load_pps"], sort=False)["throughput_bps"].mean()
     l_sat = {v: saturation_load(curve[v].index, curve[v].to_numpy()) for v in variants}
     sat = curve.reset_index().assign(l_sat_pps=lambda d: d["variant"].map(l_sat),
@@ -466,14 +490,16 @@ def _network_experiment(scenario, out, seeds, routers, relative_loads, relative_
                         {"router": "dynaroute", "load_pps": load, "path_factors": keep}, s,
                         {"axis": "ablation", "variant": f"without {f}", "relative": ABLATION_AT,
                          "value": load}) for s in range(seeds)]
-    rows = _run_points(scenario, runs, points, duration, workers, "experiment network")
+    rows = _run_points(scenario, runs, points, duration, workers, "experiment network",
+                       override)
     rows.to_csv(out / "runs.csv", index=False)
     main = rows[rows["axis"] != "ablation"]
     table = _summarise(main, ["axis", "variant", "relative", "value"])
     table.insert(2, "method", table["variant"].map(PAPER_NAMES))
     table.insert(3, "l_sat_pps", table["variant"].map(l_sat))
     table.to_csv(out / "table.csv", index=False)
-    (out / "table.md").write_text(_network_markdown(table, seeds))
+    (out / "table.md").write_text(f"Scenario {scenario_title(scenario, override)}, experiment "
+                                  "1's multi-hop set-up. " + _network_markdown(table, seeds))
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     for name, axis, key, label in (
@@ -641,10 +667,14 @@ JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_erro
               "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m")
 
 
-def _joint_extra(scenarios: str, scheme: str, condition: str, seed: int) -> tuple[str, dict]:
+def _joint_extra(scenarios: str, scheme: str, condition: str, seed: int,
+                 spec: tuple[str, dict] | None = None) -> tuple[str, dict]:
+    """(scenario folder, extra) of a point; ``spec`` is the condition's (folder, fragment),
+    by default ``SCHEME_CONDITIONS[condition]``; the folder is a name under ``scenarios``
+    or a path."""
     from dynaroute_sumo.joint.scheme import SCHEME_ROUTER
 
-    folder, extra = SCHEME_CONDITIONS[condition]
+    folder, extra = SCHEME_CONDITIONS[condition] if spec is None else spec
     extra = deep_merge(extra, {"joint": {"scheme": scheme}, "simulation": {"seed": seed},
                                "data": {"enabled": True, "router": SCHEME_ROUTER[scheme]}})
     return str(Path(scenarios) / folder), extra
@@ -656,34 +686,45 @@ def _joint_row(scheme: str, condition: str, seed: int, summary: dict) -> dict:
 
 
 def _joint_point(scenarios: str, scheme: str, condition: str, seed: int,
-                 duration: float | None, runs_dir: str) -> dict:
-    scenario, extra = _joint_extra(scenarios, scheme, condition, seed)
-    summary = _execute(scenario, extra, duration, runs_dir, f"{scheme}-{condition}-seed{seed}")
+                 duration: float | None, runs_dir: str, spec: tuple[str, dict] | None = None,
+                 override: str | None = None) -> dict:
+    scenario, extra = _joint_extra(scenarios, scheme, condition, seed, spec)
+    summary = _execute(scenario, extra, duration, runs_dir, f"{scheme}-{condition}-seed{seed}",
+                       override)
     return _joint_row(scheme, condition, seed, summary)
 
 
 def joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str, ...],
-                     duration: float | None, workers: int | None) -> pd.DataFrame:
+                     duration: float | None, workers: int | None,
+                     conditions: dict[str, tuple[str, dict]] | None = None,
+                     override: Path | None = None) -> pd.DataFrame:
     """Every scheme x condition x seed; finished runs of the same config and code are
-    reused, so an interrupted experiment resumes. One experiment per ``out``."""
+    reused, so an interrupted experiment resumes. One experiment per ``out``.
+    ``conditions``: name -> (scenario folder, fragment), default ``SCHEME_CONDITIONS``;
+    ``override``: a TOML file merged into every run's scenario."""
     with FolderLock(out, "experiment"):
-        return _joint_experiment(scenarios, out, seeds, schemes, duration, workers)
+        return _joint_experiment(scenarios, out, seeds, schemes, duration, workers,
+                                 conditions or SCHEME_CONDITIONS,
+                                 None if override is None else str(override))
 
 
 def _joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str, ...],
-                      duration: float | None, workers: int | None) -> pd.DataFrame:
+                      duration: float | None, workers: int | None,
+                      conditions: dict[str, tuple[str, dict]] = SCHEME_CONDITIONS,
+                      override: str | None = None) -> pd.DataFrame:
     runs = _prepare(out)
-    points = [(sc, cond, s) for sc in schemes for cond in SCHEME_CONDITIONS
+    points = [(sc, cond, s) for sc in schemes for cond in conditions
               for s in range(seeds)]
     rows, todo = [], []
     for sc, cond, s in points:
-        summary = _reused(runs, f"{sc}-{cond}-seed{s}", *_joint_extra(str(scenarios), sc, cond,
-                                                                       s), duration)
+        summary = _reused(runs, f"{sc}-{cond}-seed{s}", *_joint_extra(
+            str(scenarios), sc, cond, s, conditions[cond]), duration, override)
         if summary is not None:
             rows.append(_joint_row(sc, cond, s, summary))
         else:
             todo.append((sc, cond, s))
-    rows += _pool_rows(_joint_point, [(str(scenarios), sc, cond, s, duration, str(runs))
+    rows += _pool_rows(_joint_point, [(str(scenarios), sc, cond, s, duration, str(runs),
+                                       conditions[cond], override)
                                       for sc, cond, s in todo], "experiment joint", workers,
                        len(rows))
     table = pd.DataFrame(rows).sort_values(["condition", "scheme", "seed"])
@@ -716,3 +757,38 @@ def _joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str
         pareto_figure(pd.read_parquet(pareto), "Joint optimiser, straight road case 1").savefig(
             out / "figures" / "pareto.png", dpi=110)
     return agg
+
+
+# ---------------------------------------------------------------------------
+# The user's own conditions (``--conditions FILE.toml``)
+
+
+def read_conditions(path: Path, scenario: Path | None, override: Path | None = None
+                    ) -> dict[str, dict]:
+    """The conditions of a conditions file: each top-level table ``[NAME]`` is a TOML
+    fragment merged over the scenario (and the override) for every run of condition NAME.
+
+    Each is loaded once here so that a bad field fails before any run, with the file and
+    ``NAME.field`` named. A table may name its own ``scenario`` folder (joint experiment).
+    """
+    from dynaroute_sumo.config import ConfigError, check_name, read_toml
+
+    data = read_toml(path)
+    if not data:
+        raise ConfigError(path, "", "expected at least one condition table like [mine]")
+    out = {}
+    for name, fragment in data.items():
+        check_name(name, str(path), name)
+        if not isinstance(fragment, dict):
+            raise ConfigError(path, name, "expected a table of scenario fields")
+        folder = fragment.get("scenario", scenario)
+        if not isinstance(folder, str | Path):
+            raise ConfigError(path, f"{name}.scenario", "expected a scenario folder")
+        try:
+            load_scenario(folder, override,
+                          extra={k: v for k, v in fragment.items() if k != "scenario"})
+        except ConfigError as exc:
+            raise ConfigError(path, f"{name}.{exc.field_name}".rstrip("."), exc.expected
+                              ) from None
+        out[name] = fragment
+    return out

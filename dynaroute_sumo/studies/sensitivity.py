@@ -30,7 +30,7 @@ from matplotlib.figure import Figure
 from scipy import stats
 
 from dynaroute_sumo.config import deep_merge
-from dynaroute_sumo.studies.experiment import _execute, _load_summary, _pool_rows
+from dynaroute_sumo.studies.experiment import _execute, _pool_rows, _reused, scenario_title
 from dynaroute_sumo.vehicles.sensors import AUTOMOTIVE_RADAR
 
 LEADER_MODES = ("profile", "stochastic", "traffic")
@@ -59,9 +59,9 @@ def run_id(mode: str, loss: float, seed: int) -> str:
 
 
 def _point(scenario: str, mode: str, loss: float, seed: int, duration: float | None,
-           runs_dir: str) -> dict:
+           runs_dir: str, override: str | None = None) -> dict:
     summary = _execute(scenario, point_override(mode, loss, seed), duration, runs_dir,
-                       run_id(mode, loss, seed))
+                       run_id(mode, loss, seed), override)
     return _row(mode, loss, seed, summary)
 
 
@@ -99,8 +99,9 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float) -> str:
-    lines = [f"Straight road, DMPC, automotive radar, i.i.d. beacon loss, {seeds} seeds of "
+def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float,
+                   title: str = "straight_road") -> str:
+    lines = [f"Scenario {title}, DMPC, automotive radar, i.i.d. beacon loss, {seeds} seeds of "
              f"{duration_s:g} s per row: mean +- 95% CI half-width (Student t) over the seeds, "
              "worst run in brackets; collisions and CBF violations summed.", "",
              "| leader | loss | max abs spacing error [m] | max follower abs accel [m/s^2] | "
@@ -161,20 +162,25 @@ def sensitivity_figure(table: pd.DataFrame) -> Figure:
 
 def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[str, ...],
                            losses: tuple[float, ...], duration: float | None,
-                           workers: int | None) -> pd.DataFrame:
-    """Run every point (reusing finished run folders), write runs, table and figure."""
+                           workers: int | None, override: Path | None = None) -> pd.DataFrame:
+    """Run every point (reusing run folders made from the same config and code, as the
+    other experiments do), write runs, table and figure. ``override``: a TOML file merged
+    into every run's scenario."""
     start = time.perf_counter()
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
+    override = None if override is None else str(override)
     rows, todo = [], []
     for mode in modes:
         for loss in losses:
             for seed in range(seeds):
-                done = runs / run_id(mode, loss, seed) / "summary.json"
-                if done.is_file():
-                    rows.append(_row(mode, loss, seed, _load_summary(done)))
+                summary = _reused(runs, run_id(mode, loss, seed), str(scenario),
+                                  point_override(mode, loss, seed), duration, override)
+                if summary is not None:
+                    rows.append(_row(mode, loss, seed, summary))
                 else:
-                    todo.append((str(scenario), mode, loss, seed, duration, str(runs)))
+                    todo.append((str(scenario), mode, loss, seed, duration, str(runs),
+                                 override))
     rows += _pool_rows(_point, todo, "experiment sensitivity", workers, len(rows))
     frame = pd.DataFrame(rows)
     frame["leader"] = pd.Categorical(frame["leader"], categories=list(modes), ordered=True)
@@ -185,8 +191,9 @@ def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[s
     table.to_csv(out / "table.csv", index=False)
     from dynaroute_sumo.config import load_scenario
 
-    duration_s = duration or load_scenario(scenario).simulation.duration_s
-    (out / "table.md").write_text(markdown_table(table, seeds, duration_s))
+    duration_s = duration or load_scenario(scenario, override).simulation.duration_s
+    (out / "table.md").write_text(markdown_table(table, seeds, duration_s,
+                                                 scenario_title(scenario, override)))
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     sensitivity_figure(table).savefig(figures / "sensitivity.png", dpi=110)

@@ -41,3 +41,58 @@ def test_joint_experiment_into_an_existing_folder_resumes(tmp_path):
     assert all(now[k] == made[k] for k in made if k != "control-only-multihop-seed0")
     timing = ["step_ms", "optimiser_ms"]
     assert first.drop(columns=timing).equals(again.drop(columns=timing))
+
+
+def test_override_and_a_conditions_file_reach_every_run_and_change_the_key(tmp_path, capsys):
+    """--override FILE applies to every run (so a run made without it is not reused);
+    --conditions FILE.toml adds the user's own condition; the table names the scenario."""
+    override = tmp_path / "wide.toml"
+    override.write_text("[platoons.p1]\nspacing_m = 15.0\n")
+    mine = tmp_path / "mine.toml"
+    mine.write_text('[lossy]\ncase = 1\n[lossy.channel]\nloss_model = "markov"\n'
+                    "[lossy.channel.markov]\np_gb = 0.5\np_bg = 0.5\nloss_good = 0.0\n"
+                    "loss_bad = 1.0\n")
+    out = tmp_path / "exp"
+
+    def platoon(*extra: str) -> int:
+        return main(["experiment", "platoon", "--scenario", str(ROOT / "sumo_scenarios" /
+                     "lane_merge"), "--seeds", "1", "--duration", "1", "--controllers", "acc",
+                     "--conditions", f"case1,{mine}", "--workers", "1", "--out", str(out),
+                     *extra])
+
+    assert platoon() == 0
+    runs = out / "runs"
+    assert {p.name for p in runs.iterdir()} == {"acc-case1-seed0", "acc-lossy-seed0"}
+    lossy = json.loads((runs / "acc-lossy-seed0" / "summary.json").read_text())
+    plain = json.loads((runs / "acc-case1-seed0" / "summary.json").read_text())
+    assert lossy["beacon_delivery_ratio"] < plain["beacon_delivery_ratio"]
+    table = (out / "table.md").read_text()
+    assert table.startswith("Scenario lane_merge, 1 seeds") and "| acc | lossy |" in table
+    assert platoon("--override", str(override)) == 0
+    assert (out / "stale" / "acc-case1-seed0").is_dir()  # the override changed the key
+    config = (runs / "acc-case1-seed0" / "config.toml").read_text()
+    assert "spacing_m = 15.0" in config
+    assert (out / "table.md").read_text().startswith("Scenario lane_merge with wide.toml")
+
+
+def test_a_bad_conditions_file_names_the_file_and_the_field(tmp_path, capsys):
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[bad.simulation]\nstep_s = -1.0\n")
+    code = main(["experiment", "platoon", "--conditions", str(mine), "--out",
+                 str(tmp_path / "e")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert str(mine) in err and "bad.simulation.step_s" in err
+    assert not (tmp_path / "e").exists()
+
+
+def test_sensitivity_takes_an_override_and_reuses_by_run_key(tmp_path):
+    override = tmp_path / "slow.toml"
+    override.write_text("[platoons.p0]\ninitial_speed_mps = 15.0\n")
+    out = tmp_path / "sens"
+    args = ["experiment", "sensitivity", "--seeds", "2", "--duration", "1", "--leaders",
+            "profile", "--losses", "0", "--workers", "1", "--out", str(out)]
+    assert main(args) == 0
+    assert main([*args, "--override", str(override)]) == 0
+    assert (out / "stale" / "profile-loss0-seed0").is_dir()
+    assert "with slow.toml" in (out / "table.md").read_text()
