@@ -141,6 +141,18 @@ class TrafficLeaderConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SinusoidLeaderConfig:
+    """Plexe's string-stability test: the leader's speed v0 + A sin(2 pi f (t - t0)) from
+    t0 on, v0 its platoon's initial speed (vehicles/leader.py)."""
+
+    amplitude_mps: float = _field(1.0, doc="speed amplitude A [m/s]", check="nonnegative")
+    frequency_hz: float = _field(0.2, doc="oscillation frequency f (Plexe's default) [Hz]",
+                                 check="positive")
+    start_s: float = _field(0.0, doc="t0, when the oscillation starts [s]",
+                            check="nonnegative")
+
+
+@dataclass(frozen=True, kw_only=True)
 class LeaderConfig:
     profile: tuple[tuple[float, float, float], ...] = _field(
         (), doc="leader acceleration profile: rows [t_start s, t_end s, accel m/s^2]; "
@@ -156,6 +168,8 @@ class LeaderConfig:
                                                 doc="mode = stochastic")
     traffic: TrafficLeaderConfig = _field(default_factory=TrafficLeaderConfig,
                                           doc="mode = traffic")
+    sinusoid: SinusoidLeaderConfig = _field(default_factory=SinusoidLeaderConfig,
+                                            doc="mode = sinusoid")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -828,6 +842,8 @@ def _validate_leader(config: ScenarioConfig, source: str) -> None:
     if config.leader.traffic.brake_mps2 > -config.vehicle.a_min_mps2 + 1e-9:
         raise ConfigError(source, "leader.traffic.brake_mps2", "expected at most "
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2}")
+    if mode == "sinusoid":
+        _validate_sinusoid(config, source)
     if mode == "traffic" and config.merge.merging_platoon:
         raise ConfigError(source, "leader.mode", "the traffic leader cannot be combined with "
                           "a lane merge (the merging leader becomes a follower)")
@@ -1060,3 +1076,19 @@ def field_reference() -> str:
                   for r in rows]
         lines.append("")
     return "\n".join(lines)
+
+
+def _validate_sinusoid(config: ScenarioConfig, source: str) -> None:
+    """The sinusoid within the vehicle's limits: 0 <= v <= v_max, peak |a| = 2 pi f A."""
+    sin, v = config.leader.sinusoid, config.vehicle
+    for pid, p in config.platoons.items():
+        if not sin.amplitude_mps <= p.initial_speed_mps <= v.max_speed_mps - sin.amplitude_mps:
+            raise ConfigError(source, "leader.sinusoid.amplitude_mps", f"expected the speed "
+                              f"{p.initial_speed_mps:g} +- A of platoon {pid} within [0, "
+                              f"vehicle.max_speed_mps = {v.max_speed_mps:g}] m/s, got A = "
+                              f"{sin.amplitude_mps:g}")
+    peak = 2 * math.pi * sin.frequency_hz * sin.amplitude_mps
+    if peak > min(v.a_max_mps2, -v.a_min_mps2) + 1e-9:
+        raise ConfigError(source, "leader.sinusoid.amplitude_mps", f"expected a peak "
+                          f"acceleration 2 pi f A within the vehicle limits ({v.a_min_mps2:g}, "
+                          f"{v.a_max_mps2:g} m/s^2), got {peak:.3g} m/s^2")

@@ -84,3 +84,36 @@ def barrier_decrease_violations(ts: pd.DataFrame, alpha: float) -> dict[str, int
             if "safe_action" in followers else np.zeros(len(broken), dtype=bool))
     return {"cbf_decrease_violations": int(np.sum(broken & ~safe)),
             "cbf_decrease_violations_safe_action": int(np.sum(broken & safe))}
+
+
+def oscillation_ratios(ts: pd.DataFrame, t_from: float) -> pd.DataFrame:
+    """Per-vehicle amplification of a periodic disturbance (the sinusoidal leader's test).
+
+    Over t >= ``t_from`` (after the transient), the amplitude of a vehicle's speed is
+    half its peak-to-peak range, A_i = (max v_i - min v_i) / 2 [m/s]; the speed ratio is
+    A_i / A_{i-1} (vehicle i against its predecessor in the platoon, the leader being
+    i - 1 = 0). The same for the spacing error e_i from follower 2 on, with the 1 cm
+    resolution of :func:`successive_ratios` (NaN when both are below it). A ratio above 1
+    means the oscillation grows down the platoon (string instability).
+    One row per vehicle: platoon, index, vehicle, speed_amplitude_mps, speed_ratio,
+    spacing_error_amplitude_m, spacing_error_ratio.
+    """
+    rows = []
+    late = ts[ts["t"] >= t_from - 1e-9]
+    for pid, platoon in late.groupby("platoon", sort=True):
+        by = platoon.groupby("index", sort=True)
+        v_amp = by["speed_mps"].agg(lambda v: (v.max() - v.min()) / 2)
+        e_amp = by["spacing_error_m"].agg(lambda e: (e.max() - e.min()) / 2)
+        names = by["vehicle"].first()
+        for i in v_amp.index:
+            prev = i - 1
+            rows.append({
+                "platoon": pid, "index": int(i), "vehicle": names[i],
+                "speed_amplitude_mps": float(v_amp[i]),
+                "speed_ratio": float(v_amp[i] / v_amp[prev]) if prev in v_amp.index
+                and v_amp[prev] > 0 else np.nan,
+                "spacing_error_amplitude_m": float(e_amp[i]) if i >= 1 else np.nan,
+                "spacing_error_ratio": float(successive_ratios(
+                    e_amp[[prev, i]].to_numpy(), SPACING_RESOLUTION_M)[0]) if i >= 2
+                else np.nan})
+    return pd.DataFrame(rows)

@@ -149,6 +149,37 @@ def packets_figure(packets: pd.DataFrame, title: str) -> Figure:
     return fig
 
 
+def string_stability_figure(ts: pd.DataFrame, t_from: float, title: str) -> Figure:
+    """Spacing error of every follower vs time, and the per-vehicle amplification ratios
+    of :func:`~dynaroute_sumo.sim.metrics.oscillation_ratios` (after ``t_from``)."""
+    from dynaroute_sumo.sim.metrics import oscillation_ratios
+
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    ax_e, ax_r = fig.subplots(1, 2, width_ratios=(1.6, 1))
+    followers = ts[ts["role"] == "follower"]
+    vehicle_lines(ax_e, followers.assign(err_cm=100 * followers["spacing_error_m"]), "err_cm")
+    ax_e.axvline(t_from, color="grey", lw=0.8, ls=":")
+    ax_e.set(xlabel="time [s]", ylabel="spacing error (gap - desired gap) [cm]",
+             title="Spacing error per follower")
+    ax_e.legend(ncol=2, fontsize=7)
+    ratios = oscillation_ratios(ts, t_from)
+    ratios = ratios[ratios["index"] >= 1]
+    x = np.arange(len(ratios))
+    ax_r.bar(x - 0.2, ratios["speed_ratio"], 0.4, label="speed: A_v,i / A_v,i-1")
+    ax_r.bar(x + 0.2, ratios["spacing_error_ratio"], 0.4,
+             label="spacing error: A_e,i / A_e,i-1")
+    ax_r.axhline(1.0, color="k", lw=0.8)
+    ax_r.set_xticks(x, ratios["vehicle"], rotation=45, fontsize=8)
+    ax_r.set(ylabel="amplitude / predecessor's amplitude [-]",
+             title=f"Amplification after t = {t_from:g} s\n(amplitude: half peak-to-peak; "
+             "both errors < 1 cm: no bar)", xlabel="follower")
+    ax_r.legend(fontsize=8)
+    for ax in (ax_e, ax_r):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return fig
+
+
 def plot_run(run_dir: str | Path) -> list[Path]:
     """Write ``figures/*.png`` of a run folder; return the files written."""
     run_dir = Path(run_dir)
@@ -171,6 +202,14 @@ def plot_run(run_dir: str | Path) -> list[Path]:
         packets = pd.read_parquet(packets_path)
         if len(packets):
             figures.append(("packets", packets_figure(packets, f"Data: {title}")))
+    config = tomllib.loads(config_path.read_text())
+    leader = config.get("leader", {})
+    if leader.get("mode") == "sinusoid":
+        sin = leader["sinusoid"]  # the transient: the first period of the oscillation
+        figures.append(("string_stability", string_stability_figure(
+            ts, sin["start_s"] + 1.0 / sin["frequency_hz"],
+            f"Sinusoidal leader ({sin['amplitude_mps']:g} m/s, {sin['frequency_hz']:g} Hz): "
+            f"{title}")))
     if (run_dir / "pareto.parquet").is_file():
         figures.append(("pareto", pareto_figure(pd.read_parquet(run_dir / "pareto.parquet"),
                                                 "Joint optimiser")))

@@ -14,9 +14,15 @@ predicts about itself.
   platoon vType's limits) behind ``leader.traffic.vehicles`` background vehicles;
   the front one cruises at the platoon's initial speed and brakes at random times
   (:func:`front_vehicle_speeds`).
+- ``sinusoid``: Plexe's string-stability test. The leader's speed is
+  v(t) = v0 + A sin(2 pi f (t - t0)) from t0 on (v0: its platoon's initial speed); over
+  each step it executes the constant acceleration (v(t + dt) - v(t)) / dt, so its speed
+  is exactly v at every step. It knows its future but broadcasts it over the horizon T
+  only, as the two unforeseeable leaders do, so a follower sees no further ahead than in
+  Plexe (a plan 50 steps long would make the test trivial).
 
-In the last two the leader cannot know its future, so its broadcast plan is its own
-prediction over the horizon T only (:func:`leader_plan_length`): it predicts the
+In stochastic and traffic the leader cannot know its future, so its broadcast plan is
+its own prediction over the horizon T only (:func:`leader_plan_length`): it predicts the
 random part by its conditional mean, an exponential decay of the present deviation.
 The stochastic leader knows its intended profile and w(k): it predicts
 a(k + j) = profile(t_{k+j}) + w(k) phi^j, the OU process's exact conditional mean
@@ -166,6 +172,39 @@ class TrafficLeader:
         return _limited_plan(wanted, states, led, self.vehicle, dt)
 
 
+class SinusoidLeader:
+    """Speed v0 + A sin(2 pi f (t - t0)), broadcast over the horizon T (module docstring)."""
+
+    driven_by_sumo = False
+
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+        self.cfg = config.leader.sinusoid
+        self.depart_speed = np.asarray(depart_speed, dtype=float)
+        self.dt = config.simulation.step_s
+        self.length = leader_plan_length(config)
+
+    def speed(self, t: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """v(t) [m/s] for leaders of initial speed ``v0`` (m,) at times ``t`` (H,): (m, H)."""
+        c = self.cfg
+        phase = 2 * np.pi * c.frequency_hz * np.maximum(np.asarray(t, float) - c.start_s, 0.0)
+        return np.asarray(v0, float)[:, None] + c.amplitude_mps * np.sin(phase)[None, :]
+
+    def _steps(self, t: float, v0: np.ndarray, n: int) -> np.ndarray:
+        """Accelerations (m, n) over the steps starting at t, t + dt, ... [m/s^2]."""
+        v = self.speed(t + self.dt * np.arange(n + 1), v0)
+        return np.diff(v, axis=1) / self.dt
+
+    def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
+        return self._steps(states.t, self.depart_speed[led], 1)[:, 0]
+
+    def next_speed(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
+        return self.speed(np.array([states.t + self.dt]), self.depart_speed[led])[:, 0]
+
+    def plans(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
+        accel = self._steps(states.t, self.depart_speed[led], self.length + 1)
+        return integrate(states.s[led], states.speed[led], accel, self.dt)
+
+
 def _limited_plan(wanted: np.ndarray, states: VehicleStates, led: np.ndarray,
                   vehicle, dt: float) -> np.ndarray:
     """The plans (m, T+1, 3) of leaders ``led`` that accelerate as ``wanted`` (m, T+1)
@@ -178,7 +217,8 @@ def _limited_plan(wanted: np.ndarray, states: VehicleStates, led: np.ndarray,
     return integrate(states.s[led], states.speed[led], accel, dt)
 
 
-LEADERS = {"profile": ProfileLeader, "stochastic": StochasticLeader, "traffic": TrafficLeader}
+LEADERS = {"profile": ProfileLeader, "stochastic": StochasticLeader, "traffic": TrafficLeader,
+           "sinusoid": SinusoidLeader}
 
 
 def make_leader(config: ScenarioConfig, depart_speed: np.ndarray):

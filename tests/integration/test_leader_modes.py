@@ -90,3 +90,19 @@ def test_lane_merge_with_the_automotive_radar(tmp_path):
     assert summary["merge_completed_s"] is not None
     assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
     assert set(summary["final_lanes"].values()) == {0}
+
+
+def test_sinusoidal_leader_in_sumo_and_its_string_stability_figure(straight_road, tmp_path):
+    from dynaroute_sumo.sim.plots import plot_run
+
+    run = _run(straight_road, tmp_path, '[leader]\nmode = "sinusoid"\n', "--controller", "dmpc",
+               "--duration", "8", run_id="sin")
+    ts, summary = load(run)
+    leader = ts[ts["vehicle"] == "p0.0"]
+    np.testing.assert_allclose(leader["speed_mps"], 20 + np.sin(2 * np.pi * 0.2 * leader["t"]),
+                               atol=1e-9)
+    assert summary["collisions"] == 0
+    # the followers oscillate too: the leader's disturbance reaches them
+    last = ts[ts["vehicle"] == "p0.3"]["speed_mps"]
+    assert last.max() - last.min() > 1.0
+    assert (run / "figures" / "string_stability.png") in plot_run(run)
