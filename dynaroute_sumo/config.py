@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import os
 import re
 import tomllib
 import typing
@@ -62,10 +63,25 @@ class SimulationConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class NetworkConfig:
-    nodes: str = _field(doc="SUMO plain node file (.nod.xml), relative to the scenario folder")
-    edges: str = _field(doc="SUMO plain edge file (.edg.xml), relative to the scenario folder")
+    """Either plain SUMO inputs (nodes + edges, built with netconvert and cached) or an
+    existing network (net_file, or a sumocfg naming one). Paths are relative to the
+    scenario folder."""
+
+    nodes: str = _field("", doc="SUMO plain node file (.nod.xml); with edges, instead of "
+                        "net_file")
+    edges: str = _field("", doc="SUMO plain edge file (.edg.xml)")
     connections: str = _field("", doc="optional plain connection file (.con.xml)")
-    route: tuple[str, ...] = _field(doc="edge ids every platoon vehicle drives, in order")
+    net_file: str = _field("", doc="an existing SUMO network (.net.xml) instead of "
+                           "nodes/edges")
+    sumocfg: str = _field("", doc="a SUMO configuration (.sumocfg) whose net-file and "
+                          "route-files are used (instead of net_file and route_files)")
+    route_files: tuple[str, ...] = _field(
+        (), doc="SUMO route files loaded with the platoons' own (the user's demand): SUMO "
+        "drives their vehicles, which count as background traffic (they beacon and relay)")
+    route_id: str = _field("", doc="id of a <route> in route_files (or the sumocfg's) that "
+                           "every platoon drives, instead of route")
+    route: tuple[str, ...] = _field((), doc="edge ids every platoon vehicle drives, in order; "
+                                    "the platoons start on the first")
     lanes: int = _field(2, doc="number of lanes at the start of the route", check="positive")
 
 
@@ -758,8 +774,57 @@ def load_scenario(
     data.pop("cases", None)
     config = _build(ScenarioConfig, data, "", source)
     config = dataclasses.replace(config, directory=str(scenario_dir.resolve()))
+    config = _resolved_network(config, source)
     validate(config, source)
     return config
+
+
+def _xml_root(path: Path, source: str, field_name: str) -> ET.Element:
+    if not path.is_file():
+        raise ConfigError(source, field_name, f"file {str(path)!r} not found")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ConfigError(path, "", f"malformed SUMO XML: {exc}") from None
+
+
+def _resolved_network(config: ScenarioConfig, source: str) -> ScenarioConfig:
+    """The network with a sumocfg's net-file and route-files and a route_id's edges filled
+    in (paths relative to the scenario folder), so the rest of the code reads one form."""
+    net, folder = config.network, Path(config.directory)
+    changes: dict = {}
+    if net.sumocfg:
+        if net.net_file or net.route_files:
+            raise ConfigError(source, "network.sumocfg", "expected either sumocfg or "
+                              "net_file / route_files, not both")
+        cfg_path = folder / net.sumocfg
+        root = _xml_root(cfg_path, source, "network.sumocfg")
+        values = {e.tag: e.get("value", "") for e in root.iter() if e.get("value") is not None}
+        if not values.get("net-file"):
+            raise ConfigError(cfg_path, "net-file", "expected <net-file value=...> in <input>")
+
+        def rel(name: str) -> str:
+            return os.path.relpath((cfg_path.parent / name.strip()).resolve(), folder)
+
+        changes["net_file"] = rel(values["net-file"])
+        changes["route_files"] = tuple(rel(r) for r in values.get("route-files", "").split(",")
+                                       if r.strip())
+    if net.route_id:
+        if net.route:
+            raise ConfigError(source, "network.route_id", "expected either route_id or route, "
+                              "not both")
+        found = None
+        for name in changes.get("route_files", net.route_files):
+            for r in _xml_root(folder / name, source, "network.route_files").iter("route"):
+                if r.get("id") == net.route_id:
+                    found = tuple(r.get("edges", "").split())
+        if not found:
+            raise ConfigError(source, "network.route_id", f"expected the id of a <route> in "
+                              f"the route files, got {net.route_id!r}")
+        changes["route"] = found
+    if not changes:
+        return config
+    return dataclasses.replace(config, network=dataclasses.replace(net, **changes))
 
 
 def case_fragment_applied(data: dict, case, source: str) -> dict:
@@ -795,12 +860,24 @@ def validate(config: ScenarioConfig, source: str) -> None:
         raise ConfigError(source, "simulation.duration_s",
                           f"expected a multiple of simulation.step_s = {sim.step_s}")
     if not config.network.route:
-        raise ConfigError(source, "network.route", "expected at least one edge id")
-    for name in ("nodes", "edges", "connections"):
+        raise ConfigError(source, "network.route", "expected at least one edge id (or "
+                          "network.route_id)")
+    net = config.network
+    if net.net_file and (net.nodes or net.edges):
+        raise ConfigError(source, "network.net_file", "expected either net_file or "
+                          "nodes / edges, not both")
+    if not net.net_file and not (net.nodes and net.edges):
+        raise ConfigError(source, "network.nodes", "expected nodes and edges (plain SUMO "
+                          "files), or net_file (an existing network)")
+    for name in ("nodes", "edges", "connections", "net_file"):
         rel = getattr(config.network, name)
         if rel and not (Path(config.directory) / rel).is_file():
             raise ConfigError(source, f"network.{name}", f"file {rel!r} not found in "
                               f"{config.directory}")
+    for i, rel in enumerate(net.route_files):
+        if not (Path(config.directory) / rel).is_file():
+            raise ConfigError(source, f"network.route_files[{i}]", f"file {rel!r} not found "
+                              f"in {config.directory}")
     for i, (t0, t1, _) in enumerate(config.leader.profile):
         if not 0 <= t0 < t1:
             raise ConfigError(source, f"leader.profile[{i}]",
@@ -872,9 +949,28 @@ def check_name(name: str, source: str, field_name: str) -> str:
     return name
 
 
+def net_edges(path: Path) -> dict[str, tuple[float, int]]:
+    """(length [m], lanes) of every normal (not internal) edge of a SUMO ``.net.xml``."""
+    out = {}
+    for e in ET.parse(path).getroot().iter("edge"):
+        lanes = e.findall("lane")
+        if e.get("function") == "internal" or not lanes:
+            continue
+        out[e.get("id")] = (float(lanes[0].get("length")), len(lanes))
+    return out
+
+
 def _route_edge_lengths(config: ScenarioConfig) -> dict[str, float]:
-    """Length [m] of every edge of the plain edge file (``length`` or node to node)."""
+    """Length [m] of every edge of the plain edge file (``length`` or node to node), or of
+    the net_file."""
     folder = Path(config.directory)
+    if config.network.net_file:
+        try:
+            return {k: length for k, (length, _) in net_edges(folder / config.network.net_file)
+                    .items()}
+        except (ET.ParseError, ValueError, TypeError) as exc:
+            raise ConfigError(folder / config.network.net_file, "", f"malformed SUMO network: "
+                              f"{exc}") from None
     try:
         nodes = {n.get("id"): (float(n.get("x", 0)), float(n.get("y", 0)))
                  for n in ET.parse(folder / config.network.nodes).getroot().iter("node")}
@@ -927,15 +1023,22 @@ def _check_names_and_limits(config: ScenarioConfig, source: str) -> None:
         raise ConfigError(source, "data.interval_s", f"expected at least one slot "
                           f"(channel.slot_s = {slot}), got {config.data.interval_s:g}")
     folder = Path(config.directory)
-    if not (folder / config.network.nodes).is_file() or \
-            not (folder / config.network.edges).is_file():
+    net = config.network
+    inputs = [net.net_file] if net.net_file else [net.nodes, net.edges]
+    if not all(name and (folder / name).is_file() for name in inputs) or not net.route:
         return  # validate() names the missing file
     lengths = _route_edge_lengths(config)
     for i, edge in enumerate(config.network.route):
         if edge not in lengths:
+            known = sorted(lengths)
             raise ConfigError(source, f"network.route[{i}]", f"expected an edge id of "
-                              f"{config.network.edges} ({', '.join(sorted(lengths))}), got "
-                              f"{edge!r}")
+                              f"{net.net_file or net.edges} ({', '.join(known[:20])}"
+                              f"{', ...' if len(known) > 20 else ''}), got {edge!r}")
+    if net.net_file:
+        lanes = net_edges(folder / net.net_file)[net.route[0]][1]
+        if net.lanes > lanes:
+            raise ConfigError(source, "network.lanes", f"expected at most the {lanes} lanes of "
+                              f"edge {net.route[0]!r}, got {net.lanes}")
     _check_road_capacity(config, source, lengths[config.network.route[0]])
 
 

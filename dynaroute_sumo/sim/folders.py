@@ -205,7 +205,8 @@ def run_key(config: ScenarioConfig) -> str:
     resolved = to_toml_dict(config)
     folder = Path(resolved.pop("directory"))
     h = hashlib.sha256(tomli_w.dumps(resolved).encode())
-    for name in (config.network.nodes, config.network.edges, config.network.connections):
+    net = config.network
+    for name in (net.nodes, net.edges, net.connections, net.net_file, *net.route_files):
         if name:
             h.update(name.encode() + b"\0" + (folder / name).read_bytes() + b"\0")
     h.update(source_fingerprint().encode())

@@ -16,8 +16,11 @@ from dynaroute_sumo.sumo.binaries import sumo_binary, sumo_environment
 
 
 def build_network(scenario_dir: str | Path, network: NetworkConfig) -> Path:
-    """Return the path of the scenario's network, building it if needed."""
+    """Return the path of the scenario's network, building it if needed; a ``net_file``
+    is used as it is."""
     scenario_dir = Path(scenario_dir)
+    if network.net_file:
+        return scenario_dir / network.net_file
     inputs = [network.nodes, network.edges] + ([network.connections] if network.connections
                                                 else [])
     netconvert = sumo_binary("netconvert")

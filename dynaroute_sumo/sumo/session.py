@@ -45,9 +45,11 @@ def sumo_command(config: ScenarioConfig, net: Path, routes: Path, gui: bool,
                  log: Path | None) -> list[str]:
     """The SUMO command line. Collisions are detected and reported, never resolved:
     ``--collision.action warn`` keeps both vehicles, teleporting is off."""
+    # The user's own demand (network.route_files) is loaded after the platoons' routes.
+    demand = [str(Path(config.directory) / name) for name in config.network.route_files]
     cmd = [
         str(sumo_binary("sumo-gui" if gui else "sumo")),
-        "--net-file", str(net), "--route-files", str(routes),
+        "--net-file", str(net), "--route-files", ",".join([str(routes), *demand]),
         "--step-length", repr(config.simulation.step_s),
         "--step-method.ballistic", "true",
         "--collision.action", "warn",
@@ -97,6 +99,7 @@ class SumoSession:
             raise ValueError(f"unknown SUMO backend {backend!r}; expected one of {BACKENDS}")
         self.backend = backend
         self.roster = roster
+        self._platoon_ids = frozenset(roster.ids)
         self.step_s = config.simulation.step_s
         self.lanechange_hold_s = config.simulation.duration_s + 1.0
         cmd = sumo_command(config, net, routes, gui, log)
@@ -136,14 +139,16 @@ class SumoSession:
         return self.steps_done * self.step_s
 
     def _subscribe_background(self) -> None:
+        # Every vehicle not of a platoon is background traffic: ours (bg.*) and the
+        # user's demand from network.route_files.
         for vid in self.api.simulation.getDepartedIDList():
-            if vid.startswith(BACKGROUND_PREFIX):
+            if vid not in self._platoon_ids:
                 self.api.vehicle.subscribe(vid, self._bg_vars)
-                self.background_inserted += 1
+                self.background_inserted += vid.startswith(BACKGROUND_PREFIX)
 
     def read_background(self) -> Background:
         """Background vehicles currently on the road, from the same subscription read."""
-        rows = [(vid, r) for vid, r in self._results.items() if vid.startswith(BACKGROUND_PREFIX)]
+        rows = [(vid, r) for vid, r in self._results.items() if vid not in self._platoon_ids]
         if not rows:
             return Background.empty()
         x, y, speed, angle, lane, accel = (np.array(col, dtype=float) for col in zip(
