@@ -83,3 +83,36 @@ def test_bad_network_fields_are_named(own_network, extra, field, fragment):
     with pytest.raises(ConfigError, match=fragment) as err:
         load_scenario(own_network, extra=extra)
     assert err.value.field_name == field
+
+
+def test_gap_along_the_route_is_sumos_leader_gap_through_the_junction_and_bend(own_network,
+                                                                              tmp_path):
+    """s = departPos + SUMO's odometer: the gap from it equals SUMO's own leader gap
+    (getLeader + minGap) at every step, on the straight, in the junction and in the bend."""
+    from dynaroute_sumo.sumo import SumoSession, build_network
+    from dynaroute_sumo.sumo.routes import write_routes
+    from dynaroute_sumo.vehicles.platoon import Roster, gap_to_predecessor
+
+    config = load_scenario(own_network, extra={"platoons": {"p0": {"leader_position_m": 740.0},
+                                                            "p1": {"leader_position_m": 740.0}}})
+    roster = Roster.from_config(config)
+    routes = write_routes(tmp_path / "r.rou.xml", config, roster)
+    worst, on_curve = 0.0, 0
+    speeds = roster.depart_speed - 0.5 * roster.index  # the gaps open slowly
+    with SumoSession(config, roster, build_network(config.directory, config.network),
+                     routes) as sumo:
+        for _ in range(150):
+            states = sumo.read_states()
+            ours = gap_to_predecessor(states.s, roster.topology.predecessor,
+                                      config.vehicle.length_m)
+            for i, vid in enumerate(roster.ids):
+                if roster.index[i] == 0:
+                    continue
+                _, dist = sumo.api.vehicle.getLeader(vid, 200.0)
+                worst = max(worst, abs(dist + config.vehicle.min_gap_m - ours[i]))
+                on_curve += sumo.api.vehicle.getRoadID(vid) == "curve"
+            sumo.apply(speeds, {})
+            sumo.step()
+    assert on_curve > 100  # the check covered the bend
+    print(f"largest |our gap - SUMO leader gap| {worst:.2e} m")
+    assert worst < 1e-6, worst
