@@ -210,6 +210,9 @@ class SensorsConfig:
         check="nonnegative")
 
 
+CONTROLLER_NAMES = ("dmpc", "cacc", "ploeg", "acc")
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlatoonConfig:
     lane: int = _field(doc="lane index at the start (0 = rightmost)", check="nonnegative")
@@ -222,6 +225,8 @@ class PlatoonConfig:
         ref="Table 1, eq. 21")
     initial_speed_mps: float = _field(20.0, doc="speed of every member at t = 0 [m/s]",
                                       check="nonnegative")
+    controller: str = _field("", doc="this platoon's follower controller (Plexe-style mixed "
+                             "platoons); '' = controller.name", choices=("",) + CONTROLLER_NAMES)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -342,9 +347,6 @@ class AccConfig:
                                  check="nonnegative")
     spacing_gain: float = _field(0.1, doc="lambda, weight of the spacing error [1/s]",
                             check="positive")
-
-
-CONTROLLER_NAMES = ("dmpc", "cacc", "ploeg", "acc")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -901,6 +903,11 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.joint.scheme == "joint" and config.controller.name != "dmpc":
         raise ConfigError(source, "controller.name", "the joint scheme needs the dmpc "
                           f"controller (its cost is objective 2), got {config.controller.name!r}")
+    for pid, p in config.platoons.items():
+        if config.joint.scheme == "joint" and p.controller not in ("", "dmpc"):
+            raise ConfigError(source, f"platoons.{pid}.controller", "the joint scheme needs "
+                              "dmpc on every platoon (its cost is objective 2), got "
+                              f"{p.controller!r}")
     _validate_leader(config, source)
     merge = config.merge
     if merge.merging_platoon:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
+
 from dynaroute_sumo.config import ConfigError, ScenarioConfig
 from dynaroute_sumo.control.acc import AccController
 from dynaroute_sumo.control.base import Controller
@@ -22,12 +24,28 @@ CONTROLLERS: dict[str, Callable[[ScenarioConfig], Controller]] = {
 
 
 def make_controller(config: ScenarioConfig, source: str = "config") -> Controller:
-    """The controller named by ``controller.name``, or a ConfigError naming the choices."""
+    """The controller named by ``controller.name``, or a ConfigError naming the choices;
+    when platoons name their own (``[platoons.<id>] controller``), a MixedController."""
     name = config.controller.name
     if name not in CONTROLLERS:
         raise ConfigError(source, "controller.name",
                           f"expected one of {', '.join(CONTROLLERS)}, got {name!r}")
-    return CONTROLLERS[name](config)
+    by_platoon = platoon_controllers(config)
+    if len(set(by_platoon.values())) == 1 and name in by_platoon.values():
+        return CONTROLLERS[name](config)
+    from dynaroute_sumo.control.mixed import MixedController
+    from dynaroute_sumo.vehicles.platoon import Roster
+
+    roster = Roster.from_config(config)
+    owner = np.array([by_platoon[p] for p in roster.platoon])
+    names = dict.fromkeys(by_platoon.values())
+    return MixedController({n: CONTROLLERS[n](config) for n in names}, owner,
+                           config.simulation.step_s)
 
 
-__all__ = ["CONTROLLERS", "Controller", "make_controller"]
+def platoon_controllers(config: ScenarioConfig) -> dict[str, str]:
+    """The follower controller of each platoon: its own, else ``controller.name``."""
+    return {pid: p.controller or config.controller.name for pid, p in config.platoons.items()}
+
+
+__all__ = ["CONTROLLERS", "Controller", "make_controller", "platoon_controllers"]

@@ -67,3 +67,36 @@ def test_experiment_rejects_unknown_controller(tmp_path):
     assert main(["experiment", "platoon", "--controllers", "magic", "--out",
                  str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_each_platoon_runs_its_own_controller(straight_road, tmp_path):
+    """[platoons.p1] controller = "ploeg" next to the scenario's DMPC: p0 drives exactly as
+    in the all-DMPC run, p1 exactly as in the all-Ploeg run (the channel's draws are the
+    same; a controller sees only its own platoon's followers)."""
+    override = tmp_path / "mixed.toml"
+    override.write_text('[platoons.p1]\ncontroller = "ploeg"\n')
+    mixed = load(run_cli(straight_road, tmp_path, "--override", str(override), "--duration",
+                         "12", "--no-plots", run_id="mixed"))[0]
+    columns = ["t", "vehicle", "speed_mps", "gap_m", "accel_cmd_mps2"]
+    for controller, platoon in (("dmpc", "p0"), ("ploeg", "p1")):
+        alone = load(run_cli(straight_road, tmp_path, "--controller", controller, "--duration",
+                             "12", "--no-plots", run_id=controller))[0]
+        pd.testing.assert_frame_equal(
+            mixed[mixed["platoon"] == platoon][columns].reset_index(drop=True),
+            alone[alone["platoon"] == platoon][columns].reset_index(drop=True))
+    # the barrier rule is recorded for DMPC's followers only
+    followers = mixed[mixed["role"] == "follower"]
+    rules = followers.groupby("platoon")["barrier_rule"].unique()
+    assert set(rules["p1"]) == {""} and "plan" in set(rules["p0"])
+
+
+def test_the_joint_scheme_refuses_a_platoon_without_dmpc(straight_road, tmp_path, capsys):
+    from dynaroute_sumo.cli import main
+
+    override = tmp_path / "mixed.toml"
+    override.write_text('[platoons.p1]\ncontroller = "acc"\n')
+    code = main(["run", str(straight_road), "--scheme", "joint", "--override", str(override),
+                 "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "platoons.p1.controller" in err and "needs dmpc on every platoon" in err
