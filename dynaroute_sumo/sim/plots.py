@@ -24,6 +24,9 @@ PANELS = (
 
 
 STYLES = ("-", "--", ":", "-.")
+# The follower controllers by their published names (legends, titles).
+CONTROLLER_NAMES = {"dmpc": "DMPC with CBF (DynaRoute)", "cacc": "PATH CACC (Rajamani 2000)",
+                    "ploeg": "CACC (Ploeg 2011)", "acc": "ACC (constant time gap)"}
 
 
 def vehicle_lines(ax, ts: pd.DataFrame, column: str) -> None:

@@ -34,7 +34,9 @@ import hashlib
 import itertools
 import json
 import os
+import re
 import time
+import tomllib
 import typing
 from pathlib import Path
 
@@ -361,32 +363,96 @@ def collect(out: Path, spec: SweepSpec | None = None,
     os.replace(tmp, out / "sweep.parquet")
     from dynaroute_sumo.sim.results import versions
 
-    report = {"spec": str(spec.path) if spec else None,
-              "spec_text": spec.path.read_text() if spec else None,
+    spec_path, spec_text = _spec_of(out, spec)
+    report = {"spec": spec_path, "spec_text": spec_text,
               "runs": len(table),
               "done": int((table["status"] == "done").sum()) if len(table) else 0,
               "failed": int((table["status"] == "failed").sum()) if len(table) else 0,
               "versions": versions("n/a")}
-    (out / "sweep.json").write_text(json.dumps(report, indent=2) + "\n")
-    if spec is not None and spec.figure and len(table):
-        sweep_figure(table, spec.figure).savefig(out / "sweep.png", dpi=110)
+    tmp = out / ".sweep.json.tmp"
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    os.replace(tmp, out / "sweep.json")
+    figure = spec.figure if spec is not None else (
+        tomllib.loads(spec_text).get("figure") if spec_text else None)
+    if figure and len(table) and (table["status"] == "done").any():
+        sweep_figure(table, figure).savefig(out / "sweep.png", dpi=110)
     return table
 
 
+def _spec_of(out: Path, spec: SweepSpec | None) -> tuple[str | None, str | None]:
+    """(path, text) of the sweep's spec: the one given, else the one the last
+    ``sweep.json`` recorded (``--collect`` keeps it rather than writing null)."""
+    if spec is not None:
+        return str(spec.path), spec.path.read_text()
+    try:
+        old = json.loads((out / "sweep.json").read_text())
+        return old.get("spec"), old.get("spec_text")
+    except (OSError, ValueError):
+        return None, None
+
+
+# Units of summary metrics by the suffix of their name.
+METRIC_UNITS = (("_mbps", "Mbit/s"), ("_bps", "bit/s"), ("_mps2", "m/s^2"), ("_mps", "m/s"),
+                ("_ms", "ms"), ("_m2", "m^2"), ("_pps", "packets/s"), ("_s", "s"), ("_m", "m"))
+
+
+def axis_label(name: str) -> str:
+    """A readable axis label with its unit: a config field's name and the unit of its
+    doc (``data.load_pps`` -> 'data.load_pps [1/s]'), a metric's by its suffix
+    (``throughput_bps`` -> 'throughput [bit/s]'); PDR and ratios are [-]."""
+    from dynaroute_sumo.config import field_rows
+
+    section, _, field_name = name.rpartition(".")
+    for sec, rows in field_rows():
+        pattern = re.escape(sec).replace(re.escape("<id>"), "[^.]+")
+        if re.fullmatch(pattern, section):
+            for r in rows:
+                if r["name"] == field_name:
+                    return f"{name} [{r['unit']}]" if r["unit"] else name
+    for suffix, unit in METRIC_UNITS:
+        if name.endswith(suffix):
+            return f"{name.removesuffix(suffix).replace('_', ' ')} [{unit}]"
+    return f"{name.replace('_', ' ')} [-]" if name in ("pdr",) or "ratio" in name else name
+
+
+def _display(value) -> str:
+    from dynaroute_sumo.studies.experiment import PAPER_NAMES
+    from dynaroute_sumo.sim.plots import CONTROLLER_NAMES
+
+    return {**PAPER_NAMES, **CONTROLLER_NAMES}.get(value, str(value))
+
+
 def sweep_figure(table: pd.DataFrame, figure: dict):
-    """y against x (mean +- standard deviation over seeds), one line per hue."""
+    """y against x, one series per hue: the mean over the seeds with its 95% Student-t
+    interval. A numeric x is drawn as lines; a categorical x (strings) as points side by
+    side, with no line between categories."""
     from matplotlib.figure import Figure
+
+    from dynaroute_sumo.studies.experiment import t_interval
 
     x, y, hue = figure["x"], figure["y"], figure.get("hue")
     done = table[table["status"] == "done"]
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    categorical = not pd.api.types.is_numeric_dtype(done[x])
+    categories = list(dict.fromkeys(done[x])) if categorical else []
+    fig = Figure(figsize=(6.8, 4.6), layout="constrained")
     ax = fig.subplots()
-    groups = done.groupby(hue) if hue else [(None, done)]
-    for label, part in groups:
-        stats = part.groupby(x)[y].agg(["mean", "std"]).reset_index()
-        ax.errorbar(stats[x], stats["mean"], yerr=stats["std"].fillna(0), marker="o",
-                    capsize=3, label=str(label) if label is not None else y)
-    ax.set(xlabel=x, ylabel=y, title=f"{y} vs {x}")
+    groups = list(done.groupby(hue, sort=False)) if hue else [(None, done)]
+    for n, (label, part) in enumerate(groups):
+        stats = [(v, *t_interval(g[y])) for v, g in part.groupby(x, sort=not categorical)]
+        xs = [v for v, *_ in stats]
+        means = [m for _, m, _, _ in stats]
+        halves = [0.0 if h != h else h for _, _, h, _ in stats]
+        if categorical:
+            xs = [categories.index(v) + 0.08 * (n - (len(groups) - 1) / 2) for v in xs]
+        ax.errorbar(xs, means, yerr=halves, marker="o", capsize=3,
+                    linestyle="none" if categorical else "-",
+                    label=_display(label) if label is not None else axis_label(y))
+    if categorical:
+        ax.set_xticks(range(len(categories)), [_display(c) for c in categories])
+    seeds = int(done.groupby([c for c in (x, hue) if c])["seed"].count().min())
+    ax.set(xlabel=axis_label(x), ylabel=axis_label(y),
+           title=f"{axis_label(y).split(' [')[0]} vs {x}\n(mean and 95% CI over {seeds} "
+           "seeds, Student t)")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(title=axis_label(hue) if hue else None, fontsize=8)
     return fig

@@ -237,3 +237,35 @@ def test_results_markdown_averages_the_seeds_per_point():
     text = results_markdown(table, ["data.router"], ("pdr", "router"))
     assert "| data.router | pdr |" in text  # a text column is no metric to average
     assert "| gpsr | 0.6 |" in text and "| erp | 0.9 |" in text
+
+
+def test_collect_keeps_the_spec_and_redraws_the_figure(tmp_path):
+    """--collect alone keeps the spec sweep.json recorded (not null) and redraws sweep.png;
+    a categorical x is drawn as points with no line between categories."""
+    import json
+
+    from dynaroute_sumo.studies.sweep import axis_label, sweep_figure
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'scenario = "{ROOT / "sumo_scenarios" / "straight_road"}"\nseeds = [0]\n'
+                    'metrics = ["min_gap_m"]\n[base]\nsimulation = { duration_s = 1.0 }\n'
+                    '[grid]\n"controller.name" = ["acc", "cacc"]\n'
+                    '[figure]\nx = "controller.name"\ny = "min_gap_m"\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(spec), "--workers", "1", "--out", str(out)]) == 0
+    first = json.loads((out / "sweep.json").read_text())
+    (out / "sweep.png").unlink()
+    assert main(["sweep", "--collect", str(out)]) == 0
+    again = json.loads((out / "sweep.json").read_text())
+    assert again["spec"] == first["spec"] == str(spec)
+    assert again["spec_text"] == spec.read_text()
+    assert (out / "sweep.png").is_file()
+    fig = sweep_figure(collect(out), {"x": "controller.name", "y": "min_gap_m"})
+    ax = fig.axes[0]
+    assert all(line.get_linestyle() == "None" for line in ax.get_lines())
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["ACC (constant time gap)",
+                                                           "PATH CACC (Rajamani 2000)"]
+    assert ax.get_ylabel() == "min gap [m]" and "95% CI over 1 seeds" in ax.get_title()
+    assert axis_label("data.load_pps") == "data.load_pps [1/s]"
+    assert axis_label("platoons.p0.spacing_m") == "platoons.p0.spacing_m [m]"
+    assert axis_label("throughput_bps") == "throughput [bit/s]"
