@@ -416,8 +416,8 @@ def axis_label(name: str) -> str:
 
 
 def _display(value) -> str:
-    from dynaroute_sumo.studies.experiment import PAPER_NAMES
     from dynaroute_sumo.sim.plots import CONTROLLER_NAMES
+    from dynaroute_sumo.studies.experiment import PAPER_NAMES
 
     return {**PAPER_NAMES, **CONTROLLER_NAMES}.get(value, str(value))
 
