@@ -81,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="(re)draw the figures of a results folder",
                           description="Draw figures/*.png from a run folder's written files.")
     plot.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run's results folder")
+    plot.add_argument("--format", default="png", metavar="LIST",
+                      help="comma-separated figure formats: png, pdf, svg (pdf and svg are "
+                      "vector figures for a paper; default png)")
 
     exp = sub.add_parser("experiment", help="run one of the paper's experiments",
                          description="Run a paper experiment over controllers, channel "
@@ -280,7 +283,14 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     for name in ("timeseries.parquet", "summary.json"):
         if not (run_dir / name).is_file():
             raise ConfigError(run_dir, "", f"not a run folder: {name} is missing")
-    for path in plot_run(run_dir):
+    from dynaroute_sumo.sim.plots import FORMATS
+
+    formats = tuple(f for f in args.format.split(",") if f)
+    unknown = [f for f in formats if f not in FORMATS] or ([] if formats else ["(none)"])
+    if unknown:
+        raise ConfigError("command line", "--format", f"expected some of "
+                          f"{', '.join(FORMATS)}, got {', '.join(unknown)}")
+    for path in plot_run(run_dir, formats):
         print(path)
     return 0
 

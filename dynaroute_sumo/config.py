@@ -97,6 +97,10 @@ class SumoConfig:
         0.0, doc="SUMO --lanechange.duration; 0 = instantaneous lane change [s]",
         check="nonnegative",
     )
+    fcd_period_s: float = _field(
+        1.0, doc="SUMO writes every vehicle's position, speed and lane (the background "
+        "traffic too) to fcd.xml in the run folder at this period (--fcd-output); "
+        "0 = off [s]", check="nonnegative")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -39,15 +39,23 @@ def vehicle_lines(ax, ts: pd.DataFrame, column: str) -> None:
 
 
 def platoon_dynamics(ts: pd.DataFrame, title: str) -> Figure:
-    """Gap, speed and acceleration of every vehicle vs time (the paper's figs. 5-7)."""
-    fig = Figure(figsize=(15, 4.2), layout="constrained")
-    axes = fig.subplots(1, 3)
-    for ax, (column, label, name) in zip(axes, PANELS, strict=True):
+    """Gap, speed and acceleration of every vehicle vs time (the paper's figs. 5-7), and
+    the followers' spacing error (gap minus desired gap) in centimetres."""
+    fig = Figure(figsize=(20, 4.2), layout="constrained")
+    axes = fig.subplots(1, 4)
+    for ax, (column, label, name) in zip(axes, PANELS, strict=False):
         vehicle_lines(ax, ts, column)
         ax.set(xlabel="time [s]", ylabel=label, title=name)
         ax.grid(alpha=0.3)
     axes[0].axhline(0.0, color="k", lw=0.8)
-    axes[-1].legend(ncol=2, fontsize=7, loc="lower left")
+    axes[2].legend(ncol=2, fontsize=7, loc="lower left")
+    followers = ts[ts["role"] == "follower"]
+    vehicle_lines(axes[3], followers.assign(err_cm=100 * followers["spacing_error_m"]),
+                  "err_cm")
+    axes[3].axhline(0.0, color="k", lw=0.8)
+    axes[3].set(xlabel="time [s]", ylabel="spacing error (gap - desired gap) [cm]",
+                title="Spacing error of the followers")
+    axes[3].grid(alpha=0.3)
     fig.suptitle(title)
     return fig
 
@@ -139,8 +147,12 @@ def packets_figure(packets: pd.DataFrame, title: str) -> Figure:
     labels = np.where(packets["outcome"] == "dropped", "dropped: " + packets["reason"],
                       packets["outcome"])
     counts = pd.Series(labels).value_counts()
-    ax_o.barh(counts.index, counts.to_numpy())
-    ax_o.set(xlabel="packets", title=f"Outcomes of {len(packets)} packets")
+    bars = ax_o.barh(counts.index, counts.to_numpy())
+    ax_o.bar_label(bars, padding=2, fontsize=8)
+    # log scale: a handful of drops next to thousands delivered stays visible
+    ax_o.set_xscale("log")
+    ax_o.set_xlim(0.8, 3 * max(counts.max(), 1))
+    ax_o.set(xlabel="packets (log scale)", title=f"Outcomes of {len(packets)} packets")
     delay = np.sort(packets.loc[packets["outcome"] == "delivered", "e2e_delay_s"].to_numpy())
     if len(delay):
         ax_d.plot(1e3 * delay, np.arange(1, len(delay) + 1) / len(delay))
@@ -183,12 +195,74 @@ def string_stability_figure(ts: pd.DataFrame, t_from: float, title: str) -> Figu
     return fig
 
 
-def plot_run(run_dir: str | Path) -> list[Path]:
-    """Write ``figures/*.png`` of a run folder; return the files written."""
+def read_fcd(path: Path) -> pd.DataFrame:
+    """SUMO's floating-car data (``fcd.xml``): one row per vehicle and record, columns
+    t [s], vehicle, x [m], y [m], speed [m/s], lane."""
+    import xml.etree.ElementTree as ET
+
+    rows = [(float(step.get("time")), v.get("id"), float(v.get("x")), float(v.get("y")),
+             float(v.get("speed")), v.get("lane"))
+            for step in ET.parse(path).getroot().iter("timestep") for v in step.iter("vehicle")]
+    return pd.DataFrame(rows, columns=["t", "vehicle", "x", "y", "speed", "lane"])
+
+
+def traffic_figure(fcd: pd.DataFrame, ts: pd.DataFrame, beacons: pd.DataFrame,
+                   packets: pd.DataFrame | None, title: str) -> Figure:
+    """The traffic the platoons drive in (SUMO's fcd): the background vehicles' positions
+    coloured by speed with the platoons' tracks, and over time the number of background
+    vehicles, the share of platoon beacons delivered and (with data flows) the share of
+    the packets created in each second that were delivered."""
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    ax_m, ax_t = fig.subplots(1, 2, width_ratios=(1.4, 1))
+    background = fcd[~fcd["vehicle"].isin(set(ts["vehicle"]))]
+    if len(background):
+        points = ax_m.scatter(background["x"], background["y"], c=background["speed"], s=6,
+                              cmap="viridis")
+        fig.colorbar(points, ax=ax_m, label="background vehicle speed [m/s]")
+    for vid, v in ts.groupby("vehicle", sort=False):
+        ax_m.plot(v["x_m"], v["y_m"], lw=1.0, color="C3")
+    ax_m.plot([], [], color="C3", label="platoon vehicles")
+    ax_m.set(xlabel="x [m]", ylabel="y [m]", title="Positions (background: one dot per "
+             "vehicle and fcd record)")
+    ax_m.legend(fontsize=8)
+    count = background.groupby("t")["vehicle"].nunique().reindex(
+        sorted(fcd["t"].unique()), fill_value=0)
+    ax_t.step(count.index, count.to_numpy(), where="post", color="0.3",
+              label="background vehicles")
+    ax_t.set_ylim(bottom=0, top=max(1, int(count.max()) + 1) * 1.1)
+    ax_t.set(xlabel="time [s]", ylabel="background vehicles [-]",
+             title="Load on the channel over time")
+    ax_r = ax_t.twinx()
+    if len(beacons):
+        per_second = beacons.groupby(np.floor(beacons["t"]))["success"].mean()
+        ax_r.plot(per_second.index + 0.5, per_second.to_numpy(), "o-", ms=3, color="C0",
+                  label="platoon beacons delivered")
+    if packets is not None and len(packets):
+        created = packets.groupby(np.floor(packets["created_s"]))["outcome"]
+        ax_r.plot(created.count().index + 0.5,
+                  created.apply(lambda o: (o == "delivered").mean()).to_numpy(), "s-", ms=3,
+                  color="C1", label="data packets delivered (by creation second)")
+    ax_r.set(ylabel="delivery ratio per second [-]", ylim=(-0.02, 1.02))
+    lines = ax_t.get_legend_handles_labels()
+    more = ax_r.get_legend_handles_labels()
+    ax_t.legend(lines[0] + more[0], lines[1] + more[1], fontsize=8, loc="lower left")
+    for ax in (ax_m, ax_t):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return fig
+
+
+FORMATS = ("png", "pdf", "svg")
+
+
+def plot_run(run_dir: str | Path, formats: tuple[str, ...] = ("png",)) -> list[Path]:
+    """Write ``figures/*.<format>`` of a run folder (png, and vector pdf or svg);
+    return the files written."""
     run_dir = Path(run_dir)
     ts = pd.read_parquet(run_dir / "timeseries.parquet")
     meta = json.loads((run_dir / "summary.json").read_text())
-    title = (f"{meta['scenario']} case {meta.get('case', 1)}: {meta['controller']}, "
+    controller = CONTROLLER_NAMES.get(meta["controller"], meta["controller"])
+    title = (f"{meta['scenario']} case {meta.get('case', 1)}: {controller}, "
              f"seed {meta['seed']}")
     out = run_dir / "figures"
     out.mkdir(exist_ok=True)
@@ -201,10 +275,12 @@ def plot_run(run_dir: str | Path) -> list[Path]:
                ("lanes", lanes(ts, f"Lanes: {title}")),
                ("channel", channel_figure(channel, beacons, f"Channel: {title}"))]
     packets_path = run_dir / "packets.parquet"
-    if packets_path.is_file():
-        packets = pd.read_parquet(packets_path)
-        if len(packets):
-            figures.append(("packets", packets_figure(packets, f"Data: {title}")))
+    packets = pd.read_parquet(packets_path) if packets_path.is_file() else None
+    if packets is not None and len(packets):
+        figures.append(("packets", packets_figure(packets, f"Data: {title}")))
+    if (run_dir / "fcd.xml").is_file():
+        figures.append(("traffic", traffic_figure(read_fcd(run_dir / "fcd.xml"), ts, beacons,
+                                                  packets, f"Traffic: {title}")))
     config = tomllib.loads(config_path.read_text())
     leader = config.get("leader", {})
     if leader.get("mode") == "sinusoid":
@@ -217,7 +293,8 @@ def plot_run(run_dir: str | Path) -> list[Path]:
         figures.append(("pareto", pareto_figure(pd.read_parquet(run_dir / "pareto.parquet"),
                                                 "Joint optimiser")))
     for name, fig in figures:
-        path = out / f"{name}.png"
-        fig.savefig(path, dpi=110)
-        written.append(path)
+        for fmt in formats:
+            path = out / f"{name}.{fmt}"
+            fig.savefig(path, dpi=110)
+            written.append(path)
     return written

@@ -64,6 +64,10 @@ def sumo_command(config: ScenarioConfig, net: Path, routes: Path, gui: bool,
     ]
     if log is not None:
         cmd += ["--log", str(log)]
+        if config.sumo.fcd_period_s > 0:  # every vehicle, background traffic included
+            cmd += ["--fcd-output", str(log.parent / "fcd.xml"),
+                    "--device.fcd.period", repr(config.sumo.fcd_period_s),
+                    "--fcd-output.attributes", "x,y,speed,lane"]
     if gui:
         cmd += ["--start", "true", "--quit-on-end", "true"]
     return cmd
