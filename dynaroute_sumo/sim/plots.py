@@ -219,7 +219,7 @@ def traffic_figure(fcd: pd.DataFrame, ts: pd.DataFrame, beacons: pd.DataFrame,
         points = ax_m.scatter(background["x"], background["y"], c=background["speed"], s=6,
                               cmap="viridis")
         fig.colorbar(points, ax=ax_m, label="background vehicle speed [m/s]")
-    for vid, v in ts.groupby("vehicle", sort=False):
+    for _, v in ts.groupby("vehicle", sort=False):
         ax_m.plot(v["x_m"], v["y_m"], lw=1.0, color="C3")
     ax_m.plot([], [], color="C3", label="platoon vehicles")
     ax_m.set(xlabel="x [m]", ylabel="y [m]", title="Positions (background: one dot per "
