@@ -180,15 +180,20 @@ def string_stability_figure(ts: pd.DataFrame, t_from: float, title: str) -> Figu
     ratios = oscillation_ratios(ts, t_from)
     ratios = ratios[ratios["index"] >= 1]
     x = np.arange(len(ratios))
-    ax_r.bar(x - 0.2, ratios["speed_ratio"], 0.4, label="speed: A_v,i / A_v,i-1")
-    ax_r.bar(x + 0.2, ratios["spacing_error_ratio"], 0.4,
-             label="spacing error: A_e,i / A_e,i-1")
+    for offset, column, label in ((-0.2, "speed_ratio", "speed: A_v,i / A_v,i-1"),
+                                  (0.2, "spacing_error_ratio",
+                                   "spacing error: A_e,i / A_e,i-1")):
+        bars = ax_r.bar(x + offset, ratios[column].fillna(0.0), 0.4, label=label)
+        ax_r.bar_label(bars, labels=[f"{v:.2f}" if v == v else "" for v in ratios[column]],
+                       fontsize=7, padding=1)
     ax_r.axhline(1.0, color="k", lw=0.8)
     ax_r.set_xticks(x, ratios["vehicle"], rotation=45, fontsize=8)
     ax_r.set(ylabel="amplitude / predecessor's amplitude [-]",
-             title=f"Amplification after t = {t_from:g} s\n(amplitude: half peak-to-peak; "
-             "both errors < 1 cm: no bar)", xlabel="follower")
-    ax_r.legend(fontsize=8)
+             title=f"Amplification after t = {t_from:g} s\n(half peak-to-peak; "
+             "errors < 1 cm: no bar)", xlabel="follower")
+    ax_r.set_ylim(0, 1.25 * max(1.0, float(np.nanmax(
+        ratios[["speed_ratio", "spacing_error_ratio"]].to_numpy(dtype=float), initial=1.0))))
+    ax_r.legend(fontsize=8, loc="lower center")
     for ax in (ax_e, ax_r):
         ax.grid(alpha=0.3)
     fig.suptitle(title)
