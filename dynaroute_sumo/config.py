@@ -17,6 +17,7 @@ import math
 import os
 import re
 import tomllib
+import types
 import typing
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -218,6 +219,20 @@ CONTROLLER_NAMES = ("dmpc", "cacc", "ploeg", "acc")
 
 
 @dataclass(frozen=True, kw_only=True)
+class PlatoonVehicleConfig:
+    """A platoon's own vehicle model (heterogeneous platoons, as in Plexe); a field not
+    given is [vehicle]'s. The MPC's prediction model, its bounds and the barrier use each
+    vehicle's own values."""
+
+    length_m: float | None = _field(None, doc="vehicle length l^w [m]", check="positive")
+    actuator_lag_s: float | None = _field(None, doc="first-order powertrain lag; 0 = none "
+                                          "[s]", check="nonnegative")
+    a_min_mps2: float | None = _field(None, doc="a_min, strongest braking [m/s^2]",
+                                      check="negative")
+    a_max_mps2: float | None = _field(None, doc="a_max [m/s^2]", check="positive")
+
+
+@dataclass(frozen=True, kw_only=True)
 class PlatoonConfig:
     lane: int = _field(doc="lane index at the start (0 = rightmost)", check="nonnegative")
     leader_position_m: float = _field(
@@ -231,6 +246,8 @@ class PlatoonConfig:
                                       check="nonnegative")
     controller: str = _field("", doc="this platoon's follower controller (Plexe-style mixed "
                              "platoons); '' = controller.name", choices=("",) + CONTROLLER_NAMES)
+    vehicle: PlatoonVehicleConfig = _field(default_factory=PlatoonVehicleConfig,
+                                           doc="this platoon's own vehicle model")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -641,6 +658,9 @@ def _convert(tp: Any, value: Any, name: str, source: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(source, name, f"expected a table, got {value!r}")
         return _build(tp, value, name, source)
+    if origin in (typing.Union, types.UnionType):  # X | None: TOML gives X or nothing
+        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _convert(inner, value, name, source)
     if origin is dict:
         _, item_type = typing.get_args(tp)
         if not isinstance(value, dict) or not value:
@@ -896,6 +916,16 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
         raise ConfigError(source, "controller.dmpc.leader_plan_steps",
                           "expected at least controller.dmpc.horizon_steps")
+    if config.joint.scheme == "joint" and heterogeneous(config):
+        raise ConfigError(source, "joint.scheme", "the joint scheme needs one vehicle model "
+                          "for every platoon (it predicts with [vehicle]'s); drop the "
+                          "[platoons.<id>.vehicle] fields or use another scheme")
+    for pid in config.platoons:
+        brake = -platoon_vehicle(config, pid).a_min_mps2
+        if config.safety.predecessor_max_brake_mps2 < brake - 1e-9:
+            raise ConfigError(source, "safety.predecessor_max_brake_mps2", "expected at least "
+                              f"the strongest braking of any vehicle, {brake} (platoon {pid}), "
+                              f"got {config.safety.predecessor_max_brake_mps2}")
     if config.safety.predecessor_max_brake_mps2 < -config.vehicle.a_min_mps2 - 1e-9:
         raise ConfigError(source, "safety.predecessor_max_brake_mps2", "expected at least "
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2} (a predecessor "
@@ -1014,6 +1044,13 @@ def _check_names_and_limits(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"leader.profile[{i}]", f"expected an acceleration "
                               f"within vehicle limits [{v.a_min_mps2}, {v.a_max_mps2}] m/s^2, "
                               f"got {accel}")
+        for pid in config.platoons:
+            own = platoon_vehicle(config, pid)
+            if not own.a_min_mps2 <= accel <= own.a_max_mps2:
+                raise ConfigError(source, f"platoons.{pid}.vehicle", f"expected limits that "
+                                  f"hold leader.profile[{i}] ({accel} m/s^2, driven by the "
+                                  f"platoon's leader), got [{own.a_min_mps2}, "
+                                  f"{own.a_max_mps2}] m/s^2")
     for pid, p in config.platoons.items():
         if p.initial_speed_mps > v.max_speed_mps:
             raise ConfigError(source, f"platoons.{pid}.initial_speed_mps", f"expected at most "
@@ -1059,9 +1096,9 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
     SUMO's departPos is along the first edge; a vehicle placed beyond either
     end would be dropped or refused, changing the scenario without a word.
     """
-    length = config.vehicle.length_m
     fronts, rears = [], []
     for pid, p in config.platoons.items():
+        length = platoon_vehicle(config, pid).length_m
         rear = p.leader_position_m - p.n_followers * (length + p.spacing_m) - length
         if p.leader_position_m > first_edge_m or rear < 0:
             raise ConfigError(source, f"platoons.{pid}.leader_position_m", f"expected the "
@@ -1070,7 +1107,7 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
                               f"and rear {rear:g} m")
         fronts.append(p.leader_position_m)
         rears.append(rear)
-    tr = config.traffic
+    tr, length = config.traffic, config.vehicle.length_m
     if tr.behind:
         last = min(rears) - tr.clearance_m - (tr.behind - 1) * tr.headway_m
         if last < length:
@@ -1088,6 +1125,19 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
                               f"ends at {first_edge_m:g} m), got {tr.ahead}")
 
 
+def platoon_vehicle(config: ScenarioConfig, platoon: str) -> VehicleConfig:
+    """The vehicle model of a platoon's members: [vehicle] with its own fields over it."""
+    own = config.platoons[platoon].vehicle
+    return dataclasses.replace(config.vehicle, **{
+        f.name: getattr(own, f.name) for f in dataclasses.fields(own)
+        if getattr(own, f.name) is not None})
+
+
+def heterogeneous(config: ScenarioConfig) -> bool:
+    """Whether any platoon has a vehicle model of its own."""
+    return any(platoon_vehicle(config, pid) != config.vehicle for pid in config.platoons)
+
+
 def to_toml_dict(config: ScenarioConfig) -> dict:
     """The resolved config as plain TOML-writable data (tuples become lists)."""
 
@@ -1100,7 +1150,12 @@ def to_toml_dict(config: ScenarioConfig) -> dict:
             return [plain(v) for v in value]
         return value
 
-    return plain(config)
+    def dropped_none(value: Any) -> Any:  # TOML has no null: a field not given is absent
+        if isinstance(value, dict):
+            return {k: dropped_none(v) for k, v in value.items() if v is not None}
+        return value
+
+    return dropped_none(plain(config))
 
 
 # ---------------------------------------------------------------------------
@@ -1114,6 +1169,8 @@ _REF_PATTERN = re.compile(r"\b(?:eqs?\. \d+(?:-\d+)?|Table \d|Algorithm \d|secti
 
 def _type_text(tp: Any) -> str:
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_text(a) for a in typing.get_args(tp) if a is not type(None))
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
@@ -1128,6 +1185,8 @@ def _default_text(f: dataclasses.Field) -> str:
     value = f.default
     if isinstance(value, str):
         return f'"{value}"'
+    if value is None:
+        return "as [vehicle]"
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, tuple):

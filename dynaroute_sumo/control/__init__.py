@@ -14,12 +14,21 @@ from dynaroute_sumo.control.cacc import CaccController
 from dynaroute_sumo.control.dmpc import DmpcController
 from dynaroute_sumo.control.ploeg import PloegController
 
+
+def _models(config: ScenarioConfig):
+    """Each vehicle's own model when platoons have their own, else [vehicle]."""
+    from dynaroute_sumo.config import heterogeneous
+    from dynaroute_sumo.vehicles.platoon import VehicleModels
+
+    return VehicleModels.from_config(config) if heterogeneous(config) else config.vehicle
+
+
 CONTROLLERS: dict[str, Callable[[ScenarioConfig], Controller]] = {
     "dmpc": DmpcController,
-    "cacc": lambda config: CaccController(config.controller.cacc, config.vehicle),
-    "ploeg": lambda config: PloegController(config.controller.ploeg, config.vehicle,
+    "cacc": lambda config: CaccController(config.controller.cacc, _models(config)),
+    "ploeg": lambda config: PloegController(config.controller.ploeg, _models(config),
                                             config.simulation.step_s),
-    "acc": lambda config: AccController(config.controller.acc, config.vehicle),
+    "acc": lambda config: AccController(config.controller.acc, _models(config)),
 }
 
 

@@ -82,7 +82,7 @@ import casadi as ca
 import numpy as np
 
 from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans, shift_plans
-from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
     lagged_acceleration,
@@ -91,7 +91,7 @@ from dynaroute_sumo.vehicles.dynamics import (
     prediction_matrices,
 )
 from dynaroute_sumo.vehicles.leader import leader_plan_length
-from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
+from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology, VehicleModels
 from dynaroute_sumo.vehicles.sensors import RadarReading
 from dynaroute_sumo.vehicles.states import VehicleStates
 
@@ -114,13 +114,21 @@ def neighbours(topology: Topology, i: int, kind: str) -> list[int]:
     return [pred] if lead in (pred, NO_VEHICLE) else [pred, lead]
 
 
-def desired_offset(topology: Topology, i: int, j: int, length: float) -> float:
-    """Delta_ij: desired front-to-front distance from i to j along the predecessor chain [m]."""
+def desired_offset(topology: Topology, i: int, j: int, length) -> float:
+    """Delta_ij: desired front-to-front distance from i to j along the predecessor chain
+    [m]; ``length``: one vehicle length for all, or one per vehicle (each predecessor's
+    counts)."""
     offset, cur = 0.0, i
     while cur != j and cur != NO_VEHICLE:
-        offset += topology.spacing[cur] + length
-        cur = int(topology.predecessor[cur])
+        ahead = int(topology.predecessor[cur])
+        offset += topology.spacing[cur] + (length if np.ndim(length) == 0 else length[ahead])
+        cur = ahead
     return offset
+
+
+def _times(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """x @ m per follower: ``m`` shared (2-D) or one per follower (3-D, heterogeneous)."""
+    return x @ m if m.ndim == 2 else np.einsum("fi,fij->fj", x, m)
 
 
 class BatchedQP:
@@ -173,6 +181,12 @@ class DmpcController:
         self.phi_all = np.concatenate([self.phi_p.T, self.phi_v.T, self.phi_a.T], axis=1)
         self.gp, self.gv, self.ga = gamma[:, 0, :], gamma[:, 1, :], gamma[:, 2, :]
         self.gp2, self.gv2 = self.gp.T @ self.gp, self.gv.T @ self.gv
+        # Each vehicle's own model (heterogeneous platoons): length, limits, and with its
+        # own lag its own prediction matrices; with one model for all, the shared ones.
+        self.models = VehicleModels.from_config(config)
+        self.heterogeneous = heterogeneous(config)
+        self._per_vehicle = _prediction_stacks(self.dt, self.models.actuator_lag_s, T) \
+            if self.heterogeneous else None
         self.solvers: dict[int, BatchedQP] = {}
         self.plans: np.ndarray | None = None  # (n, T+1, 3) made this step
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
@@ -204,9 +218,11 @@ class DmpcController:
         """Commanded accelerations; ``radar``: what the radars measured (None: the ideal
         radar, exact)."""
         t0 = time.perf_counter()
-        if radar is None:
-            radar = RadarReading.ideal(states, topology, self.vehicle.length_m)
         n, T = len(states.s), self.horizon
+        if not self.heterogeneous and len(self.models.length_m) != n:
+            self.models = VehicleModels.uniform(self.vehicle, n)  # one model for all
+        if radar is None:
+            radar = RadarReading.ideal(states, topology, self.models.length_m)
         if self.plans is None:
             self.plans = np.zeros((n, T + 1, 3))
             self.planned = np.zeros(n, dtype=bool)
@@ -238,12 +254,22 @@ class DmpcController:
         self.planned[f] = True
         return u
 
+    def _model(self, f):
+        """(phi_all, gp, gv, ga, gp2, gv2) of the followers ``f``: shared (2-D) when every
+        vehicle has the same model, else one per follower (3-D)."""
+        if self._per_vehicle is None:
+            return self.phi_all, self.gp, self.gv, self.ga, self.gp2, self.gv2
+        return tuple(m[f] for m in self._per_vehicle)
+
     def _solve(self, f, states, topology, inbox, own, radar):
-        cfg, sc, veh = self.cfg, self.safety, self.vehicle
-        T, nf, length = self.horizon, len(f), veh.length_m
+        cfg, sc, models = self.cfg, self.safety, self.models
+        T, nf = self.horizon, len(f)
+        length = models.length_m[topology.predecessor[f]]  # the predecessors' [m]
+        a_min, a_max = models.a_min_mps2[f], models.a_max_mps2[f]
+        phi_all, gp, gv, ga, gp2, gv2 = self._model(f)
         s_i, v_i = states.s[f], states.speed[f]
         x0 = np.column_stack([np.zeros(nf), v_i, states.accel[f]])
-        free = x0 @ self.phi_all
+        free = _times(x0, phi_all)
         free_p, free_v, free_a = free[:, :T], free[:, T:2 * T], free[:, 2 * T:]
         own_p, own_v = own[:, 1:, 0] - s_i[:, None], own[:, 1:, 1]
 
@@ -317,24 +343,25 @@ class DmpcController:
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
         qp = solver.inputs
-        if solver.key != wp.tobytes():  # H and the constant rows of A
-            solver.key = wp.tobytes()
+        key = wp.tobytes() + (f.tobytes() if self.heterogeneous else b"")
+        if solver.key != key:  # H and the constant rows of A
+            solver.key = key
             qp["h"][:] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None]
-                                * self.gp2[None] + wv[:, None, None] * self.gv2[None])
-            qp["a"][:, :, :T] = self.gv.T[None]
-            qp["a"][:, :, T:2 * T] = self.gp.T[None]
-            qp["lbx"][:], qp["ubx"][:] = veh.a_min_mps2, veh.a_max_mps2
-        qp["g"][:] = 2.0 * (wp[:, None] * (free_p - tgt_p) @ self.gp
-                            + wv[:, None] * (free_v - tgt_v) @ self.gv)
+                                * gp2 + wv[:, None, None] * gv2)
+            qp["a"][:, :, :T] = np.swapaxes(gv, -1, -2)
+            qp["a"][:, :, T:2 * T] = np.swapaxes(gp, -1, -2)
+            qp["lbx"][:], qp["ubx"][:] = a_min[:, None], a_max[:, None]
+        qp["g"][:] = 2.0 * (_times(wp[:, None] * (free_p - tgt_p), gp)
+                            + _times(wv[:, None] * (free_v - tgt_v), gv))
         # Below the radar-only safe gap, a follower that sees the gap closing does not
         # accelerate towards its predecessor, whatever any plan says.
         closing_in = safe & (v_i > v_pc)
-        qp["ubx"][:, 0] = np.where(closing_in, 0.0, veh.a_max_mps2)
+        qp["ubx"][:, 0] = np.where(closing_in, 0.0, a_max)
 
         # Speed bounds with the terminal condition, eq. 22's box.
         same_lane = states.lane[f] == states.lane[pred]
         guarded = topology.changing_lane[f] | same_lane
-        v_hi = np.full((nf, T), veh.max_speed_mps)
+        v_hi = np.repeat(models.max_speed_mps[f][:, None], T, axis=1)
         terminal = guarded & (rule == RULE_PLAN)
         v_hi[:, -1] = np.where(terminal, np.minimum(v_hi[:, -1], v_pred[:, -1]
                                                     + cfg.terminal_speed_margin_mps), v_hi[:, -1])
@@ -345,14 +372,14 @@ class DmpcController:
         own_a = own[:, 1:, 2]
         mode = sf.active_mode(topology.changing_lane[f], pp[:, :, 2].min(axis=1), sc)
         pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
-            rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc, closing)
-        gap_bar = pred_bar - length - own_p
+            rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc, closing,
+            length)
+        gap_bar = pred_bar - length[:, None] - own_p
         slope = sf.barrier_slope(gap_bar, margin)
         hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
         h_const = (sf.barrier(gap_bar, margin, sc.safe_radius_m) + hp * (free_p - own_p)
                    + hv * (free_v - own_v) + ha * (free_a - own_a))  # h(k) at U = 0
-        dh = (hp[:, :, None] * self.gp[None] + hv[:, :, None] * self.gv[None]
-              + ha[:, :, None] * self.ga[None])  # dh(k)/dU
+        dh = hp[:, :, None] * gp + hv[:, :, None] * gv + ha[:, :, None] * ga  # dh(k)/dU
         # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
         # so a rate on top would only keep the follower from closing a large gap.
         keep = np.where(rule == RULE_RADAR, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
@@ -387,19 +414,21 @@ class DmpcController:
             U = np.where(later[:, None], solver.solve(), U)
             self.rows_dropped += int(np.sum(later))
             ok = _feasible(U, qp)
-        U[~ok] = veh.a_min_mps2  # the safe action: maximum braking
-        U = np.minimum(np.maximum(U, veh.a_min_mps2), veh.a_max_mps2)
+        U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
+        U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
         check = ok & guarded & (rule == RULE_RADAR)
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
                                                  v_pc[check], states, h0[check])
-        return U, ok, (free_p + U @ self.gp.T, free_v + U @ self.gv.T, free_a + U @ self.ga.T)
+        return U, ok, tuple(free + _times(U, np.swapaxes(g, -1, -2))
+                            for free, g in ((free_p, gp), (free_v, gv), (free_a, ga)))
 
     # -- the barrier's rules (module docstring) ------------------------------------
 
-    def _worst_case(self):
-        """(lag, follower brake B, predecessor brake b) of the radar-only worst case."""
-        return (self.vehicle.actuator_lag_s, -self.vehicle.a_min_mps2,
+    def _worst_case(self, f):
+        """(lag, follower brake B, predecessor brake b) of the radar-only worst case, the
+        first two of followers ``f``' own models."""
+        return (self.models.actuator_lag_s[f], -self.models.a_min_mps2[f],
                 self.safety.predecessor_max_brake_mps2)
 
     def _rule(self, f, pred, states, inbox, gap, held, v_measured, v_p, speed_bound):
@@ -407,7 +436,7 @@ class DmpcController:
         shifted to now (row 0 is what the plan said about now); ``gap`` and ``v_p``: the
         radar's, lowered by its error bounds; ``v_measured``: the radar's speed as
         measured, with ``speed_bound`` what it may be off by."""
-        lag, B, b = self._worst_case()
+        lag, B, b = self._worst_case(f)
         sc = self.safety
         closing = sf.worst_case_closing(states.speed[f], states.accel[f], v_p, lag, B, b)
         inside = sf.barrier(gap, closing, sc.safe_radius_m) >= -1e-9
@@ -441,7 +470,7 @@ class DmpcController:
         target = np.zeros(len(f))
         stale = rule != RULE_PLAN
         if stale.any():  # the paper's conditions: every plan fresh, nothing to compute
-            lag, B, b = self._worst_case()
+            lag, B, b = self._worst_case(f[stale])
             steady = sf.radar_safe_gap(v_pred[stale], 0.0, v_pred[stale], lag, B, b,
                                        sc.safe_radius_m)
             target[stale] = np.maximum(steady + sc.safe_gap_buffer_m + bound[stale]
@@ -458,16 +487,16 @@ class DmpcController:
         self.gap_offset[f] = offset + np.clip(target - offset, -step, step)
 
     def _barrier_terms(self, rule, mode, raw, beyond, gap, f, states, own_v, own_a,
-                       a_radar, v_p, closing):
+                       a_radar, v_p, closing, length):
         """What the CBF rows are linearised on, per follower and horizon step k = 1..T:
         the predecessor's front position [m] (from the follower's position now), the
         clearance margin [m] and its derivatives in the follower's speed [s] and
         acceleration [s^2], and h(0) measured [m^2] (``closing``: rule 1's worst-case
         closing now, from :meth:`_rule`). Each rule's terms are computed for its own
-        followers only."""
-        sc, veh, T = self.safety, self.vehicle, self.horizon
-        lag, B, b = self._worst_case()
-        length, v_i = veh.length_m, states.speed[f]
+        followers only; ``length``: their predecessors' lengths [m])."""
+        sc, T = self.safety, self.horizon
+        lag, B, b = self._worst_case(f)
+        a_max, v_i = self.models.a_max_mps2[f], states.speed[f]
         t_k = self.dt * np.arange(1, T + 1)
         nf = len(f)
         pred_bar, margin = np.empty((nf, T)), np.zeros((nf, T))
@@ -481,10 +510,10 @@ class DmpcController:
                                 0.0)
             pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - 0.5 * dev * t_k**2
             margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
-                                            veh.a_max_mps2)
+                                            a_max[r, None])
             dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
-                                                veh.a_max_mps2)
-            h0[r] = sf.cbf_value(mode[r], gap[r], v_i[r], v_p[r], sc, veh.a_max_mps2)
+                                                a_max[r, None])
+            h0[r] = sf.cbf_value(mode[r], gap[r], v_i[r], v_p[r], sc, a_max[r])
         r = rule == RULE_RADAR
         if r.any():
             # h_w (the worst case from each step on) along the radar's picture of the
@@ -494,9 +523,10 @@ class DmpcController:
             seen[:, 0, 1] = np.minimum(seen[:, 0, 1], np.maximum(v_p[r] - b * self.dt, 0.0))
             seen[:, 0, 0] = np.minimum(seen[:, 0, 0], sf.braking_path(v_p[r], b, self.dt))
             pred_bar[r] = front[r] + seen[:, :, 0]
-            margin[r] = sf.worst_case_closing(own_v[r], own_a[r], seen[:, :, 1], lag, B, b)
-            dm_dv[r], dm_da[r] = sf.closing_gradients(own_v[r], own_a[r], seen[:, :, 1], lag,
-                                                      B, b)
+            margin[r] = sf.worst_case_closing(own_v[r], own_a[r], seen[:, :, 1],
+                                              lag[r, None], B[r, None], b)
+            dm_dv[r], dm_da[r] = sf.closing_gradients(own_v[r], own_a[r], seen[:, :, 1],
+                                                      lag[r, None], B[r, None], b)
             h0[r] = sf.barrier(gap[r], closing[r], sc.safe_radius_m)
         r = rule == RULE_SAFE
         if r.any():  # eq. 9's following barrier, the predecessor braking at its limit
@@ -509,17 +539,17 @@ class DmpcController:
         step, with the predecessor braking at its limit within it, is negative: the
         largest u in [a_min, u(0)] that keeps h_w(1) >= 0, by bisection (h_w(1) grows as
         u falls; at a_min it is at least h_w(0) >= 0, module docstring of safety)."""
-        lag, B, b = self._worst_case()
-        a_min, dt = self.vehicle.a_min_mps2, self.dt
+        lag, B, b = self._worst_case(f)
+        a_min, dt = self.models.a_min_mps2[f], self.dt
         keep = np.zeros_like(h0)
         v_i, a_i = states.speed[f], states.accel[f]
         v_p1 = np.maximum(v_p - b * dt, 0.0)
         gap_p = gap + sf.braking_path(v_p, b, dt)  # the gap if i stood still
 
         def h_next(u, r):
-            a1 = lagged_acceleration(a_i[r], u, dt, lag)
+            a1 = lagged_acceleration(a_i[r], u, dt, lag[r])
             v1 = next_speed(v_i[r], a1, dt)
-            closing = sf.worst_case_closing(v1, a1, v_p1[r], lag, B, b)
+            closing = sf.worst_case_closing(v1, a1, v_p1[r], lag[r], B[r], b)
             return sf.barrier(gap_p[r] - 0.5 * dt * (v_i[r] + v1), closing,
                               self.safety.safe_radius_m)
 
@@ -527,7 +557,7 @@ class DmpcController:
         if not len(bad):
             return u0
         self.barrier_corrections += len(bad)
-        lo, hi = np.full(len(bad), a_min), u0[bad].copy()
+        lo, hi = a_min[bad].copy(), u0[bad].copy()
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
             good = h_next(mid, bad) >= keep[bad]
@@ -542,7 +572,7 @@ class DmpcController:
         key = (f.tobytes(), topology.predecessor.tobytes(), topology.leader.tobytes(),
                topology.spacing.tobytes())
         if self._neighbour_cache is None or self._neighbour_cache[0] != key:
-            length = self.vehicle.length_m
+            length = self.models.length_m
             lists = [neighbours(topology, int(i), self.cfg.topology) for i in f]
             second = np.array([js[-1] for js in lists])
             has_second = np.array([len(js) > 1 for js in lists])
@@ -586,6 +616,17 @@ class DmpcController:
                 "plans_contradicted": self.plans_contradicted,
                 "dmpc_solve_ms_median": float(np.median(times)) if times.size else None,
                 "dmpc_solve_ms_p99": float(np.percentile(times, 99)) if times.size else None}
+
+
+def _prediction_stacks(dt: float, lags: np.ndarray, horizon: int) -> tuple[np.ndarray, ...]:
+    """Per vehicle (phi_all, gp, gv, ga, gp2, gv2) of its own lag, stacked along axis 0."""
+    out = []
+    for lag in lags:
+        phi, gamma = prediction_matrices(*longitudinal_model(dt, float(lag)), horizon)
+        gp, gv, ga = gamma[:, 0, :], gamma[:, 1, :], gamma[:, 2, :]
+        out.append((np.concatenate([phi[:, 0, :].T, phi[:, 1, :].T, phi[:, 2, :].T], axis=1),
+                    gp, gv, ga, gp.T @ gp, gv.T @ gv))
+    return tuple(np.stack(parts) for parts in zip(*out, strict=True))
 
 
 def _continue_plans(pp: np.ndarray, beyond: np.ndarray, accel: np.ndarray) -> np.ndarray:

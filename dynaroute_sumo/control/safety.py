@@ -180,7 +180,11 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     # The closing is piecewise quadratic in t: its largest value is where the two speeds
     # are equal, at a change of phase, or where one of them stops.
     eq1 = np.clip((v_p - c) / b, 0.0, t1)  # i holds c, the predecessor brakes
-    eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
+    if np.ndim(B) == 0:
+        eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
+    else:  # one brake per follower (heterogeneous platoons)
+        differ = b != B
+        eq2 = np.where(differ, (v_p - c - B * t1) / np.where(differ, b - B, 1.0), t1)
     best = np.zeros(v_i.shape)
     for t in (t1, eq1, np.clip(eq2, t1, None), t_f, t_p):
         closing = (follower_braking_path(v_i, a_i, tau, B, t)

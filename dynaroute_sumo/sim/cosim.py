@@ -30,6 +30,7 @@ from dynaroute_sumo.vehicles.platoon import (
     NO_VEHICLE,
     Roster,
     Topology,
+    VehicleModels,
     gap_to_predecessor,
     same_lane_gap,
 )
@@ -114,12 +115,15 @@ def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
 
 
 def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
-                        config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor.
+                        config: ScenarioConfig, models: VehicleModels | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor,
+    with each vehicle's own model (``models``, default from ``config``).
 
     h is NaN for leaders and for a predecessor in another lane that the
     vehicle is not changing towards (no conflict possible).
     """
+    models = models if models is not None else VehicleModels.from_config(config)
     n = len(states.s)
     mode, h = np.zeros(n, dtype=np.int64), np.full(n, np.nan)
     f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
@@ -130,10 +134,10 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
     assumed = inbox.assumed(f, p, states.t, config.simulation.step_s, T)
     mode[f] = sf.active_mode(topology.changing_lane[f], assumed[:, :, 2].min(axis=1),
                              config.safety)
-    gap = gap_to_predecessor(states.s, topology.predecessor, config.vehicle.length_m)[f]
+    gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)[f]
     guarded = topology.changing_lane[f] | (states.lane[f] == states.lane[p])
     value = sf.cbf_value(mode[f], gap, states.speed[f], states.speed[p], config.safety,
-                         config.vehicle.a_max_mps2)
+                         models.a_max_mps2[f])
     h[f] = np.where(guarded, value, np.nan)
     return mode, h
 
@@ -217,8 +221,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     """Run one scenario to the end. ``progress`` is called with the step count done;
     ``controller`` replaces the one ``controller.name`` would make (benchmarks, tests)."""
     dt, steps = config.simulation.step_s, config.steps
-    length = config.vehicle.length_m
-    lag = config.vehicle.actuator_lag_s
+    models = VehicleModels.from_config(config)  # each vehicle's own (heterogeneous platoons)
+    length, lag = models.length_m, models.actuator_lag_s
     roster = Roster.from_config(config)
     leader = make_leader(config, roster.depart_speed)
     radar = Radar(config.sensors, len(roster.ids), dt, config.simulation.seed, length,
@@ -272,7 +276,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             gap_policy = (desired_gap(states, topology) if desired_gap is not None
                           else topology.spacing)
             recorder.record(states, u, topology, length, gap_policy,
-                            barrier_diagnostics(states, topology, inbox, config), controller)
+                            barrier_diagnostics(states, topology, inbox, config, models),
+                            controller)
             if k == steps:
                 break
             # Followers: commanded acceleration through the powertrain lag.

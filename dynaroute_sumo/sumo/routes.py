@@ -5,7 +5,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.config import ScenarioConfig, VehicleConfig, platoon_vehicle
 from dynaroute_sumo.vehicles.platoon import Roster
 
 VEHICLE_TYPE = "cav"
@@ -63,6 +63,15 @@ def background_departures(config: ScenarioConfig, roster: Roster) -> list[tuple[
     return out
 
 
+def _vtype(root: ET.Element, type_id: str, v: VehicleConfig) -> None:
+    """A platoon vType: our commands drive it, so no SUMO randomness (sigma 0)."""
+    ET.SubElement(root, "vType", id=type_id, length=str(v.length_m), width=str(v.width_m),
+                  minGap=str(v.min_gap_m), maxSpeed=str(v.max_speed_mps),
+                  accel=str(v.a_max_mps2), decel=str(-v.a_min_mps2),
+                  emergencyDecel=str(-v.a_min_mps2), speedFactor="1", speedDev="0",
+                  sigma="0", color="0,120,255")
+
+
 def write_routes(path: Path, config: ScenarioConfig, roster: Roster) -> Path:
     """One vType, one route, one vehicle per roster entry, all departing at t = 0.
 
@@ -71,11 +80,14 @@ def write_routes(path: Path, config: ScenarioConfig, roster: Roster) -> Path:
     """
     v = config.vehicle
     root = ET.Element("routes")
-    ET.SubElement(root, "vType", id=VEHICLE_TYPE, length=str(v.length_m), width=str(v.width_m),
-                  minGap=str(v.min_gap_m), maxSpeed=str(v.max_speed_mps),
-                  accel=str(v.a_max_mps2), decel=str(-v.a_min_mps2),
-                  emergencyDecel=str(-v.a_min_mps2), speedFactor="1", speedDev="0",
-                  sigma="0", color="0,120,255")
+    # One vType per vehicle model: [vehicle]'s, and one per platoon with its own.
+    types = {}
+    for pid in config.platoons:
+        model = platoon_vehicle(config, pid)
+        types[pid] = VEHICLE_TYPE if model == v else f"{VEHICLE_TYPE}.{pid}"
+        if model != v:
+            _vtype(root, types[pid], model)
+    _vtype(root, VEHICLE_TYPE, v)
     ET.SubElement(root, "vType", id=BACKGROUND_TYPE, length=str(v.length_m),
                   width=str(v.width_m), maxSpeed=str(config.traffic.speed_ahead_mps),
                   speedFactor="1", speedDev="0", color="160,160,160")
@@ -89,7 +101,8 @@ def write_routes(path: Path, config: ScenarioConfig, roster: Roster) -> Path:
                       speedFactor="1", speedDev="0", sigma="0", color="200,120,0")
     ET.SubElement(root, "route", id=ROUTE, edges=" ".join(config.network.route))
     for i, vid in enumerate(roster.ids):
-        ET.SubElement(root, "vehicle", id=vid, type=VEHICLE_TYPE, route=ROUTE, depart="0",
+        ET.SubElement(root, "vehicle", id=vid, type=types[roster.platoon[i]], route=ROUTE,
+                      depart="0",
                       departLane=str(roster.depart_lane[i]), departPos=str(roster.depart_pos[i]),
                       departSpeed=str(roster.depart_speed[i]), insertionChecks="none")
     for vid, lane, pos, speed in leader_traffic_departures(config, roster):

@@ -19,9 +19,11 @@ def lagged_acceleration(a: np.ndarray, u: np.ndarray, dt: float, tau: float) -> 
     """
     a = np.asarray(a, dtype=float)
     u = np.asarray(u, dtype=float)
-    if tau <= 0.0:
+    if np.ndim(tau) == 0 and tau <= 0.0:
         return u.copy()
-    return u + (a - u) * np.exp(-dt / tau)
+    tau = np.asarray(tau, dtype=float)  # one per vehicle (heterogeneous platoons)
+    decay = np.exp(-dt / np.where(tau > 0.0, tau, 1.0))
+    return u + (a - u) * np.where(tau > 0.0, decay, 0.0)
 
 
 def next_speed(v: np.ndarray, a_next: np.ndarray, dt: float) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.config import ScenarioConfig, platoon_vehicle
 
 NO_VEHICLE = -1
 
@@ -59,8 +59,8 @@ class Roster:
     @classmethod
     def from_config(cls, config: ScenarioConfig) -> Roster:
         ids, platoon, index, pos, lane, speed, pred, lead, spacing = ([] for _ in range(9))
-        pitch = config.vehicle.length_m
         for pid, p in config.platoons.items():
+            pitch = platoon_vehicle(config, pid).length_m
             first = len(ids)
             for k in range(p.n_followers + 1):
                 ids.append(f"{pid}.{k}")
@@ -86,28 +86,58 @@ class Roster:
         return np.flatnonzero(self.platoon == platoon_id)
 
 
-def gap_to_predecessor(s: np.ndarray, predecessor: np.ndarray, length: float) -> np.ndarray:
+@dataclass(frozen=True)
+class VehicleModels:
+    """Each roster vehicle's own model (``platoon_vehicle``): arrays over the roster, the
+    same attribute names as ``VehicleConfig`` so a controller reads either."""
+
+    length_m: np.ndarray  # [m]
+    width_m: np.ndarray  # [m]
+    min_gap_m: np.ndarray  # [m]
+    max_speed_mps: np.ndarray  # [m/s]
+    a_min_mps2: np.ndarray  # [m/s^2]
+    a_max_mps2: np.ndarray  # [m/s^2]
+    actuator_lag_s: np.ndarray  # [s]
+
+    @classmethod
+    def from_config(cls, config: ScenarioConfig) -> VehicleModels:
+        rows = [platoon_vehicle(config, pid) for pid, p in config.platoons.items()
+                for _ in range(p.n_followers + 1)]
+        return cls(**{f.name: np.array([getattr(r, f.name) for r in rows], dtype=float)
+                      for f in dataclasses.fields(cls)})
+
+    @classmethod
+    def uniform(cls, vehicle, n: int) -> VehicleModels:
+        """``n`` vehicles of the one model ``vehicle`` (a VehicleConfig)."""
+        return cls(**{f.name: np.full(n, float(getattr(vehicle, f.name)))
+                      for f in dataclasses.fields(cls)})
+
+
+def gap_to_predecessor(s: np.ndarray, predecessor: np.ndarray, length) -> np.ndarray:
     """Bumper-to-bumper gap to the controller's predecessor along the route [m].
 
-    ``s`` are front-bumper positions [m], ``length`` the vehicle length [m];
-    NaN where there is no predecessor.
+    ``s`` are front-bumper positions [m], ``length`` the vehicle length [m], one for all
+    or one per vehicle (the predecessor's counts); NaN where there is no predecessor.
     """
     has = predecessor != NO_VEHICLE
+    length = np.broadcast_to(np.asarray(length, dtype=float), s.shape)
     gap = np.full(s.shape, np.nan)
-    gap[has] = s[predecessor[has]] - length - s[has]
+    gap[has] = s[predecessor[has]] - length[predecessor[has]] - s[has]
     return gap
 
 
-def same_lane_gap(s: np.ndarray, lane: np.ndarray, length: float) -> np.ndarray:
+def same_lane_gap(s: np.ndarray, lane: np.ndarray, length) -> np.ndarray:
     """Bumper-to-bumper gap to the nearest vehicle ahead in the same lane [m].
 
     The physical gap a collision would close; NaN for the first vehicle of a lane.
+    ``length``: one for all or one per vehicle (the one ahead counts).
     """
     order = np.lexsort((s, lane))
     s_sorted, lane_sorted = s[order], lane[order]
+    length_sorted = np.broadcast_to(np.asarray(length, dtype=float), s.shape)[order]
     gap_sorted = np.full(s.shape, np.nan)
     same = lane_sorted[1:] == lane_sorted[:-1]
-    gap_sorted[:-1][same] = (s_sorted[1:] - length - s_sorted[:-1])[same]
+    gap_sorted[:-1][same] = (s_sorted[1:] - length_sorted[1:] - s_sorted[:-1])[same]
     gap = np.empty_like(gap_sorted)
     gap[order] = gap_sorted
     return gap

@@ -100,3 +100,31 @@ def test_the_joint_scheme_refuses_a_platoon_without_dmpc(straight_road, tmp_path
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
     assert "platoons.p1.controller" in err and "needs dmpc on every platoon" in err
+
+
+def test_a_heterogeneous_platoon_in_sumo(straight_road, tmp_path):
+    """p1 of 8 m vehicles with a 0.2 s lag and limits [-2, 1] m/s^2 next to p0 of the
+    [vehicle] model: SUMO inserts them with their own vType, gaps start at d_i with each
+    vehicle's length, commands stay within each one's limits, no collision."""
+    override = tmp_path / "het.toml"
+    override.write_text("[platoons.p1.vehicle]\nlength_m = 8.0\nactuator_lag_s = 0.2\n"
+                        "a_min_mps2 = -2.0\na_max_mps2 = 1.0\n")
+    run = run_cli(straight_road, tmp_path, "--controller", "dmpc", "--override", str(override),
+                  "--duration", "12", "--no-plots")
+    ts, summary = load(run)
+    assert 'id="cav.p1" length="8.0"' in (run / "routes.rou.xml").read_text()
+    assert summary["collisions"] == 0 and summary["cbf_violations"] == 0
+    followers = ts[ts["role"] == "follower"]
+    start = followers[followers["t"] == 0]
+    assert (abs(start["gap_m"] - 10.0) < 1e-6).all()
+    p1 = followers[followers["platoon"] == "p1"]["accel_cmd_mps2"]
+    assert p1.min() >= -2.0 - 1e-9 and p1.max() <= 1.0 + 1e-9
+    assert abs(followers["spacing_error_m"]).max() < 0.2
+
+
+def test_leader_profile_beyond_a_platoons_limits_is_refused(straight_road):
+    from dynaroute_sumo.config import ConfigError, load_scenario
+
+    with pytest.raises(ConfigError, match="platoons.p1.vehicle.*leader.profile"):
+        load_scenario(straight_road, extra={"platoons": {"p1": {"vehicle": {
+            "a_max_mps2": 0.8}}}})
