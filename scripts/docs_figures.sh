@@ -17,11 +17,18 @@ copy() {  # copy <from, relative to $tmp> <to, relative to docs/>
 run straight_road straight_road
 run straight_road_case2 straight_road --case 2
 run lane_merge lane_merge
+run own_network own_network
+printf '[leader]\nmode = "sinusoid"\n' > "$tmp/sinusoid.toml"
+run sinusoid straight_road --override "$tmp/sinusoid.toml"
 copy straight_road/figures/platoon_dynamics.png figures/straight_road.png
 copy straight_road_case2/figures/platoon_dynamics.png figures/straight_road_case2.png
 copy straight_road_case2/figures/channel.png figures/channel_case2.png
 copy lane_merge/figures/platoon_dynamics.png figures/lane_merge.png
 copy lane_merge/figures/lanes.png figures/lane_merge_lanes.png
+copy own_network/figures/traffic.png figures/own_network_traffic.png
+copy straight_road_case2/figures/traffic.png figures/straight_road_case2_traffic.png
+copy sinusoid/figures/string_stability.png figures/string_stability_dmpc.png
+.venv/bin/dynaroute fields > docs/configuration.md
 
 make experiment-platoon network-experiment joint-experiment sensitivity RESULTS="$tmp" > /dev/null
 for c in dmpc cacc ploeg acc; do

@@ -284,7 +284,10 @@ def platoon_cases_figure(runs: Path, controller: str, cases: list[str]) -> Figur
             ax.set(xlabel="time [s]", ylabel=label, title=f"{name}, {case}")
             ax.grid(alpha=0.3)
         row[-1].legend(ncol=2, fontsize=7, loc="lower left")
-    fig.suptitle(f"Experiment 2, {controller}: platoon dynamics under packet loss")
+    from dynaroute_sumo.sim.plots import CONTROLLER_NAMES
+
+    fig.suptitle(f"Experiment 2, {CONTROLLER_NAMES.get(controller, controller)}: platoon "
+                 "dynamics under packet loss (seed 0)")
     return fig
 
 
