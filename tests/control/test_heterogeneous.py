@@ -19,7 +19,9 @@ P1 = {"length_m": 8.0, "actuator_lag_s": 0.2, "a_min_mps2": -2.0, "a_max_mps2": 
 
 @pytest.fixture
 def config(straight_road):
+    # no leader profile: p1's leader could not drive the paper's +1 m/s^2 at a_max 0.3
     return load_scenario(straight_road, extra={"controller": {"name": "dmpc"},
+                                               "leader": {"profile": []},
                                                "platoons": {"p1": {"vehicle": P1}}})
 
 
