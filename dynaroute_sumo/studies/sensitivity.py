@@ -119,7 +119,7 @@ def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float,
     return "\n".join(lines) + "\n"
 
 
-def sensitivity_figure(table: pd.DataFrame) -> Figure:
+def sensitivity_figure(table: pd.DataFrame, scenario: str = "straight_road") -> Figure:
     """Three metrics vs loss with 95% confidence bands of the mean, and the counts."""
     fig = Figure(figsize=(15, 4.2), layout="constrained")
     axes = fig.subplots(1, 4)
@@ -156,7 +156,7 @@ def sensitivity_figure(table: pd.DataFrame) -> Figure:
            title=f"safety: {total} in all runs")
     ax.set_ylim(bottom=0, top=max(1.0, ax.get_ylim()[1]))
     ax.grid(alpha=0.3)
-    fig.suptitle("Loss sensitivity: DMPC on the straight road, automotive radar")
+    fig.suptitle(f"Loss sensitivity: DMPC with CBF on {scenario}, automotive radar")
     return fig
 
 
@@ -196,7 +196,8 @@ def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[s
                                                  scenario_title(scenario, override)))
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
-    sensitivity_figure(table).savefig(figures / "sensitivity.png", dpi=110)
+    sensitivity_figure(table, scenario_title(scenario, override)).savefig(
+        figures / "sensitivity.png", dpi=110)
     (out / "timing.txt").write_text(f"{len(todo)} runs in {time.perf_counter() - start:.0f} s "
                                     f"wall ({len(rows) - len(todo)} reused)\n")
     return table
