@@ -433,7 +433,7 @@ def sweep_figure(table: pd.DataFrame, figure: dict):
     x, y, hue = figure["x"], figure["y"], figure.get("hue")
     done = table[table["status"] == "done"]
     categorical = not pd.api.types.is_numeric_dtype(done[x])
-    categories = list(dict.fromkeys(done[x])) if categorical else []
+    categories = sorted(done[x].unique(), key=str) if categorical else []
     fig = Figure(figsize=(6.8, 4.6), layout="constrained")
     ax = fig.subplots()
     groups = list(done.groupby(hue, sort=False)) if hue else [(None, done)]
