@@ -14,7 +14,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import os
+import re
 import tomllib
+import types
 import typing
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -33,9 +36,18 @@ class ConfigError(ValueError):
         super().__init__(f"{self.source}: {where}{expected}")
 
 
-def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = None, **kw):
-    """A dataclass field carrying its documentation (with units) and a value check."""
-    meta = {"doc": doc, "check": check}
+def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = None,
+           choices: tuple | None = None, ref: str = "", unit: str | None = None, **kw):
+    """A dataclass field carrying its documentation and what ``dynaroute fields`` lists.
+
+    ``check`` names a value check of ``_CHECKS``; ``choices`` are the allowed values
+    (of every item, for a list field); ``ref`` is the paper's equation or section the
+    field belongs to; ``unit`` defaults to the ``[...]`` that ends ``doc``.
+    """
+    if unit is None:
+        found = re.search(r"\[([^\[\]]*)\]\s*$", doc)
+        unit = found.group(1) if found else ""
+    meta = {"doc": doc, "check": check, "choices": choices, "ref": ref, "unit": unit}
     if default is dataclasses.MISSING and "default_factory" not in kw:
         return field(metadata=meta, **kw)
     return field(default=default, metadata=meta, **kw)
@@ -43,17 +55,34 @@ def _field(default: Any = dataclasses.MISSING, *, doc: str, check: str | None = 
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationConfig:
-    step_s: float = _field(0.1, doc="control and SUMO step length [s]", check="positive")
-    duration_s: float = _field(30.0, doc="simulated time K [s]", check="positive")
+    step_s: float = _field(0.1, doc="control and SUMO step length [s]", check="positive",
+                            ref="Table 1")
+    duration_s: float = _field(30.0, doc="simulated time K [s]", check="positive",
+                                ref="Table 1")
     seed: int = _field(0, doc="seed for SUMO and every random draw of ours", check="nonnegative")
 
 
 @dataclass(frozen=True, kw_only=True)
 class NetworkConfig:
-    nodes: str = _field(doc="SUMO plain node file (.nod.xml), relative to the scenario folder")
-    edges: str = _field(doc="SUMO plain edge file (.edg.xml), relative to the scenario folder")
+    """Either plain SUMO inputs (nodes + edges, built with netconvert and cached) or an
+    existing network (net_file, or a sumocfg naming one). Paths are relative to the
+    scenario folder."""
+
+    nodes: str = _field("", doc="SUMO plain node file (.nod.xml); with edges, instead of "
+                        "net_file")
+    edges: str = _field("", doc="SUMO plain edge file (.edg.xml)")
     connections: str = _field("", doc="optional plain connection file (.con.xml)")
-    route: tuple[str, ...] = _field(doc="edge ids every platoon vehicle drives, in order")
+    net_file: str = _field("", doc="an existing SUMO network (.net.xml) instead of "
+                           "nodes/edges")
+    sumocfg: str = _field("", doc="a SUMO configuration (.sumocfg) whose net-file and "
+                          "route-files are used (instead of net_file and route_files)")
+    route_files: tuple[str, ...] = _field(
+        (), doc="SUMO route files loaded with the platoons' own (the user's demand): SUMO "
+        "drives their vehicles, which count as background traffic (they beacon and relay)")
+    route_id: str = _field("", doc="id of a <route> in route_files (or the sumocfg's) that "
+                           "every platoon drives, instead of route")
+    route: tuple[str, ...] = _field((), doc="edge ids every platoon vehicle drives, in order; "
+                                    "the platoons start on the first")
     lanes: int = _field(2, doc="number of lanes at the start of the route", check="positive")
 
 
@@ -69,26 +98,33 @@ class SumoConfig:
         0.0, doc="SUMO --lanechange.duration; 0 = instantaneous lane change [s]",
         check="nonnegative",
     )
+    fcd_period_s: float = _field(
+        1.0, doc="SUMO writes every vehicle's position, speed and lane (the background "
+        "traffic too) to fcd.xml in the run folder at this period (--fcd-output); "
+        "0 = off [s]", check="nonnegative")
 
 
 @dataclass(frozen=True, kw_only=True)
 class VehicleConfig:
-    length_m: float = _field(5.0, doc="vehicle length l^w [m]", check="positive")
+    length_m: float = _field(5.0, doc="vehicle length l^w [m]", check="positive",
+                              ref="eq. 9")
     width_m: float = _field(1.8, doc="vehicle width [m]", check="positive")
     min_gap_m: float = _field(
         1.0, doc="SUMO minGap; with the mingap factor it sets the collision threshold [m]",
         check="nonnegative",
     )
     max_speed_mps: float = _field(40.0, doc="v_max [m/s]", check="positive")
-    a_min_mps2: float = _field(-2.5, doc="a_min, strongest braking [m/s^2]", check="negative")
-    a_max_mps2: float = _field(2.5, doc="a_max [m/s^2]", check="positive")
+    a_min_mps2: float = _field(-2.5, doc="a_min, strongest braking [m/s^2]",
+                                check="negative", ref="Table 1, eq. 21")
+    a_max_mps2: float = _field(2.5, doc="a_max [m/s^2]", check="positive",
+                                ref="Table 1, eq. 21")
     actuator_lag_s: float = _field(
         0.5, doc="first-order powertrain lag from commanded to actual acceleration; "
         "0 = none [s]", check="nonnegative",
     )
 
 
-LEADER_MODES = ("profile", "stochastic", "traffic")
+LEADER_MODES = ("profile", "stochastic", "traffic", "sinusoid")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,20 +162,35 @@ class TrafficLeaderConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SinusoidLeaderConfig:
+    """Plexe's string-stability test: the leader's speed v0 + A sin(2 pi f (t - t0)) from
+    t0 on, v0 its platoon's initial speed (vehicles/leader.py)."""
+
+    amplitude_mps: float = _field(1.0, doc="speed amplitude A [m/s]", check="nonnegative")
+    frequency_hz: float = _field(0.2, doc="oscillation frequency f (Plexe's default) [Hz]",
+                                 check="positive")
+    start_s: float = _field(0.0, doc="t0, when the oscillation starts [s]",
+                            check="nonnegative")
+
+
+@dataclass(frozen=True, kw_only=True)
 class LeaderConfig:
     profile: tuple[tuple[float, float, float], ...] = _field(
         (), doc="leader acceleration profile: rows [t_start s, t_end s, accel m/s^2]; "
-        "0 outside every row"
-    )
+        "0 outside every row", ref="section 6.1")
     mode: str = _field("profile", doc="profile (the prearranged profile, broadcast "
                        "controller.dmpc.leader_plan_steps ahead), stochastic (profile + "
                        "Ornstein-Uhlenbeck acceleration) or traffic (SUMO car-following "
-                       "behind background traffic); the last two broadcast their own "
-                       "prediction over the horizon T only")
+                       "behind background traffic) or sinusoid (speed oscillating around "
+                       "the initial speed, Plexe's string-stability test); all but profile "
+                       "broadcast their own prediction over the horizon T only",
+                       choices=LEADER_MODES)
     stochastic: StochasticLeaderConfig = _field(default_factory=StochasticLeaderConfig,
                                                 doc="mode = stochastic")
     traffic: TrafficLeaderConfig = _field(default_factory=TrafficLeaderConfig,
                                           doc="mode = traffic")
+    sinusoid: SinusoidLeaderConfig = _field(default_factory=SinusoidLeaderConfig,
+                                            doc="mode = sinusoid")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -164,6 +215,23 @@ class SensorsConfig:
         check="nonnegative")
 
 
+CONTROLLER_NAMES = ("dmpc", "cacc", "ploeg", "acc")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlatoonVehicleConfig:
+    """A platoon's own vehicle model (heterogeneous platoons, as in Plexe); a field not
+    given is [vehicle]'s. The MPC's prediction model, its bounds and the barrier use each
+    vehicle's own values."""
+
+    length_m: float | None = _field(None, doc="vehicle length l^w [m]", check="positive")
+    actuator_lag_s: float | None = _field(None, doc="first-order powertrain lag; 0 = none "
+                                          "[s]", check="nonnegative")
+    a_min_mps2: float | None = _field(None, doc="a_min, strongest braking [m/s^2]",
+                                      check="negative")
+    a_max_mps2: float | None = _field(None, doc="a_max [m/s^2]", check="positive")
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlatoonConfig:
     lane: int = _field(doc="lane index at the start (0 = rightmost)", check="nonnegative")
@@ -172,10 +240,14 @@ class PlatoonConfig:
     )
     n_followers: int = _field(3, doc="followers behind the leader", check="nonnegative")
     spacing_m: float = _field(
-        10.0, doc="desired bumper-to-bumper spacing d_i [m]", check="positive"
-    )
+        10.0, doc="desired bumper-to-bumper spacing d_i [m]", check="positive",
+        ref="Table 1, eq. 21")
     initial_speed_mps: float = _field(20.0, doc="speed of every member at t = 0 [m/s]",
                                       check="nonnegative")
+    controller: str = _field("", doc="this platoon's follower controller (Plexe-style mixed "
+                             "platoons); '' = controller.name", choices=("",) + CONTROLLER_NAMES)
+    vehicle: PlatoonVehicleConfig = _field(default_factory=PlatoonVehicleConfig,
+                                           doc="this platoon's own vehicle model")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -195,12 +267,14 @@ TOPOLOGIES = ("predecessor-leader", "predecessor", "two-predecessors")
 class DmpcConfig:
     """Distributed MPC of each follower (paper eqs. 21-23, Algorithm 1)."""
 
-    horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive")
+    horizon_steps: int = _field(20, doc="prediction horizon T [steps]", check="positive",
+                                ref="eq. 21")
     leader_plan_steps: int = _field(
         50, doc="how far ahead a leader's broadcast plan reaches (>= T); a follower that "
         "misses its beacons for a while still knows the leader's profile [steps]",
         check="positive")
-    r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative")
+    r_weight: float = _field(1.0, doc="R: weight of u^2 [1/(m/s^2)^2]", check="nonnegative",
+                             ref="eq. 21")
     f_position_weight: float = _field(
         0.5, doc="F: weight of the deviation from the own assumed trajectory, position "
         "[1/m^2]", check="nonnegative")
@@ -220,11 +294,12 @@ class DmpcConfig:
     self_deviation_floor_m: float = _field(
         1.0, doc="eq. 22 never forces the deviation bound below this [m]", check="positive")
     cbf_alpha: float = _field(0.3, doc="alpha of h(k+1) >= (1 - alpha) h(k), in (0, 1]",
-                              check="unit")
+                              check="unit_positive", ref="eq. 9")
     terminal_speed_margin_mps: float = _field(
         0.5, doc="terminal condition: v_i(T) <= v_pred(T) + this [m/s]", check="nonnegative")
     topology: str = _field("predecessor-leader", doc="whose trajectories a follower "
-                           "tracks: predecessor-leader, predecessor, two-predecessors")
+                           "tracks: predecessor-leader, predecessor, two-predecessors",
+                           choices=TOPOLOGIES, ref="eq. 21 (neighbour set)")
     eps: float = _field(1e-5, doc="OSQP absolute and relative tolerance [-]",
                         check="positive")
     max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
@@ -297,7 +372,8 @@ class AccConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
-    name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)")
+    name: str = _field("cacc", doc="follower controller (see `dynaroute run --help`)",
+                       choices=CONTROLLER_NAMES)
     cacc: CaccConfig = _field(default_factory=CaccConfig, doc="gains of `cacc`")
     ploeg: PloegConfig = _field(default_factory=PloegConfig, doc="gains of `ploeg`")
     acc: AccConfig = _field(default_factory=AccConfig, doc="gains of `acc`")
@@ -360,7 +436,8 @@ class ChannelConfig:
 
     loss_model: str = _field(
         "paper", doc="control-message loss: 'paper' (eq. 17 x Gilbert-Elliott), 'markov' "
-        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)")
+        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)",
+        choices=LOSS_MODELS, ref="eq. 17, section 6.1")
     carrier_hz: float = _field(5.9e9, doc="carrier frequency f_c [Hz]", check="positive")
     bandwidth_hz: float = _field(10e6, doc="channel bandwidth B [Hz]", check="positive")
     tx_power_dbm: float = _field(20.0, doc="vehicle transmit power P_TX [dBm]")
@@ -472,11 +549,12 @@ class DataConfig:
 
     enabled: bool = _field(False, doc="data flows on; off, only control beacons use the channel")
     router: str = _field("dynaroute", doc="next-hop choice: dynaroute, erp, dmpc_routing, "
-                         "gpsr")
+                         "gpsr", choices=ROUTERS, ref="eq. 19, section 6.2")
     sources: str = _field("platoon", doc="who sends data: platoon (the platoon vehicles) or "
-                          "all (background traffic too)")
+                          "all (background traffic too)", choices=("platoon", "all"))
     arrival: str = _field("poisson", doc="packet generation: poisson (rate load_pps) or "
-                          "periodic (every interval_s)")
+                          "periodic (every interval_s)", choices=ARRIVALS,
+                          ref="section 6.2")
     load_pps: float = _field(10.0, doc="network load: packets per second per source "
                              "(poisson) [1/s]", check="nonnegative")
     interval_s: float = _field(0.1, doc="time between packets of a source (periodic) [s]",
@@ -500,7 +578,7 @@ class DataConfig:
     path_factors: tuple[str, ...] = _field(
         PATH_FACTORS, doc="factors of eq. 19 that enter DynaRoute's path value (the "
         "ablation drops one): staying_time, node_weight, direction_ratio, "
-        "velocity_variance, success_probability")
+        "velocity_variance, success_probability", choices=PATH_FACTORS, ref="eq. 19")
     queue_aware: bool = _field(
         False, doc="opt-in variant, not in the paper: DynaRoute's path value divided by "
         "1 + q_j, the relay's heard backlog in hop airtimes (a latency term)")
@@ -531,7 +609,8 @@ SCHEME_NAMES = ("none", "joint", "sequential", "route-only", "control-only")
 class JointConfig:
     """Routing-control scheme (eqs. 24-25); see dynaroute_sumo/joint/scheme.py."""
 
-    scheme: str = _field("none", doc="none, joint, sequential, route-only, control-only")
+    scheme: str = _field("none", doc="none, joint, sequential, route-only, control-only",
+                         choices=SCHEME_NAMES, ref="eqs. 24-25")
     max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
                               check="positive")
     candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
@@ -594,6 +673,7 @@ _CHECKS = {
     "nonnegative": (lambda v: v >= 0, "a number >= 0"),
     "negative": (lambda v: v < 0, "a negative number"),
     "unit": (lambda v: 0 <= v <= 1, "a number in [0, 1]"),
+    "unit_positive": (lambda v: 0 < v <= 1, "a number in (0, 1]"),
     "at_least_one": (lambda v: v >= 1, "a number >= 1"),
 }
 
@@ -617,6 +697,9 @@ def _convert(tp: Any, value: Any, name: str, source: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(source, name, f"expected a table, got {value!r}")
         return _build(tp, value, name, source)
+    if origin in (typing.Union, types.UnionType):  # X | None: TOML gives X or nothing
+        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _convert(inner, value, name, source)
     if origin is dict:
         _, item_type = typing.get_args(tp)
         if not isinstance(value, dict) or not value:
@@ -670,8 +753,23 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
             ok, what = _CHECKS[check]
             if not ok(value):
                 raise ConfigError(source, dotted, f"expected {what}, got {value!r}")
+        _check_choices(f.metadata.get("choices"), value, dotted, source)
         values[name] = value
     return cls(**values)
+
+
+def _check_choices(choices: tuple | None, value: Any, name: str, source: str) -> None:
+    """The field's allowed values (for a list field, of each item), or a ConfigError."""
+    if not choices:
+        return
+    if isinstance(value, tuple):
+        unknown = [v for v in value if v not in choices]
+        if unknown:
+            raise ConfigError(source, name, f"expected names among {', '.join(choices)}, "
+                              f"got {sorted(unknown)}")
+    elif value not in choices:
+        raise ConfigError(source, name, f"expected one of {', '.join(choices)}, "
+                          f"got {value!r}")
 
 
 def parse_section(cls: type, data: dict, prefix: str, source: str) -> Any:
@@ -741,6 +839,7 @@ def load_scenario(
     data.pop("cases", None)
     config = _build(ScenarioConfig, data, "", source)
     config = dataclasses.replace(config, directory=str(scenario_dir.resolve()))
+    config = _resolved_network(config, source)
     validate(config, source)
     return _apply_scale(config, source)
 
@@ -851,6 +950,54 @@ def _apply_scale(config: ScenarioConfig, source: str) -> ScenarioConfig:
     return dataclasses.replace(config, platoons=layout.platoons)
 
 
+def _xml_root(path: Path, source: str, field_name: str) -> ET.Element:
+    if not path.is_file():
+        raise ConfigError(source, field_name, f"file {str(path)!r} not found")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ConfigError(path, "", f"malformed SUMO XML: {exc}") from None
+
+
+def _resolved_network(config: ScenarioConfig, source: str) -> ScenarioConfig:
+    """The network with a sumocfg's net-file and route-files and a route_id's edges filled
+    in (paths relative to the scenario folder), so the rest of the code reads one form."""
+    net, folder = config.network, Path(config.directory)
+    changes: dict = {}
+    if net.sumocfg:
+        if net.net_file or net.route_files:
+            raise ConfigError(source, "network.sumocfg", "expected either sumocfg or "
+                              "net_file / route_files, not both")
+        cfg_path = folder / net.sumocfg
+        root = _xml_root(cfg_path, source, "network.sumocfg")
+        values = {e.tag: e.get("value", "") for e in root.iter() if e.get("value") is not None}
+        if not values.get("net-file"):
+            raise ConfigError(cfg_path, "net-file", "expected <net-file value=...> in <input>")
+
+        def rel(name: str) -> str:
+            return os.path.relpath((cfg_path.parent / name.strip()).resolve(), folder)
+
+        changes["net_file"] = rel(values["net-file"])
+        changes["route_files"] = tuple(rel(r) for r in values.get("route-files", "").split(",")
+                                       if r.strip())
+    if net.route_id:
+        if net.route:
+            raise ConfigError(source, "network.route_id", "expected either route_id or route, "
+                              "not both")
+        found = None
+        for name in changes.get("route_files", net.route_files):
+            for r in _xml_root(folder / name, source, "network.route_files").iter("route"):
+                if r.get("id") == net.route_id:
+                    found = tuple(r.get("edges", "").split())
+        if not found:
+            raise ConfigError(source, "network.route_id", f"expected the id of a <route> in "
+                              f"the route files, got {net.route_id!r}")
+        changes["route"] = found
+    if not changes:
+        return config
+    return dataclasses.replace(config, network=dataclasses.replace(net, **changes))
+
+
 def case_fragment_applied(data: dict, case, source: str) -> dict:
     """``data`` with its fragment ``[cases.<case>]`` merged in and ``cases`` dropped.
 
@@ -884,12 +1031,24 @@ def validate(config: ScenarioConfig, source: str) -> None:
         raise ConfigError(source, "simulation.duration_s",
                           f"expected a multiple of simulation.step_s = {sim.step_s}")
     if not config.network.route:
-        raise ConfigError(source, "network.route", "expected at least one edge id")
-    for name in ("nodes", "edges", "connections"):
+        raise ConfigError(source, "network.route", "expected at least one edge id (or "
+                          "network.route_id)")
+    net = config.network
+    if net.net_file and (net.nodes or net.edges):
+        raise ConfigError(source, "network.net_file", "expected either net_file or "
+                          "nodes / edges, not both")
+    if not net.net_file and not (net.nodes and net.edges):
+        raise ConfigError(source, "network.nodes", "expected nodes and edges (plain SUMO "
+                          "files), or net_file (an existing network)")
+    for name in ("nodes", "edges", "connections", "net_file"):
         rel = getattr(config.network, name)
         if rel and not (Path(config.directory) / rel).is_file():
             raise ConfigError(source, f"network.{name}", f"file {rel!r} not found in "
                               f"{config.directory}")
+    for i, rel in enumerate(net.route_files):
+        if not (Path(config.directory) / rel).is_file():
+            raise ConfigError(source, f"network.route_files[{i}]", f"file {rel!r} not found "
+                              f"in {config.directory}")
     for i, (t0, t1, _) in enumerate(config.leader.profile):
         if not 0 <= t0 < t1:
             raise ConfigError(source, f"leader.profile[{i}]",
@@ -899,40 +1058,35 @@ def validate(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"platoons.{pid}.lane",
                               f"expected a lane index below network.lanes = "
                               f"{config.network.lanes}, got {platoon.lane}")
-    if config.controller.dmpc.topology not in TOPOLOGIES:
-        raise ConfigError(source, "controller.dmpc.topology", f"expected one of "
-                          f"{', '.join(TOPOLOGIES)}, got {config.controller.dmpc.topology!r}")
     if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
         raise ConfigError(source, "controller.dmpc.leader_plan_steps",
                           "expected at least controller.dmpc.horizon_steps")
+    if config.joint.scheme == "joint" and heterogeneous(config):
+        raise ConfigError(source, "joint.scheme", "the joint scheme needs one vehicle model "
+                          "for every platoon (it predicts with [vehicle]'s); drop the "
+                          "[platoons.<id>.vehicle] fields or use another scheme")
+    for pid in config.platoons:
+        brake = -platoon_vehicle(config, pid).a_min_mps2
+        if config.safety.predecessor_max_brake_mps2 < brake - 1e-9:
+            raise ConfigError(source, "safety.predecessor_max_brake_mps2", "expected at least "
+                              f"the strongest braking of any vehicle, {brake} (platoon {pid}), "
+                              f"got {config.safety.predecessor_max_brake_mps2}")
     if config.safety.predecessor_max_brake_mps2 < -config.vehicle.a_min_mps2 - 1e-9:
         raise ConfigError(source, "safety.predecessor_max_brake_mps2", "expected at least "
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2} (a predecessor "
                           f"can brake as hard as any vehicle), got "
                           f"{config.safety.predecessor_max_brake_mps2}")
-    if config.controller.dmpc.cbf_alpha <= 0:
-        raise ConfigError(source, "controller.dmpc.cbf_alpha", "expected a number in (0, 1]")
-    for key, allowed in (("router", ROUTERS), ("arrival", ARRIVALS),
-                         ("sources", ("platoon", "all"))):
-        if getattr(config.data, key) not in allowed:
-            raise ConfigError(source, f"data.{key}", f"expected one of {', '.join(allowed)}, "
-                              f"got {getattr(config.data, key)!r}")
-    unknown = set(config.data.path_factors) - set(PATH_FACTORS)
-    if unknown:
-        raise ConfigError(source, "data.path_factors", f"expected names among "
-                          f"{', '.join(PATH_FACTORS)}, got {sorted(unknown)}")
     if config.data.destination_rsu >= len(config.rsu.positions_m):
         raise ConfigError(source, "data.destination_rsu", f"expected -1 or an index below the "
                           f"{len(config.rsu.positions_m)} RSUs of rsu.positions_m")
-    if config.joint.scheme not in SCHEME_NAMES:
-        raise ConfigError(source, "joint.scheme", f"expected one of {', '.join(SCHEME_NAMES)}, "
-                          f"got {config.joint.scheme!r}")
     if config.joint.scheme == "joint" and config.controller.name != "dmpc":
         raise ConfigError(source, "controller.name", "the joint scheme needs the dmpc "
                           f"controller (its cost is objective 2), got {config.controller.name!r}")
-    if config.channel.loss_model not in LOSS_MODELS:
-        raise ConfigError(source, "channel.loss_model", f"expected one of "
-                          f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
+    for pid, p in config.platoons.items():
+        if config.joint.scheme == "joint" and p.controller not in ("", "dmpc"):
+            raise ConfigError(source, f"platoons.{pid}.controller", "the joint scheme needs "
+                              "dmpc on every platoon (its cost is objective 2), got "
+                              f"{p.controller!r}")
     _validate_leader(config, source)
     _validate_beacons(config, source)
     merge = config.merge
@@ -963,12 +1117,11 @@ def _validate_beacons(config: ScenarioConfig, source: str) -> None:
 def _validate_leader(config: ScenarioConfig, source: str) -> None:
     """Leader modes (issue 14): a known mode, braking within the vehicle's limits."""
     mode = config.leader.mode
-    if mode not in LEADER_MODES:
-        raise ConfigError(source, "leader.mode", f"expected one of {', '.join(LEADER_MODES)}, "
-                          f"got {mode!r}")
     if config.leader.traffic.brake_mps2 > -config.vehicle.a_min_mps2 + 1e-9:
         raise ConfigError(source, "leader.traffic.brake_mps2", "expected at most "
                           f"-vehicle.a_min_mps2 = {-config.vehicle.a_min_mps2}")
+    if mode == "sinusoid":
+        _validate_sinusoid(config, source)
     if mode == "traffic" and config.merge.merging_platoon:
         raise ConfigError(source, "leader.mode", "the traffic leader cannot be combined with "
                           "a lane merge (the merging leader becomes a follower)")
@@ -997,9 +1150,28 @@ def check_name(name: str, source: str, field_name: str) -> str:
     return name
 
 
+def net_edges(path: Path) -> dict[str, tuple[float, int]]:
+    """(length [m], lanes) of every normal (not internal) edge of a SUMO ``.net.xml``."""
+    out = {}
+    for e in ET.parse(path).getroot().iter("edge"):
+        lanes = e.findall("lane")
+        if e.get("function") == "internal" or not lanes:
+            continue
+        out[e.get("id")] = (float(lanes[0].get("length")), len(lanes))
+    return out
+
+
 def _route_edge_lengths(config: ScenarioConfig) -> dict[str, float]:
-    """Length [m] of every edge of the plain edge file (``length`` or node to node)."""
+    """Length [m] of every edge of the plain edge file (``length`` or node to node), or of
+    the net_file."""
     folder = Path(config.directory)
+    if config.network.net_file:
+        try:
+            return {k: length for k, (length, _) in net_edges(folder / config.network.net_file)
+                    .items()}
+        except (ET.ParseError, ValueError, TypeError) as exc:
+            raise ConfigError(folder / config.network.net_file, "", f"malformed SUMO network: "
+                              f"{exc}") from None
     try:
         nodes = {n.get("id"): (float(n.get("x", 0)), float(n.get("y", 0)))
                  for n in ET.parse(folder / config.network.nodes).getroot().iter("node")}
@@ -1032,6 +1204,13 @@ def _check_names_and_limits(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"leader.profile[{i}]", f"expected an acceleration "
                               f"within vehicle limits [{v.a_min_mps2}, {v.a_max_mps2}] m/s^2, "
                               f"got {accel}")
+        for pid in config.platoons:
+            own = platoon_vehicle(config, pid)
+            if not own.a_min_mps2 <= accel <= own.a_max_mps2:
+                raise ConfigError(source, f"platoons.{pid}.vehicle", f"expected limits that "
+                                  f"hold leader.profile[{i}] ({accel} m/s^2, driven by the "
+                                  f"platoon's leader), got [{own.a_min_mps2}, "
+                                  f"{own.a_max_mps2}] m/s^2")
     for pid, p in config.platoons.items():
         if p.initial_speed_mps > v.max_speed_mps:
             raise ConfigError(source, f"platoons.{pid}.initial_speed_mps", f"expected at most "
@@ -1052,15 +1231,22 @@ def _check_names_and_limits(config: ScenarioConfig, source: str) -> None:
         raise ConfigError(source, "data.interval_s", f"expected at least one slot "
                           f"(channel.slot_s = {slot}), got {config.data.interval_s:g}")
     folder = Path(config.directory)
-    if not (folder / config.network.nodes).is_file() or \
-            not (folder / config.network.edges).is_file():
+    net = config.network
+    inputs = [net.net_file] if net.net_file else [net.nodes, net.edges]
+    if not all(name and (folder / name).is_file() for name in inputs) or not net.route:
         return  # validate() names the missing file
     lengths = _route_edge_lengths(config)
     for i, edge in enumerate(config.network.route):
         if edge not in lengths:
+            known = sorted(lengths)
             raise ConfigError(source, f"network.route[{i}]", f"expected an edge id of "
-                              f"{config.network.edges} ({', '.join(sorted(lengths))}), got "
-                              f"{edge!r}")
+                              f"{net.net_file or net.edges} ({', '.join(known[:20])}"
+                              f"{', ...' if len(known) > 20 else ''}), got {edge!r}")
+    if net.net_file:
+        lanes = net_edges(folder / net.net_file)[net.route[0]][1]
+        if net.lanes > lanes:
+            raise ConfigError(source, "network.lanes", f"expected at most the {lanes} lanes of "
+                              f"edge {net.route[0]!r}, got {net.lanes}")
     _check_road_capacity(config, source, lengths[config.network.route[0]])
 
 
@@ -1070,9 +1256,9 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
     SUMO's departPos is along the first edge; a vehicle placed beyond either
     end would be dropped or refused, changing the scenario without a word.
     """
-    length = config.vehicle.length_m
     fronts, rears = [], []
     for pid, p in config.platoons.items():
+        length = platoon_vehicle(config, pid).length_m
         rear = p.leader_position_m - p.n_followers * (length + p.spacing_m) - length
         if p.leader_position_m > first_edge_m or rear < 0:
             raise ConfigError(source, f"platoons.{pid}.leader_position_m", f"expected the "
@@ -1081,7 +1267,7 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
                               f"and rear {rear:g} m")
         fronts.append(p.leader_position_m)
         rears.append(rear)
-    tr = config.traffic
+    tr, length = config.traffic, config.vehicle.length_m
     if tr.behind:
         last = min(rears) - tr.clearance_m - (tr.behind - 1) * tr.headway_m
         if last < length:
@@ -1099,6 +1285,19 @@ def _check_road_capacity(config: ScenarioConfig, source: str, first_edge_m: floa
                               f"ends at {first_edge_m:g} m), got {tr.ahead}")
 
 
+def platoon_vehicle(config: ScenarioConfig, platoon: str) -> VehicleConfig:
+    """The vehicle model of a platoon's members: [vehicle] with its own fields over it."""
+    own = config.platoons[platoon].vehicle
+    return dataclasses.replace(config.vehicle, **{
+        f.name: getattr(own, f.name) for f in dataclasses.fields(own)
+        if getattr(own, f.name) is not None})
+
+
+def heterogeneous(config: ScenarioConfig) -> bool:
+    """Whether any platoon has a vehicle model of its own."""
+    return any(platoon_vehicle(config, pid) != config.vehicle for pid in config.platoons)
+
+
 def to_toml_dict(config: ScenarioConfig) -> dict:
     """The resolved config as plain TOML-writable data (tuples become lists)."""
 
@@ -1111,4 +1310,118 @@ def to_toml_dict(config: ScenarioConfig) -> dict:
             return [plain(v) for v in value]
         return value
 
-    return plain(config)
+    def dropped_none(value: Any) -> Any:  # TOML has no null: a field not given is absent
+        if isinstance(value, dict):
+            return {k: dropped_none(v) for k, v in value.items() if v is not None}
+        return value
+
+    return dropped_none(plain(config))
+
+
+# ---------------------------------------------------------------------------
+# Field reference (``dynaroute fields``, docs/configuration.md)
+
+_CHECK_TEXT = {"positive": "> 0", "nonnegative": ">= 0", "negative": "< 0",
+               "unit": "[0, 1]", "unit_positive": "(0, 1]", "at_least_one": ">= 1"}
+# Paper references a field's doc or its section's docstring already names.
+_REF_PATTERN = re.compile(r"\b(?:eqs?\. \d+(?:-\d+)?|Table \d|Algorithm \d|section \d(?:\.\d)?)")
+
+
+def _type_text(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_text(a) for a in typing.get_args(tp) if a is not type(None))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"list of {_type_text(args[0])}"
+        return "[" + ", ".join(_type_text(a) for a in args) + "]"
+    return {float: "float", int: "int", str: "string", bool: "bool"}.get(tp, str(tp))
+
+
+def _default_text(f: dataclasses.Field) -> str:
+    if f.default is dataclasses.MISSING:
+        return "required"
+    value = f.default
+    if isinstance(value, str):
+        return f'"{value}"'
+    if value is None:
+        return "as [vehicle]"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_default_text(dataclasses.field(default=v)) for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def field_rows(cls: type = None, prefix: str = "") -> list[tuple[str, list[dict]]]:
+    """Every scenario field as (section, rows); a row has name, type, unit, default,
+    allowed, paper and doc. Sections are TOML tables (``[controller.dmpc]``)."""
+    cls = cls or ScenarioConfig
+    hints = typing.get_type_hints(cls)
+    section_refs = _REF_PATTERN.findall(cls.__doc__ or "") if cls.__doc__ and \
+        not cls.__doc__.startswith(cls.__name__ + "(") else []
+    rows, nested = [], []
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        dotted = f"{prefix}.{f.name}" if prefix else f.name
+        if f.name == "directory":
+            continue
+        if dataclasses.is_dataclass(tp):
+            nested += field_rows(tp, dotted)
+            continue
+        if typing.get_origin(tp) is dict:
+            nested += field_rows(typing.get_args(tp)[1], f"{dotted}.<id>")
+            continue
+        meta = f.metadata
+        if meta.get("choices"):
+            allowed = ", ".join(str(c) for c in meta["choices"])
+        else:
+            allowed = _CHECK_TEXT.get(meta.get("check") or "", "")
+        refs = [meta.get("ref")] if meta.get("ref") else \
+            list(dict.fromkeys(_REF_PATTERN.findall(meta["doc"]))) or section_refs
+        rows.append({"name": f.name, "type": _type_text(tp), "unit": meta.get("unit", ""),
+                     "default": _default_text(f), "allowed": allowed,
+                     "paper": "; ".join(dict.fromkeys(refs)), "doc": meta["doc"]})
+    return ([(prefix, rows)] if rows else []) + nested
+
+
+def field_reference() -> str:
+    """The Markdown field reference: one table per TOML section."""
+
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|").replace("\n", " ")
+
+    lines = ["# Scenario configuration reference", "",
+             "Every field of `scenario.toml` (and of an `--override` fragment), generated by "
+             "`dynaroute fields` from the dataclasses in `dynaroute_sumo/config.py`; "
+             "regenerate with `dynaroute fields > docs/configuration.md` "
+             "(`tests/test_config_reference.py` fails when this file is out of date). "
+             "*allowed*: the values the loader accepts (anything else is refused with the "
+             "field's name, exit 2); *paper*: the equation, table or section of the DynaRoute "
+             "paper the field belongs to (a section's fields inherit its docstring's).", ""]
+    for section, rows in field_rows():
+        lines += [f"## [{section}]" if section else "## top level", "",
+                  "| field | type | unit | default | allowed | paper | description |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ["| " + " | ".join(cell(r[k]) for k in ("name", "type", "unit", "default",
+                                                          "allowed", "paper", "doc")) + " |"
+                  for r in rows]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _validate_sinusoid(config: ScenarioConfig, source: str) -> None:
+    """The sinusoid within the vehicle's limits: 0 <= v <= v_max, peak |a| = 2 pi f A."""
+    sin, v = config.leader.sinusoid, config.vehicle
+    for pid, p in config.platoons.items():
+        if not sin.amplitude_mps <= p.initial_speed_mps <= v.max_speed_mps - sin.amplitude_mps:
+            raise ConfigError(source, "leader.sinusoid.amplitude_mps", f"expected the speed "
+                              f"{p.initial_speed_mps:g} +- A of platoon {pid} within [0, "
+                              f"vehicle.max_speed_mps = {v.max_speed_mps:g}] m/s, got A = "
+                              f"{sin.amplitude_mps:g}")
+    peak = 2 * math.pi * sin.frequency_hz * sin.amplitude_mps
+    if peak > min(v.a_max_mps2, -v.a_min_mps2) + 1e-9:
+        raise ConfigError(source, "leader.sinusoid.amplitude_mps", f"expected a peak "
+                          f"acceleration 2 pi f A within the vehicle limits ({v.a_min_mps2:g}, "
+                          f"{v.a_max_mps2:g} m/s^2), got {peak:.3g} m/s^2")

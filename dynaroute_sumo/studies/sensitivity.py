@@ -35,9 +35,10 @@ from scipy import stats
 from dynaroute_sumo.config import deep_merge
 from dynaroute_sumo.studies.experiment import (
     _execute,
-    _load_summary,
     _pool_rows,
+    _reused,
     loss_fragment,
+    scenario_title,
 )
 from dynaroute_sumo.vehicles.sensors import AUTOMOTIVE_RADAR
 
@@ -64,9 +65,9 @@ def run_id(mode: str, loss: float, seed: int, relay: str = "none") -> str:
 
 
 def _point(scenario: str, mode: str, loss: float, seed: int, duration: float | None,
-           runs_dir: str, relay: str = "none") -> dict:
+           runs_dir: str, relay: str = "none", override: str | None = None) -> dict:
     summary = _execute(scenario, point_override(mode, loss, seed, relay), duration, runs_dir,
-                       run_id(mode, loss, seed, relay))
+                       run_id(mode, loss, seed, relay), override)
     return _row(mode, loss, seed, summary, relay)
 
 
@@ -110,8 +111,9 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float) -> str:
-    lines = [f"Straight road, DMPC, automotive radar, i.i.d. beacon loss, {seeds} seeds of "
+def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float,
+                   title: str = "straight_road") -> str:
+    lines = [f"Scenario {title}, DMPC, automotive radar, i.i.d. beacon loss, {seeds} seeds of "
              f"{duration_s:g} s per row: mean +- 95% CI half-width (Student t) over the seeds, "
              "worst run in brackets; collisions and CBF violations summed.", "",
              "| leader | relay | loss | max abs spacing error [m] | "
@@ -129,7 +131,7 @@ def markdown_table(table: pd.DataFrame, seeds: int, duration_s: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def sensitivity_figure(table: pd.DataFrame) -> Figure:
+def sensitivity_figure(table: pd.DataFrame, scenario: str = "straight_road") -> Figure:
     """Three metrics vs loss with 95% confidence bands of the mean, and the counts."""
     relayed = "relay" in table and table["relay"].nunique() > 1
     fig = Figure(figsize=(19 if relayed else 15, 4.2), layout="constrained")
@@ -176,7 +178,7 @@ def sensitivity_figure(table: pd.DataFrame) -> Figure:
     ax.grid(alpha=0.3)
     if relayed:
         relay_gain_panel(axes[4], table, colours)
-    fig.suptitle("Loss sensitivity: DMPC on the straight road, automotive radar")
+    fig.suptitle(f"Loss sensitivity: DMPC with CBF on {scenario}, automotive radar")
     return fig
 
 
@@ -200,23 +202,28 @@ def relay_gain_panel(ax, table: pd.DataFrame, colours: dict) -> None:
 
 def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[str, ...],
                            losses: tuple[float, ...], duration: float | None,
-                           workers: int | None, relays: tuple[str, ...] = RELAYS
-                           ) -> pd.DataFrame:
-    """Run every point (reusing finished run folders), write runs, table and figure."""
+                           workers: int | None, relays: tuple[str, ...] = RELAYS,
+                           override: Path | None = None) -> pd.DataFrame:
+    """Run every point (reusing run folders made from the same config and code, as the
+    other experiments do), write runs, table and figure. ``override``: a TOML file merged
+    into every run's scenario."""
     start = time.perf_counter()
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
+    override = None if override is None else str(override)
     rows, todo = [], []
     for mode in modes:
         for relay in relays:
             for loss in losses:
                 for seed in range(seeds):
-                    done = runs / run_id(mode, loss, seed, relay) / "summary.json"
-                    if done.is_file():
-                        rows.append(_row(mode, loss, seed, _load_summary(done), relay))
+                    summary = _reused(runs, run_id(mode, loss, seed, relay), str(scenario),
+                                      point_override(mode, loss, seed, relay), duration,
+                                      override)
+                    if summary is not None:
+                        rows.append(_row(mode, loss, seed, summary, relay))
                     else:
                         todo.append((str(scenario), mode, loss, seed, duration, str(runs),
-                                     relay))
+                                     relay, override))
     rows += _pool_rows(_point, todo, "experiment sensitivity", workers, len(rows))
     frame = pd.DataFrame(rows)
     frame["leader"] = pd.Categorical(frame["leader"], categories=list(modes), ordered=True)
@@ -229,11 +236,13 @@ def sensitivity_experiment(scenario: Path, out: Path, seeds: int, modes: tuple[s
     table.to_csv(out / "table.csv", index=False)
     from dynaroute_sumo.config import load_scenario
 
-    duration_s = duration or load_scenario(scenario).simulation.duration_s
-    (out / "table.md").write_text(markdown_table(table, seeds, duration_s))
+    duration_s = duration or load_scenario(scenario, override).simulation.duration_s
+    (out / "table.md").write_text(markdown_table(table, seeds, duration_s,
+                                                 scenario_title(scenario, override)))
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
-    sensitivity_figure(table).savefig(figures / "sensitivity.png", dpi=110)
+    sensitivity_figure(table, scenario_title(scenario, override)).savefig(
+        figures / "sensitivity.png", dpi=110)
     (out / "timing.txt").write_text(f"{len(todo)} runs in {time.perf_counter() - start:.0f} s "
                                     f"wall ({len(rows) - len(todo)} reused)\n")
     return table
