@@ -498,10 +498,30 @@ class JointConfig:
     max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
                               check="positive")
     candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
-    generations: int = _field(1, doc="NSGA-II generations per step (population carried "
-                              "over; make bench shows 1 x 20 executes the same Y as 4 x 40) "
-                              "[-]", check="positive")
-    population: int = _field(20, doc="NSGA-II population [-]", check="positive")
+    generations: int = _field(1, doc="NSGA offspring generations per step after the initial "
+                              "(carried-over) population [-]", check="positive")
+    population: int = _field(56, doc="NSGA population (NSGA-III takes at least its 55 "
+                             "reference directions) [-]", check="positive")
+    algorithm: str = _field("nsga3", doc="nsga3 (the paper's Step 2: 55 Das-Dennis reference "
+                            "points over the three objectives -Y, J_track, J_comm) or nsga2")
+    j_budget: float = _field(0.1, doc="selection rule: the executed point has the largest Y "
+                             "among the front's points with J <= (1 + j_budget) J_0, J_0 the "
+                             "greedy decision's J [-]", check="nonnegative")
+    hold_steps: int = _field(10, doc="a packet's first hop may be held up to this many steps "
+                             "minus one (time-indexed y^{gk}: decided again each step) [steps]",
+                             check="positive")
+    hold_discount: float = _field(0.9, doc="a packet held k steps is worth hold_discount^k of "
+                                  "its value (deadline risk, the queue it blocks) [-]",
+                                  check="unit")
+    offset_step_p_m: float = _field(0.3, doc="rate limit: executed p* changes by at most this "
+                                    "per step [m]", check="nonnegative")
+    offset_step_v_mps: float = _field(0.3, doc="rate limit on v* per step [m/s]",
+                                      check="nonnegative")
+    offset_step_a_mps2: float = _field(0.5, doc="rate limit on a* per step [m/s^2]",
+                                       check="nonnegative")
+    stale_accel_mps2: float = _field(0.5, doc="J_comm: a stale predecessor plan costs what "
+                                     "an unforeseen predecessor acceleration of at least this "
+                                     "costs over the horizon [m/s^2]", check="nonnegative")
     period_steps: int = _field(1, doc="re-optimise every this many steps [-]",
                                check="positive")
     gap_margin_m: float = _field(3.0, doc="offsets must leave the first follower 2W + this "
@@ -782,6 +802,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.joint.scheme not in SCHEME_NAMES:
         raise ConfigError(source, "joint.scheme", f"expected one of {', '.join(SCHEME_NAMES)}, "
                           f"got {config.joint.scheme!r}")
+    if config.joint.algorithm not in ("nsga3", "nsga2"):
+        raise ConfigError(source, "joint.algorithm", "expected nsga3 or nsga2, got "
+                          f"{config.joint.algorithm!r}")
     if config.joint.scheme == "joint" and config.controller.name != "dmpc":
         raise ConfigError(source, "controller.name", "the joint scheme needs the dmpc "
                           f"controller (its cost is objective 2), got {config.controller.name!r}")

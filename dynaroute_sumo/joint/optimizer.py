@@ -1,38 +1,63 @@
-"""Joint routing-control optimisation (paper eq. 25, section 5.1, Algorithm 2).
+"""Joint routing-control optimisation (paper eq. 25, section 5.1, Steps 1-3).
 
-Decision per step: for each of the step's packets (up to ``max_packets``,
-head-of-line at the platoon sources) the index of one of its candidates (the
-best next hops by path value, see ``scheme.py``),
-and for each platoon the desired offsets (p*, v*, a*) that its followers'
-DMPC tracks: desired positions shifted by p* + v* t + a* t^2 / 2 and speeds by
-v* + a* t over the horizon, p* in [-3, 3] m, v* in [-6, 6] m/s (Table 1),
-a* in [a_min, a_max].
+Decision per step (one individual of the population):
 
-Objectives (both minimised by pymoo): -Y, Y = sum of the chosen candidates'
-values with each first hop evaluated where the platoon will be at the end of
-the horizon under the offsets; and J, the platoons' DMPC cost under
-the offsets. J comes from a surrogate that is exact for the unconstrained
-quadratic: for a follower with QP  min 1/2 U'HU + g'U + c, shifting its
-targets by delta changes g and c linearly and quadratically, and the
-unconstrained optimum is c - 1/2 g' H^-1 g, evaluated for the whole
-population in one vectorised call. Constraint (G <= 0): the gap the offsets
-leave between a leader and its first follower keeps the CBF's 2W plus a margin:
-2W + margin - (d - max_k delta_p(k)) <= 0.
+- per packet g (head-of-line at the platoon sources, up to ``max_packets``): the
+  candidate next hop c_g (the best ``joint.candidates`` by eq. 19's path value),
+  the hold k_g in steps (0 = send in this step's window; k > 0 = keep the packet
+  and decide again next step, receding horizon) and the slot code s_g = frame *
+  C + channel of its first hop in the window: the time-indexed y^{gk}_l of eq. 24
+  with its activation Z (frames of K slots, one hop's airtime);
+- per platoon: the desired offsets (p*, v*, a*) that its followers' DMPC tracks
+  (targets shifted by p* + v* t + a* t^2 / 2, speeds by v* + a* t), within
+  Table 1's bounds and within a rate limit of the previous step's executed
+  offsets (``JointInstance.bounds``, set by the scheme). Leaders follow their
+  profile: an offset moves followers only.
 
-NSGA-II (pymoo, two objectives, tournament selection, SBX crossover and
-polynomial mutation on a real encoding whose path indices are rounded by a
-repair) runs through ask-and-tell, a few generations per step, its population
-carried over to the next step as the initial sampling (the paper's 55
-Das-Dennis reference points belong to the reference-point variant NSGA-III;
-with two objectives NSGA-II's crowding distance already spreads the front, so
-the faithful two-objective reading is NSGA-II). The executed point is the one
-of the front that maximises normalised Y - J (:meth:`JointOptimizer.score`).
+Objectives (all minimised):
+
+1. -Y. Y = sum_g discount^k_g * base_gc * P_g: base_gc is the candidate's path
+   value per unit of the success probability the router valued it with, P_g is
+   eq. 18 at the distance the sender and the next hop have *at the slot* the
+   decision sends in, on the positions the candidate control predicts (followers:
+   their plan shifted by the offsets' response, from the QP surrogate below;
+   everyone else at constant velocity), with the V2I model (varpi with the RSU
+   gain, L_0 = l0_v2i) for RSU hops, zero beyond the link's reach (xi_0 for V2V,
+   the RSU range for V2I), outside the packet's lifetime, or when an earlier
+   packet of the individual already uses the sender or receiver in that frame
+   (one radio); N of eq. 17 counts the individual's other packets in the same
+   frame and channel whose sender is within interference reach of the receiver.
+   So packets couple through links, slots and channels and Y is not separable.
+2. J_track: the followers' DMPC cost under the offsets with fresh information
+   (exact for the unconstrained QP: for a follower with QP min 1/2 U'HU + g'U + c,
+   shifting its targets by delta changes g linearly; U*(delta) = -H^-1 g(delta),
+   costed against the formation's own targets).
+3. J_comm: the expected extra cost of stale information, sum_f (1 - P_fresh_f)
+   S_f (:func:`expected_cost`): P_fresh_f is the probability that follower f
+   receives its predecessor's beacon, eq. 17 at the beacon distance over the
+   horizon at the candidate positions, with N = 2 where one of this step's data
+   activations (first hops sent now and the relays' next hops) falls in the
+   beacon's slot and channel within interference reach (probability K / (S C)
+   each); S_f is what a predecessor acceleration of ``stale_accel`` costs over
+   the horizon when the follower drives on the radar's constant-speed picture.
+
+J = J_track + J_comm. NSGA-III (pymoo) with the paper's 55 reference points (the
+Das-Dennis lattice for three objectives, 9 divisions) runs through ask-and-tell,
+``generations`` per step, warm-started with the last step's population;
+``joint.algorithm = "nsga2"`` runs NSGA-II on the same problem for comparison.
+
+Selection (:func:`select`): the plain point is DynaRoute's greedy decision (each
+packet on its best candidate, sent now in the earliest free frame) with zero
+offsets (or the reachable offsets nearest zero); J_0 its J. The executed point
+is the point of the front and the plain point with the largest Y among those
+with J <= (1 + j_budget) J_0, ties to the smaller J.
 """
 
 from __future__ import annotations
 
+import functools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,21 +77,65 @@ class FollowerCost:
     gp: np.ndarray  # Gamma_p (T, T)
     gv: np.ndarray
     platoon: int
+    node: int = -1  # its node index in the instance's positions
+    predecessor: int = -1  # node index of the vehicle whose beacon it needs
+    stale_cost: float = 0.0  # S_f: the extra DMPC cost of a stale predecessor plan
+
+
+@dataclass
+class PacketChoices:
+    """One packet's candidate next hops."""
+
+    sender: int  # node index
+    hops: np.ndarray  # next-hop node per candidate
+    base: np.ndarray  # path value per unit success probability (eq. 19 / its eq. 18)
+    v2i: np.ndarray  # bool per candidate: the next hop is an RSU
+    lifetime_s: float = np.inf  # time the packet has left [s]
+    release_s: float = 0.0  # created this long after the step's start [s]
 
 
 @dataclass
 class JointInstance:
-    values: list[np.ndarray]  # per packet: the candidate paths' values
-    first_hop: list[np.ndarray]  # per packet: first-hop distance now [m]
-    first_hop_dx: list[np.ndarray]  # per packet: next hop x minus source x [m]
-    source_platoon: np.ndarray  # per packet
-    success: callable  # eq. 18 as a function of distance (vectorised)
+    packets: list[PacketChoices]
+    position: np.ndarray  # (nodes, 2) now [m]
+    velocity: np.ndarray  # (nodes, 2) [m/s]
     followers: list[FollowerCost]
     n_platoons: int
     horizon_t: np.ndarray  # (T,) times t_k [s]
     spacing: float  # d [m]
-    safe_gap: float  # 2W [m]
-    bounds: np.ndarray  # (3, 2): p*, v*, a*
+    safe_gap: float  # 2W + margin [m]
+    bounds: np.ndarray  # (P, 3, 2): p*, v*, a* allowed this step per platoon
+    success: callable  # eq. 18: (distance, n_contending, v2i) -> probability
+    beacon_success: callable  # eq. 17 for a beacon: (distance, n_contending) -> probability
+    reach_v2v: float = np.inf  # a V2V link exists up to this distance [m]
+    reach_v2i: float = np.inf
+    interference_m: float = np.inf  # a same-channel sender this close to a receiver counts
+    frames: int = 1  # frames of the window
+    channels: int = 1
+    frame_s: float = 0.002  # one hop's airtime, K slots [s]
+    step_s: float = 0.1
+    hold_steps: int = 1  # k in [0, hold_steps)
+    discount: float = 1.0  # per step held
+    collide: float = 0.0  # K / (S C): a data activation hits a given beacon
+    plain_offsets: np.ndarray | None = None  # (P, 3): the reachable offsets nearest zero
+    heading: np.ndarray = field(default=None)  # (nodes, 2) unit vectors
+
+    def __post_init__(self) -> None:
+        if self.heading is None:
+            speed = np.hypot(*self.velocity.T)
+            self.heading = np.where(speed[:, None] > 0.1,
+                                    self.velocity / np.maximum(speed, 1e-9)[:, None],
+                                    np.array([1.0, 0.0]))
+        if self.plain_offsets is None:
+            self.plain_offsets = np.zeros((self.n_platoons, 3))
+        self.row = np.full(len(self.position), -1)
+        for r, f in enumerate(self.followers):
+            if f.node >= 0:
+                self.row[f.node] = r
+
+    @property
+    def n_packets(self) -> int:
+        return len(self.packets)
 
 
 def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,18 +144,19 @@ def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
     return p + v * t + 0.5 * a * t * t, v + a * t
 
 
-def dmpc_cost(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
-    """J for a population: offsets (n, platoons, 3) -> (n,), exact for the unconstrained QP.
+def follower_response(inst: JointInstance, offsets: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(J_track (n,), displacement (n, followers, T+1)) for offsets (n, platoons, 3).
 
     The followers' DMPC inputs U*(delta) are optimal for the targets shifted by
-    the offsets; J is the DMPC cost of those inputs against the formation's own
-    (unshifted) targets, so J is smallest at zero offsets and grows with any
-    departure from the formation (the cost of the shifted problem itself would
-    reward offsets that accept a drift the offsets caused).
+    the offsets; J_track is their DMPC cost against the formation's own
+    (unshifted) targets, so it is smallest at zero offsets; the displacement is
+    how far the predicted positions move, Gamma_p (U*(delta) - U*(0)), with 0 at t = 0.
     """
     n = offsets.shape[0]
     total = np.zeros(n)
-    for f in inst.followers:
+    moved = np.zeros((n, len(inst.followers), len(inst.horizon_t) + 1))
+    for r, f in enumerate(inst.followers):
         dp, dv = offsets_shift(offsets[:, f.platoon], inst.horizon_t)
         g0 = 2.0 * (f.wp * f.r_p @ f.gp + f.wv * f.r_v @ f.gv)
         c0 = f.wp * f.r_p @ f.r_p + f.wv * f.r_v @ f.r_v
@@ -94,131 +164,174 @@ def dmpc_cost(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
         g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
         U = -g @ f.h_inv  # H symmetric
         total += 0.5 * np.einsum("nt,ts,ns->n", U, f.h, U) + U @ g0 + c0
-    return total
+        moved[:, r, 1:] = (U + g0 @ f.h_inv) @ f.gp.T
+    return total, moved
 
 
-def transmission_value(inst: JointInstance, choice: np.ndarray, offsets: np.ndarray
-                       ) -> np.ndarray:
-    """Y for a population: choice (n, packets) ints, offsets (n, platoons, 3) -> (n,)."""
-    n = choice.shape[0]
-    dp_end = offsets_shift(offsets, inst.horizon_t)[0][..., -1]  # (n, platoons)
-    y = np.zeros(n)
-    for g, values in enumerate(inst.values):
-        c = choice[:, g]
-        base = values[c]
-        d0 = inst.first_hop[g][c]
-        dx = inst.first_hop_dx[g][c] - dp_end[:, inst.source_platoon[g]]
-        d1 = np.sqrt(np.maximum(d0 * d0 - inst.first_hop_dx[g][c] ** 2, 0.0) + dx * dx)
-        y += base * inst.success(d1) / np.maximum(inst.success(d0), 1e-12)
-    return y
+def dmpc_cost(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
+    """J_track for a population: offsets (n, platoons, 3) -> (n,)."""
+    return follower_response(inst, offsets)[0]
 
 
-class JointOptimizer:
-    """NSGA-II over (path choices, platoon offsets), ask-and-tell, warm-started each step."""
+def expected_cost(stale_cost: np.ndarray, p_fresh: np.ndarray) -> np.ndarray:
+    """J_comm (n,): sum_f (1 - P_fresh_f) S_f, for per-follower fresh-information
+    probabilities ``p_fresh`` (n, followers) and stale costs S_f (followers,).
 
-    def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
-                 generations: int = 1, population: int = 20):
-        self.max_packets, self.generations, self.population = max_packets, generations, \
-            population
-        self.seed = seed
-        self.carried: np.ndarray | None = None
-        self.records: list[dict] = []
-        v = config.vehicle
-        self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
+    The interface through which any delivery model enters J: today P_fresh comes
+    from the predecessor's beacon (:func:`fresh_probability`); a relayed control
+    route gives its end-to-end delivery probability here instead.
+    """
+    return (1.0 - np.asarray(p_fresh)) @ np.asarray(stale_cost, dtype=float)
 
-    def solve(self, inst: JointInstance, t: float) -> tuple[np.ndarray, np.ndarray, dict]:
-        """(chosen path index per packet, offsets (platoons, 3), record of the step)."""
-        from pymoo.algorithms.moo.nsga2 import NSGA2
-        from pymoo.core.problem import Problem
-        from pymoo.core.repair import Repair
 
-        t0 = time.perf_counter()
-        G, P = len(inst.values), inst.n_platoons
-        n_cand = np.array([len(v) for v in inst.values], dtype=float)
-        xl = np.concatenate([np.zeros(G), np.tile(self.bounds[:, 0], P)])
-        xu = np.concatenate([np.maximum(n_cand - 1, 0), np.tile(self.bounds[:, 1], P)])
+def stale_cost(wp: float, wv: float, t: np.ndarray, accel: float) -> float:
+    """S_f: the DMPC cost of the predecessor doing ``accel`` [m/s^2] over the horizon
+    times t [s] while the follower assumes constant speed (what a stale plan misses)."""
+    return float(wp * np.sum((0.5 * accel * t * t) ** 2) + wv * np.sum((accel * t) ** 2))
 
-        def split(X):
-            choice = np.clip(np.rint(X[:, :G]), 0, np.maximum(n_cand - 1, 0)).astype(int)
-            return choice, X[:, G:].reshape(len(X), P, 3)
 
-        class _Problem(Problem):
-            def __init__(self):
-                super().__init__(n_var=G + 3 * P, n_obj=2, n_ieq_constr=1, xl=xl, xu=xu)
-
-            def _evaluate(self, X, out, *args, **kwargs):
-                choice, offsets = split(X)
-                out["F"] = np.column_stack([-transmission_value(inst, choice, offsets),
-                                            dmpc_cost(inst, offsets)])
-                dp = offsets_shift(offsets, inst.horizon_t)[0].max(axis=-1)  # (n, P)
-                out["G"] = (inst.safe_gap - (inst.spacing - dp)).max(axis=1, keepdims=True)
-
-        class _Round(Repair):
-            def _do(self, problem, X, **kwargs):
-                X[:, :G] = np.rint(X[:, :G])
-                return X
-
-        problem = _Problem()
-        sampling = self._sampling(xl, xu, G, P)
-        algorithm = NSGA2(pop_size=self.population, sampling=sampling, repair=_Round(),
-                          eliminate_duplicates=False)
-        algorithm.setup(problem, termination=("n_gen", self.generations), seed=self.seed,
-                        verbose=False)
-        while algorithm.has_next():
-            pop = algorithm.ask()
-            algorithm.evaluator.eval(problem, pop)
-            algorithm.tell(infills=pop)
-        pop = algorithm.pop
-        X, F, CV = pop.get("X"), pop.get("F"), pop.get("CV").ravel()
-        self.carried = X.copy()
-        # Every path choice of the population is also offered with zero offsets, so a
-        # point with offsets wins only where the offsets themselves buy Y.
-        plain = X.copy()
-        plain[:, G:] = 0.0
-        out: dict = {}
-        problem._evaluate(plain, out)
-        X = np.vstack([X, plain])
-        F = np.vstack([F, out["F"]])
-        CV = np.concatenate([CV, np.maximum(out["G"].ravel(), 0.0)])
-        front = _front(F, CV)
-        best = front[int(np.argmax(self.score(inst, -F[front, 0], F[front, 1], G, P)))]
-        choice, offsets = split(X[best:best + 1])
-        record = {"t": t, "front_size": int(len(front)), "Y": float(-F[best, 0]),
-                  "J": float(F[best, 1]), "generations": self.generations,
-                  "solve_ms": 1e3 * (time.perf_counter() - t0), "packets": G}
-        self.records.append(record)
-        self.last_front = (-F[front, 0], F[front, 1], best, front)
-        return choice[0], offsets[0], record
-
-    def score(self, inst: JointInstance, Y: np.ndarray, J: np.ndarray, G: int, P: int
+def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.ndarray
               ) -> np.ndarray:
-        """Normalised Y - J: each objective's change from the plain point (zero offsets,
-        every packet on its best candidate), Y relative to the plain Y, J in units of
-        the cost of holding the platoon 1 m off its desired position over the
-        horizon: 1 m of offset must buy a doubling of Y. (Normalising by the ranges on
-        the front instead makes a 0.1% gain in Y worth as much as the whole range of
-        J, and the executed offsets then wreck the platoon for nothing.)"""
-        zero = np.zeros((1, P, 3))
-        y0 = float(transmission_value(inst, np.zeros((1, G), dtype=int), zero)[0])
-        j0 = float(dmpc_cost(inst, zero)[0])
-        one = np.zeros((2, P, 3))
-        one[0, :, 0], one[1, :, 0] = 1.0, -1.0
-        j_unit = float(dmpc_cost(inst, one).mean()) - j0  # curvature: >= 0
-        return (Y - y0) / max(abs(y0), 1e-9) - (J - j0) / max(j_unit, 1e-9)
-
-    def _sampling(self, xl, xu, G, P) -> np.ndarray:
-        """Last step's population where its size still fits (offsets kept, path choices
-        redrawn for the new packets), else a random one; always including the point
-        with each packet on its best candidate and zero offsets."""
-        rng = np.random.default_rng(self.seed + len(self.records))
-        X = xl + rng.random((self.population, len(xl))) * (xu - xl)
-        if self.carried is not None and len(self.carried) == self.population:
-            X[:, G:] = self.carried[:, -3 * P:]
-        X[0] = 0.0  # always a candidate: every packet on its best path, zero offsets
-        return X
+    """Positions (n, ..., 2) of ``nodes`` (n, ...) at times t (n, ...) after the step's
+    start: constant velocity plus, for followers, the offsets' displacement."""
+    pos = inst.position[nodes] + inst.velocity[nodes] * t[..., None]
+    row = inst.row[nodes]
+    is_f = row >= 0
+    if not is_f.any():
+        return pos
+    u = np.clip(t / inst.step_s, 0.0, moved.shape[-1] - 1 - 1e-9)
+    lo = np.floor(u).astype(int)
+    w = u - lo
+    n_idx = np.broadcast_to(np.arange(moved.shape[0]).reshape((-1,) + (1,) * (nodes.ndim - 1)),
+                            nodes.shape)
+    r = np.where(is_f, row, 0)
+    shift = moved[n_idx, r, lo] * (1 - w) + moved[n_idx, r, lo + 1] * w
+    return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
 
 
-def _front(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
+def decode(inst: JointInstance, X: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(choice, hold, slot code, offsets) of a real-coded population X (n, 3G + 3P)."""
+    G = inst.n_packets
+    n_cand = np.array([len(p.hops) for p in inst.packets])
+    choice = np.clip(np.rint(X[:, :G]), 0, n_cand - 1).astype(int)
+    hold = np.clip(np.rint(X[:, G:2 * G]), 0, inst.hold_steps - 1).astype(int)
+    code = np.clip(np.rint(X[:, 2 * G:3 * G]), 0, inst.frames * inst.channels - 1).astype(int)
+    return choice, hold, code, X[:, 3 * G:].reshape(len(X), inst.n_platoons, 3)
+
+
+def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
+    """Objectives of a population: Y, J_track, J_comm (n,) and per-packet success P (n, G)."""
+    choice, hold, code, offsets = decode(inst, X)
+    n, G = choice.shape
+    j_track, moved = follower_response(inst, offsets)
+    frame, channel = code // inst.channels, code % inst.channels
+    sender = np.array([p.sender for p in inst.packets], dtype=int)
+    hop = np.stack([p.hops[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
+        if G else np.zeros((n, 0), int)
+    v2i = np.stack([p.v2i[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
+        if G else np.zeros((n, 0), bool)
+    base = np.stack([p.base[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
+        if G else np.zeros((n, 0))
+    t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
+    snd = np.broadcast_to(sender, (n, G))
+    p_s, p_r = _displace(inst, moved, snd, t), _displace(inst, moved, hop, t)
+    d = np.hypot(*(p_r - p_s).transpose(2, 0, 1))
+    lifetime = np.array([p.lifetime_s for p in inst.packets])
+    release = np.array([p.release_s for p in inst.packets])
+    ok = (t + inst.frame_s <= lifetime + 1e-9) & (t >= release - 1e-9)
+    ok &= d <= np.where(v2i, inst.reach_v2i, inst.reach_v2v)
+    # Coupling: one radio per node and frame; same frame and channel interfere.
+    n_cont = np.ones((n, G))
+    for g in range(G):
+        for h in range(g):
+            same = (hold[:, g] == hold[:, h]) & (frame[:, g] == frame[:, h]) & ok[:, h]
+            radio = (snd[:, g] == snd[:, h]) | (snd[:, g] == hop[:, h]) \
+                | (hop[:, g] == snd[:, h]) | (hop[:, g] == hop[:, h])
+            ok[:, g] &= ~(same & radio)
+            cochannel = same & (channel[:, g] == channel[:, h]) & ~radio
+            near_g = np.hypot(*(p_s[:, h] - p_r[:, g]).T) <= inst.interference_m
+            near_h = np.hypot(*(p_s[:, g] - p_r[:, h]).T) <= inst.interference_m
+            n_cont[:, g] += cochannel & near_g
+            n_cont[:, h] += cochannel & near_h
+    p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
+    y = np.sum(inst.discount ** hold * base * p, axis=1)
+    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i)
+    j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
+    return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
+
+
+def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) -> np.ndarray:
+    """P_fresh (n, followers): the predecessor's beacon arrives, eq. 17 averaged over the
+    horizon at the candidate positions, N = 2 with the probability that one of this
+    step's data activations (first hops sent now, plus the relay's next hop) within
+    interference reach of the follower shares the beacon's slot and channel."""
+    n = moved.shape[0]
+    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    out = np.ones((n, len(inst.followers)))
+    if not rows:
+        return out
+    me = np.array([inst.followers[r].node for r in rows])
+    pred = np.array([inst.followers[r].predecessor for r in rows])
+    t = np.broadcast_to(inst.horizon_t, (n, len(rows), len(inst.horizon_t)))
+    a = _displace(inst, moved, np.broadcast_to(me[None, :, None], t.shape), t)
+    b = _displace(inst, moved, np.broadcast_to(pred[None, :, None], t.shape), t)
+    d = np.hypot(*(a - b).transpose(3, 0, 1, 2))
+    p1 = inst.beacon_success(d, 1.0).mean(axis=2)
+    p2 = inst.beacon_success(d, 2.0).mean(axis=2)
+    now = hold == 0
+    pos = inst.position
+    clear = np.ones((n, len(rows)))
+    for senders, active in ((snd, now), (hop, now & ~v2i)):  # relay forwards in the step
+        near = np.hypot(*(pos[senders][:, :, None, :] - pos[me][None, None]).transpose(
+            3, 0, 1, 2)) <= inst.interference_m  # (n, G, followers)
+        own = senders[:, :, None] == pred[None, None]  # its own beacon's sender: one radio
+        hit = active[:, :, None] & near & ~own
+        clear *= np.prod(np.where(hit, 1.0 - inst.collide, 1.0), axis=1)
+    out[:, rows] = p1 * clear + p2 * (1.0 - clear)
+    return out
+
+
+def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
+    """G <= 0: the offsets leave the first follower 2W + margin from its leader."""
+    dp = offsets_shift(offsets, inst.horizon_t)[0].max(axis=-1)  # (n, P)
+    return (inst.safe_gap - (inst.spacing - dp)).max(axis=1)
+
+
+def greedy_point(inst: JointInstance) -> np.ndarray:
+    """DynaRoute's greedy decision as a vector: each packet on its best candidate (0),
+    sent now in the earliest frame (from its release) where neither its sender nor its
+    next hop is busy, on the first channel free there; the plain offsets."""
+    G, C = inst.n_packets, inst.channels
+    x = np.zeros(3 * G + 3 * inst.n_platoons)
+    busy: dict[int, set[int]] = {}
+    used: dict[int, set[int]] = {}
+    for g, p in enumerate(inst.packets):
+        nodes = {p.sender, int(p.hops[0])}
+        f0 = int(np.ceil(p.release_s / inst.frame_s - 1e-9))
+        for f in range(f0, inst.frames):
+            free = [m for m in range(C) if m not in used.get(f, set())]
+            if not busy.get(f, set()) & nodes and free:
+                busy.setdefault(f, set()).update(nodes)
+                used.setdefault(f, set()).add(free[0])
+                x[2 * G + g] = f * C + free[0]
+                break
+    x[3 * G:] = inst.plain_offsets.ravel()
+    return x
+
+
+def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float) -> int:
+    """The executed point: the largest Y among points with J <= (1 + j_budget) J_0, ties
+    to the smaller J; the point of smallest J when none is within the budget."""
+    within = J <= (1.0 + j_budget) * j0 + 1e-12 * max(abs(j0), 1.0)
+    if not within.any():
+        return int(np.argmin(J))
+    idx = np.flatnonzero(within)
+    best = idx[np.lexsort((J[idx], -Y[idx]))[0]]
+    return int(best)
+
+
+def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     """Indices of the feasible non-dominated points (all points if none is feasible)."""
     ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
     _, first = np.unique(F[ok], axis=0, return_index=True)  # one of each distinct point
@@ -229,3 +342,161 @@ def _front(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     return ok[~dominated]
 
 
+_front = front_of  # the name the tests used
+
+
+@functools.cache
+def _reference_directions() -> np.ndarray:
+    """Step 2's 55 reference points: the Das-Dennis lattice, 3 objectives, 9 divisions."""
+    from pymoo.util.ref_dirs import get_reference_directions
+
+    return get_reference_directions("das-dennis", 3, n_partitions=9)
+
+
+@dataclass
+class Decision:
+    """What :meth:`JointOptimizer.solve` returns for one step."""
+
+    x: np.ndarray  # the executed vector
+    choice: np.ndarray  # per packet: candidate index
+    hold: np.ndarray  # per packet: steps held (0 = now)
+    code: np.ndarray  # per packet: frame * C + channel of the first hop
+    offsets: np.ndarray  # (P, 3)
+    Y: float
+    J: float
+    j0: float
+    y0: float
+    front: dict  # "Y", "J", "J_track", "J_comm" arrays over the front, "chosen" bool
+    non_greedy: bool
+    solve_ms: float
+
+
+class JointOptimizer:
+    """NSGA-III (or NSGA-II) over routing, slots, holds and offsets, ask-and-tell,
+    warm-started each step. ``free``: which parts of the decision it may change."""
+
+    def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
+                 generations: int = 1, population: int = 56, algorithm: str = "nsga3",
+                 j_budget: float = 0.1):
+        self.max_packets, self.generations, self.population = max_packets, generations, \
+            population
+        self.algorithm, self.j_budget = algorithm, j_budget
+        self.seed = seed
+        self.carried: dict[tuple, np.ndarray] = {}
+        self.calls = 0
+        v = config.vehicle
+        self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
+
+    def solve(self, inst: JointInstance, free_routing: bool = True, free_offsets: bool = True,
+              fixed: np.ndarray | None = None) -> Decision:
+        """The executed decision; variables not free keep their value in ``fixed``
+        (default: the greedy point)."""
+        from pymoo.core.problem import Problem
+        from pymoo.core.repair import Repair
+
+        t0 = time.perf_counter()
+        self.calls += 1
+        G, P = inst.n_packets, inst.n_platoons
+        plain = greedy_point(inst)
+        x_fixed = plain.copy() if fixed is None else fixed.astype(float).copy()
+        n_cand = np.array([len(p.hops) for p in inst.packets], dtype=float)
+        xl = np.concatenate([np.zeros(3 * G), inst.bounds[:, :, 0].ravel()])
+        xu = np.concatenate([n_cand - 1, np.full(G, inst.hold_steps - 1.0),
+                             np.full(G, inst.frames * inst.channels - 1.0),
+                             inst.bounds[:, :, 1].ravel()])
+        mask = np.zeros(len(xl), bool)
+        mask[:3 * G] = free_routing
+        mask[3 * G:] = free_offsets
+        mask &= xu > xl
+        free = np.flatnonzero(mask)
+        integer = free < 3 * G
+
+        def full(Xf: np.ndarray) -> np.ndarray:
+            X = np.tile(x_fixed, (len(Xf), 1))
+            X[:, free] = Xf
+            return X
+
+        def objectives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+            ev = evaluate(inst, X)
+            F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
+            return F, np.maximum(gap_violation(inst, decode(inst, X)[3]), 0.0), ev
+
+        X_all = [x_fixed[None], plain[None]]
+        if len(free):
+            class _Problem(Problem):
+                def __init__(self):
+                    super().__init__(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
+                                     xu=xu[free])
+
+                def _evaluate(self, Xf, out, *args, **kwargs):
+                    X = full(Xf)
+                    out["F"] = objectives(X)[0]
+                    out["G"] = gap_violation(inst, decode(inst, X)[3])[:, None]
+
+            class _Round(Repair):
+                def _do(self, problem, Xf, **kwargs):
+                    Xf[:, integer] = np.rint(Xf[:, integer])
+                    return Xf
+
+            key = (free_routing, free_offsets)
+            algorithm = self._algorithm(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
+                                        _Round())
+            problem = _Problem()
+            # pymoo's first generation is the initial population (the carried one):
+            # ``generations`` counts the offspring generations after it
+            algorithm.setup(problem, termination=("n_gen", self.generations + 1),
+                            seed=self.seed + self.calls, verbose=False)
+            while algorithm.has_next():
+                pop = algorithm.ask()
+                algorithm.evaluator.eval(problem, pop)
+                algorithm.tell(infills=pop)
+            Xf = algorithm.pop.get("X")
+            self.carried[key] = full(Xf)
+            X_all.append(full(Xf))
+        X = np.vstack(X_all)
+        F, CV, ev = objectives(X)
+        Y, J = -F[:, 0], F[:, 1] + F[:, 2]
+        j0 = float(J[1]) if CV[1] <= 0 else float(J[0])
+        y0 = float(Y[1])
+        front = front_of(np.column_stack([-Y, J]), CV)
+        candidates = np.union1d(front, [0]) if CV[0] <= 0 else front
+        best = candidates[select(Y[candidates], J[candidates], j0, self.j_budget)]
+        choice, hold, code, offsets = decode(inst, X[best:best + 1])
+        pc, ph, pcode, _ = decode(inst, plain[None])
+        non_greedy = bool(np.any(choice != pc) or np.any(hold != ph) or np.any(code != pcode))
+        record_front = {"Y": Y[front], "J": J[front], "J_track": F[front, 1],
+                        "J_comm": F[front, 2], "chosen": front == best}
+        return Decision(X[best], choice[0], hold[0], code[0], offsets[0], float(Y[best]),
+                        float(J[best]), j0, y0, record_front, non_greedy,
+                        1e3 * (time.perf_counter() - t0))
+
+    def _algorithm(self, sampling, repair):
+        if self.algorithm == "nsga2":
+            from pymoo.algorithms.moo.nsga2 import NSGA2
+
+            return NSGA2(pop_size=self.population, sampling=sampling, repair=repair,
+                         eliminate_duplicates=False)
+        from pymoo.algorithms.moo.nsga3 import NSGA3
+
+        ref = _reference_directions()
+        return NSGA3(ref_dirs=ref, pop_size=max(self.population, len(ref)), sampling=sampling,
+                     repair=repair, eliminate_duplicates=False)
+
+    def _sampling(self, key, xl, xu, free, x_fixed, plain, n_routing: int) -> np.ndarray:
+        """Last step's population (offsets clipped to this step's bounds, routing redrawn
+        where the packets changed) where its size still fits, else a random one; always
+        with the greedy point and the fixed point."""
+        size = (max(self.population, 55) if self.algorithm == "nsga3" else self.population)
+        rng = np.random.default_rng([self.seed, self.calls])
+        X = xl + rng.random((size, len(xl))) * (xu - xl)
+        carried = self.carried.get(key)
+        if carried is not None and carried.shape == X.shape:
+            X = np.clip(carried, xl, xu)
+        else:  # a quarter of the first population holds p* at a bound, v* = a* = 0
+            lo, hi = xl[n_routing:].reshape(-1, 3), xu[n_routing:].reshape(-1, 3)
+            rows = X[2:2 + size // 4, n_routing:].reshape(-1, len(lo), 3)
+            rows[:, :, 0] = np.where(rng.random(rows.shape[:2]) < 0.5, lo[:, 0], hi[:, 0])
+            rows[:, :, 1:] = np.clip(0.0, lo[:, 1:], hi[:, 1:])
+            X[2:2 + size // 4, n_routing:] = rows.reshape(len(rows), -1)
+        X[0], X[1] = plain, x_fixed
+        return X[:, free]

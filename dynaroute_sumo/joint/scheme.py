@@ -1,39 +1,50 @@
-"""Routing-control schemes (``--scheme``): how paths and platoon offsets are chosen.
+"""Routing-control schemes (``--scheme``): how paths, slots and platoon offsets are chosen.
 
-- ``joint``: NSGA-II (``optimizer.py``) chooses each head-of-line packet's path among
-  its candidate next hops and the platoons' desired offsets together (eq. 25);
-  the relays continue hop by hop with DynaRoute; the DMPC tracks the offsets.
-- ``sequential``: routing first, then control, as in the related work: the
-  transmission IP (``scheduler.py``, eq. 24) chooses the paths from the same
-  candidates, then the DMPC runs with no offsets (the cost-optimal offsets
-  for control alone, given no effect on it from routing, are zero).
-- ``route-only``: DynaRoute hop by hop with plain DMPC.
-- ``control-only``: the offsets chosen for control alone (zero) and a
-  baseline router (GPSR).
+All four schemes decide at the same times (every ``joint.period_steps``), over the
+same candidates (each head-of-line packet's best ``joint.candidates`` next hops by
+eq. 19's path value, DynaRoute's router), with the same model and selection rule
+(``optimizer.py``); they differ only in jointness:
+
+- ``joint`` (eq. 25): next hops, holds, first-hop slots and channels (eq. 24's
+  activations) and the platoons' offsets in one population;
+- ``sequential``: routing and slots first (offsets held at the plain ones), then
+  the offsets for that routing;
+- ``route-only``: routing and slots, zero offsets;
+- ``control-only``: offsets, routing fixed to DynaRoute's greedy choice (each packet
+  on its best candidate, sent now in the earliest free frame);
 - ``none``: whatever ``[data]`` and the controller say (the default).
 
-Candidates: for ``sequential`` up to ``joint.candidates`` whole paths per
-packet from a beam search on DynaRoute's path values
-(``routing.routers.candidate_paths``); for ``joint`` the best
-``joint.candidates`` next hops by path value (eq. 19), since eq. 25 decides
-the current node's next hop and the relays decide theirs.
+Execution: a packet sent now gets its route (sender, next hop; the relays go on
+hop by hop with DynaRoute) and its plan (the first hop's channel and slot), which
+the packet network executes; a held packet waits at its source until the step its
+hold ends (``Packet.hold_until``) and is decided again each step. The DMPC tracks
+the executed offsets, which move at most ``joint.offset_step_*`` per step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.linkgraph import sinr_limited_range
 from dynaroute_sumo.config import ScenarioConfig
-from dynaroute_sumo.joint.optimizer import FollowerCost, JointInstance, JointOptimizer
+from dynaroute_sumo.joint.optimizer import (
+    Decision,
+    FollowerCost,
+    JointInstance,
+    JointOptimizer,
+    PacketChoices,
+    stale_cost,
+)
 from dynaroute_sumo.joint.scheduler import Instance, Schedule, solve
 from dynaroute_sumo.routing.metrics import slots_needed
-from dynaroute_sumo.routing.routers import DynaRouteRouter, RoutingView, candidate_paths
-from dynaroute_sumo.vehicles.platoon import Roster
+from dynaroute_sumo.routing.routers import DynaRouteRouter, RoutingView
+from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Roster
 
 SCHEMES = ("none", "joint", "sequential", "route-only", "control-only")
 SCHEME_ROUTER = {"joint": "dynaroute", "sequential": "dynaroute", "route-only": "dynaroute",
-                 "control-only": "gpsr"}
+                 "control-only": "dynaroute"}
+OFFSET_MIN = (0.1, 0.1)  # an executed offset counts from 0.1 m (p*) or 0.1 m/s (v*)
 
 
 def schedule_instance(view: RoutingView, found, config: ScenarioConfig
@@ -43,10 +54,9 @@ def schedule_instance(view: RoutingView, found, config: ScenarioConfig
     start; also the links as (sender, receiver) node pairs, in link-index order.
 
     Conflicts: two links whose one's sender is within the interference reach of the
-    other's receiver. That reach is the V2V reach (R_v, 700 m by default; 161 m on the
-    Table-1 preset): an interferer there arrives at the noise power, so it at least
-    halves the SINR and puts the link below xi_0. Links sharing a node never share a
-    frame (one radio).
+    other's receiver (the V2V reach: an interferer there arrives at the noise power,
+    so it at least halves the SINR and puts the link below xi_0). Links sharing a node
+    never share a frame (one radio).
     """
     links: dict[tuple[int, int], int] = {}
     paths, values, deadlines, releases = [], [], [], []
@@ -71,12 +81,16 @@ def schedule_instance(view: RoutingView, found, config: ScenarioConfig
             elif (np.hypot(*(pos[a[0]] - pos[b[1]])) <= reach
                   or np.hypot(*(pos[b[0]] - pos[a[1]])) <= reach):
                 conflicts.append((links[a], links[b]))
-    window = min(config.joint.ip_slots,
-                 int(round(config.simulation.step_s / slot_s)))
+    window = _window(config)
     k = int(slots_needed(config.data.packet_bits, config.data.bits_per_slot))
     return Instance(tuple(paths), tuple(values), len(links), tuple(conflicts), window,
                     config.channel.channels, k, tuple(shared), tuple(deadlines),
                     tuple(releases)), keys
+
+
+def _window(config: ScenarioConfig) -> int:
+    return min(config.joint.ip_slots, int(round(config.simulation.step_s
+                                                 / config.channel.slot_s)))
 
 
 def schedule_packets(view: RoutingView, found, config: ScenarioConfig) -> Schedule:
@@ -96,7 +110,8 @@ def schedule_packets(view: RoutingView, found, config: ScenarioConfig) -> Schedu
 
 
 class SchemeRunner:
-    """Called by the packet network each step (``assign``) to set routes and offsets."""
+    """Called by the packet network each step (``assign``) to set routes, plans, holds
+    and offsets."""
 
     def __init__(self, config: ScenarioConfig, roster: Roster, controller):
         self.cfg = config.joint
@@ -106,102 +121,170 @@ class SchemeRunner:
         self.optimizer = JointOptimizer(config, config.simulation.seed,
                                         max_packets=self.cfg.max_packets,
                                         generations=self.cfg.generations,
-                                        population=self.cfg.population)
+                                        population=self.cfg.population,
+                                        algorithm=self.cfg.algorithm,
+                                        j_budget=self.cfg.j_budget)
         self.platoons = list(dict.fromkeys(roster.platoon))
+        self.member = np.array([self.platoons.index(p) for p in roster.platoon], dtype=int)
         self.router = DynaRouteRouter()
         self.step = 0
+        self.executed = np.zeros((len(self.platoons), 3))  # offsets in force
         self.records: list[dict] = []
         self.fronts: list[dict] = []
         self.ip_status: dict[str, int] = {}
+        ch_cfg = config.channel
+        self.k = int(slots_needed(config.data.packet_bits, config.data.bits_per_slot))
+        self.varpi_beacon = ch.varpi_linear(ch_cfg.varpi_dbm, ch_cfg.tx_power_dbm,
+                                            ch_cfg.carrier_hz, ch_cfg.eta_los_db)
 
     @property
     def active(self) -> bool:
-        return self.cfg.scheme in ("joint", "sequential")
+        return self.cfg.scheme in SCHEME_ROUTER
 
     def assign(self, view: RoutingView, heads) -> None:
         self.step += 1
         if (self.step - 1) % self.cfg.period_steps:
             return
-        heads = [(i, p) for i, p in heads if not p.route][: self.cfg.max_packets]
-        found = []
-        for i, packet in heads:
-            paths = (candidate_paths(view, i, packet, self.cfg.candidates)
-                     if self.cfg.scheme == "sequential" else self._next_hops(view, i, packet))
-            if paths:
-                found.append((i, packet, paths))
-        if not found:
+        # Packets created after the window's last frame starts go to the MAC when they
+        # exist, as without a scheme: the window cannot send them now.
+        last = view.now + (_window(self.config) - self.k) * self.config.channel.slot_s
+        heads = [(i, p) for i, p in heads if not p.route and not p.plan
+                 and p.created_s <= last + 1e-9][: self.cfg.max_packets]
+        found = [(i, p, c) for i, p in heads if (c := self._next_hops(view, i, p)) is not None]
+        inst = self.instance(view, [c for *_, c in found])
+        decision = self.decide(inst)
+        if decision is None:
             return
-        if self.cfg.scheme == "sequential":
-            self._sequential(view, found)
-        else:
-            self._joint(view, found)
+        self.execute(view, found, inst, decision)
 
-    def _next_hops(self, view: RoutingView, i: int, packet) -> list[tuple[list[int], float]]:
-        """The joint scheme's candidates: the best next hops by path value (eq. 19)."""
+    # -- the instance ------------------------------------------------------------
+
+    def _next_hops(self, view: RoutingView, i: int, packet) -> PacketChoices | None:
+        """The candidates: the best next hops by path value (eq. 19), each with its value
+        per unit of the success probability the router valued it with."""
         hops, values, z = self.router.scores(view, i, packet)
         if z is None or not len(hops):
-            return []
-        ok = np.flatnonzero(np.isfinite(values))
-        best = ok[np.argsort(-values[ok])][: self.cfg.candidates]
-        return [([i, int(hops[b])], float(values[b])) for b in best]
+            return None
+        ok = np.flatnonzero(np.isfinite(values) & (values > 0))
+        if not len(ok):
+            return None
+        best = ok[np.argsort(-values[ok], kind="stable")][: self.cfg.candidates]
+        hops, values = hops[best].astype(int), values[best]
+        nv = view.links.nodes.n_vehicles
+        v2i = hops >= nv
+        pos, vel = view.links.nodes.position, view.links.nodes.velocity
+        wait = (view.queue[i] + 1) * self.k * view.channel.slot_s
+        d = np.hypot(*((pos[hops] + vel[hops] * wait) - (pos[i] + vel[i] * wait)).T)
+        # as the router valued them: V2I for the direct hop, V2V with the expected
+        # contention around a relay
+        p_router = np.where(v2i, view.success(packet.size_bits, d, True),
+                            view.success(packet.size_bits, d, False, view.contention[hops]))
+        lifetime = self.config.data.deadline_s - (view.now - packet.created_s)
+        return PacketChoices(i, hops, values / np.maximum(p_router, 1e-12), v2i, lifetime,
+                             max(0.0, packet.created_s - view.now))
 
-    def _route(self, view, packet, nodes) -> None:
-        packet.route = [view.links.nodes.names[n] for n in nodes]
+    def instance(self, view: RoutingView, packets: list[PacketChoices]) -> JointInstance:
+        """This step's eq. 25 instance from the view, the packets' candidates and the
+        controller's last QP."""
+        cfg, config = self.cfg, self.config
+        dt = config.simulation.step_s
+        horizon = config.controller.dmpc.horizon_steps
+        followers = self._followers(view, horizon, dt)
+        c = config.channel
+        bits, beacon_bits = config.data.packet_bits, c.beacon_bits
+        step = np.array([cfg.offset_step_p_m, cfg.offset_step_v_mps, cfg.offset_step_a_mps2])
+        table = self.optimizer.bounds
+        lo = np.clip(self.executed - step, table[:, 0], table[:, 1])
+        hi = np.clip(self.executed + step, table[:, 0], table[:, 1])
+        success = lambda d, n, v2i: view.success(bits, d, v2i, n)  # noqa: E731
+        beacon = lambda d, n: ch.success_probability(  # noqa: E731
+            beacon_bits, n, c.bandwidth_hz, c.slot_s, self.varpi_beacon, d, c.l0_v2v_m)
+        if c.loss_model == "perfect":
+            success = lambda d, n, v2i: np.ones_like(np.asarray(d, dtype=float))  # noqa: E731
+            beacon = lambda d, n: np.ones_like(np.asarray(d, dtype=float))  # noqa: E731
+        slots = max(1, int(round(dt / c.slot_s)))
+        spacing = min(p.spacing_m for p in config.platoons.values())
+        return JointInstance(
+            packets=packets, position=view.links.nodes.position,
+            velocity=view.links.nodes.velocity, followers=followers,
+            n_platoons=len(self.platoons), horizon_t=dt * np.arange(1, horizon + 1),
+            spacing=spacing, safe_gap=2 * config.safety.safe_radius_m + cfg.gap_margin_m,
+            bounds=np.stack([lo, hi], axis=-1), success=success, beacon_success=beacon,
+            reach_v2v=sinr_limited_range(c, 0.0), reach_v2i=c.rsu_range_m,
+            interference_m=sinr_limited_range(c, 0.0), frames=max(1, _window(config) // self.k),
+            channels=c.channels, frame_s=self.k * c.slot_s, step_s=dt,
+            hold_steps=cfg.hold_steps, discount=cfg.hold_discount,
+            collide=min(1.0, self.k / (slots * c.channels)),
+            plain_offsets=np.clip(0.0, lo, hi))
 
-    def _sequential(self, view: RoutingView, found) -> None:
-        schedule = schedule_packets(view, found, self.config)
-        self.ip_status[schedule.status] = self.ip_status.get(schedule.status, 0) + 1
-        self.records.append({"t": view.now, "scheme": "sequential", "Y": schedule.value,
-                             "J": np.nan, "front_size": 0, "generations": 0,
-                             "solve_ms": 1e3 * schedule.solve_s, "packets": len(found),
-                             "ip_status": schedule.status, "mip_gap": schedule.mip_gap,
-                             "activations": len(schedule.activations)})
-
-    def _joint(self, view: RoutingView, found) -> None:
+    def _followers(self, view: RoutingView, horizon: int, dt: float) -> list[FollowerCost]:
         qp = getattr(self.controller, "last_qp", None)
-        if qp is None:
-            return
-        pos = view.links.nodes.position
-        values, first, first_dx, src_platoon = [], [], [], []
-        for i, _, cands in found:
-            values.append(np.array([v for _, v in cands]))
-            nxt = np.array([nodes[1] for nodes, _ in cands])
-            first.append(np.hypot(*(pos[nxt] - pos[i]).T))
-            first_dx.append(pos[nxt, 0] - pos[i, 0])
-            src_platoon.append(self.platoons.index(self.roster.platoon[i])
-                               if i < len(self.roster.ids) else 0)
-        followers = []
+        if qp is None or "h" not in qp:
+            return []
+        out = []
         h_inv = np.linalg.inv(qp["h"])
+        t = dt * np.arange(1, horizon + 1)
+        pred = self.roster.topology.predecessor
         for k, i in enumerate(qp["f"]):
-            followers.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k],
-                                          float(qp["wp"][k]), float(qp["wv"][k]),
-                                          self.controller.gp, self.controller.gv,
-                                          self.platoons.index(self.roster.platoon[i])))
-        data = self.config.data
-        success = lambda d: view.success(data.packet_bits, d, False)  # noqa: E731
-        dt = self.config.simulation.step_s
-        horizon = self.config.controller.dmpc.horizon_steps
-        spacing = min(p.spacing_m for p in self.config.platoons.values())
-        inst = JointInstance(values, first, first_dx, np.array(src_platoon), success,
-                             followers, len(self.platoons), dt * np.arange(1, horizon + 1),
-                             spacing, 2 * self.config.safety.safe_radius_m
-                             + self.cfg.gap_margin_m,
-                             self.optimizer.bounds)
-        choice, offsets, record = self.optimizer.solve(inst, view.now)
-        for (_, packet, cands), c in zip(found, choice, strict=True):
-            # The optimisation decides the current node's next hop (paper 5.1: "the
-            # next-hop node j ... selected based on the value of optimization in
-            # (25)"); the relays decide theirs hop by hop when the packet reaches them.
-            self._route(view, packet, cands[int(c)][0])
-        member = np.array([self.platoons.index(p) for p in self.roster.platoon])
+            j = int(pred[i]) if pred[i] != NO_VEHICLE else -1
+            accel = max(abs(float(view.accel[j])) if j >= 0 else 0.0,
+                        self.cfg.stale_accel_mps2)
+            wp, wv = float(qp["wp"][k]), float(qp["wv"][k])
+            out.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k], wp, wv,
+                                    self.controller.gp, self.controller.gv,
+                                    int(self.member[i]), int(i), j,
+                                    stale_cost(wp, wv, t, accel)))
+        return out
+
+    # -- the schemes --------------------------------------------------------------
+
+    def decide(self, inst: JointInstance) -> Decision | None:
+        """The executed decision of this step's scheme (None: nothing to decide)."""
+        if not inst.packets and not inst.followers:
+            return None
+        opt, scheme = self.optimizer, self.cfg.scheme
+        if scheme == "joint":
+            return opt.solve(inst)
+        if scheme == "route-only":
+            return opt.solve(inst, free_offsets=False)
+        if scheme == "control-only":
+            return opt.solve(inst, free_routing=False)
+        first = opt.solve(inst, free_offsets=False)  # sequential: routing, then offsets
+        second = opt.solve(inst, free_routing=False, fixed=first.x)
+        second.non_greedy = first.non_greedy
+        second.solve_ms += first.solve_ms
+        return second
+
+    def execute(self, view: RoutingView, found, inst: JointInstance, d: Decision) -> None:
+        names = view.links.nodes.names
+        C = inst.channels
+        for (i, packet, cands), c, hold, code in zip(found, d.choice, d.hold, d.code,
+                                                     strict=True):
+            if hold > 0:
+                packet.hold_until = view.now + hold * inst.step_s - 1e-9
+                continue
+            hop = int(cands.hops[c])
+            packet.route = [names[i], names[hop]]
+            packet.plan = [(names[i], names[hop], int(code % C),
+                            view.first_slot + int(code // C) * self.k)]
+        self.executed = d.offsets.copy()
         follower = self.roster.index > 0
         self.controller.offsets[:] = 0.0
-        self.controller.offsets[follower] = offsets[member[follower]]
-        self.records.append({**record, "scheme": "joint", "ip_status": "", "mip_gap": np.nan,
-                             **{f"{name}_{p}": float(offsets[k, j])
-                                for k, p in enumerate(self.platoons)
-                                for j, name in enumerate(("p_star", "v_star", "a_star"))}})
-        Y, J, best, front = self.optimizer.last_front
-        largest_so_far = not self.fronts or len(front) >= len(self.fronts[0]["Y"])
+        self.controller.offsets[follower] = d.offsets[self.member[follower]]
+        moved = bool(np.any(np.abs(d.offsets[:, 0]) >= OFFSET_MIN[0])
+                     or np.any(np.abs(d.offsets[:, 1]) >= OFFSET_MIN[1]))
+        record = {"t": view.now, "scheme": self.cfg.scheme, "Y": d.Y, "J": d.J, "Y_greedy": d.y0,
+                  "J_0": d.j0, "front_size": int(len(d.front["Y"])),
+                  "front_Y": [float(v) for v in d.front["Y"]],
+                  "front_J": [float(v) for v in d.front["J"]],
+                  "with_offsets": moved, "non_greedy": d.non_greedy,
+                  "held": int(np.sum(d.hold > 0)), "generations": self.cfg.generations,
+                  "solve_ms": d.solve_ms, "packets": inst.n_packets, "ip_status": "",
+                  "mip_gap": np.nan,
+                  **{f"{name}_{p}": float(d.offsets[k, j]) for k, p in enumerate(self.platoons)
+                     for j, name in enumerate(("p_star", "v_star", "a_star"))}}
+        self.records.append(record)
+        largest_so_far = not self.fronts or len(d.front["Y"]) >= len(self.fronts[0]["Y"])
         if largest_so_far:  # keep the run's largest front for pareto.parquet
-            self.fronts = [{"t": view.now, "Y": Y, "J": J, "chosen": front == best}]
+            self.fronts = [{"t": view.now, "Y": d.front["Y"], "J": d.front["J"],
+                            "chosen": d.front["chosen"]}]

@@ -48,6 +48,7 @@ class Packet:
     route: list[str] = field(default_factory=list)  # a chosen path to follow, if any
     # eq. 24's schedule for it: (sender, receiver, channel, global slot) per hop to come
     plan: list[tuple[str, str, int, int]] = field(default_factory=list)
+    hold_until: float = -np.inf  # the joint scheme holds it at its source until then [s]
     retries: int = 0
     waiting_since: float | None = None
     outcome: str = "in_flight"
@@ -284,7 +285,9 @@ class PacketNetwork:
             while q and now - q[0].created_s > self.cfg.deadline_s:
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
-            if q and q[0].created_s <= now and (best is None
+            # a packet the schedule plans (or the joint scheme holds) waits for its slot
+            if q and q[0].created_s <= now and not q[0].plan and q[0].hold_until <= now \
+                    and (best is None
                                                  or q[0].created_s < queues[best][0].created_s):
                 best = c
         return (best, queues[best][0]) if best is not None else (None, None)

@@ -136,6 +136,10 @@ def scheme_metrics(records: list[dict]) -> dict:
            "scheme_solve_ms_median": float(frame["solve_ms"].median()),
            "scheme_solve_ms_p99": float(frame["solve_ms"].quantile(0.99)),
            "pareto_front_size_median": float(frame["front_size"].median())}
+    if "with_offsets" in frame:  # the routing-control schemes (joint/scheme.py)
+        out["joint_steps_with_offsets"] = int(frame["with_offsets"].sum())
+        out["joint_steps_non_greedy"] = int(frame["non_greedy"].sum())
+        out["joint_steps_held"] = int((frame["held"] > 0).sum())
     if "ip_status" in frame and (frame["ip_status"] != "").any():
         out["ip_status"] = {k: int(v) for k, v in frame["ip_status"].value_counts().items()
                             if k}

@@ -1,4 +1,6 @@
-"""The joint optimiser on a small hand-made instance (no SUMO)."""
+"""The joint optimiser (eq. 25) on small hand-made instances (no SUMO)."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,30 +10,63 @@ from dynaroute_sumo.joint.optimizer import (
     FollowerCost,
     JointInstance,
     JointOptimizer,
-    _front,
+    PacketChoices,
     dmpc_cost,
+    evaluate,
+    expected_cost,
+    front_of,
+    greedy_point,
     offsets_shift,
-    transmission_value,
+    select,
+    stale_cost,
 )
 from dynaroute_sumo.vehicles.dynamics import longitudinal_model, prediction_matrices
 
 T = 20
+REACH = 150.0
+SCENARIO = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "straight_road"
 
 
-def _instance():
+def _follower(node=1, predecessor=0, stale=0.0):
     phi, gamma = prediction_matrices(*longitudinal_model(0.1, 0.5), T)
     gp, gv = gamma[:, 0, :], gamma[:, 1, :]
     wp, wv = 20.5, 10.5
     H = 2.0 * (np.eye(T) + wp * gp.T @ gp + wv * gv.T @ gv)
-    followers = [FollowerCost(H, np.linalg.inv(H), np.zeros(T), np.zeros(T), wp, wv, gp, gv, 0)]
-    success = lambda d: np.exp(-0.3 * (np.asarray(d) ** 2 + 2500) / 18460)  # noqa: E731
-    return JointInstance(values=[np.array([1.0, 0.6]), np.array([0.8])],
-                         first_hop=[np.array([120.0, 60.0]), np.array([100.0])],
-                         first_hop_dx=[np.array([120.0, 60.0]), np.array([100.0])],
-                         source_platoon=np.array([0, 0]), success=success,
-                         followers=followers, n_platoons=1,
+    return FollowerCost(H, np.linalg.inv(H), np.zeros(T), np.zeros(T), wp, wv, gp, gv, 0,
+                        node, predecessor, stale)
+
+
+def _flat_success(d, n, v2i):
+    """0.9 per contender on any link within reach (the reach is applied by evaluate)."""
+    return np.where(v2i, 0.95, 0.9) ** np.asarray(n, dtype=float) * np.ones_like(d)
+
+
+def _instance(packets, positions, frames=10, channels=2, discount=0.97, stale=0.0,
+              beacon=lambda d, n: 0.9 ** np.asarray(n) * np.ones_like(d), collide=0.0):
+    """Nodes: 0 the leader, 1 its follower (the source unless said otherwise), then relays;
+    everyone at 20 m/s along x."""
+    pos = np.array(positions, dtype=float)
+    vel = np.tile([20.0, 0.0], (len(pos), 1))
+    return JointInstance(packets=packets, position=pos, velocity=vel,
+                         followers=[_follower(stale=stale)], n_platoons=1,
                          horizon_t=0.1 * np.arange(1, T + 1), spacing=10.0, safe_gap=3.2,
-                         bounds=np.array([[-3, 3], [-6, 6], [-2.5, 2.5]]))
+                         bounds=np.array([[[-3.0, 3.0], [-6.0, 6.0], [-2.5, 2.5]]]),
+                         success=_flat_success, beacon_success=beacon, reach_v2v=REACH,
+                         reach_v2i=400.0, interference_m=700.0, frames=frames,
+                         channels=channels, frame_s=0.002, step_s=0.1, hold_steps=10,
+                         discount=discount, collide=collide)
+
+
+def _edge_case():
+    """The follower (source) 0.8 m beyond the reach of relay A, well within B's: A is worth
+    twice B per unit success."""
+    positions = [[100.0, 0.0], [80.0, 0.0], [80.0 + REACH + 0.8, 0.0], [180.0, 0.0]]
+    packet = PacketChoices(1, np.array([2, 3]), np.array([2.0, 1.0]), np.array([False, False]))
+    return _instance([packet], positions)
+
+
+def _x(inst, choice, hold, code, offsets):
+    return np.concatenate([choice, hold, code, np.ravel(offsets)]).astype(float)[None]
 
 
 def test_offset_shifts_by_hand():
@@ -41,7 +76,7 @@ def test_offset_shifts_by_hand():
 
 
 def test_dmpc_surrogate_is_exact_for_the_unconstrained_qp():
-    inst = _instance()
+    inst = _edge_case()
     f = inst.followers[0]
     f.r_p[:] = 0.3  # the follower is a little off its targets already
     offsets = np.array([[[0.7, -0.4, 0.3]]])
@@ -55,60 +90,107 @@ def test_dmpc_surrogate_is_exact_for_the_unconstrained_qp():
     direct = f.wp * np.sum((f.r_p + f.gp @ U) ** 2) + f.wv * np.sum((f.r_v + f.gv @ U) ** 2) \
         + U @ U
     assert dmpc_cost(inst, offsets)[0] == pytest.approx(direct, rel=1e-9)
-    zero = dmpc_cost(inst, np.zeros((1, 1, 3)))[0]
-    assert zero < dmpc_cost(inst, offsets)[0]  # the formation's own targets cost least
+    assert dmpc_cost(inst, np.zeros((1, 1, 3)))[0] < dmpc_cost(inst, offsets)[0]
 
 
-def test_moving_towards_the_next_hop_raises_y():
-    inst = _instance()
-    choice = np.array([[0, 0], [0, 0]])
-    y = transmission_value(inst, choice, np.array([[[0, 0, 0]], [[3.0, 0, 0]]], dtype=float))
-    assert y[1] > y[0] and y[0] == pytest.approx(1.8)
+def test_expected_cost_and_stale_cost_by_hand():
+    assert expected_cost(np.array([10.0, 4.0]), np.array([[0.9, 0.5], [1.0, 1.0]])) == \
+        pytest.approx([0.1 * 10 + 0.5 * 4, 0.0])
+    t = np.array([0.1, 0.2])
+    # wp sum (a t^2 / 2)^2 + wv sum (a t)^2 with a = 2
+    assert stale_cost(3.0, 5.0, t, 2.0) == pytest.approx(
+        3.0 * (0.01 ** 2 + 0.04 ** 2) + 5.0 * (0.2 ** 2 + 0.4 ** 2))
 
 
-def test_front_is_non_dominated_and_feasible_and_the_choice_maximises_y_minus_j():
-    opt = JointOptimizer(load_scenario(_scenario()), seed=1, generations=8)
-    inst = _instance()
-    choice, offsets, record = opt.solve(inst, 0.0)
-    Y, J, best, front = opt.last_front
-    F = np.column_stack([-Y, J])
-    assert len(_front(F, np.zeros(len(F)))) == len(F)  # mutually non-dominated
-    dp = offsets_shift(offsets, inst.horizon_t)[0].max()
-    assert inst.safe_gap - (inst.spacing - dp) <= 1e-9  # feasible
-    score = opt.score(inst, Y, J, 2, 1)
-    assert record["Y"] == pytest.approx(Y[int(np.argmax(score))])
-    # the score is the relative change from the plain point (zero offsets)
-    plain = transmission_value(inst, np.zeros((1, 2), int), np.zeros((1, 1, 3)))[0]
-    assert opt.score(inst, np.array([plain]), np.array([0.0]), 2, 1)[0] == pytest.approx(0.0)
-    assert record["front_size"] == len(front)
-    assert choice.shape == (2,) and offsets.shape == (1, 3)
+def test_y_values_the_hop_at_its_slot_and_only_moves_vehicles_the_offset_moves():
+    inst = _edge_case()
+    now = _x(inst, [1], [0], [0], [0, 0, 0])
+    assert evaluate(inst, now)["Y"][0] == pytest.approx(0.9)  # B, one contender
+    # A is out of reach at zero offsets, at any slot ...
+    for k in (0, 5, 9):
+        assert evaluate(inst, _x(inst, [0], [k], [0], [0, 0, 0]))["Y"][0] == 0.0
+    # ... in reach a few steps after a 3 m offset, not at once (it takes time to move)
+    y = [evaluate(inst, _x(inst, [0], [k], [0], [3.0, 0, 0]))["Y"][0] for k in range(10)]
+    assert y[0] == 0.0 and max(y) == pytest.approx(2.0 * 0.9 * 0.97 ** int(np.argmax(y)))
+    # a packet the leader sends: the offset moves followers only
+    leader = PacketChoices(0, np.array([2]), np.array([1.0]), np.array([False]))
+    positions = [[0.0, 0.0], [-20.0, 0.0], [REACH + 1.0, 0.0], [300.0, 0.0]]
+    lead = _instance([leader], positions)
+    for off in ([0, 0, 0], [3.0, 0, 0], [-3.0, 0, 0]):
+        assert evaluate(lead, _x(lead, [0], [5], [0], off))["Y"][0] == 0.0
 
 
-def test_same_seed_same_result_and_warm_start_helps():
-    inst = _instance()
-    a = JointOptimizer(load_scenario(_scenario()), seed=3, generations=3).solve(inst, 0.0)
-    b = JointOptimizer(load_scenario(_scenario()), seed=3, generations=3).solve(inst, 0.0)
-    assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1])
-
-    def hv(opt):
-        Y, J, _, _ = opt.last_front  # 2-D hypervolume w.r.t. (Y = 0, J = 50)
-        pts = sorted(zip(-Y, J, strict=True))
-        area, j_prev = 0.0, 50.0
-        for fy, fj in pts:
-            if fj < j_prev:
-                area += (0.0 - fy) * (j_prev - fj)
-                j_prev = fj
-        return area
-
-    cold = JointOptimizer(load_scenario(_scenario()), seed=5, generations=1)
-    cold.solve(inst, 0.0)
-    warm = JointOptimizer(load_scenario(_scenario()), seed=5, generations=1)
-    for k in range(6):  # six steps of one generation each, the population carried over
-        warm.solve(inst, 0.1 * k)
-    assert hv(warm) >= hv(cold)
+def test_rsu_hops_use_the_v2i_model():
+    positions = [[100.0, 0.0], [80.0, 0.0], [300.0, 15.0]]
+    rsu = PacketChoices(1, np.array([2]), np.array([1.0]), np.array([True]))
+    inst = _instance([rsu], positions)
+    # 220 m: beyond the V2V reach, within the RSU's; the V2I success (0.95)
+    assert evaluate(inst, _x(inst, [0], [0], [0], [0, 0, 0]))["Y"][0] == pytest.approx(0.95)
 
 
-def _scenario():
-    from pathlib import Path
+def test_two_packets_on_one_link_share_it_so_y_is_not_separable():
+    positions = [[100.0, 0.0], [80.0, 0.0], [180.0, 0.0], [0.0, 0.0]]
+    a = PacketChoices(1, np.array([2]), np.array([1.0]), np.array([False]))
+    b = PacketChoices(1, np.array([2]), np.array([1.0]), np.array([False]))
+    one_frame = _instance([a, b], positions, frames=1)
+    alone = [evaluate(_instance([p], positions, frames=1),
+                      _x(None, [0], [0], [0], [0, 0, 0]))["Y"][0] for p in (a, b)]
+    both = evaluate(one_frame, _x(None, [0, 0], [0, 0], [0, 0], [0, 0, 0]))["Y"][0]
+    assert both == pytest.approx(0.9) and both < sum(alone)  # one radio: one packet a frame
+    # two senders, one frame, one channel: each hears the other (N = 2 in eq. 17)
+    c = PacketChoices(3, np.array([0]), np.array([1.0]), np.array([False]))
+    shared = _instance([a, c], positions, frames=1, channels=1)
+    y = evaluate(shared, _x(None, [0, 0], [0, 0], [0, 0], [0, 0, 0]))["Y"][0]
+    assert y == pytest.approx(2 * 0.81)
+    # the greedy point sends the second packet in the next frame
+    assert greedy_point(_instance([a, b], positions, frames=2, channels=1))[4:6] == \
+        pytest.approx([0, 1])
 
-    return Path(__file__).resolve().parents[2] / "sumo_scenarios" / "straight_road"
+
+def test_data_sent_now_makes_beacons_less_fresh():
+    positions = [[100.0, 0.0], [80.0, 0.0], [180.0, 0.0]]
+    a = PacketChoices(1, np.array([2]), np.array([1.0]), np.array([False]))
+    inst = _instance([a], positions, stale=50.0, collide=0.2,
+                     beacon=lambda d, n: np.where(np.asarray(n) > 1, 0.2, 0.9) * np.ones_like(d))
+    now, held = (evaluate(inst, _x(None, [0], [k], [0], [0, 0, 0])) for k in (0, 1))
+    assert held["p_fresh"][0, 0] == pytest.approx(0.9)
+    # two activations in the step: the first hop and the relay's next one
+    clear = 0.8 ** 2
+    assert now["p_fresh"][0, 0] == pytest.approx(0.9 * clear + 0.2 * (1 - clear))
+    assert now["J_comm"][0] == pytest.approx(50.0 * (1 - 0.9 * clear - 0.2 * (1 - clear)))
+
+
+def test_joint_moves_the_platoon_to_reach_the_relay_and_sequential_does_not():
+    inst = _edge_case()
+    inst.followers[0].r_p[:] = 0.2  # some cost at zero offsets, so J_0 > 0
+    cfg = load_scenario(SCENARIO)
+    # a budget that lets metres of offset through (they cost ~100 J_0 here)
+    joint = JointOptimizer(cfg, seed=2, generations=6, j_budget=1e6).solve(inst)
+    assert joint.choice[0] == 0 and joint.hold[0] > 0  # A, once the offset brought it
+    assert np.abs(joint.offsets[0, :2]).max() >= 0.1
+    assert joint.Y > 0.9 and joint.non_greedy
+    opt = JointOptimizer(cfg, seed=2, generations=6, j_budget=1e6)
+    routing = opt.solve(inst, free_offsets=False)
+    sequential = opt.solve(inst, free_routing=False, fixed=routing.x)
+    assert routing.choice[0] == 1 and routing.hold[0] == 0  # B now: A is out of reach
+    assert np.allclose(sequential.offsets, 0.0) and sequential.Y == pytest.approx(0.9)
+
+
+def test_executed_point_is_on_the_front_and_satisfies_the_rule():
+    inst = _edge_case()
+    inst.followers[0].r_p[:] = 0.2  # some cost at zero offsets, so J_0 > 0
+    d = JointOptimizer(load_scenario(SCENARIO), seed=4, generations=3, j_budget=0.5).solve(inst)
+    Y, J = d.front["Y"], d.front["J"]
+    assert len(front_of(np.column_stack([-Y, J]), np.zeros(len(Y)))) == len(Y)
+    assert d.J <= 1.5 * d.j0 + 1e-9
+    on = np.flatnonzero(d.front["chosen"])
+    if len(on):
+        assert Y[on[0]] == pytest.approx(d.Y) and J[on[0]] == pytest.approx(d.J)
+    assert d.Y >= Y[J <= 1.5 * d.j0 + 1e-9].max(initial=d.y0) - 1e-9
+    assert select(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.05, 2.0]), 1.0, 0.1) == 1
+
+
+def test_same_seed_same_decision():
+    a, b = (JointOptimizer(load_scenario(SCENARIO), seed=3, generations=2, j_budget=1e6)
+            .solve(_edge_case()) for _ in range(2))
+    assert np.array_equal(a.x, b.x) and a.Y == b.Y and a.J == b.J
