@@ -20,7 +20,7 @@ EXPERIMENT_OPTIONS = {
     "loads": ("network",), "intervals": ("network",), "saturation_loads": ("network",),
     "saturation_seeds": ("network",), "no_ablation": ("network",),
     "no_queue_aware": ("network",), "controllers": ("platoon",), "conditions": ("platoon",),
-    "leaders": ("sensitivity",), "losses": ("sensitivity",),
+    "leaders": ("sensitivity",), "losses": ("sensitivity",), "scheme": ("platoon", "network"),
 }
 DEFAULTS = {"routers": "dynaroute,erp,dmpc_routing,gpsr", "loads": "0.1,0.25,0.5,1,2,4",
             "intervals": "0.5,2", "saturation_loads": "5,10,20,40,80", "saturation_seeds": 2,
@@ -123,6 +123,10 @@ def _parser() -> argparse.ArgumentParser:
                      "(default profile,stochastic,traffic)")
     exp.add_argument("--losses", help="sensitivity: beacon loss levels in [0, 1], "
                      "comma-separated (default 0,0.1,0.3,0.5,0.7,0.9,0.99,1)")
+    exp.add_argument("--scheme", choices=("joint",),
+                     help="platoon, network: also run the DMPC (platoon: row dmpc_joint) or "
+                     "DynaRoute (network: variant dynaroute_joint) rows under the joint "
+                     "routing-control scheme, data flows on")
     exp.add_argument("--duration", type=float, metavar="S", help="simulated time per run [s]")
     exp.add_argument("--workers", type=int, help="processes (default: all cores)")
     exp.add_argument("--out", type=Path,
@@ -332,7 +336,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                            args.workers,
                            _numbers(args.saturation_loads, "--saturation-loads"),
                            args.saturation_seeds, queue_aware=not args.no_queue_aware,
-                           ablation=not args.no_ablation)
+                           ablation=not args.no_ablation, scheme=args.scheme)
         print((out / "table.md").read_text())
         print(f"results: {out} (figures 1-4 in {out / 'figures'})")
         return 0
@@ -349,6 +353,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         if unknown:
             raise ConfigError(name, "", f"expected some of {', '.join(known)}, got "
                               f"{', '.join(unknown)}")
+    if args.scheme == "joint" and "dmpc" in controllers:
+        controllers += ("dmpc_joint",)
     load_scenario(args.scenario)  # fail early, in this process, on a bad scenario
     table = platoon_experiment(args.scenario, args.out, args.seeds, controllers, conditions,
                                args.duration, args.workers)

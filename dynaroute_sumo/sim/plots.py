@@ -121,8 +121,8 @@ def pareto_figure(front: pd.DataFrame, title: str) -> Figure:
     ax = fig.subplots()
     ax.plot(front["J"], front["Y"], "o", label="Pareto front")
     chosen = front[front["chosen"]]
-    ax.plot(chosen["J"], chosen["Y"], "r*", ms=14, label="executed: max normalised Y - J")
-    ax.set(xlabel="J, DMPC cost under the offsets", ylabel="Y, transmission value",
+    ax.plot(chosen["J"], chosen["Y"], "r*", ms=14, label="executed: best Y within the J budget")
+    ax.set(xlabel="J, expected DMPC cost (J_track + J_comm)", ylabel="Y, transmission value",
            title=f"{title}, t = {front['t'].iat[0]:.1f} s")
     ax.grid(alpha=0.3)
     ax.legend()

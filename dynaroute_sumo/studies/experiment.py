@@ -175,9 +175,19 @@ def platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple
                                    workers)
 
 
+# Extra rows with ``--scheme joint``: the DMPC under the joint routing-control scheme
+# (data flows on, routed by DynaRoute through joint/scheme.py).
+SCHEME_ROWS = {"dmpc_joint": ("dmpc", "joint")}
+
+
 def _platoon_point_extra(controller: str, condition: str, seed: int) -> dict:
-    return deep_merge(CONDITIONS[condition], {"controller": {"name": controller},
-                                              "simulation": {"seed": seed}})
+    name, scheme = SCHEME_ROWS.get(controller, (controller, None))
+    extra = deep_merge(CONDITIONS[condition], {"controller": {"name": name},
+                                               "simulation": {"seed": seed}})
+    if scheme is not None:
+        extra = deep_merge(extra, {"joint": {"scheme": scheme},
+                                   "data": {"enabled": True, "router": "dynaroute"}})
+    return extra
 
 
 def _platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tuple[str, ...],
@@ -275,12 +285,15 @@ ROUTER_NAMES = ("dynaroute", "erp", "dmpc_routing", "gpsr")
 # The methods by the paper's names; GPSR is an extra baseline, not in the paper.
 PAPER_NAMES = {"dynaroute": "DynaRoute", "dynaroute_qa": "DynaRoute + queue term (opt-in)",
                "erp": "ERP", "dmpc_routing": "DMPC-based routing",
-               "gpsr": "GPSR (extra baseline)"}
+               "gpsr": "GPSR (extra baseline)",
+               "dynaroute_joint": "DynaRoute, joint scheme (eq. 25)"}
 # Variants: a router plus [data] settings. dynaroute_qa is the opt-in data.queue_aware.
 VARIANTS = {"dynaroute": {"router": "dynaroute"},
             "dynaroute_qa": {"router": "dynaroute", "queue_aware": True},
             "erp": {"router": "erp"}, "dmpc_routing": {"router": "dmpc_routing"},
-            "gpsr": {"router": "gpsr"}}
+            "gpsr": {"router": "gpsr"},
+            # with --scheme joint only; "scheme" goes to [joint], not [data] (_network_extra)
+            "dynaroute_joint": {"router": "dynaroute", "scheme": "joint"}}
 SATURATION_LOADS_PPS = (5.0, 10.0, 20.0, 40.0, 80.0)
 SATURATION_SHARE = 0.95  # L_sat: the load at which throughput reaches 95% of its peak
 RELATIVE_LOADS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)  # x L_sat, Poisson
@@ -305,9 +318,16 @@ METRICS = (("pdr", "pdr", 1.0), ("throughput_bps", "throughput_mbps", 1e-6),
 
 def _network_point(scenario: str, run_id: str, data: dict, seed: int,
                    duration: float | None, runs_dir: str) -> dict:
-    extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
-    summary = _execute(scenario, extra, duration, runs_dir, run_id)
+    summary = _execute(scenario, _network_extra(data, seed), duration, runs_dir, run_id)
     return _network_row(run_id, summary)
+
+
+def _network_extra(data: dict, seed: int) -> dict:
+    """A network point's config overrides; a variant's "scheme" selects joint.scheme."""
+    data = dict(data)
+    scheme = data.pop("scheme", None)
+    extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
+    return deep_merge(extra, {"joint": {"scheme": scheme}}) if scheme else extra
 
 
 def _network_row(run_id: str, summary: dict) -> dict:
@@ -332,8 +352,7 @@ def _run_points(scenario: Path, runs: Path, points: list[tuple[str, dict, int, d
     """points: (run id, [data] settings, seed, labels); finished runs are reused."""
     rows, todo = [], []
     for run_id, data, seed, labels in points:
-        extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
-        summary = _reused(runs, run_id, str(scenario), extra, duration)
+        summary = _reused(runs, run_id, str(scenario), _network_extra(data, seed), duration)
         if summary is not None:
             rows.append({**labels, "seed": seed, **_network_row(run_id, summary)})
         else:
@@ -402,7 +421,8 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
                        relative_intervals: tuple[float, ...], duration: float | None,
                        workers: int | None, saturation_loads: tuple[float, ...] =
                        SATURATION_LOADS_PPS, saturation_seeds: int = 2,
-                       queue_aware: bool = True, ablation: bool = True) -> pd.DataFrame:
+                       queue_aware: bool = True, ablation: bool = True,
+                       scheme: str | None = None) -> pd.DataFrame:
     """Experiment 1 at operating points relative to each variant's saturation load.
 
     1. L_sat per variant from a Poisson load sweep (``saturation.csv/md``).
@@ -415,15 +435,16 @@ def network_experiment(scenario: Path, out: Path, seeds: int, routers: tuple[str
     with FolderLock(out, "experiment"):
         return _network_experiment(scenario, out, seeds, routers, relative_loads,
                                    relative_intervals, duration, workers, saturation_loads,
-                                   saturation_seeds, queue_aware, ablation)
+                                   saturation_seeds, queue_aware, ablation, scheme)
 
 
 def _network_experiment(scenario, out, seeds, routers, relative_loads, relative_intervals,
                         duration, workers, saturation_loads, saturation_seeds, queue_aware,
-                        ablation) -> pd.DataFrame:
+                        ablation, scheme=None) -> pd.DataFrame:
     runs = _prepare(out)
     variants = [v for v in VARIANTS if VARIANTS[v]["router"] in routers
-                and (queue_aware or v != "dynaroute_qa")]
+                and (queue_aware or v != "dynaroute_qa")
+                and VARIANTS[v].get("scheme") in (None, scheme)]
     sat_points = [(f"sat-{v}-load{x:g}-seed{s}", {**VARIANTS[v], "load_pps": x}, s,
                    {"variant": v, "load_pps": x})
                   for v in variants for x in saturation_loads for s in range(saturation_seeds)]
@@ -629,16 +650,24 @@ def _network_figure(part: pd.DataFrame, key: str, label: str, axis: str,
 # ---------------------------------------------------------------------------
 # The joint scheme against the decoupled ones (issue: eqs. 24-25)
 
+STOCHASTIC = {"leader": {"mode": "stochastic"}}
 SCHEME_CONDITIONS = {
+    # the straight road as it is (step time on the straight road)
     "straight_case1": ("straight_road", {"case": 1}),
-    "straight_case2": ("straight_road", {"case": 2}),
-    "lane_merge": ("lane_merge", {}),
-    # experiment 1's multi-hop set-up at 20 packets/s per vehicle: where paths differ
-    "multihop": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0}}),
+    # the conditions the claim is judged on, fixed before tuning: case 2 overload with
+    # data on, the lane merge and experiment 1's multi-hop set-up at 20 packets/s per
+    # vehicle, each with the stochastic leader
+    "straight_case2": ("straight_road", {"case": 2, **STOCHASTIC}),
+    "lane_merge": ("lane_merge", STOCHASTIC),
+    "multihop": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0},
+                                   **STOCHASTIC}),
 }
 JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_error_m",
               "max_abs_accel_follower_mps2", "collisions", "cbf_violations",
-              "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m")
+              "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m", "scheme_steps",
+              "joint_steps_with_offsets", "joint_steps_non_greedy", "joint_steps_held")
+PAIRED_KEYS = (("pdr", "PDR"), ("max_abs_accel_follower_mps2", "max |a| [m/s^2]"),
+               ("min_gap_m", "min gap [m]"))
 
 
 def _joint_extra(scenarios: str, scheme: str, condition: str, seed: int) -> tuple[str, dict]:
@@ -708,11 +737,49 @@ def _joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str
                      f"{int(r['collisions'])} | {int(r['cbf_violations'])} | "
                      f"{r['step_ms']:.2f} | {r['optimiser_ms']:.2f} |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    pareto = runs / "joint-straight_case1-seed0" / "pareto.parquet"
+    (out / "paired.md").write_text(paired_table(table))
+    pareto = runs / "joint-multihop-seed0" / "pareto.parquet"
     if pareto.is_file():
         from dynaroute_sumo.sim.plots import pareto_figure
 
         (out / "figures").mkdir(exist_ok=True)
-        pareto_figure(pd.read_parquet(pareto), "Joint optimiser, straight road case 1").savefig(
+        pareto_figure(pd.read_parquet(pareto), "Joint optimiser, multi-hop").savefig(
             out / "figures" / "pareto.png", dpi=110)
     return agg
+
+
+def paired_table(table: pd.DataFrame) -> str:
+    """Joint minus each other scheme, paired by seed: mean and 95% t-interval; and how
+    often the joint scheme executed offsets and non-greedy decisions."""
+    from scipy import stats
+
+    lines = ["Joint minus the other scheme, paired by seed (mean [95% t-interval]); the "
+             "joint scheme's optimised steps with an executed offset (>= 0.1 m or 0.1 m/s), "
+             "with a non-greedy decision, and with a held packet.", "",
+             "| condition | vs | seeds | " + " | ".join(label for _, label in PAIRED_KEYS)
+             + " | joint: with offsets | non-greedy | held |", "|" + " --- |" * 9]
+    for cond, part in table.groupby("condition"):
+        joint = part[part["scheme"] == "joint"].set_index("seed")
+        if joint.empty:
+            continue
+        steps = joint["scheme_steps"].sum()
+        share = {k: joint[k].sum() / steps if steps else float("nan")
+                 for k in ("joint_steps_with_offsets", "joint_steps_non_greedy",
+                           "joint_steps_held")}
+        for other in sorted(set(part["scheme"]) - {"joint"}):
+            base = part[part["scheme"] == other].set_index("seed")
+            seeds = joint.index.intersection(base.index)
+            cells = []
+            for key, _ in PAIRED_KEYS:
+                d = (pd.to_numeric(joint.loc[seeds, key])
+                     - pd.to_numeric(base.loc[seeds, key])).dropna()
+                if len(d) < 2:
+                    cells.append(f"{d.mean():+.4f}" if len(d) else "-")
+                    continue
+                half = stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+                cells.append(f"{d.mean():+.4f} [{d.mean() - half:+.4f}, {d.mean() + half:+.4f}]")
+            lines.append(f"| {cond} | {other} | {len(seeds)} | " + " | ".join(cells)
+                         + f" | {share['joint_steps_with_offsets']:.3f} | "
+                         f"{share['joint_steps_non_greedy']:.3f} | "
+                         f"{share['joint_steps_held']:.3f} |")
+    return "\n".join(lines) + "\n"
