@@ -421,7 +421,10 @@ class JointOptimizer:
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
             return F, np.maximum(gap_violation(inst, decode(inst, X)[3]), 0.0), ev
 
-        X_all = [x_fixed[None], plain[None]]
+        # The plain point as far as the free variables go (the fixed ones stay fixed)
+        near_plain = x_fixed.copy()
+        near_plain[free] = plain[free]
+        X_all = [x_fixed[None], near_plain[None]]
         if len(free):
             class _Problem(Problem):
                 def __init__(self):
@@ -456,8 +459,8 @@ class JointOptimizer:
         X = np.vstack(X_all)
         F, CV, ev = objectives(X)
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
-        j0 = float(J[1]) if CV[1] <= 0 else float(J[0])
-        y0 = float(Y[1])
+        F0 = objectives(plain[None])[0][0]  # J_0, the budget's reference: the greedy point
+        j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
         candidates = np.union1d(front, [0]) if CV[0] <= 0 else front
         best = candidates[select(Y[candidates], J[candidates], j0, self.j_budget)]

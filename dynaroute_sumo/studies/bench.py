@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from dynaroute_sumo.comm.linkgraph import Nodes, build_link_graph
-from dynaroute_sumo.config import ChannelConfig, load_scenario
+from dynaroute_sumo.config import ChannelConfig, deep_merge, load_scenario
 from dynaroute_sumo.sim.cosim import STEP_BLOCKS, RunData, run
 from dynaroute_sumo.sim.results import versions
 from dynaroute_sumo.sumo import build_network
@@ -198,29 +198,37 @@ def data_flow_runs(scenario_dir: Path, repeat: int) -> dict:
     return out
 
 
-JOINT_SETTINGS = ((1, 20), (2, 40), (4, 40))  # (generations, population) per step
+# (algorithm, generations, population) per step; the first is the default [joint]
+JOINT_SETTINGS = (("nsga3", 1, 56), ("nsga2", 1, 20), ("nsga2", 1, 56), ("nsga3", 3, 56))
 
 
 def joint_tradeoff(scenario_dir: Path) -> dict:
-    """The joint scheme on 10 s of the straight road per (generations, population):
+    """The joint scheme on 10 s of the straight road per (algorithm, generations,
+    population), and with the default setting on experiment 1's multi-hop set-up:
     median step and optimiser time against the front it keeps and the Y it executes."""
     import pandas as pd
 
+    from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
+
     out = {}
-    for generations, population in JOINT_SETTINGS:
-        config = load_scenario(scenario_dir, extra={
+    multihop = SCHEME_CONDITIONS["multihop"][1]
+    runs = [(f"{a} {g}x{p}", {"algorithm": a, "generations": g, "population": p}, {})
+            for a, g, p in JOINT_SETTINGS]
+    runs.append(("multihop " + runs[0][0], runs[0][1], multihop))
+    for key, setting, condition in runs:
+        config = load_scenario(scenario_dir, extra=deep_merge(condition, {
             "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
-            "joint": {"scheme": "joint", "generations": generations,
-                      "population": population}})
+            "joint": {"scheme": "joint", **setting}}))
         net = build_network(config.directory, config.network)
         data = _one_run(config, net, "libsumo")
         records = pd.DataFrame(data.scheme_records)
         step = sum(data.timings_ms.values())
-        out[f"{generations}x{population}"] = {
+        out[key] = {
             "step_ms_median": float(np.median(step)),
             "optimiser_ms_median": float(records["solve_ms"].median()),
             "front_size_median": float(records["front_size"].median()),
-            "executed_Y_mean": float(records["Y"].mean())}
+            "executed_Y_mean": float(records["Y"].mean()),
+            "executed_J_mean": float(records["J"].mean())}
     return out
 
 
@@ -303,9 +311,10 @@ def _print(report: dict, out: Path) -> None:
         f, c = r["real_time_factor"], r["comm_ms"]
         print(f"  {router:12s} real-time factor {f['median']:5.1f}x ({f['min']:.1f}-"
               f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
-    print("joint scheme, 10 s straight road (generations x population per step):")
+    print("joint scheme, 10 s straight road (algorithm generations x population per step; "
+          "multihop: experiment 1's multi-hop set-up):")
     for key, r in report["joint"].items():
-        print(f"  {key:6s} step {r['step_ms_median']:6.2f} ms, optimiser "
+        print(f"  {key:20s} step {r['step_ms_median']:6.2f} ms, optimiser "
               f"{r['optimiser_ms_median']:5.2f} ms, front {r['front_size_median']:4.0f} points, "
               f"executed Y {r['executed_Y_mean']:.3f}")
     print(f"report: {out}")

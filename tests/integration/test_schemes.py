@@ -13,10 +13,19 @@ def test_scheme_runs_without_collision(straight_road, tmp_path, scheme):
     _, summary = load(run_dir)
     assert summary["scheme"] == scheme and summary["collisions"] == 0
     assert summary["cbf_violations"] == 0 and summary["packets_unaccounted"] == 0
-    if scheme in ("joint", "sequential"):
-        records = pd.read_parquet(run_dir / "scheme.parquet")
-        assert len(records) > 0 and summary["scheme_steps"] == len(records)
-        assert (records["solve_ms"] > 0).all()
+    # every scheme decides at the same steps through the same optimiser
+    records = pd.read_parquet(run_dir / "scheme.parquet")
+    assert len(records) > 0 and summary["scheme_steps"] == len(records)
+    assert (records["solve_ms"] > 0).all()
+    assert summary["joint_steps_with_offsets"] == records["with_offsets"].sum()
+    assert summary["joint_steps_non_greedy"] == records["non_greedy"].sum()
+    offsets = records.filter(regex="^(p|v|a)_star_")
+    if scheme == "route-only":
+        assert (offsets == 0).all().all()
+    if scheme == "control-only":
+        assert not records["non_greedy"].any()
+    # the executed point satisfies the selection rule: J within the budget of J_0
+    assert (records["J"] <= 1.1 * records["J_0"] + 1e-9).all()
 
 
 def test_joint_writes_a_pareto_front_and_figure(straight_road, tmp_path):
@@ -34,6 +43,9 @@ def test_joint_is_deterministic(straight_road, tmp_path):
     for name in ("timeseries.parquet", "packets.parquet"):
         pd.testing.assert_frame_equal(pd.read_parquet(a / name), pd.read_parquet(b / name))
     ra, rb = (pd.read_parquet(r / "scheme.parquet").drop(columns="solve_ms") for r in (a, b))
+    for frame in (ra, rb):  # the fronts are lists per step
+        for column in ("front_Y", "front_J"):
+            frame[column] = frame[column].map(tuple)
     pd.testing.assert_frame_equal(ra, rb)
 
 
