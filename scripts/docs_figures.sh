@@ -40,7 +40,17 @@ for t in table saturation ablation verdict; do
     copy "experiment_network/$t.md" "experiment1_$t.md"
 done
 copy experiment_joint/table.md joint_table.md
+copy experiment_joint/paired.md joint_paired.md
 copy experiment_joint/figures/pareto.png figures/joint_pareto.png
+# the paper's method in the paper's experiments: the DMPC / DynaRoute rows under the
+# joint scheme (data on), beside the router-only rows
+.venv/bin/dynaroute experiment platoon --seeds 5 --controllers dmpc \
+    --conditions case1,case2,stoch_case2data --scheme joint \
+    --out "$tmp/experiment_platoon_joint" > /dev/null
+copy experiment_platoon_joint/table.md experiment2_joint_table.md
+.venv/bin/dynaroute experiment network --seeds 5 --duration 10 --routers dynaroute \
+    --scheme joint --no-ablation --no-queue-aware --out "$tmp/experiment_network_joint" > /dev/null
+copy experiment_network_joint/table.md experiment1_joint_table.md
 make sweep RESULTS="$tmp" > /dev/null
 .venv/bin/python scripts/sweep_table.py "$tmp/sweeps/load_router" > docs/sweep_load_router.md
 make validate-channel RESULTS="$tmp" > /dev/null

@@ -334,6 +334,7 @@ def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float) -> int:
 def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     """Indices of the feasible non-dominated points (all points if none is feasible)."""
     ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
+    F = np.round(F, 9)  # equal up to rounding is equal: no point dominated by 1e-12
     _, first = np.unique(F[ok], axis=0, return_index=True)  # one of each distinct point
     ok = ok[np.sort(first)]
     Fk = F[ok]
@@ -416,15 +417,18 @@ class JointOptimizer:
             X[:, free] = Xf
             return X
 
-        def objectives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        def objectives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             ev = evaluate(inst, X)
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
-            return F, np.maximum(gap_violation(inst, decode(inst, X)[3]), 0.0), ev
+            return F, gap_violation(inst, decode(inst, X)[3])
 
         # The plain point as far as the free variables go (the fixed ones stay fixed)
         near_plain = x_fixed.copy()
         near_plain[free] = plain[free]
-        X_all = [x_fixed[None], near_plain[None]]
+        X = np.stack([x_fixed, near_plain, plain])
+        F, G_raw = objectives(X)
+        F0 = F[2]  # J_0, the budget's reference: the greedy point
+        X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
             class _Problem(Problem):
                 def __init__(self):
@@ -432,9 +436,8 @@ class JointOptimizer:
                                      xu=xu[free])
 
                 def _evaluate(self, Xf, out, *args, **kwargs):
-                    X = full(Xf)
-                    out["F"] = objectives(X)[0]
-                    out["G"] = gap_violation(inst, decode(inst, X)[3])[:, None]
+                    out["F"], g = objectives(full(Xf))
+                    out["G"] = g[:, None]
 
             class _Round(Repair):
                 def _do(self, problem, Xf, **kwargs):
@@ -453,13 +456,12 @@ class JointOptimizer:
                 pop = algorithm.ask()
                 algorithm.evaluator.eval(problem, pop)
                 algorithm.tell(infills=pop)
-            Xf = algorithm.pop.get("X")
-            self.carried[key] = full(Xf)
-            X_all.append(full(Xf))
-        X = np.vstack(X_all)
-        F, CV, ev = objectives(X)
+            pop = algorithm.pop
+            self.carried[key] = full(pop.get("X"))
+            X = np.vstack([X, self.carried[key]])
+            F = np.vstack([F, pop.get("F")])
+            CV = np.concatenate([CV, np.maximum(pop.get("G").ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
-        F0 = objectives(plain[None])[0][0]  # J_0, the budget's reference: the greedy point
         j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
         candidates = np.union1d(front, [0]) if CV[0] <= 0 else front
