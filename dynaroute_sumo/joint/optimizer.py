@@ -397,7 +397,7 @@ class JointOptimizer:
 
         t0 = time.perf_counter()
         self.calls += 1
-        G, P = inst.n_packets, inst.n_platoons
+        G = inst.n_packets
         plain = greedy_point(inst)
         x_fixed = plain.copy() if fixed is None else fixed.astype(float).copy()
         n_cand = np.array([len(p.hops) for p in inst.packets], dtype=float)
