@@ -273,9 +273,16 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) ->
         return out
     me = np.array([inst.followers[r].node for r in rows])
     pred = np.array([inst.followers[r].predecessor for r in rows])
-    t = np.broadcast_to(inst.horizon_t, (n, len(rows), len(inst.horizon_t)))
-    a = _displace(inst, moved, np.broadcast_to(me[None, :, None], t.shape), t)
-    b = _displace(inst, moved, np.broadcast_to(pred[None, :, None], t.shape), t)
+    # at the horizon's steps the displacement is moved[..., k] itself: no interpolation
+    t = inst.horizon_t[:, None]
+    a0 = inst.position[me][:, None] + inst.velocity[me][:, None] * t  # (F, T, 2)
+    b0 = inst.position[pred][:, None] + inst.velocity[pred][:, None] * t
+    shift_a = moved[:, np.array(rows), 1:]  # (n, F, T)
+    pred_row = inst.row[pred]
+    shift_b = np.where(pred_row[None, :, None] >= 0,
+                       moved[:, np.maximum(pred_row, 0), 1:], 0.0)
+    a = a0[None] + shift_a[..., None] * inst.heading[me][None, :, None]
+    b = b0[None] + shift_b[..., None] * inst.heading[pred][None, :, None]
     d = np.hypot(*(a - b).transpose(3, 0, 1, 2))
     p1 = inst.beacon_success(d, 1.0).mean(axis=2)
     p2 = inst.beacon_success(d, 2.0).mean(axis=2)
