@@ -507,6 +507,9 @@ class JointConfig:
     j_budget: float = _field(0.1, doc="selection rule: the executed point has the largest Y "
                              "among the front's points with J <= (1 + j_budget) J_0, J_0 the "
                              "greedy decision's J [-]", check="nonnegative")
+    y_tie: float = _field(1e-3, doc="selection rule: Y within this fraction of the greedy "
+                          "decision's Y of the best counts as a tie (ties go to the smaller J) "
+                          "[-]", check="nonnegative")
     hold_steps: int = _field(10, doc="a packet's first hop may be held up to this many steps "
                              "minus one (time-indexed y^{gk}: decided again each step) [steps]",
                              check="positive")

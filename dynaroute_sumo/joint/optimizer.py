@@ -50,7 +50,8 @@ Selection (:func:`select`): the plain point is DynaRoute's greedy decision (each
 packet on its best candidate, sent now in the earliest free frame) with zero
 offsets (or the reachable offsets nearest zero); J_0 its J. The executed point
 is the point of the front and the plain point with the largest Y among those
-with J <= (1 + j_budget) J_0, ties to the smaller J.
+with J <= (1 + j_budget) J_0, Y within y_tie (relative to the greedy Y) of it
+counting as a tie, ties to the smaller J.
 """
 
 from __future__ import annotations
@@ -327,15 +328,17 @@ def greedy_point(inst: JointInstance) -> np.ndarray:
     return x
 
 
-def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float) -> int:
-    """The executed point: the largest Y among points with J <= (1 + j_budget) J_0, ties
-    to the smaller J; the point of smallest J when none is within the budget."""
+def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float, y_tie: float = 0.0
+           ) -> int:
+    """The executed point: the largest Y among points with J <= (1 + j_budget) J_0, Y
+    within ``y_tie`` of it counting as a tie, ties to the smaller J; the point of
+    smallest J when none is within the budget."""
     within = J <= (1.0 + j_budget) * j0 + 1e-12 * max(abs(j0), 1.0)
     if not within.any():
         return int(np.argmin(J))
     idx = np.flatnonzero(within)
-    best = idx[np.lexsort((J[idx], -Y[idx]))[0]]
-    return int(best)
+    tied = idx[Y[idx] >= Y[idx].max() - y_tie]
+    return int(tied[np.argmin(J[tied])])
 
 
 def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
@@ -385,10 +388,10 @@ class JointOptimizer:
 
     def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
                  generations: int = 1, population: int = 56, algorithm: str = "nsga3",
-                 j_budget: float = 0.1):
+                 j_budget: float = 0.1, y_tie: float = 1e-3):
         self.max_packets, self.generations, self.population = max_packets, generations, \
             population
-        self.algorithm, self.j_budget = algorithm, j_budget
+        self.algorithm, self.j_budget, self.y_tie = algorithm, j_budget, y_tie
         self.seed = seed
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
@@ -472,7 +475,10 @@ class JointOptimizer:
         j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
         candidates = np.union1d(front, [0]) if CV[0] <= 0 else front
-        best = candidates[select(Y[candidates], J[candidates], j0, self.j_budget)]
+        # a Y gain below y_tie of the greedy Y is no gain (offsets move a hop sent within
+        # milliseconds by micrometres: such gains are rounding, not transmission)
+        best = candidates[select(Y[candidates], J[candidates], j0, self.j_budget,
+                                 self.y_tie * max(abs(y0), 1e-9))]
         choice, hold, code, offsets = decode(inst, X[best:best + 1])
         pc, ph, pcode, _ = decode(inst, plain[None])
         non_greedy = bool(np.any(choice != pc) or np.any(hold != ph) or np.any(code != pcode))

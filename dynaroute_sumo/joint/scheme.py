@@ -123,7 +123,8 @@ class SchemeRunner:
                                         generations=self.cfg.generations,
                                         population=self.cfg.population,
                                         algorithm=self.cfg.algorithm,
-                                        j_budget=self.cfg.j_budget)
+                                        j_budget=self.cfg.j_budget,
+                                        y_tie=self.cfg.y_tie)
         self.platoons = list(dict.fromkeys(roster.platoon))
         self.member = np.array([self.platoons.index(p) for p in roster.platoon], dtype=int)
         self.router = DynaRouteRouter()

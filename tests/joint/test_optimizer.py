@@ -188,6 +188,9 @@ def test_executed_point_is_on_the_front_and_satisfies_the_rule():
         assert Y[on[0]] == pytest.approx(d.Y) and J[on[0]] == pytest.approx(d.J)
     assert d.Y >= Y[J <= 1.5 * d.j0 + 1e-9].max(initial=d.y0) - 1e-9
     assert select(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.05, 2.0]), 1.0, 0.1) == 1
+    # a Y gain within the tie tolerance does not buy J
+    assert select(np.array([1.0, 1.0005]), np.array([1.0, 1.05]), 1.0, 0.1, 1e-3) == 0
+    assert select(np.array([1.0, 1.0005]), np.array([1.0, 1.05]), 1.0, 0.1, 0.0) == 1
 
 
 def test_same_seed_same_decision():
