@@ -114,7 +114,7 @@ def _run_point(scenario: str, controller: str, condition: str, seed: int,
     summary = _execute(scenario, _platoon_point_extra(controller, condition, seed), duration,
                        runs_dir,
                        f"{controller}-{condition}-seed{seed}")
-    return {"controller": controller, "condition": condition, "seed": seed, **summary}
+    return {**summary, "controller": controller, "condition": condition, "seed": seed}
 
 
 def _config(scenario: str, extra: dict, duration: float | None):
@@ -200,7 +200,8 @@ def _platoon_experiment(scenario: Path, out: Path, seeds: int, controllers: tupl
         summary = _reused(runs, f"{c}-{cond}-seed{s}", str(scenario),
                           _platoon_point_extra(c, cond, s), duration)
         if summary is not None:
-            rows.append({"controller": c, "condition": cond, "seed": s, **summary})
+            # the labels last: a dmpc_joint row's summary says controller "dmpc"
+            rows.append({**summary, "controller": c, "condition": cond, "seed": s})
         else:
             todo.append((c, cond, s))
     rows += _pool_rows(_run_point, [(str(scenario), c, cond, s, duration, str(runs))
