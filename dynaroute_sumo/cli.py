@@ -57,9 +57,10 @@ def _parser() -> argparse.ArgumentParser:
                      "dmpc_routing, gpsr (default: the scenario's data.router, flows as "
                      "data.enabled says)")
     run.add_argument("--scheme", metavar="NAME",
-                     help="routing-control scheme, with data flows on: joint (NSGA-II over "
-                     "paths and platoon offsets), sequential (transmission IP, then DMPC), "
-                     "route-only, control-only")
+                     help="routing-control scheme, with data flows on: joint (NSGA-III over "
+                     "next hops, holds, slots and platoon offsets together), sequential "
+                     "(routing and slots, then offsets), route-only (zero offsets), "
+                     "control-only (offsets, greedy routing)")
     run.add_argument("--case", type=int, metavar="N",
                      help="experiment case: 1 = packet loss on the channel, 2 = overload "
                      "(dense background traffic, harsher Markov loss); default: the "

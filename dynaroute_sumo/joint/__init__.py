@@ -1,2 +1,2 @@
-"""Joint decisions: the transmission-scheduling IP (eq. 24), the NSGA-II over routes and
-platoon offsets (eq. 25), and the routing-control schemes run each step."""
+"""Joint decisions: the transmission-scheduling IP (eq. 24), the NSGA-III over next hops,
+holds, slots and platoon offsets (eq. 25), and the routing-control schemes run each step."""
