@@ -1,0 +1,57 @@
+#!/usr/bin/env python3
+"""The joint scheme's trade-off curve: one run per J budget (joint.j_budget) in one of
+the joint experiment's conditions, with what the executed decisions bought and cost.
+
+    .venv/bin/python scripts/joint_budget_curve.py [CONDITION] [SEED] [DURATION_S]
+
+CONDITION is a key of studies.experiment.SCHEME_CONDITIONS (default multihop).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from dynaroute_sumo.config import deep_merge, load_scenario
+from dynaroute_sumo.sim.runner import execute
+from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
+
+ROOT = Path(__file__).resolve().parents[1]
+BUDGETS = (0.0, 0.1, 1.0, 10.0, 100.0)
+
+
+def main(argv: list[str]) -> int:
+    condition = argv[0] if argv else "multihop"
+    seed = int(argv[1]) if len(argv) > 1 else 0
+    duration = float(argv[2]) if len(argv) > 2 else 10.0
+    if condition not in SCHEME_CONDITIONS:
+        print(f"joint_budget_curve: error: expected one of {', '.join(SCHEME_CONDITIONS)}, "
+              f"got {condition!r}", file=sys.stderr)
+        return 2
+    folder, extra = SCHEME_CONDITIONS[condition]
+    print("| j_budget | PDR | Y gain: (sum Y - sum Y_greedy) / sum Y_greedy | mean J / J_0 | steps with "
+          "offsets | non-greedy | held | max |p*| [m] | max |a| [m/s^2] | min gap [m] |")
+    print("|" + " --- |" * 10)
+    for budget in BUDGETS:
+        config = load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(extra, {
+            "joint": {"scheme": "joint", "j_budget": budget},
+            "data": {"enabled": True, "router": "dynaroute"},
+            "simulation": {"duration_s": duration, "seed": seed}}))
+        with tempfile.TemporaryDirectory() as tmp:
+            summary, run = execute(config, Path(tmp), "curve", plots=False)
+            r = pd.read_parquet(run / "scheme.parquet")
+        p_star = r.filter(regex="^p_star_").abs().max(axis=1).max()
+        print(f"| {budget:g} | {summary['pdr']:.4f} | "
+              f"{(r.Y - r.Y_greedy).sum() / r.Y_greedy.sum():+.4f} | "
+              f"{(r.J / r.J_0).mean():.3f} | {int(r.with_offsets.sum())} | "
+              f"{int(r.non_greedy.sum())} | {int((r.held > 0).sum())} | {p_star:.2f} | "
+              f"{summary['max_abs_accel_follower_mps2']:.3f} | {summary['min_gap_m']:.2f} |",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
