@@ -42,6 +42,7 @@ done
 copy experiment_joint/table.md joint_table.md
 copy experiment_joint/paired.md joint_paired.md
 copy experiment_joint/figures/pareto.png figures/joint_pareto.png
+.venv/bin/python scripts/joint_budget_curve.py multihop 0 10 > docs/joint_budget_curve.md
 # the paper's method in the paper's experiments: the DMPC / DynaRoute rows under the
 # joint scheme (data on), beside the router-only rows
 .venv/bin/dynaroute experiment platoon --seeds 5 --controllers dmpc \
