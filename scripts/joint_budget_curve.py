@@ -32,8 +32,9 @@ def main(argv: list[str]) -> int:
               f"got {condition!r}", file=sys.stderr)
         return 2
     folder, extra = SCHEME_CONDITIONS[condition]
-    print("| j_budget | PDR | Y gain: (sum Y - sum Y_greedy) / sum Y_greedy | mean J / J_0 | steps with "
-          "offsets | non-greedy | held | max |p*| [m] | max |a| [m/s^2] | min gap [m] |")
+    print("| j_budget | PDR | Y gain: (sum Y - sum Y_greedy) / sum Y_greedy | mean J / J_0 "
+          "| steps with offsets | non-greedy | held | max |p*| [m] | max |a| [m/s^2] "
+          "| min gap [m] |")
     print("|" + " --- |" * 10)
     for budget in BUDGETS:
         config = load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(extra, {

@@ -244,14 +244,15 @@ class SchemeRunner:
         if not inst.packets and not inst.followers:
             return None
         opt, scheme = self.optimizer, self.cfg.scheme
+        offsets = bool(inst.followers)  # no DMPC followers: nothing tracks an offset
         if scheme == "joint":
-            return opt.solve(inst)
+            return opt.solve(inst, free_offsets=offsets)
         if scheme == "route-only":
             return opt.solve(inst, free_offsets=False)
         if scheme == "control-only":
-            return opt.solve(inst, free_routing=False)
+            return opt.solve(inst, free_routing=False, free_offsets=offsets)
         first = opt.solve(inst, free_offsets=False)  # sequential: routing, then offsets
-        second = opt.solve(inst, free_routing=False, fixed=first.x)
+        second = opt.solve(inst, free_routing=False, free_offsets=offsets, fixed=first.x)
         second.non_greedy = first.non_greedy
         second.solve_ms += first.solve_ms
         return second
@@ -270,8 +271,9 @@ class SchemeRunner:
                             view.first_slot + int(code // C) * self.k)]
         self.executed = d.offsets.copy()
         follower = self.roster.index > 0
-        self.controller.offsets[:] = 0.0
-        self.controller.offsets[follower] = d.offsets[self.member[follower]]
+        if hasattr(self.controller, "offsets"):  # only the DMPC tracks offsets
+            self.controller.offsets[:] = 0.0
+            self.controller.offsets[follower] = d.offsets[self.member[follower]]
         moved = bool(np.any(np.abs(d.offsets[:, 0]) >= OFFSET_MIN[0])
                      or np.any(np.abs(d.offsets[:, 1]) >= OFFSET_MIN[1]))
         record = {"t": view.now, "scheme": self.cfg.scheme, "Y": d.Y, "J": d.J, "Y_greedy": d.y0,

@@ -74,3 +74,12 @@ def test_sequential_executes_its_schedule_in_time(straight_road, tmp_path):
     delivered = packets[packets["outcome"] == "delivered"]
     assert len(delivered) and (delivered["e2e_delay_s"] > 0).all()
     assert summary["packets_unaccounted"] == 0
+
+
+def test_schemes_without_the_dmpc_keep_offsets_at_zero(straight_road, tmp_path):
+    """Only the DMPC tracks offsets: with CACC the schemes decide routing alone."""
+    run_dir = run_cli(straight_road, tmp_path, "--scheme", "control-only", "--controller",
+                      "cacc", "--duration", "1", "--no-plots")
+    records = pd.read_parquet(run_dir / "scheme.parquet")
+    assert len(records) and not records["with_offsets"].any()
+    assert (records.filter(regex="^(p|v|a)_star_") == 0).all().all()
