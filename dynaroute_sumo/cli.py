@@ -21,7 +21,7 @@ EXPERIMENT_OPTIONS = {
     "saturation_seeds": ("network",), "no_ablation": ("network",),
     "no_queue_aware": ("network",), "controllers": ("platoon",),
     "conditions": ("platoon", "joint"), "leaders": ("sensitivity",),
-    "losses": ("sensitivity",), "relays": ("sensitivity",),
+    "losses": ("sensitivity",), "relays": ("sensitivity",), "scheme": ("platoon", "network"),
 }
 DEFAULTS = {"routers": "dynaroute,erp,dmpc_routing,gpsr", "loads": "0.1,0.25,0.5,1,2,4",
             "intervals": "0.5,2", "saturation_loads": "5,10,20,40,80", "saturation_seeds": 2,
@@ -59,9 +59,10 @@ def _parser() -> argparse.ArgumentParser:
                      "dmpc_routing, gpsr (default: the scenario's data.router, flows as "
                      "data.enabled says)")
     run.add_argument("--scheme", metavar="NAME",
-                     help="routing-control scheme, with data flows on: joint (NSGA-II over "
-                     "paths and platoon offsets), sequential (transmission IP, then DMPC), "
-                     "route-only, control-only")
+                     help="routing-control scheme, with data flows on: joint (NSGA-III over "
+                     "next hops, holds, slots and platoon offsets together), sequential "
+                     "(routing and slots, then offsets), route-only (zero offsets), "
+                     "control-only (offsets, greedy routing)")
     run.add_argument("--case", type=int, metavar="N",
                      help="experiment case: 1 = packet loss on the channel, 2 = overload "
                      "(dense background traffic, harsher Markov loss); default: the "
@@ -142,6 +143,10 @@ def _parser() -> argparse.ArgumentParser:
                      "comma-separated (default 0,0.1,0.3,0.5,0.7,0.9,0.99,1)")
     exp.add_argument("--relays", help="sensitivity: comma-separated beacons.relay modes "
                      "(default none,platoon+rsu)")
+    exp.add_argument("--scheme", choices=("joint",),
+                     help="platoon, network: also run the DMPC (platoon: row dmpc_joint) or "
+                     "DynaRoute (network: variant dynaroute_joint) rows under the joint "
+                     "routing-control scheme, data flows on")
     exp.add_argument("--duration", type=float, metavar="S", help="simulated time per run [s]")
     exp.add_argument("--workers", type=int, help="processes (default: all cores)")
     exp.add_argument("--out", type=Path,
@@ -374,7 +379,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                            args.workers,
                            _numbers(args.saturation_loads, "--saturation-loads"),
                            args.saturation_seeds, queue_aware=not args.no_queue_aware,
-                           ablation=not args.no_ablation, override=args.override)
+                           ablation=not args.no_ablation, override=args.override,
+                           scheme=args.scheme)
         print((out / "table.md").read_text())
         print(f"results: {out} (figures 1-4 in {out / 'figures'})")
         return 0
@@ -388,6 +394,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError("--controllers", "", f"expected some of {', '.join(CONTROLLERS)}, "
                           f"got {', '.join(unknown)}")
+    if args.scheme == "joint" and "dmpc" in controllers:
+        controllers += ("dmpc_joint",)
     load_scenario(args.scenario)  # fail early, in this process, on a bad scenario
     names, files = _conditions(args.conditions, CONDITIONS, args)
     table = platoon_experiment(args.scenario, args.out, args.seeds, controllers,

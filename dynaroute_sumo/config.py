@@ -614,10 +614,34 @@ class JointConfig:
     max_packets: int = _field(8, doc="head-of-line packets optimised per step [-]",
                               check="positive")
     candidates: int = _field(3, doc="candidate paths per packet [-]", check="positive")
-    generations: int = _field(1, doc="NSGA-II generations per step (population carried "
-                              "over; make bench shows 1 x 20 executes the same Y as 4 x 40) "
-                              "[-]", check="positive")
-    population: int = _field(20, doc="NSGA-II population [-]", check="positive")
+    generations: int = _field(1, doc="NSGA offspring generations per step after the initial "
+                              "(carried-over) population [-]", check="positive")
+    population: int = _field(56, doc="NSGA population (NSGA-III takes at least its 55 "
+                             "reference directions) [-]", check="positive")
+    algorithm: str = _field("nsga3", doc="nsga3 (the paper's Step 2: 55 Das-Dennis reference "
+                            "points over the three objectives -Y, J_track, J_comm) or nsga2",
+                            choices=("nsga3", "nsga2"), ref="section 5, Step 2")
+    j_budget: float = _field(0.1, doc="selection rule: the executed point has the largest Y "
+                             "among the front's points with J <= (1 + j_budget) J_0, J_0 the "
+                             "greedy decision's J [-]", check="nonnegative")
+    y_tie: float = _field(1e-3, doc="selection rule: Y within this fraction of the greedy "
+                          "decision's Y of the best counts as a tie (ties go to the smaller J) "
+                          "[-]", check="nonnegative")
+    hold_steps: int = _field(10, doc="a packet's first hop may be held up to this many steps "
+                             "minus one (time-indexed y^{gk}: decided again each step) [steps]",
+                             check="positive")
+    hold_discount: float = _field(0.9, doc="a packet held k steps is worth hold_discount^k of "
+                                  "its value (deadline risk, the queue it blocks) [-]",
+                                  check="unit")
+    offset_step_p_m: float = _field(0.3, doc="rate limit: executed p* changes by at most this "
+                                    "per step [m]", check="nonnegative")
+    offset_step_v_mps: float = _field(0.3, doc="rate limit on v* per step [m/s]",
+                                      check="nonnegative")
+    offset_step_a_mps2: float = _field(0.5, doc="rate limit on a* per step [m/s^2]",
+                                       check="nonnegative")
+    stale_accel_mps2: float = _field(0.5, doc="J_comm: a stale predecessor plan costs what "
+                                     "an unforeseen predecessor acceleration of at least this "
+                                     "costs over the horizon [m/s^2]", check="nonnegative")
     period_steps: int = _field(1, doc="re-optimise every this many steps [-]",
                                check="positive")
     gap_margin_m: float = _field(3.0, doc="offsets must leave the first follower 2W + this "
