@@ -330,7 +330,7 @@ class MergeConfig:
         check="nonnegative")
 
 
-LOSS_MODELS = ("paper", "markov", "perfect")
+LOSS_MODELS = ("sinr", "paper", "markov", "perfect")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -359,8 +359,12 @@ class ChannelConfig:
     """
 
     loss_model: str = _field(
-        "paper", doc="control-message loss: 'paper' (eq. 17 x Gilbert-Elliott), 'markov' "
-        "(Gilbert-Elliott alone), 'perfect' (every message within range arrives)")
+        "sinr", doc="reception rule for beacons and data: 'sinr' (eq. 11's SINR with the "
+        "same-slot, same-channel interferers and eq. 17's Rayleigh fading draw must clear "
+        "the threshold of the 802.11p MCS used, half-duplex; data rates from the MCS table; "
+        "x Gilbert-Elliott), 'paper' (eq. 17 with contention N x Gilbert-Elliott, data at "
+        "data.bits_per_slot: the paper's equations), 'markov' (Gilbert-Elliott alone), "
+        "'perfect' (every message within range arrives)")
     carrier_hz: float = _field(5.9e9, doc="carrier frequency f_c [Hz]", check="positive")
     bandwidth_hz: float = _field(10e6, doc="channel bandwidth B [Hz]", check="positive")
     tx_power_dbm: float = _field(20.0, doc="vehicle transmit power P_TX [dBm]")
@@ -393,6 +397,15 @@ class ChannelConfig:
     channels: int = _field(2, doc="orthogonal channels C [-]", check="positive")
     beacon_bits: int = _field(2400, doc="control message (beacon) size, sent in one slot "
                               "[bit]", check="positive")
+    beacon_rate_mbps: float = _field(
+        6.0, doc="802.11p rate of the beacons under loss_model = 'sinr' (3, 4.5, 6, 9, 12, "
+        "18, 24 or 27; 6 as 802.11p's control channel and the ns-3 reference) [Mbit/s]")
+    implementation_margin_db: float = _field(
+        5.0, doc="receiver implementation margin over an ideal receiver's MCS thresholds "
+        "(loss_model 'sinr'; IEEE 802.11's sensitivities assume 5 dB) [dB]")
+    carrier_sense_range_m: float = _field(
+        0.0, doc="beacon carrier sense: a sender defers from a slot and channel that a "
+        "beacon sender within this range already uses; 0 = off [m]", check="nonnegative")
     markov: MarkovConfig = _field(default_factory=MarkovConfig, doc="Gilbert-Elliott loss")
 
 
@@ -445,8 +458,10 @@ class DataConfig:
     interval_s: float = _field(0.1, doc="time between packets of a source (periodic) [s]",
                                check="positive")
     packet_bits: int = _field(8000, doc="data packet size [bit]", check="positive")
-    bits_per_slot: int = _field(4000, doc="bits a link carries in one slot: a packet needs "
-                                "ceil(size / this) slots (K of eq. 18) [bit]",
+    bits_per_slot: int = _field(4000, doc="theta of eq. 17 under channel.loss_model = "
+                                "'paper' or 'markov' (the paper gives no value): bits a link "
+                                "carries in one slot, a packet needs ceil(size / this) slots "
+                                "(K of eq. 18); under 'sinr' the link's MCS rate sets K [bit]",
                                 check="positive")
     deadline_s: float = _field(1.0, doc="a packet not delivered this long after creation is "
                                "dropped [s]", check="positive")
@@ -788,6 +803,11 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.channel.loss_model not in LOSS_MODELS:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
+    rates = (3.0, 4.5, 6.0, 9.0, 12.0, 18.0, 24.0, 27.0)
+    if config.channel.beacon_rate_mbps not in rates:
+        raise ConfigError(source, "channel.beacon_rate_mbps", "expected an 802.11p rate among "
+                          f"{', '.join(f'{r:g}' for r in rates)}, got "
+                          f"{config.channel.beacon_rate_mbps!r}")
     _validate_leader(config, source)
     merge = config.merge
     if merge.merging_platoon:

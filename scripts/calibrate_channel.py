@@ -1,15 +1,19 @@
 #!/usr/bin/env python3
 """Fit the abstract channel's free parameters to the ns-3 Nakagami reference.
 
-    .venv/bin/python scripts/calibrate_channel.py [--out validation/calibration.csv]
+    .venv/bin/python scripts/calibrate_channel.py [--loss-model sinr|paper]
+        [--out validation/calibration.csv] [--duration 10]
 
 eta_LoS is fixed at 0 dB: ns-3's Friis loss at 5.9 GHz is eq. 10 with eta_LoS = 0,
-exactly. Fitted on a grid: varpi (eq. 17's normalising power, which sets how fast the
-Rayleigh-faded success falls with distance), xi_0 (the SINR a link needs to exist)
-and R_v (the V2V range, which bounds the links and the contention N around a
-receiver). For every point: the largest |PDR_abstract - PDR_ns3| over the 10 m bins from 50 to
-500 m at each density (the target of ``dynaroute validate channel``), their maximum
-and their sum. The defaults are the point with the smallest sum: the target is per
+exactly. The SINR rule (``--loss-model sinr``, the default) takes its thresholds and
+sensitivities from IEEE 802.11's MCS table; fitted on a grid are the receiver's
+implementation margin over an ideal receiver's thresholds (how easily a frame
+survives an interferer) and the beacons' carrier-sense range (0 = off). The paper
+rule (``--loss-model paper``, eq. 17) fits varpi (which sets how fast the
+Rayleigh-faded success falls with distance) at xi_0 = 9 dB and R_v = 700 m. For
+every point: the largest |PDR_abstract - PDR_ns3| over the 10 m bins from 50 to 500 m
+at each density (the target of ``dynaroute validate channel``), their maximum and
+their sum. The defaults are the point with the smallest sum: the target is per
 density, and the smallest maximum alone would trade two densities' fit for one's.
 The grid and every score go to the CSV, sorted by that sum.
 """
@@ -33,12 +37,15 @@ from dynaroute_sumo.studies.validate import (
     validation_channel,
 )
 
-# The grid around the fit (a coarser first pass over varpi -76 to -68 dBm, xi_0 6 to
+# (an earlier, coarser pass of the paper rule over varpi -76 to -68 dBm, xi_0 6 to
 # 12 dB and R_v 500 or 700 m found xi_0 and R_v to matter little once the links reach
-# past 500 m, and varpi near -72 dBm).
-VARPI_DBM = (-74.0, -73.0, -72.0, -71.0, -70.0)
-XI0_DB = (9.0,)
-RANGE_M = (700.0,)
+# past 500 m, and varpi near -72 dBm)
+GRIDS = {
+    "sinr": {"implementation_margin_db": (-6.0, -5.0, -4.0, -3.0, -2.0, 0.0, 5.0),
+             "carrier_sense_range_m": (0.0, 100.0, 150.0, 200.0, 250.0, 300.0, 500.0)},
+    "paper": {"varpi_dbm": (-74.0, -73.0, -72.0, -71.0, -70.0)},
+}
+FIXED = {"eta_los_db": 0.0, "sinr_threshold_db": 9.0, "v2v_range_m": 700.0}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,18 +53,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("validation/calibration.csv"))
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated beaconing per point [s] (default 10, as validate)")
+    parser.add_argument("--loss-model", choices=sorted(GRIDS), default="sinr")
     args = parser.parse_args(argv)
     base = load_scenario(Path(__file__).resolve().parents[1] / "sumo_scenarios"
                          / "straight_road").channel
     reference = load_reference()
+    grid = GRIDS[args.loss_model]
     rows = []
-    for varpi, xi0, reach in itertools.product(VARPI_DBM, XI0_DB, RANGE_M):
-        channel = validation_channel(dataclasses.replace(
-            base, eta_los_db=0.0, varpi_dbm=varpi, sinr_threshold_db=xi0, v2v_range_m=reach))
+    for values in itertools.product(*grid.values()):
+        point = dict(zip(grid, values, strict=True))
+        channel = dataclasses.replace(validation_channel(base), loss_model=args.loss_model,
+                                      **FIXED, **point)
         ours = pd.concat([abstract_pdr(channel, d, seed=0, duration_s=args.duration)
                           for d in DENSITIES_VPM], ignore_index=True)
         errors = bin_errors(ours, reference)
-        rows.append({"varpi_dbm": varpi, "sinr_threshold_db": xi0, "v2v_range_m": reach,
+        rows.append({"loss_model": args.loss_model, **FIXED, **point,
                      "sum_of_max_bin_errors": errors["max_bin_error"].sum(),
                      "max_bin_error": errors["max_bin_error"].max(),
                      **{f"max_bin_error_{d}": e for d, e in

@@ -5,17 +5,27 @@ in a random slot of the step on a random one of the C channels. Whether
 platoon vehicle i receives platoon vehicle j's beacon, the paper's
 delta_ij(k), is drawn per ``channel.loss_model``:
 
+- ``sinr`` (the default): the SINR rule of ``comm/channel.py``, the same for
+  beacons and data. The beacon arrives if i is not itself sending in that slot
+  (half-duplex: one radio, any channel) and eq. 11's SINR at i, with the power
+  of every other transmission in the same slot and channel (beacons and data,
+  at their mean received power) added to the noise and eq. 17's Rayleigh
+  fading draw on the wanted signal, clears the threshold of the beacon's MCS
+  (``channel.beacon_rate_mbps``, 6 Mbit/s as ns-3's reference) and the faded
+  power that MCS's receiver sensitivity; and the link's
+  Gilbert-Elliott state lets it through;
 - ``paper``: eq. 17 with N = 1 + the other senders in the same slot and
-  channel within range of i (their power also enters i's SINR, eq. 11),
-  and the link's Gilbert-Elliott state: both must let the beacon through;
+  channel within range of i, and the link's Gilbert-Elliott state: both must
+  let the beacon through (the paper's equations as printed: no half-duplex);
 - ``markov``: the Gilbert-Elliott process alone (i.i.d. Bernoulli loss when
   p_gb + p_bg = 1), to pin the loss rate when comparing with other simulators;
 - ``perfect``: every beacon within range arrives.
 
 Beacons only travel over V2V links of the step's link graph (within range).
 A beacon is assumed to arrive within the step it is sent in (1 ms slots in
-a 100 ms step); half-duplex conflicts (the receiver sending in the same slot)
-are not modelled.
+a 100 ms step). With ``channel.carrier_sense_range_m`` > 0 a sender that hears
+another beacon sender within that range on its drawn slot and channel defers to
+the next slot free around it (``draw_access``).
 """
 
 from __future__ import annotations
@@ -139,12 +149,44 @@ class BeaconExchange:
         self.varpi = ch.varpi_linear(channel.varpi_dbm, channel.tx_power_dbm, channel.carrier_hz,
                                      channel.eta_los_db)
         self.noise_dbm = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        beacon_mcs = ch.mcs_index(channel.beacon_rate_mbps * 1e6)
+        self.beacon_threshold_db = float(ch.MCS_SINR_THRESHOLD_DB[beacon_mcs]
+                                         + channel.implementation_margin_db)
+        self.beacon_sensitivity_dbm = float(ch.MCS_SENSITIVITY_DBM[beacon_mcs])
 
-    def draw_access(self, senders: int) -> np.ndarray:
-        """Each vehicle's beacon slot and channel this step, as slot * C + channel."""
+    def draw_access(self, senders: int, position: np.ndarray | None = None) -> np.ndarray:
+        """Each vehicle's beacon slot and channel this step, as slot * C + channel.
+
+        ``position`` ((senders, 2) [m]): with ``channel.carrier_sense_range_m`` > 0, the
+        senders, in a random order, each take the first slot from their drawn one on
+        (cyclically) that no sender already placed within the range uses on their
+        channel; one that finds every slot busy keeps its drawn slot.
+        """
         c = self.channel
-        return (self.rng_access.integers(self.slots_per_step, size=senders) * c.channels
-                + self.rng_access.integers(c.channels, size=senders))
+        slot = self.rng_access.integers(self.slots_per_step, size=senders)
+        channel = self.rng_access.integers(c.channels, size=senders)
+        if c.carrier_sense_range_m > 0 and position is not None and senders > 1:
+            slot = self._sense(slot, channel, np.asarray(position, dtype=float))
+        return slot * c.channels + channel
+
+    def _sense(self, slot: np.ndarray, channel: np.ndarray, position: np.ndarray
+               ) -> np.ndarray:
+        """Carrier sense (see :meth:`draw_access`): slots deferred past busy ones."""
+        reach = self.channel.carrier_sense_range_m
+        slots = self.slots_per_step
+        d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
+        hears = d <= reach
+        placed = np.zeros(len(slot), dtype=bool)
+        out = slot.copy()
+        for s in self.rng_access.permutation(len(slot)):
+            near = placed & hears[s] & (channel == channel[s])
+            busy = np.zeros(slots, dtype=bool)
+            busy[out[near]] = True
+            free = np.flatnonzero(~np.roll(busy, -out[s]))
+            if len(free):
+                out[s] = (out[s] + free[0]) % slots
+            placed[s] = True
+        return out
 
     def step(self, t: float, links: LinkGraph, access: np.ndarray | None = None,
              data: list[tuple[int, int]] = ()) -> tuple[np.ndarray, dict]:
@@ -158,7 +200,7 @@ class BeaconExchange:
         pos = links.nodes.position[: links.nodes.n_vehicles]
         senders = len(pos)
         if access is None:
-            access = self.draw_access(senders)
+            access = self.draw_access(senders, pos)
         column_node = np.arange(senders)
         if data:
             codes, nodes = (np.array(col) for col in zip(*data, strict=True))
@@ -169,7 +211,26 @@ class BeaconExchange:
 
         pair = ~links.v2i & (links.src < n) & (links.dst < n)
         j, i, d = links.src[pair], links.dst[pair], links.distance_m[pair]
-        # Concurrent senders: same slot and channel as j, within range of receiver i.
+        if c.loss_model == "sinr":
+            sinr, n_contending, p = self._sinr_rule(access, column_node, pos[:senders], j, i,
+                                                    d)
+        else:
+            sinr, n_contending, p = self._paper_rule(access, column_node, pos, j, i, d)
+        fading_ok = self.rng_access.random(len(j)) < p
+        markov_ok = ~lost_markov[j, i]
+        success = {"paper": fading_ok & markov_ok, "sinr": fading_ok & markov_ok,
+                   "markov": markov_ok, "perfect": np.ones(len(j), dtype=bool)}[c.loss_model]
+        delivered = np.zeros((n, n), dtype=bool)
+        delivered[i[success], j[success]] = True
+        records = {"t": np.full(len(j), t), "sender": j, "receiver": i, "distance_m": d,
+                   "sinr_db": sinr, "n_contending": n_contending, "success": success}
+        return delivered, records
+
+    def _paper_rule(self, access, column_node, pos, j, i, d):
+        """(SINR [dB], N, eq. 17's success) of each beacon j -> i: N counts the other
+        transmissions on j's slot and channel within range of i (their power enters the
+        logged SINR, eq. 11)."""
+        c = self.channel
         same = access[None, :] == access[j][:, None]
         # Neither the sender's nor the receiver's own transmissions count against it.
         same &= (column_node[None, :] != j[:, None]) & (column_node[None, :] != i[:, None])
@@ -183,12 +244,52 @@ class BeaconExchange:
         n_contending = 1 + concurrent.sum(axis=1)
         p = ch.success_probability(c.beacon_bits, n_contending, c.bandwidth_hz, c.slot_s,
                                    self.varpi, d, c.l0_v2v_m)
-        fading_ok = self.rng_access.random(len(j)) < p
-        markov_ok = ~lost_markov[j, i]
-        success = {"paper": fading_ok & markov_ok, "markov": markov_ok,
-                   "perfect": np.ones(len(j), dtype=bool)}[c.loss_model]
-        delivered = np.zeros((n, n), dtype=bool)
-        delivered[i[success], j[success]] = True
-        records = {"t": np.full(len(j), t), "sender": j, "receiver": i, "distance_m": d,
-                   "sinr_db": sinr, "n_contending": n_contending, "success": success}
-        return delivered, records
+        return sinr, n_contending, p
+
+    def _sinr_rule(self, access, column_node, vehicle_pos, j, i, d):
+        """(SINR [dB], N, success probability) of each beacon j -> i under the SINR rule.
+
+        ``access``/``column_node``: every transmission of the step (beacons, then data
+        slots) and its sender; ``vehicle_pos``: (vehicles, 2) [m]. Every transmission of
+        another node on j's slot and channel interferes at its mean received power (no
+        range cut; eq. 10 at the 3-D distance); a receiver sending in that slot on any
+        channel receives nothing (half-duplex). N (logged only) counts the transmissions
+        on j's slot and channel within R_v of i, j's included.
+        """
+        c = self.channel
+        nodes, codes = len(vehicle_pos), self.slots_per_step * c.channels
+        rx = np.unique(i)
+        row = np.full(nodes, -1)
+        row[rx] = np.arange(len(rx))
+        # Mean power at each receiver from each node, and per receiver and access code the
+        # summed power and the count of transmissions within R_v.
+        dist = np.hypot(*(vehicle_pos[rx][:, None, :] - vehicle_pos[None, :, :])
+                        .transpose(2, 0, 1))
+        node_mw = ch.dbm_to_mw(c.tx_power_dbm - ch.path_loss_db(
+            np.hypot(dist, c.l0_v2v_m), c.carrier_hz, c.eta_los_db, c.min_distance_m))
+        flat = np.arange(len(rx))[:, None] * codes + access[None, :]
+        power = np.bincount(flat.ravel(), weights=node_mw[:, column_node].ravel(),
+                            minlength=len(rx) * codes).reshape(len(rx), codes)
+        near = np.bincount(flat.ravel(), weights=(dist[:, column_node] <= c.v2v_range_m)
+                           .ravel().astype(float), minlength=len(rx) * codes
+                           ).reshape(len(rx), codes)
+        # How often each node transmits on each code (a node's own columns do not
+        # interfere with it), and which nodes send in each slot (half-duplex).
+        per_node = np.bincount(column_node * codes + access, minlength=nodes * codes
+                               ).reshape(nodes, codes)
+        slot_of = access // c.channels
+        sending = np.bincount(column_node * self.slots_per_step + slot_of,
+                              minlength=nodes * self.slots_per_step
+                              ).reshape(nodes, self.slots_per_step) > 0
+        code = access[j]
+        r = row[i]
+        interference = np.maximum(power[r, code] - per_node[j, code] * node_mw[r, j]
+                                  - per_node[i, code] * node_mw[r, i], 0.0)
+        signal = c.tx_power_dbm - ch.path_loss_db(np.hypot(d, c.l0_v2v_m), c.carrier_hz,
+                                                  c.eta_los_db, c.min_distance_m)
+        sinr = ch.sinr_db(signal, 0.0, self.noise_dbm, interference)
+        n_contending = 1 + near[r, code] - per_node[j, code] - per_node[i, code]
+        p = np.where(sending[i, code // c.channels], 0.0,
+                     ch.fading_success(sinr, self.beacon_threshold_db, signal,
+                                       self.beacon_sensitivity_dbm))
+        return sinr, n_contending.astype(int), p

@@ -103,6 +103,100 @@ def multi_slot_success(per_slot, axis: int = -1):
 
 
 # ---------------------------------------------------------------------------
+# The SINR reception rule: 802.11p's rates and thresholds, eq. 17's fading
+
+# IEEE 802.11 OFDM PHY at 10 MHz channel spacing (802.11p): the eight data rates and
+# the receiver minimum input sensitivity of IEEE Std 802.11-2016, Table 17-18 (10 MHz
+# column: a PER of at most 10% for 1000-byte PSDUs) [bit/s], [dBm].
+MCS_RATES_BPS = np.array([3.0, 4.5, 6.0, 9.0, 12.0, 18.0, 24.0, 27.0]) * 1e6
+MCS_SENSITIVITY_DBM = np.array([-85.0, -84.0, -82.0, -80.0, -77.0, -73.0, -69.0, -68.0])
+# The standard derives those sensitivities for a 10 dB noise figure and a 5 dB
+# implementation margin: the SINR an ideal receiver needs is the sensitivity over that
+# noise floor (-174 dBm/Hz + 10 log10(10 MHz) + 10 dB = -94 dBm) less the margin: 4, 5,
+# 7, 9, 12, 16, 20, 21 dB for 3 ... 27 Mbit/s. A receiver's own margin
+# (``channel.implementation_margin_db``, 5 dB as the standard) is added to them [dB].
+STANDARD_IMPLEMENTATION_MARGIN_DB = 5.0
+MCS_SINR_THRESHOLD_DB = (MCS_SENSITIVITY_DBM - (THERMAL_NOISE_DBM_PER_HZ + 70.0 + 10.0)
+                         - STANDARD_IMPLEMENTATION_MARGIN_DB)
+
+
+def mcs_index(rate_bps) -> np.ndarray:
+    """Index of each rate in :data:`MCS_RATES_BPS` (ValueError for a rate not in it)."""
+    rate = np.atleast_1d(np.asarray(rate_bps, dtype=float))
+    k = np.searchsorted(MCS_RATES_BPS, rate)
+    k = np.minimum(k, len(MCS_RATES_BPS) - 1)
+    if not np.allclose(MCS_RATES_BPS[k], rate):
+        raise ValueError(f"rates {rate.tolist()} not all among 802.11p's "
+                         f"{(MCS_RATES_BPS / 1e6).tolist()} Mbit/s")
+    return k if np.ndim(rate_bps) else k[0]
+
+
+def fading_success(sinr, threshold_db, signal_dbm=None, sensitivity_dbm=None):
+    """P(|h|^2 SINR >= threshold and |h|^2 S >= sensitivity) under Rayleigh fading,
+    |h|^2 ~ Exp(1): eq. 17's law [-].
+
+    exp(-max(10^((threshold - SINR) / 10), 10^((sensitivity - S) / 10))), all in dB or
+    dBm; without ``signal_dbm`` (the mean received power S) only the SINR condition.
+    Eq. 17 is the SINR condition with the Shannon threshold 2^(theta N / (B tau)) - 1
+    and the mean SNR varpi / L^2; the SINR rule uses eq. 11's SINR (interference
+    included), an 802.11p MCS threshold and that MCS's receiver sensitivity.
+    """
+    gap = np.asarray(threshold_db, dtype=float) - np.asarray(sinr, dtype=float)
+    if signal_dbm is not None:
+        gap = np.maximum(gap, np.asarray(sensitivity_dbm, dtype=float)
+                         - np.asarray(signal_dbm, dtype=float))
+    return np.exp(-(10.0 ** (gap / 10.0)))
+
+
+def mcs_slots(size_bits, rate_bps, slot_s: float) -> np.ndarray:
+    """K: slots a packet of ``size_bits`` occupies at ``rate_bps`` (the rate sets the
+    packet's duration; a slot holds one packet's start) [-]."""
+    bits = np.asarray(size_bits, dtype=float)
+    per_slot = np.asarray(rate_bps, dtype=float) * slot_s
+    return np.maximum(1, np.ceil(bits / per_slot - 1e-9)).astype(int)
+
+
+def mcs_success(sinr, noise_dbm: float, margin_db: float = STANDARD_IMPLEMENTATION_MARGIN_DB,
+                interference_db=0.0):
+    """Per-slot success of every MCS (last axis) at SINR ``sinr`` [dB]: the SINR over the
+    MCS threshold + ``margin_db`` and the received power S = SINR + noise + interference
+    (``interference_db``: 10 log10((N + I) / N)) over its sensitivity [-]."""
+    s = np.asarray(sinr, dtype=float)[..., None]
+    signal = s + noise_dbm + np.asarray(interference_db, dtype=float)[..., None]
+    return fading_success(s, MCS_SINR_THRESHOLD_DB + margin_db, signal, MCS_SENSITIVITY_DBM)
+
+
+def best_mcs(sinr, size_bits, slot_s: float, noise_dbm: float,
+             margin_db: float = STANDARD_IMPLEMENTATION_MARGIN_DB) -> np.ndarray:
+    """The MCS a sender picks for a link of interference-free mean SINR ``sinr`` [dB]: the
+    index into :data:`MCS_RATES_BPS` of the highest expected goodput, size / (K tau) x P^K,
+    with K from :func:`mcs_slots` and P from :func:`mcs_success`. With 1 ms slots the
+    rates that fit a packet into the same K tie, and the most robust of them wins.
+
+    An ideal rate adaptation (what Minstrel-type algorithms converge to) on the
+    interference-free link budget: interference is not known ahead of the slot.
+    """
+    size = np.asarray(size_bits, dtype=float)[..., None]
+    k = mcs_slots(size, MCS_RATES_BPS, slot_s)
+    goodput = size / (k * slot_s) * mcs_success(sinr, noise_dbm, margin_db) ** k
+    return np.argmax(goodput, axis=-1)
+
+
+def sinr_rule_success(size_bits, sinr, slot_s: float, noise_dbm: float,
+                      margin_db: float = STANDARD_IMPLEMENTATION_MARGIN_DB
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K) of a packet under the SINR rule at interference-free mean SINR ``sinr`` [dB]
+    with the MCS of :func:`best_mcs`: P = per-slot success^K, one independent fading draw
+    per slot (eq. 18's product; at 5.9 GHz and 30 m/s the coherence time is about
+    0.7 ms)."""
+    m = best_mcs(sinr, size_bits, slot_s, noise_dbm, margin_db)
+    k = mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s)
+    per_slot = np.take_along_axis(mcs_success(sinr, noise_dbm, margin_db),
+                                  np.asarray(m)[..., None], axis=-1)[..., 0]
+    return per_slot ** k, k
+
+
+# ---------------------------------------------------------------------------
 # Gilbert-Elliott (two-state Markov) packet loss
 
 

@@ -13,9 +13,10 @@ import numpy as np
 from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.linkgraph import link_expiration_time, staying_time
 
-__all__ = ["direction_ratio", "link_expiration_time", "multi_slot_success_probability",
-           "neighbour_relays", "node_weight", "path_value", "relay_reliability",
-           "slots_needed", "staying_time", "vehicle_status", "velocity_std"]
+__all__ = ["direction_ratio", "hop_success", "link_expiration_time", "link_sinr_db",
+           "multi_slot_success_probability", "neighbour_relays", "node_weight",
+           "nominal_slots", "path_value", "relay_reliability", "slots_needed",
+           "staying_time", "vehicle_status", "velocity_std"]
 
 
 def vehicle_status(queue, q_max: int) -> np.ndarray:
@@ -84,6 +85,48 @@ def multi_slot_success_probability(size_bits, n_contending, distance_m, varpi_li
     per_slot = ch.success_probability(np.asarray(size_bits, dtype=float) / k, n_contending,
                                       bandwidth_hz, slot_s, varpi_lin, distance_m, l0_m)
     return per_slot ** k
+
+
+def link_sinr_db(distance_m, v2i, channel) -> np.ndarray:
+    """Eq. 11 without interference at the 3-D distance sqrt(d^2 + L_0^2) (L_V2I,0 and the
+    RSU's antenna gain for V2I links) [dB]; ``channel`` a ChannelConfig."""
+    c = channel
+    l0 = np.where(v2i, c.l0_v2i_m, c.l0_v2v_m)
+    gain = np.where(v2i, c.rsu_antenna_gain_dbi, 0.0)
+    loss = ch.path_loss_db(np.hypot(distance_m, l0), c.carrier_hz, c.eta_los_db,
+                           c.min_distance_m)
+    return ch.sinr_db(c.tx_power_dbm + gain, loss,
+                      ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db))
+
+
+def nominal_slots(size_bits, channel, data) -> np.ndarray:
+    """K a packet is planned with before its link is known: at the beacons' 802.11p rate
+    under ``loss_model = "sinr"``, else at ``data.bits_per_slot`` (eq. 17's theta) [-]."""
+    if channel.loss_model == "sinr":
+        return ch.mcs_slots(size_bits, channel.beacon_rate_mbps * 1e6, channel.slot_s)
+    return slots_needed(size_bits, data.bits_per_slot)
+
+
+def hop_success(size_bits, distance_m, v2i, n_contending, channel, data, varpi_v2v: float,
+                varpi_v2i: float) -> tuple[np.ndarray, np.ndarray]:
+    """(P of eq. 18, K) of one hop as a router values it [-].
+
+    ``loss_model = "sinr"``: the sender's MCS (``channel.best_mcs`` on the link's
+    interference-free SINR) sets the rate, so K and the per-slot threshold, and P is
+    the Rayleigh success at that MCS over the K slots; the interference of the slot is
+    unknown ahead of it, so ``n_contending`` does not enter. Otherwise eq. 17-18 with
+    theta = size / K at ``data.bits_per_slot`` and N = ``n_contending``.
+    """
+    if channel.loss_model == "sinr":
+        noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        return ch.sinr_rule_success(size_bits, link_sinr_db(distance_m, v2i, channel),
+                                    channel.slot_s, noise, channel.implementation_margin_db)
+    varpi = np.where(v2i, varpi_v2i, varpi_v2v)
+    l0 = np.where(v2i, channel.l0_v2i_m, channel.l0_v2v_m)
+    return (multi_slot_success_probability(size_bits, n_contending, distance_m, varpi, l0,
+                                           channel.bandwidth_hz, channel.slot_s,
+                                           data.bits_per_slot),
+            slots_needed(size_bits, data.bits_per_slot))
 
 
 def node_weight(status, n_path, reliability, kappa1: float, kappa2: float, kappa3: float):

@@ -5,9 +5,15 @@ data packets (Poisson or periodic) addressed to an RSU. Every vehicle keeps
 one FIFO queue per channel (``data.q_max`` packets each). In each slot each
 idle vehicle with a packet takes the oldest head-of-line packet of its
 queues, asks its router for the next hop and transmits on that queue's
-channel; a packet of ``size`` bits occupies K = ceil(size / bits_per_slot)
-slots. The senders in the same slot and channel within V2V range of the
-receiver, data and control beacons alike, set N of eq. 17, and delivery is
+channel. Under ``channel.loss_model = "sinr"`` (the default) the sender picks
+the link's 802.11p MCS from its interference-free SINR (``channel.best_mcs``),
+the rate sets the K slots the packet occupies, and each slot succeeds by the
+SINR rule: the receiver is not sending in it (half-duplex) and eq. 11's SINR
+with every other transmission of the slot and channel (data and beacons) and
+a Rayleigh fading draw clears the MCS threshold, the faded power its
+sensitivity. Under ``"paper"`` (and ``"markov"``) a packet occupies K =
+ceil(size / data.bits_per_slot) slots, the senders in the same slot and
+channel within V2V range of the receiver set N of eq. 17, and delivery is
 drawn from eq. 18. A failed hop is retried up to ``data.retry_limit``
 times. Every packet ends in exactly one outcome: ``delivered``, ``dropped``
 (reason ``queue_full``, ``retries``, ``deadline`` or ``no_route``: no next
@@ -83,6 +89,8 @@ class PacketNetwork:
                                          self.channel.carrier_hz, self.channel.eta_los_db)
         self.varpi_v2i = ch.varpi_linear(self.channel.varpi_dbm, self.channel.tx_power_dbm,
                                          self.channel.carrier_hz, self.channel.eta_los_db, gain)
+        self.noise_dbm = ch.noise_power_dbm(self.channel.bandwidth_hz,
+                                            self.channel.noise_figure_db)
         self.step_index = 0
         self.view: RoutingView | None = None  # this step's view, kept live (own queues)
         self.index: dict[str, int] = {}
@@ -201,8 +209,9 @@ class PacketNetwork:
                 attempts.append((i, hop, channel, packet, queues[channel]))
             if not attempts:
                 continue
-            for i, _, channel, packet, _ in attempts:
-                k = int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
+            slots_of = {}
+            for i, hop, channel, packet, _ in attempts:
+                k = slots_of[packet.id] = self._slots(i, hop, packet, pos, nv)
                 self.busy_until[names[i]] = g + k
                 for s in range(k):
                     if slot + s < self.slots:
@@ -211,7 +220,7 @@ class PacketNetwork:
                         data_access.append((code, i))
             for i, hop, channel, packet, queue in attempts:
                 self._transmit(i, hop, channel, packet, queue, slot, g, now, links, pos,
-                               speed, beacon_access, active, names)
+                               speed, beacon_access, active, names, slots_of[packet.id])
         self._cancel_plans(base + self.slots)
         return data_access
 
@@ -219,7 +228,58 @@ class PacketNetwork:
 
     @property
     def _k(self) -> int:
-        return int(m.slots_needed(self.cfg.packet_bits, self.cfg.bits_per_slot))
+        return int(m.nominal_slots(self.cfg.packet_bits, self.channel, self.cfg))
+
+    def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int) -> int:
+        """The MCS i picks for the hop to ``hop``: on the link's interference-free SINR."""
+        v2i = hop >= nv or i >= nv
+        sinr = m.link_sinr_db(float(np.hypot(*(pos[hop] - pos[i]))), v2i, self.channel)
+        return int(ch.best_mcs(sinr, self.cfg.packet_bits, self.channel.slot_s,
+                               self.noise_dbm, self.channel.implementation_margin_db))
+
+    def _slots(self, i: int, hop: int, packet: Packet, pos: np.ndarray, nv: int) -> int:
+        """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
+        if self.channel.loss_model != "sinr":
+            return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
+        rate = ch.MCS_RATES_BPS[self._mcs(i, hop, pos, nv)]
+        k = int(ch.mcs_slots(packet.size_bits, rate, self.channel.slot_s))
+        self._stat(f"sinr_attempts_{rate / 1e6:g}mbps")
+        return k
+
+    def _sinr_success(self, i, hop, channel, slot, k, pos, nv, beacon_access, active
+                      ) -> float:
+        """P of the attempt under the SINR rule: the product over its K slots (those inside
+        the step; later ones are unknown yet) of the per-slot success with the other
+        transmissions of the slot and channel as interference, 0 in a slot where the
+        receiver itself sends (half-duplex)."""
+        c, C = self.channel, self.channel.channels
+        mcs = self._mcs(i, hop, pos, nv)
+        gain = c.rsu_antenna_gain_dbi if hop >= nv else 0.0
+        l0 = c.l0_v2i_m if hop >= nv else c.l0_v2v_m
+
+        def power_dbm(k_node):
+            d = float(np.hypot(*(pos[k_node] - pos[hop])))
+            return c.tx_power_dbm + gain - float(ch.path_loss_db(
+                np.hypot(d, l0), c.carrier_hz, c.eta_los_db, c.min_distance_m))
+
+        signal = power_dbm(i)
+        p = 1.0
+        for s in range(k):
+            if slot + s >= self.slots:
+                break
+            code = (slot + s) * C + channel
+            in_slot = [n for c2 in range(C) for n in active.get((slot + s) * C + c2, [])]
+            if hop in in_slot or (hop < nv and beacon_access[hop] // C == slot + s):
+                self._stat("sinr_half_duplex")
+                return 0.0
+            others = [n for n in active.get(code, []) if n != i]
+            others += [int(b) for b in np.flatnonzero(beacon_access == code) if b != i]
+            interference = float(sum(ch.dbm_to_mw(power_dbm(n)) for n in others))
+            sinr = float(ch.sinr_db(signal, 0.0, self.noise_dbm, interference))
+            p *= float(ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs]
+                                         + c.implementation_margin_db, signal,
+                                         ch.MCS_SENSITIVITY_DBM[mcs]))
+        return p
 
     def _take_plans(self, heads) -> None:
         """Register the plans the scheduler set on head-of-line packets."""
@@ -290,8 +350,9 @@ class PacketNetwork:
         return (best, queues[best][0]) if best is not None else (None, None)
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                  beacon_access, active, names) -> None:
-        """One attempt of ``packet`` from i to ``hop`` on ``channel``; ``queue`` holds it."""
+                  beacon_access, active, names, k) -> None:
+        """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
+        ``queue`` holds it."""
         C, nv = self.channel.channels, links.nodes.n_vehicles
         code = slot * C + channel
         others = [k for k in active.get(code, []) if k != i]
@@ -301,11 +362,15 @@ class PacketNetwork:
         n = 1 + len(near)
         v2i = hop >= nv
         distance = float(np.hypot(*(pos[hop] - pos[i])))
-        p = 1.0 if self.channel.loss_model == "perfect" else m.multi_slot_success_probability(
-            packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,
-            self.channel.l0_v2i_m if v2i else self.channel.l0_v2v_m,
-            self.channel.bandwidth_hz, self.channel.slot_s, self.cfg.bits_per_slot)
-        k = int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
+        if self.channel.loss_model == "perfect":
+            p = 1.0
+        elif self.channel.loss_model == "sinr":
+            p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active)
+        else:
+            p = m.multi_slot_success_probability(
+                packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,
+                self.channel.l0_v2i_m if v2i else self.channel.l0_v2v_m,
+                self.channel.bandwidth_hz, self.channel.slot_s, self.cfg.bits_per_slot)
         sender = names[i]
         scheduled = packet.id in self.on_air_scheduled
         self.on_air_scheduled.discard(packet.id)

@@ -85,13 +85,10 @@ class RoutingView:
         return np.asarray(k) >= self.links.nodes.n_vehicles
 
     def success(self, size_bits, distance, v2i, n_contending=1) -> np.ndarray:
-        """Eq. 18 for one packet over a link with N contending senders."""
-        d = self.data
-        varpi = np.where(v2i, self.varpi_v2i, self.varpi_v2v)
-        l0 = np.where(v2i, self.channel.l0_v2i_m, self.channel.l0_v2v_m)
-        return m.multi_slot_success_probability(size_bits, n_contending, distance, varpi, l0,
-                                                self.channel.bandwidth_hz,
-                                                self.channel.slot_s, d.bits_per_slot)
+        """Eq. 18 for one packet over a link with N contending senders (under the SINR
+        rule: at the link's MCS, ``metrics.hop_success``)."""
+        return m.hop_success(size_bits, distance, v2i, n_contending, self.channel, self.data,
+                             self.varpi_v2v, self.varpi_v2i)[0]
 
 
 class Packet(Protocol):
@@ -294,7 +291,7 @@ class DynaRouteRouter:
             return np.zeros(0, int), np.zeros(0), None
         links, data = view.links, view.data
         pos, vel = links.nodes.position, links.nodes.velocity
-        k = m.slots_needed(packet.size_bits, data.bits_per_slot)
+        k = m.nominal_slots(packet.size_bits, view.channel, data)
         wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
         p_i = pos[i] + vel[i] * wait_i
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)

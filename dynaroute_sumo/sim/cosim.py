@@ -248,7 +248,8 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             t0 = time.perf_counter()
             links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
                                                 config.channel, horizon)
-            access = exchange.draw_access(links.nodes.n_vehicles)
+            access = exchange.draw_access(links.nodes.n_vehicles,
+                                          links.nodes.position[: links.nodes.n_vehicles])
             data_tx = (network.step(states.t, links, access,
                                     *routing_inputs(links, states, background, plans, config),
                                     assign=scheme.assign if scheme.active else None)

@@ -275,25 +275,38 @@ ROUTER_NAMES = ("dynaroute", "erp", "dmpc_routing", "gpsr")
 # The methods by the paper's names; GPSR is an extra baseline, not in the paper.
 PAPER_NAMES = {"dynaroute": "DynaRoute", "dynaroute_qa": "DynaRoute + queue term (opt-in)",
                "erp": "ERP", "dmpc_routing": "DMPC-based routing",
-               "gpsr": "GPSR (extra baseline)"}
+               "gpsr": "GPSR (extra baseline)", "dynaroute_table1": "DynaRoute, Table-1 channel",
+               "erp_table1": "ERP, Table-1 channel"}
 # Variants: a router plus [data] settings. dynaroute_qa is the opt-in data.queue_aware.
 VARIANTS = {"dynaroute": {"router": "dynaroute"},
             "dynaroute_qa": {"router": "dynaroute", "queue_aware": True},
             "erp": {"router": "erp"}, "dmpc_routing": {"router": "dmpc_routing"},
-            "gpsr": {"router": "gpsr"}}
+            "gpsr": {"router": "gpsr"},
+            # the paper's Table-1 channel (eq. 17, 161 m V2V links) as one extra condition
+            "dynaroute_table1": {"router": "dynaroute", "channel": TABLE1_CHANNEL},
+            "erp_table1": {"router": "erp", "channel": TABLE1_CHANNEL}}
+# The DynaRoute variant each ERP is compared with in verdict.md.
+VERDICT_PAIRS = {"dynaroute": "erp", "dynaroute_qa": "erp", "dynaroute_table1": "erp_table1"}
 SATURATION_LOADS_PPS = (5.0, 10.0, 20.0, 40.0, 80.0)
 SATURATION_SHARE = 0.95  # L_sat: the load at which throughput reaches 95% of its peak
 RELATIVE_LOADS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)  # x L_sat, Poisson
 RELATIVE_INTERVALS = (0.5, 2.0)  # periodic at 1 / (x L_sat)
 ABLATION_AT = 1.0  # x DynaRoute's L_sat
 # Multi-hop on the straight road: case 2's background traffic relays for the
-# platoons, towards a single RSU 400 m to 1000 m ahead of them (V2V links reach
-# 700 m with the calibrated channel, succeeding less the longer they are).
-# On the Table-1 channel: on the ns-3-calibrated one, V2V links reach 700 m, and the
-# greedy baselines forward 8000-bit data packets over links eq. 17 gives almost no
-# chance (README, experiment 1), until the rate of eq. 12 sets what a slot carries.
+# platoons, towards a single RSU 400 m to 1000 m ahead of them, on the calibrated
+# default channel (the SINR rule: V2V links reach 700 m, succeeding less the longer
+# they are; the rate of each hop from its SINR). The ``*_table1`` variants run the
+# paper's Table-1 channel (eq. 17, 161 m links) as one extra condition.
 NETWORK_SETUP = {"case": 2, "rsu": {"positions_m": [[1500.0, 15.0]]},
-                 "channel": {**TABLE1_CHANNEL, "rsu_range_m": 400.0}, "data": {"enabled": True}}
+                 "channel": {"rsu_range_m": 400.0}, "data": {"enabled": True}}
+
+
+def _network_extra(data: dict, seed: int) -> dict:
+    """The run's overrides: NETWORK_SETUP, the variant's [data] settings and its channel."""
+    data = dict(data)
+    channel = data.pop("channel", {})
+    return deep_merge(NETWORK_SETUP, {"data": data, "channel": channel,
+                                      "simulation": {"seed": seed}})
 NETWORK_KEYS = ("throughput_bps", "mean_e2e_delay_s", "p95_e2e_delay_s", "pdr",
                 "packets_created", "packets_delivered", "packets_unaccounted", "mean_hops",
                 "collisions")
@@ -305,7 +318,7 @@ METRICS = (("pdr", "pdr", 1.0), ("throughput_bps", "throughput_mbps", 1e-6),
 
 def _network_point(scenario: str, run_id: str, data: dict, seed: int,
                    duration: float | None, runs_dir: str) -> dict:
-    extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
+    extra = _network_extra(data, seed)
     summary = _execute(scenario, extra, duration, runs_dir, run_id)
     return _network_row(run_id, summary)
 
@@ -332,7 +345,7 @@ def _run_points(scenario: Path, runs: Path, points: list[tuple[str, dict, int, d
     """points: (run id, [data] settings, seed, labels); finished runs are reused."""
     rows, todo = [], []
     for run_id, data, seed, labels in points:
-        extra = deep_merge(NETWORK_SETUP, {"data": data, "simulation": {"seed": seed}})
+        extra = _network_extra(data, seed)
         summary = _reused(runs, run_id, str(scenario), extra, duration)
         if summary is not None:
             rows.append({**labels, "seed": seed, **_network_row(run_id, summary)})
@@ -585,14 +598,15 @@ def _verdict(table: pd.DataFrame, l_sat: dict) -> str:
              "CI apart |", "|" + " --- |" * 7]
     base = table.set_index(["axis", "variant", "relative"])
     for (axis, variant, rel), r in base.iterrows():
-        if variant not in ("dynaroute", "dynaroute_qa") or (axis, "erp", rel) not in base.index:
+        partner = VERDICT_PAIRS.get(variant)
+        if partner is None or (axis, partner, rel) not in base.index:
             continue
-        e = base.loc[(axis, "erp", rel)]
+        e = base.loc[(axis, partner, rel)]
         cells = []
         for key in ("throughput_mbps", "delay_ms"):
             apart = abs(r[key] - e[key]) > r[f"{key}_ci"] + e[f"{key}_ci"]
             cells += [f"{r[key] / e[key]:.2f}", "yes" if apart else "no"]
-        lines.append(f"| {axis} | {rel:g} | {PAPER_NAMES[variant]} / ERP | "
+        lines.append(f"| {axis} | {rel:g} | {PAPER_NAMES[variant]} / {PAPER_NAMES[partner]} | "
                      + " | ".join(cells) + " |")
     lines += ["", "| method | L_sat [pkt/s per vehicle] | L_sat / ERP's |", "| --- | --- | --- |"]
     for v, x in l_sat.items():
@@ -608,7 +622,8 @@ def _network_figure(part: pd.DataFrame, key: str, label: str, axis: str,
         rows = rows.sort_values("value")
         ax.errorbar(rows["value"], rows[key], yerr=rows[f"{key}_ci"], marker="o", capsize=3,
                     label=PAPER_NAMES[variant],
-                    linestyle="--" if variant in ("gpsr", "dynaroute_qa") else "-")
+                    linestyle=":" if variant.endswith("_table1")
+                    else "--" if variant in ("gpsr", "dynaroute_qa") else "-")
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
     ax.set(xscale="log", xlabel="network load [packets/s per vehicle]" if axis == "load"
@@ -635,6 +650,8 @@ SCHEME_CONDITIONS = {
     "lane_merge": ("lane_merge", {}),
     # experiment 1's multi-hop set-up at 20 packets/s per vehicle: where paths differ
     "multihop": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0}}),
+    "multihop_table1": ("straight_road", deep_merge(NETWORK_SETUP, {
+        "channel": TABLE1_CHANNEL, "data": {"load_pps": 20.0}})),
 }
 JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_error_m",
               "max_abs_accel_follower_mps2", "collisions", "cbf_violations",

@@ -1,6 +1,7 @@
 """``dynaroute validate channel``: the abstract channel against the ns-3 802.11p reference.
 
-Our beacon exchange (eq. 17 with the slot's contention, ``comm/beacons.py``) runs on
+Our beacon exchange (``comm/beacons.py``: the scenario's reception rule, the SINR
+rule by default, eq. 17 with ``loss_model = "paper"``) runs on
 the geometry of ``scripts/ns3_reference.py``: a static two-lane road, vehicles evenly
 spaced at 0.02, 0.06 and 0.12 vehicles per metre, one 200-byte beacon per vehicle
 every 100 ms in a random slot, on one channel (802.11p's control channel: C = 1). The
@@ -73,11 +74,13 @@ def bin_by_distance(position: np.ndarray, received: np.ndarray, sent: np.ndarray
 
 
 def validation_channel(channel: ChannelConfig) -> ChannelConfig:
-    """The scenario's channel as the reference runs it: one channel, 200-byte beacons,
-    eq. 17 without the Gilbert-Elliott layer."""
+    """The scenario's channel as the reference runs it: one channel, 200-byte beacons at
+    6 Mbit/s, its reception rule (``sinr`` or ``paper``; ``markov`` and ``perfect`` model
+    no PHY and run as ``sinr``) without the Gilbert-Elliott layer."""
     quiet = MarkovConfig(p_gb=0.0, p_bg=1.0, loss_good=0.0, loss_bad=0.0)
+    rule = channel.loss_model if channel.loss_model in ("sinr", "paper") else "sinr"
     return dataclasses.replace(channel, channels=1, beacon_bits=BEACON_BITS, markov=quiet,
-                               loss_model="paper")
+                               loss_model=rule, beacon_rate_mbps=6.0)
 
 
 def abstract_pdr(channel: ChannelConfig, density_vpm: float, seed: int = 0,
@@ -140,7 +143,7 @@ def pdr_figure(table: pd.DataFrame, errors: pd.DataFrame) -> Figure:
     densities = sorted(table["density_vpm"].unique())
     fig = Figure(figsize=(4.2 * len(densities), 3.6), layout="constrained")
     axes = fig.subplots(1, len(densities), sharey=True, squeeze=False)[0]
-    styles = {("abstract", "abstract"): ("our channel (eq. 17)", "C0", "-"),
+    styles = {("abstract", "abstract"): ("our channel", "C0", "-"),
               ("ns3", "nakagami"): ("ns-3 802.11p, Friis + Nakagami", "C3", "--"),
               ("ns3", "friis"): ("ns-3 802.11p, Friis", "0.5", ":")}
     for ax, density in zip(axes, densities, strict=True):

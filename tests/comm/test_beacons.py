@@ -57,8 +57,10 @@ def test_contention_counts_same_slot_senders_in_range_of_the_receiver():
     assert rec1["sinr_db"].mean() > rec["sinr_db"].mean()
 
 
-def test_paper_model_loses_beacons_and_is_seeded():
-    c = ChannelConfig(markov=MarkovConfig(p_gb=0.15, p_bg=0.3, loss_good=0.05, loss_bad=0.9))
+@pytest.mark.parametrize("rule", ["paper", "sinr"])
+def test_paper_model_loses_beacons_and_is_seeded(rule):
+    c = ChannelConfig(loss_model=rule,
+                      markov=MarkovConfig(p_gb=0.15, p_bg=0.3, loss_good=0.05, loss_bad=0.9))
     links = _links([0, 15, 30, 45], c)
     a, b = BeaconExchange(c, 4, 0.1, 5), BeaconExchange(c, 4, 0.1, 5)
     ra = [a.step(0.1 * k, links)[1]["success"] for k in range(200)]
@@ -100,3 +102,79 @@ def test_constant_acceleration_plans_never_reverse():
     states = dataclasses.replace(_states(1), speed=np.array([1.0]), accel=np.array([-2.0]))
     plan = constant_acceleration_plans(states, 10, 0.1)[0]
     assert (plan[:, 1] >= 0).all() and (np.diff(plan[:, 0]) >= 0).all()
+
+
+# -- the SINR rule (loss_model = "sinr") -------------------------------------------
+
+QUIET = MarkovConfig(p_gb=0.0, p_bg=1.0, loss_good=0.0, loss_bad=0.0)
+
+
+def _sinr_channel(**changes):
+    return ChannelConfig(loss_model="sinr", markov=QUIET, channels=2, **changes)
+
+
+def _draws(c, xs, access, steps=400, data=()):
+    """Success ratio per platoon link over ``steps`` draws with fixed access codes."""
+    links = _links(xs, c)
+    exchange = BeaconExchange(c, len(xs), 0.1, 0)
+    rec = [exchange.step(0.1 * k, links, np.array(access), list(data))[1] for k in range(steps)]
+    return rec[0], np.mean([r["success"] for r in rec], axis=0)
+
+
+def test_half_duplex_receiver_misses_a_beacon_sent_in_its_own_slot():
+    c = _sinr_channel()
+    # 50 m apart: v1 -> v0 is near-certain when v0 is silent in that slot
+    rec, ok = _draws(c, [0.0, 50.0], [10 * 2 + 0, 40 * 2 + 1])  # slots 10 and 40
+    assert ok.min() > 0.95
+    # both in slot 10, on different channels: neither hears the other (one radio)
+    rec, ok = _draws(c, [0.0, 50.0], [10 * 2 + 0, 10 * 2 + 1])
+    assert ok.max() == 0.0
+    # the paper's rule has no half-duplex
+    paper = dataclasses.replace(c, loss_model="paper")
+    assert _draws(paper, [0.0, 50.0], [10 * 2 + 0, 10 * 2 + 1])[1].min() > 0.9
+
+
+def test_two_same_slot_senders_interfere_and_other_channels_do_not():
+    c = _sinr_channel()
+    # v1 at 200 m sends to v0; the background vehicle v2 at 260 m sends in the same slot
+    xs = [0.0, 200.0, 260.0]
+    rec_alone, ok_alone = _draws(c, xs, [0, 10 * 2, 30 * 2])
+    rec_hit, ok_hit = _draws(c, xs, [0, 10 * 2, 10 * 2])
+    rec_other, ok_other = _draws(c, xs, [0, 10 * 2, 10 * 2 + 1])
+    link = list(zip(rec_hit["sender"], rec_hit["receiver"], strict=True)).index((1, 0))
+    # SINR at v0: 200 m against 260 m: 20 log10(260 / 200) = 2.3 dB, below the 5 dB that
+    # 6 Mbit/s needs (7 dB ideal - 2 dB margin): almost never through
+    assert rec_hit["sinr_db"][link] == pytest.approx(20 * np.log10(260 / 200), abs=0.05)
+    assert ok_alone[link] > 0.7 and ok_hit[link] < 0.5 * ok_alone[link]
+    assert ok_other[link] == pytest.approx(ok_alone[link], abs=0.08)
+    assert rec_hit["n_contending"][link] == 2 and rec_alone["n_contending"][link] == 1
+
+
+def test_sinr_rule_probability_by_hand():
+    c = _sinr_channel(implementation_margin_db=0.0)
+    rec, _ = _draws(c, [0.0, 300.0], [0, 50 * 2], steps=1)
+    # 300 m: S = 20 - 47.86 - 49.54 = -77.40 dBm, SINR 18.60 dB (noise -96 dBm); 6 Mbit/s:
+    # threshold 7 dB (11.6 dB of headroom), sensitivity -82 dBm (4.6 dB): the sensitivity
+    # binds, P = exp(-10^(-0.46))
+    s = 20.0 - 20 * np.log10(4 * np.pi * 5.9e9 / 299_792_458.0) - 20 * np.log10(300.0)
+    assert rec["sinr_db"][0] == pytest.approx(s + 96.0, abs=1e-3)
+    exchange = BeaconExchange(c, 2, 0.1, 0)
+    p = exchange._sinr_rule(np.array([0, 100]), np.arange(2), np.array([[0.0, 0], [300, 0]]),
+                            np.array([1]), np.array([0]), np.array([300.0]))[2]
+    assert p[0] == pytest.approx(np.exp(-10 ** ((-82.0 - s) / 10)), rel=1e-6)
+
+
+def test_carrier_sense_defers_a_sender_that_hears_the_slot_busy():
+    c = _sinr_channel(carrier_sense_range_m=300.0)
+    exchange = BeaconExchange(c, 3, 0.1, 0)
+    pos = np.array([[0.0, 0.0], [100.0, 0.0], [2000.0, 0.0]])
+    same = sum(len(set(exchange._sense(np.array([7, 7, 7]), np.zeros(3, int), pos)[:2])) == 1
+               for _ in range(20))
+    assert same == 0  # the two within 300 m never share the slot
+    out = exchange._sense(np.array([7, 7, 7]), np.zeros(3, int), pos)
+    assert 7 in out[:2] and out[2] == 7  # the far one keeps its slot
+    # on different channels nobody defers
+    assert exchange._sense(np.array([7, 7, 7]), np.array([0, 1, 0]), pos).tolist() == [7, 7, 7]
+    # off: the drawn slots stand
+    plain = BeaconExchange(_sinr_channel(), 3, 0.1, 0)
+    assert plain._sense is not None and _sinr_channel().carrier_sense_range_m == 0.0

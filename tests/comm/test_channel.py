@@ -160,3 +160,47 @@ def test_table1_preset_adds_the_vertical_offsets():
     c = table1_channel()
     assert (c.l0_v2v_m, c.l0_v2i_m, c.varpi_dbm) == (50.0, 200.0, -96.0)
     assert np.hypot(10.0, c.l0_v2v_m) == pytest.approx(50.99, abs=0.01)
+
+
+# -- 802.11p's MCS table and the SINR rule -------------------------------------------
+
+
+def test_mcs_thresholds_from_the_standard_sensitivities():
+    # IEEE 802.11-2016 Table 17-18 at 10 MHz: -85 ... -68 dBm; over -94 dBm (10 dB NF),
+    # less the 5 dB implementation margin
+    assert ch.MCS_SINR_THRESHOLD_DB.tolist() == [4, 5, 7, 9, 12, 16, 20, 21]
+    assert ch.mcs_index(6e6) == 2 and ch.mcs_index([3e6, 27e6]).tolist() == [0, 7]
+    with pytest.raises(ValueError, match="802.11p"):
+        ch.mcs_index(5e6)
+
+
+def test_fading_success_by_hand():
+    # threshold = SINR: exp(-1); 3 dB of headroom: exp(-1/2) (10^-0.3 = 0.501)
+    assert ch.fading_success(10.0, 10.0) == pytest.approx(np.exp(-1.0))
+    assert ch.fading_success(13.0, 10.0) == pytest.approx(np.exp(-10 ** -0.3))
+    # the sensitivity binds when the signal is within it by less than the SINR headroom
+    assert ch.fading_success(30.0, 10.0, -80.0, -80.0) == pytest.approx(np.exp(-1.0))
+
+
+def test_rate_follows_the_sinr_and_sets_the_slots():
+    slot = 1e-3
+    assert ch.mcs_slots(8000, [3e6, 6e6, 9e6, 27e6], slot).tolist() == [3, 2, 1, 1]
+    # a strong link gets a rate that fits 8000 bit into one slot; at 0 dB the sender
+    # falls back to a slow rate, K >= 2, and the packet still almost always fails
+    p_hi, k_hi = ch.sinr_rule_success(8000, 30.0, slot, -96.0)
+    p_lo, k_lo = ch.sinr_rule_success(8000, 0.0, slot, -96.0)
+    assert k_hi == 1 and p_hi > 0.9
+    assert k_lo >= 2 and p_lo < 0.01
+    m_lo = ch.best_mcs(0.0, 8000, slot, -96.0)
+    assert ch.MCS_RATES_BPS[m_lo] <= 4.5e6 < ch.MCS_RATES_BPS[ch.best_mcs(30.0, 8000, slot,
+                                                                          -96.0)]
+
+
+@given(st.floats(-10, 50), st.floats(0.5, 10))
+def test_sinr_rule_goodput_is_monotone_in_sinr(sinr, more):
+    # P itself may drop where the sender moves to a faster MCS; the goodput it maximises
+    # (bits per slot occupied, times P) never does
+    p, k = ch.sinr_rule_success(8000, sinr, 1e-3, -96.0)
+    q, k2 = ch.sinr_rule_success(8000, sinr + more, 1e-3, -96.0)
+    assert 0.0 <= p <= 1.0 and 0.0 <= q <= 1.0
+    assert p / k <= q / k2 + 1e-12

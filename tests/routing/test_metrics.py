@@ -57,3 +57,22 @@ def test_path_value_by_hand():
     assert m.path_value(2.0, 3.0, 0.25, 0.5, 0.8) == pytest.approx(2 * 3 * 0.25 / 0.5 * 0.8)
     # equal speeds: sigma_v = 0 is floored
     assert m.path_value(2.0, 3.0, 0.25, 0.0, 0.8, 1.0) == pytest.approx(1.2)
+
+
+def test_hop_success_sees_the_rate_under_the_sinr_rule():
+    from dynaroute_sumo.config import ChannelConfig, DataConfig
+
+    sinr_channel, data = ChannelConfig(loss_model="sinr"), DataConfig()
+    p_near, k_near = m.hop_success(8000, 50.0, False, 5, sinr_channel, data, 1.0, 1.0)
+    p_far, k_far = m.hop_success(8000, 2500.0, False, 5, sinr_channel, data, 1.0, 1.0)
+    assert k_near == 1 and k_far >= 2 and p_near > 0.95 > 0.01 > p_far
+    # the expected contention does not enter the SINR rule's estimate; it does eq. 17's
+    assert m.hop_success(8000, 50.0, False, 1, sinr_channel, data, 1.0, 1.0)[0] == p_near
+    paper = ChannelConfig(loss_model="paper")
+    varpi = 18460.0
+    assert m.hop_success(8000, 150.0, False, 1, paper, data, varpi, varpi)[1] == 2
+    assert m.hop_success(8000, 150.0, False, 3, paper, data, varpi, varpi)[0] < \
+        m.hop_success(8000, 150.0, False, 1, paper, data, varpi, varpi)[0]
+    # V2I: the RSU's antenna gain and mast height enter the link's SINR
+    assert m.link_sinr_db(100.0, True, sinr_channel) > m.link_sinr_db(100.0, False,
+                                                                       sinr_channel)

@@ -147,3 +147,71 @@ def test_packets_refused_at_the_source_are_counted_not_kept(straight_road):
     assert set(network.source_drops) == set(SOURCES)
     assert counts[-1] == counts[5]  # flat: nothing new is kept once the queues are full
     assert [p.id for p in network.packets] == sorted(p.id for p in network.packets)
+
+
+# -- the SINR rule on data (channel.loss_model = "sinr") --------------------------------
+
+
+def _sinr_network(straight_road):
+    config = load_scenario(straight_road, extra={
+        "data": {"enabled": True}, "rsu": {"positions_m": [[400.0, 15.0]]},
+        "channel": {"loss_model": "sinr", "channels": 2}})
+    return PacketNetwork(config, SOURCES, 0), config
+
+
+def _packet(size=8000):
+    from dynaroute_sumo.routing.network import Packet
+
+    return Packet(0, "s0->rsu0", "s0", "rsu0", size, 0.0)
+
+
+def test_rate_follows_the_link_sinr_and_sets_the_slots(straight_road):
+    network, _ = _sinr_network(straight_road)
+    # vehicle 0 at the origin, 1 at 50 m, 2 at 2500 m (eq. 11: 68.1 - 68.0 = 0.2 dB)
+    pos = np.array([[0.0, 0.0], [50.0, 0.0], [2500.0, 0.0]])
+    near = network._slots(0, 1, _packet(), pos, 3)
+    far = network._slots(0, 2, _packet(), pos, 3)
+    assert near == 1 and far >= 2  # 9 Mbit/s fits 8000 bit in a 1 ms slot; 4.5 needs 2
+    beacons = np.array([90 * 2, 91 * 2, 92 * 2])  # all beacons late in the step
+    p_near = network._sinr_success(0, 1, 0, 0, near, pos, 3, beacons, {})
+    p_far = network._sinr_success(0, 2, 0, 0, far, pos, 3, beacons, {})
+    assert p_near > 0.95 and p_far < 0.01
+    # the paper's rule: a fixed 4000 bit per slot, K = 2 whatever the SINR
+    paper = PacketNetwork(load_scenario(straight_road, override=PRESET_TABLE1,
+                                        extra={"data": {"enabled": True}}), SOURCES, 0)
+    assert paper._slots(0, 1, _packet(), pos, 3) == paper._slots(0, 2, _packet(), pos, 3) == 2
+
+
+def test_same_slot_data_and_beacons_interfere_and_a_sending_receiver_hears_nothing(
+        straight_road):
+    network, _ = _sinr_network(straight_road)
+    # 0 sends to 1 (150 m); 2 sits 60 m beyond 1
+    pos = np.array([[0.0, 0.0], [150.0, 0.0], [210.0, 0.0]])
+    quiet = np.array([90 * 2, 91 * 2, 92 * 2])
+    alone = network._sinr_success(0, 1, 0, 5, 1, pos, 3, quiet, {})
+    data_hit = network._sinr_success(0, 1, 0, 5, 1, pos, 3, quiet, {5 * 2: [0, 2]})
+    beacon_hit = network._sinr_success(0, 1, 0, 5, 1, pos, 3,
+                                       np.array([90 * 2, 91 * 2, 5 * 2]), {})
+    other_channel = network._sinr_success(0, 1, 0, 5, 1, pos, 3, quiet, {5 * 2 + 1: [2]})
+    assert alone > 0.85
+    assert data_hit < 0.2 * alone and beacon_hit == pytest.approx(data_hit)
+    # 2 on the other channel does not interfere; 1 itself sending (data or its beacon)
+    # cannot receive
+    assert other_channel == pytest.approx(alone)
+    assert network._sinr_success(0, 1, 0, 5, 1, pos, 3, quiet, {5 * 2 + 1: [1]}) == 0.0
+    assert network._sinr_success(0, 1, 0, 5, 1, pos, 3,
+                                 np.array([90 * 2, 5 * 2 + 1, 92 * 2]), {}) == 0.0
+    assert network.extra_stats["sinr_half_duplex"] == 2
+
+
+def test_sinr_rule_network_delivers_and_is_seeded(straight_road):
+    _, config = _sinr_network(straight_road)
+    config = load_scenario(straight_road, extra={
+        "data": {"enabled": True, "load_pps": 40.0}, "rsu": {"positions_m": [[400.0, 15.0]]},
+        "channel": {"loss_model": "sinr", "rsu_range_m": 300.0}})
+    a = list(_run(config, 20, seed=2))[-1]
+    b = list(_run(config, 20, seed=2))[-1]
+    assert any(p.outcome == "delivered" for p in a.packets) and _accounted(a)
+    assert [(p.outcome, p.path, p.finished_s) for p in a.packets] == \
+        [(p.outcome, p.path, p.finished_s) for p in b.packets]
+    assert sum(v for k, v in a.extra_stats.items() if k.startswith("sinr_attempts")) > 0

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 from dynaroute_sumo.cli import main
-from dynaroute_sumo.studies.experiment import joint_experiment
+from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS, joint_experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,7 +33,7 @@ def test_joint_experiment_into_an_existing_folder_resumes(tmp_path):
     out = tmp_path / "joint"
     first = joint_experiment(ROOT / "sumo_scenarios", out, 1, ("control-only",), 1.0, 2)
     made = {p.parent.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*/summary.json")}
-    assert len(made) == 4
+    assert len(made) == len(SCHEME_CONDITIONS)
     (out / "runs" / "control-only-multihop-seed0").rename(tmp_path / "lost")  # interrupted
     again = joint_experiment(ROOT / "sumo_scenarios", out, 1, ("control-only",), 1.0, 2)
     now = {p.parent.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*/summary.json")}
