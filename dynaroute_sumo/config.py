@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib.util
 import math
 import tomllib
 import typing
@@ -400,12 +401,20 @@ class ChannelConfig:
     beacon_rate_mbps: float = _field(
         6.0, doc="802.11p rate of the beacons under loss_model = 'sinr' (3, 4.5, 6, 9, 12, "
         "18, 24 or 27; 6 as 802.11p's control channel and the ns-3 reference) [Mbit/s]")
+    backend: str = _field(
+        "abstract", doc="who carries the control beacons: 'abstract' (loss_model's rule) or "
+        "'ns3' (an ns-3 802.11p network in the loop, comm/ns3_backend.py; needs the optional "
+        "ns3 extra, GPL-2.0-only; data stays on the abstract network)")
     implementation_margin_db: float = _field(
-        5.0, doc="receiver implementation margin over an ideal receiver's MCS thresholds "
-        "(loss_model 'sinr'; IEEE 802.11's sensitivities assume 5 dB) [dB]")
+        -6.0, doc="receiver margin over an ideal receiver's MCS SINR thresholds (loss_model "
+        "'sinr'; IEEE 802.11's sensitivities assume +5 dB); -6 dB is fitted to ns-3 "
+        "(validation/calibration.csv): 6 Mbit/s then needs 1 dB, the fit absorbing what the "
+        "slotted rule lacks (faded interferers, asynchronous frames) [dB]")
     carrier_sense_range_m: float = _field(
-        0.0, doc="beacon carrier sense: a sender defers from a slot and channel that a "
-        "beacon sender within this range already uses; 0 = off [m]", check="nonnegative")
+        100.0, doc="beacon carrier sense: a sender defers from a slot and channel that a "
+        "beacon sender within this range already uses; 0 = off; 100 m is fitted to ns-3, "
+        "a stand-in for 802.11p's CSMA on 1 ms slots, not its ~500 m sensing range [m]",
+        check="nonnegative")
     markov: MarkovConfig = _field(default_factory=MarkovConfig, doc="Gilbert-Elliott loss")
 
 
@@ -803,6 +812,12 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.channel.loss_model not in LOSS_MODELS:
         raise ConfigError(source, "channel.loss_model", f"expected one of "
                           f"{', '.join(LOSS_MODELS)}, got {config.channel.loss_model!r}")
+    if config.channel.backend not in ("abstract", "ns3"):
+        raise ConfigError(source, "channel.backend", "expected 'abstract' or 'ns3', got "
+                          f"{config.channel.backend!r}")
+    if config.channel.backend == "ns3" and importlib.util.find_spec("ns") is None:
+        raise ConfigError(source, "channel.backend", "'ns3' needs the optional ns3 package "
+                          "(GPL-2.0-only, not bundled): pip install -e '.[ns3]'")
     rates = (3.0, 4.5, 6.0, 9.0, 12.0, 18.0, 24.0, 27.0)
     if config.channel.beacon_rate_mbps not in rates:
         raise ConfigError(source, "channel.beacon_rate_mbps", "expected an 802.11p rate among "

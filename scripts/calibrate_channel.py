@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Fit the abstract channel's free parameters to the ns-3 Nakagami reference.
 
-    .venv/bin/python scripts/calibrate_channel.py [--loss-model sinr|paper]
-        [--out validation/calibration.csv] [--duration 10]
+    .venv/bin/python scripts/calibrate_channel.py [--loss-model sinr|paper] [--out CSV]
+        [--duration 10]
 
 eta_LoS is fixed at 0 dB: ns-3's Friis loss at 5.9 GHz is eq. 10 with eta_LoS = 0,
 exactly. The SINR rule (``--loss-model sinr``, the default) takes its thresholds and
@@ -50,11 +50,15 @@ FIXED = {"eta_los_db": 0.0, "sinr_threshold_db": 9.0, "v2v_range_m": 700.0}
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("validation/calibration.csv"))
+    parser.add_argument("--out", type=Path, help="default validation/calibration.csv "
+                        "(sinr), validation/calibration_paper.csv (paper)")
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated beaconing per point [s] (default 10, as validate)")
     parser.add_argument("--loss-model", choices=sorted(GRIDS), default="sinr")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = Path("validation") / {"sinr": "calibration.csv",
+                                         "paper": "calibration_paper.csv"}[args.loss_model]
     base = load_scenario(Path(__file__).resolve().parents[1] / "sumo_scenarios"
                          / "straight_road").channel
     reference = load_reference()

@@ -154,6 +154,9 @@ class BeaconExchange:
                                          + channel.implementation_margin_db)
         self.beacon_sensitivity_dbm = float(ch.MCS_SENSITIVITY_DBM[beacon_mcs])
 
+    def close(self) -> None:
+        """Nothing to release (the ns-3 backend's exchange frees its network here)."""
+
     def draw_access(self, senders: int, position: np.ndarray | None = None) -> np.ndarray:
         """Each vehicle's beacon slot and channel this step, as slot * C + channel.
 

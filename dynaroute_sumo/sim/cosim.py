@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dynaroute_sumo.comm.beacons import BeaconExchange, Inbox, constant_acceleration_plans
+from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
 from dynaroute_sumo.comm.linkgraph import LinkGraph, Nodes, build_link_graph
+from dynaroute_sumo.comm.ns3_backend import make_beacon_exchange
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.control import Controller, make_controller
 from dynaroute_sumo.control import safety as sf
@@ -228,7 +229,9 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
-    exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
+    exchange = make_beacon_exchange(config.channel, len(roster.ids), dt,
+                                    config.simulation.seed, len(roster.ids) + len(
+                                        background_departures(config, roster)) + 32)
     network = PacketNetwork(config, roster.ids, config.simulation.seed)
     scheme = SchemeRunner(config, roster, controller)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
@@ -293,6 +296,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                 timings[name][k] = dt_s
             if progress is not None:
                 progress(k + 1)
+        exchange.close()
         version = sumo.version()
         not_inserted = len(background_departures(config, roster)) - sumo.background_inserted
     wall = time.perf_counter() - wall_start

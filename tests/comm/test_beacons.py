@@ -136,15 +136,15 @@ def test_half_duplex_receiver_misses_a_beacon_sent_in_its_own_slot():
 
 def test_two_same_slot_senders_interfere_and_other_channels_do_not():
     c = _sinr_channel()
-    # v1 at 200 m sends to v0; the background vehicle v2 at 260 m sends in the same slot
-    xs = [0.0, 200.0, 260.0]
+    # v1 at 200 m sends to v0; the background vehicle v2 at 150 m sends in the same slot
+    xs = [0.0, 200.0, 150.0]
     rec_alone, ok_alone = _draws(c, xs, [0, 10 * 2, 30 * 2])
     rec_hit, ok_hit = _draws(c, xs, [0, 10 * 2, 10 * 2])
     rec_other, ok_other = _draws(c, xs, [0, 10 * 2, 10 * 2 + 1])
     link = list(zip(rec_hit["sender"], rec_hit["receiver"], strict=True)).index((1, 0))
-    # SINR at v0: 200 m against 260 m: 20 log10(260 / 200) = 2.3 dB, below the 5 dB that
-    # 6 Mbit/s needs (7 dB ideal - 2 dB margin): almost never through
-    assert rec_hit["sinr_db"][link] == pytest.approx(20 * np.log10(260 / 200), abs=0.05)
+    # SINR at v0: 200 m against 150 m: 20 log10(150 / 200) = -2.5 dB, below the 1 dB that
+    # 6 Mbit/s needs (7 dB ideal - 6 dB margin): P = exp(-10^0.35) = 0.11
+    assert rec_hit["sinr_db"][link] == pytest.approx(20 * np.log10(150 / 200), abs=0.05)
     assert ok_alone[link] > 0.7 and ok_hit[link] < 0.5 * ok_alone[link]
     assert ok_other[link] == pytest.approx(ok_alone[link], abs=0.08)
     assert rec_hit["n_contending"][link] == 2 and rec_alone["n_contending"][link] == 1
@@ -175,6 +175,9 @@ def test_carrier_sense_defers_a_sender_that_hears_the_slot_busy():
     assert 7 in out[:2] and out[2] == 7  # the far one keeps its slot
     # on different channels nobody defers
     assert exchange._sense(np.array([7, 7, 7]), np.array([0, 1, 0]), pos).tolist() == [7, 7, 7]
-    # off: the drawn slots stand
-    plain = BeaconExchange(_sinr_channel(), 3, 0.1, 0)
-    assert plain._sense is not None and _sinr_channel().carrier_sense_range_m == 0.0
+    # off: the drawn slots stand, positions or not
+    off = _sinr_channel(carrier_sense_range_m=0.0)
+    close = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    draws = [BeaconExchange(off, 3, 0.1, 4).draw_access(3, close) for _ in range(2)]
+    assert (draws[0] == BeaconExchange(off, 3, 0.1, 4).draw_access(3)).all()
+    assert (draws[0] == draws[1]).all()
