@@ -46,5 +46,9 @@ make sweep RESULTS="$tmp" > /dev/null
 make validate-channel RESULTS="$tmp" > /dev/null
 copy validate_channel/pdr_vs_distance.png figures/validate_channel.png
 copy validate_channel/bin_errors.md validate_channel.md
+printf '[channel]\nloss_model = "paper"\n' > "$tmp/paper_rule.toml"
+.venv/bin/dynaroute validate channel --override "$tmp/paper_rule.toml" \
+    --out "$tmp/validate_channel_paper" > /dev/null
+copy validate_channel_paper/bin_errors.md validate_channel_paper.md
 .venv/bin/python scripts/readme_tables.py
 echo "updated docs/ and the README's tables"

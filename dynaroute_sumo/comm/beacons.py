@@ -23,7 +23,7 @@ delta_ij(k), is drawn per ``channel.loss_model``:
 
 Beacons only travel over V2V links of the step's link graph (within range).
 A beacon is assumed to arrive within the step it is sent in (1 ms slots in
-a 100 ms step). With ``channel.carrier_sense_range_m`` > 0 a sender that hears
+a 100 ms step). Under ``sinr`` with ``channel.carrier_sense_range_m`` > 0 a sender that hears
 another beacon sender within that range on its drawn slot and channel defers to
 the next slot free around it (``draw_access``).
 """
@@ -160,15 +160,16 @@ class BeaconExchange:
     def draw_access(self, senders: int, position: np.ndarray | None = None) -> np.ndarray:
         """Each vehicle's beacon slot and channel this step, as slot * C + channel.
 
-        ``position`` ((senders, 2) [m]): with ``channel.carrier_sense_range_m`` > 0, the
-        senders, in a random order, each take the first slot from their drawn one on
+        ``position`` ((senders, 2) [m]): under the SINR rule with
+        ``channel.carrier_sense_range_m`` > 0, the senders, in a random order, each take the first slot from their drawn one on
         (cyclically) that no sender already placed within the range uses on their
         channel; one that finds every slot busy keeps its drawn slot.
         """
         c = self.channel
         slot = self.rng_access.integers(self.slots_per_step, size=senders)
         channel = self.rng_access.integers(c.channels, size=senders)
-        if c.carrier_sense_range_m > 0 and position is not None and senders > 1:
+        if (c.loss_model == "sinr" and c.carrier_sense_range_m > 0 and position is not None
+                and senders > 1):
             slot = self._sense(slot, channel, np.asarray(position, dtype=float))
         return slot * c.channels + channel
 

@@ -62,7 +62,27 @@ def lanes(ts: pd.DataFrame, title: str) -> Figure:
 
 
 def channel_curves(channel: ChannelConfig, distance_m: np.ndarray) -> dict[str, np.ndarray]:
-    """Eq. 17 for one beacon in one slot vs distance: V2V (N = 1, 2, 4) and V2I (N = 1)."""
+    """One beacon in one slot vs distance: under the SINR rule V2V alone and against one
+    same-slot interferer twice as far, and V2I; under the paper rule eq. 17, V2V (N = 1,
+    2, 4) and V2I (N = 1)."""
+    if channel.loss_model == "sinr":
+        from dynaroute_sumo.routing.metrics import link_sinr_db
+
+        mcs = ch.mcs_index(channel.beacon_rate_mbps * 1e6)
+        noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        threshold = ch.MCS_SINR_THRESHOLD_DB[mcs] + channel.implementation_margin_db
+
+        def rule(sinr, signal):
+            return ch.fading_success(sinr, threshold, signal, ch.MCS_SENSITIVITY_DBM[mcs])
+
+        v2v = link_sinr_db(distance_m, False, channel)
+        far = link_sinr_db(2 * np.maximum(distance_m, 0.5), False, channel)
+        with_one = v2v - 10 * np.log10(1 + 10 ** (far / 10))
+        v2i = link_sinr_db(distance_m, True, channel)
+        return {"V2V, alone": rule(v2v, v2v + noise),
+                "V2V, one interferer at 2 d": rule(with_one, v2v + noise),
+                "V2I, alone": rule(v2i, v2i + noise)}
+
     def prob(n, gain, l0):
         varpi = ch.varpi_linear(channel.varpi_dbm, channel.tx_power_dbm, channel.carrier_hz,
                                 channel.eta_los_db, gain)
@@ -90,7 +110,8 @@ def channel_figure(channel: ChannelConfig, beacons: pd.DataFrame, title: str) ->
         ax_p.plot(centres, grouped.mean().to_numpy(), "ko", ms=4,
                   label=f"beacons delivered ({channel.loss_model})")
     ax_p.set(xlabel="distance [m]", ylabel="success probability [-]",
-             title="Eq. 17, one beacon in one slot", ylim=(-0.02, 1.02))
+             title=("SINR rule" if channel.loss_model == "sinr" else "Eq. 17")
+             + ", one beacon in one slot", ylim=(-0.02, 1.02))
     ax_p.legend(fontsize=8)
     loss = ch.path_loss_db(d, channel.carrier_hz, channel.eta_los_db, channel.min_distance_m)
     noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
