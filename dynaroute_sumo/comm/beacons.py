@@ -23,9 +23,9 @@ delta_ij(k), is drawn per ``channel.loss_model``:
 
 Beacons only travel over V2V links of the step's link graph (within range).
 A beacon is assumed to arrive within the step it is sent in (1 ms slots in
-a 100 ms step). Under ``sinr`` with ``channel.carrier_sense_range_m`` > 0 a sender that hears
-another beacon sender within that range on its drawn slot and channel defers to
-the next slot free around it (``draw_access``).
+a 100 ms step). Under ``sinr`` with ``channel.carrier_sense_range_m`` > 0 a
+sender that hears another beacon sender within that range on its drawn slot and
+channel defers to the next slot free around it (``draw_access``).
 """
 
 from __future__ import annotations
@@ -161,9 +161,10 @@ class BeaconExchange:
         """Each vehicle's beacon slot and channel this step, as slot * C + channel.
 
         ``position`` ((senders, 2) [m]): under the SINR rule with
-        ``channel.carrier_sense_range_m`` > 0, the senders, in a random order, each take the first slot from their drawn one on
-        (cyclically) that no sender already placed within the range uses on their
-        channel; one that finds every slot busy keeps its drawn slot.
+        ``channel.carrier_sense_range_m`` > 0, the senders, in a random order, each
+        take the first slot from their drawn one on (cyclically) that no sender
+        already placed within the range uses on their channel; one that finds every
+        slot busy keeps its drawn slot.
         """
         c = self.channel
         slot = self.rng_access.integers(self.slots_per_step, size=senders)

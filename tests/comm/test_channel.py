@@ -204,3 +204,15 @@ def test_sinr_rule_goodput_is_monotone_in_sinr(sinr, more):
     q, k2 = ch.sinr_rule_success(8000, sinr + more, 1e-3, -96.0)
     assert 0.0 <= p <= 1.0 and 0.0 <= q <= 1.0
     assert p / k <= q / k2 + 1e-12
+
+
+@pytest.mark.parametrize(("field", "value", "expected"), [
+    ("beacon_rate_mbps", "5.0", "802.11p rate"), ("backend", "'omnet'", "'abstract' or 'ns3'")])
+def test_bad_channel_fields_are_config_errors(straight_road, tmp_path, field, value, expected):
+    from dynaroute_sumo.config import ConfigError, load_scenario
+
+    override = tmp_path / "bad.toml"
+    override.write_text(f"[channel]\n{field} = {value}\n")
+    with pytest.raises(ConfigError) as err:
+        load_scenario(straight_road, override=override)
+    assert err.value.field_name == f"channel.{field}" and expected in str(err.value)
