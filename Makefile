@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # Where the experiment targets write (scripts/docs_figures.sh sets it).
 RESULTS ?= results
 
-.PHONY: help test straight-road lane-merge experiment-platoon network-experiment joint-experiment sensitivity sweep bench lint clean validate-channel ns3-reference
+.PHONY: help test test-ns3 straight-road lane-merge experiment-platoon network-experiment joint-experiment sensitivity sweep bench lint clean validate-channel ns3-reference
 
 help:  ## list the targets, one line each
 	@awk -F':.*## ' '/^[a-z0-9-]+:.*## /{printf "  %-20s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -22,6 +22,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)  ## unit + integration tests (real SUMO through libsumo)
 	$(BIN)/python -m pytest -q
+
+test-ns3: $(STAMP)  ## the ns-3-in-the-loop test (installs the optional ns3 extra, GPL-2.0; ~11 min the first time)
+	$(BIN)/python -m pip install --quiet -e '.[dev,ns3]'
+	$(BIN)/python -m pytest -q tests/integration/test_ns3_backend.py
 
 straight-road: $(STAMP)  ## paper section 6.1 scenario -> results/straight_road/<run-id>/
 	$(BIN)/dynaroute run sumo_scenarios/straight_road
