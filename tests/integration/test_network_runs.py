@@ -75,8 +75,11 @@ def test_network_experiment_in_small(tmp_path):
     assert code == 0
     table = pd.read_csv(out / "table.csv")
     assert set(table["method"]) == {"DynaRoute", "DynaRoute + queue term (opt-in)", "ERP",
-                                    "DMPC-based routing", "GPSR (extra baseline)"}
-    assert len(table) == 5 * 3 and (table["unaccounted"] == 0).all()
+                                    "DMPC-based routing", "GPSR (extra baseline)",
+                                    "DynaRoute, Table-1 channel", "ERP, Table-1 channel"}
+    assert len(table) == 7 * 3 and (table["unaccounted"] == 0).all()
+    # the Table-1 condition is compared within itself
+    assert "DynaRoute, Table-1 channel / ERP, Table-1 channel" in (out / "verdict.md").read_text()
     assert {"pdr_ci", "throughput_mbps_ci", "p95_delay_ms", "drop_queue_full"} <= set(table)
     sat = pd.read_csv(out / "saturation.csv")
     assert (sat["l_sat_pps"] > 0).all()
