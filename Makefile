@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # Where the experiment targets write (scripts/docs_figures.sh sets it).
 RESULTS ?= results
 
-.PHONY: help test straight-road lane-merge experiment-platoon network-experiment joint-experiment sensitivity sweep bench lint clean validate-channel ns3-reference
+.PHONY: help test test-ns3 straight-road lane-merge experiment-platoon network-experiment joint-experiment sensitivity sweep bench lint clean validate-channel ns3-reference
 
 help:  ## list the targets, one line each
 	@awk -F':.*## ' '/^[a-z0-9-]+:.*## /{printf "  %-20s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -22,6 +22,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)  ## unit + integration tests (real SUMO through libsumo)
 	$(BIN)/python -m pytest -q
+
+test-ns3: $(STAMP)  ## the ns-3-in-the-loop test (installs the optional ns3 extra, GPL-2.0; ~11 min the first time)
+	$(BIN)/python -m pip install --quiet -e '.[dev,ns3]'
+	$(BIN)/python -m pytest -q tests/integration/test_ns3_backend.py
 
 straight-road: $(STAMP)  ## paper section 6.1 scenario -> results/straight_road/<run-id>/
 	$(BIN)/dynaroute run sumo_scenarios/straight_road
@@ -38,7 +42,7 @@ sensitivity: $(STAMP)  ## DMPC vs beacon loss 0-100% x 3 leader modes x relay no
 network-experiment: $(STAMP)  ## experiment 1: L_sat sweep, then 5 methods x (6 loads + 2 intervals, relative to L_sat) x 5 seeds, and the eq. 19 ablation
 	$(BIN)/dynaroute experiment network --seeds 5 --duration 10 --out $(RESULTS)/experiment_network
 
-joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 4 conditions x 5 seeds
+joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 5 conditions x 5 seeds
 	$(BIN)/dynaroute experiment joint --seeds 5 --duration 20 --out $(RESULTS)/experiment_joint
 
 sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from dynaroute_sumo.comm.beacons import (
-    BeaconExchange,
     Inbox,
     RelayLoss,
     constant_acceleration_plans,
 )
 from dynaroute_sumo.comm.linkgraph import LinkGraph, Nodes, build_link_graph
+from dynaroute_sumo.comm.ns3_backend import make_beacon_exchange
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.control import Controller, make_controller
 from dynaroute_sumo.control import safety as sf
@@ -278,7 +278,9 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
-    exchange = BeaconExchange(config.channel, len(roster.ids), dt, config.simulation.seed)
+    exchange = make_beacon_exchange(config.channel, len(roster.ids), dt,
+                                    config.simulation.seed, len(roster.ids) + len(
+                                        background_departures(config, roster)) + 32)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
     # Relayed control messages travel as packets of the network (beacons.relay).
     relay_loss = (RelayLoss(config.channel, exchange, len(rsus), config.simulation.seed)
@@ -306,8 +308,9 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             links: LinkGraph = build_link_graph(link_nodes(roster, states, background, rsus),
                                                 config.channel, horizon)
             beaconing = k % period == 0
-            access = (exchange.draw_access(links.nodes.n_vehicles) if beaconing
-                      else np.full(links.nodes.n_vehicles, -1))
+            access = (exchange.draw_access(links.nodes.n_vehicles,
+                                           links.nodes.position[: links.nodes.n_vehicles])
+                      if beaconing else np.full(links.nodes.n_vehicles, -1))
             exchange.advance_links()
             control = None
             if relay_loss is not None:
@@ -365,6 +368,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                 timings[name][k] = dt_s
             if progress is not None:
                 progress(k + 1)
+        exchange.close()
         version = sumo.version()
         not_inserted = len(background_departures(config, roster)) - sumo.background_inserted
     wall = time.perf_counter() - wall_start
