@@ -407,6 +407,8 @@ class MergeConfig:
         check="nonnegative")
 
 
+# The 802.11p 10 MHz rates (comm/channel.py's MCS table, in Mbit/s).
+BEACON_RATES_MBPS = (3.0, 4.5, 6.0, 9.0, 12.0, 18.0, 24.0, 27.0)
 LOSS_MODELS = ("sinr", "paper", "markov", "perfect")
 
 
@@ -477,11 +479,13 @@ class ChannelConfig:
                               "[bit]", check="positive")
     beacon_rate_mbps: float = _field(
         6.0, doc="802.11p rate of the beacons under loss_model = 'sinr' (3, 4.5, 6, 9, 12, "
-        "18, 24 or 27; 6 as 802.11p's control channel and the ns-3 reference) [Mbit/s]")
+        "18, 24 or 27; 6 as 802.11p's control channel and the ns-3 reference) [Mbit/s]",
+        choices=BEACON_RATES_MBPS, ref="IEEE 802.11-2016 Table 17-18")
     backend: str = _field(
         "abstract", doc="who carries the control beacons: 'abstract' (loss_model's rule) or "
         "'ns3' (an ns-3 802.11p network in the loop, comm/ns3_backend.py; needs the optional "
-        "ns3 extra, GPL-2.0-only; data stays on the abstract network)")
+        "ns3 extra, GPL-2.0-only; data stays on the abstract network)",
+        choices=("abstract", "ns3"))
     implementation_margin_db: float = _field(
         -6.0, doc="receiver margin over an ideal receiver's MCS SINR thresholds (loss_model "
         "'sinr'; IEEE 802.11's sensitivities assume +5 dB); -6 dB is fitted to ns-3 "
@@ -511,7 +515,8 @@ class BeaconsConfig:
         "none", doc="how the leader's and predecessor's messages reach a follower besides "
         "the single-hop beacon: none; platoon (also relayed vehicle by vehicle along the "
         "platoon, V2V); platoon+rsu (and through an RSU, V2I then I2V). Relayed copies are "
-        "packets of the packet network: they share queues, slots and contention with data")
+        "packets of the packet network: they share queues, slots and contention with data",
+        choices=RELAY_MODES, ref="Algorithm 1")
     period_s: float = _field(
         0.1, doc="time between two beacons (and relay rounds) of a vehicle, a multiple of "
         "simulation.step_s [s]", check="positive")
@@ -813,11 +818,11 @@ def _check_choices(choices: tuple | None, value: Any, name: str, source: str) ->
     if isinstance(value, tuple):
         unknown = [v for v in value if v not in choices]
         if unknown:
-            raise ConfigError(source, name, f"expected names among {', '.join(choices)}, "
+            raise ConfigError(source, name, f"expected names among {', '.join(map(str, choices))}, "
                               f"got {sorted(unknown)}")
     elif value not in choices:
-        raise ConfigError(source, name, f"expected one of {', '.join(choices)}, "
-                          f"got {value!r}")
+        shown = (f"{c:g}" if isinstance(c, float) else str(c) for c in choices)
+        raise ConfigError(source, name, f"expected one of {', '.join(shown)}, got {value!r}")
 
 
 def parse_section(cls: type, data: dict, prefix: str, source: str) -> Any:
@@ -1135,17 +1140,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
             raise ConfigError(source, f"platoons.{pid}.controller", "the joint scheme needs "
                               "dmpc on every platoon (its cost is objective 2), got "
                               f"{p.controller!r}")
-    if config.channel.backend not in ("abstract", "ns3"):
-        raise ConfigError(source, "channel.backend", "expected 'abstract' or 'ns3', got "
-                          f"{config.channel.backend!r}")
     if config.channel.backend == "ns3" and importlib.util.find_spec("ns") is None:
         raise ConfigError(source, "channel.backend", "'ns3' needs the optional ns3 package "
                           "(GPL-2.0-only, not bundled): pip install -e '.[ns3]'")
-    rates = (3.0, 4.5, 6.0, 9.0, 12.0, 18.0, 24.0, 27.0)
-    if config.channel.beacon_rate_mbps not in rates:
-        raise ConfigError(source, "channel.beacon_rate_mbps", "expected an 802.11p rate among "
-                          f"{', '.join(f'{r:g}' for r in rates)}, got "
-                          f"{config.channel.beacon_rate_mbps!r}")
     if config.channel.backend == "ns3" and config.beacons.relay != "none":
         raise ConfigError(source, "beacons.relay", "relayed control messages travel on the "
                           "abstract packet network: expected 'none' with channel.backend = "
@@ -1164,11 +1161,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
 
 
 def _validate_beacons(config: ScenarioConfig, source: str) -> None:
-    """Relay mode known; the beacon period a whole number of control steps."""
+    """The beacon period a whole number of control steps; RSUs for platoon+rsu (the
+    relay mode's allowed values are checked from the field's metadata)."""
     b = config.beacons
-    if b.relay not in RELAY_MODES:
-        raise ConfigError(source, "beacons.relay", f"expected one of {', '.join(RELAY_MODES)}, "
-                          f"got {b.relay!r}")
     ratio = b.period_s / config.simulation.step_s
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
         raise ConfigError(source, "beacons.period_s", f"expected a multiple of "

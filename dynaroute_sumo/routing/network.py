@@ -265,34 +265,37 @@ class PacketNetwork:
     def _k(self) -> int:
         return int(m.nominal_slots(self.cfg.packet_bits, self.channel, self.cfg))
 
-    def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int) -> int:
-        """The MCS i picks for the hop to ``hop``: on the link's interference-free SINR."""
+    def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
+        """The MCS i picks for a ``bits``-bit packet on the hop to ``hop``: on the link's
+        interference-free SINR (a control copy is valued at its own size)."""
         v2i = hop >= nv or i >= nv
         sinr = m.link_sinr_db(float(np.hypot(*(pos[hop] - pos[i]))), v2i, self.channel)
-        return int(ch.best_mcs(sinr, self.cfg.packet_bits, self.channel.slot_s,
+        return int(ch.best_mcs(sinr, bits, self.channel.slot_s,
                                self.noise_dbm, self.channel.implementation_margin_db))
 
     def _slots(self, i: int, hop: int, packet: Packet, pos: np.ndarray, nv: int) -> int:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        rate = ch.MCS_RATES_BPS[self._mcs(i, hop, pos, nv)]
+        rate = ch.MCS_RATES_BPS[self._mcs(i, hop, pos, nv, packet.size_bits)]
         k = int(ch.mcs_slots(packet.size_bits, rate, self.channel.slot_s))
         self._stat(f"sinr_attempts_{rate / 1e6:g}mbps")
         return k
 
-    def _sinr_success(self, i, hop, channel, slot, k, pos, nv, beacon_access, active
-                      ) -> float:
+    def _sinr_success(self, i, hop, channel, slot, k, pos, nv, beacon_access, active,
+                      bits: int | None = None) -> float:
         """P of the attempt under the SINR rule: the product over its K slots (those inside
         the step; later ones are unknown yet) of the per-slot success with the other
         transmissions of the slot and channel as interference, 0 in a slot where the
-        receiver itself sends (half-duplex)."""
+        receiver itself sends (half-duplex). A link with an RSU at either end (V2I, and
+        I2V for relayed control copies) has the RSU's antenna gain and L_V2I,0."""
         c, C = self.channel, self.channel.channels
-        mcs = self._mcs(i, hop, pos, nv)
-        gain = c.rsu_antenna_gain_dbi if hop >= nv else 0.0
-        l0 = c.l0_v2i_m if hop >= nv else c.l0_v2v_m
+        mcs = self._mcs(i, hop, pos, nv, self.cfg.packet_bits if bits is None else bits)
 
         def power_dbm(k_node):
+            v2i = hop >= nv or k_node >= nv
+            gain = c.rsu_antenna_gain_dbi if v2i else 0.0
+            l0 = c.l0_v2i_m if v2i else c.l0_v2v_m
             d = float(np.hypot(*(pos[k_node] - pos[hop])))
             return c.tx_power_dbm + gain - float(ch.path_loss_db(
                 np.hypot(d, l0), c.carrier_hz, c.eta_los_db, c.min_distance_m))
@@ -405,7 +408,8 @@ class PacketNetwork:
         if self.channel.loss_model == "perfect":
             p = 1.0
         elif self.channel.loss_model == "sinr":
-            p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active)
+            p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active,
+                                   packet.size_bits)
         else:
             p = m.multi_slot_success_probability(
                 packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,

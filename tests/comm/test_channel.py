@@ -207,7 +207,7 @@ def test_sinr_rule_goodput_is_monotone_in_sinr(sinr, more):
 
 
 @pytest.mark.parametrize(("field", "value", "expected"), [
-    ("beacon_rate_mbps", "5.0", "802.11p rate"), ("backend", "'omnet'", "'abstract' or 'ns3'")])
+    ("beacon_rate_mbps", "5.0", "3, 4.5, 6, 9"), ("backend", "'omnet'", "abstract, ns3")])
 def test_bad_channel_fields_are_config_errors(straight_road, tmp_path, field, value, expected):
     from dynaroute_sumo.config import ConfigError, load_scenario
 
@@ -216,3 +216,9 @@ def test_bad_channel_fields_are_config_errors(straight_road, tmp_path, field, va
     with pytest.raises(ConfigError) as err:
         load_scenario(straight_road, override=override)
     assert err.value.field_name == f"channel.{field}" and expected in str(err.value)
+
+
+def test_the_configs_beacon_rates_are_the_mcs_table():
+    from dynaroute_sumo.config import BEACON_RATES_MBPS
+
+    assert np.array(BEACON_RATES_MBPS) * 1e6 == pytest.approx(ch.MCS_RATES_BPS)

@@ -161,6 +161,8 @@ def test_one_reception_rule():
     fading = np.array([True, False, True, False])
     markov = np.array([True, True, False, False])
     assert reception("paper", fading, markov).tolist() == [True, False, False, False]
+    # the default SINR rule: its fading draw and the link state, as single-hop beacons
+    assert reception("sinr", fading, markov).tolist() == [True, False, False, False]
     assert reception("markov", fading, markov).tolist() == [True, True, False, False]
     assert reception("perfect", fading, markov).all()
 

@@ -215,3 +215,18 @@ def test_sinr_rule_network_delivers_and_is_seeded(straight_road):
     assert [(p.outcome, p.path, p.finished_s) for p in a.packets] == \
         [(p.outcome, p.path, p.finished_s) for p in b.packets]
     assert sum(v for k, v in a.extra_stats.items() if k.startswith("sinr_attempts")) > 0
+
+
+def test_an_rsu_downlink_is_valued_as_its_uplink_and_a_copy_at_its_own_size(straight_road):
+    """I2V (an RSU relaying a control copy to a vehicle) has the RSU's antenna gain and
+    L_V2I,0 like the uplink: on one link without interferers both directions succeed
+    alike. A 2400-bit control copy picks its MCS for its own size, not the data's 8000."""
+    network, _ = _sinr_network(straight_road)
+    # vehicle 0 at the origin, vehicle 1 far away, the RSU (node 2 = nv) at 400 m, 15 m off
+    pos = np.array([[0.0, 0.0], [5000.0, 0.0], [400.0, 15.0]])
+    quiet = np.array([90 * 2, 91 * 2])
+    up = network._sinr_success(0, 2, 0, 5, 1, pos, 2, quiet, {})
+    down = network._sinr_success(2, 0, 0, 5, 1, pos, 2, quiet, {})
+    assert 0.05 < up < 1.0 and down == pytest.approx(up)
+    sizes = [network._mcs(0, 2, pos, 2, bits) for bits in (2400, 8000)]
+    assert sizes[0] < sizes[1]  # every rate fits 2400 bit in a slot: the most robust wins
