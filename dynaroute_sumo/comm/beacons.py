@@ -302,8 +302,8 @@ class BeaconExchange:
         then its RSUs (an RSU relaying a control copy interferes as a vehicle would).
         Every transmission of another node on j's slot and channel interferes at its mean
         received power (no range cut; eq. 10 at the 3-D distance); a receiver sending in
-        that slot on any channel receives nothing (half-duplex). N (logged only) counts the transmissions
-        on j's slot and channel within R_v of i, j's included.
+        that slot on any channel receives nothing (half-duplex). N (logged only) counts the
+        transmissions on j's slot and channel within R_v of i, j's included.
         """
         c = self.channel
         nodes, codes = len(node_pos), self.slots_per_step * c.channels
