@@ -521,7 +521,7 @@ class BeaconsConfig:
         0.1, doc="time between two beacons (and relay rounds) of a vehicle, a multiple of "
         "simulation.step_s [s]", check="positive")
     relay_max_age_s: float = _field(
-        0.2, doc="a relayed copy still queued this long after its plan was made is dropped "
+        0.2, doc="a relayed copy still queued this long after it was sent is dropped "
         "(a newer one is on its way) [s]", check="positive")
 
 
