@@ -39,7 +39,7 @@ experiment-platoon: $(STAMP)  ## experiment 2: every controller x 30 conditions 
 sensitivity: $(STAMP)  ## DMPC vs beacon loss 0-100% x 3 leader modes x relay none/platoon+rsu x 5 seeds
 	$(BIN)/dynaroute experiment sensitivity --seeds 5 --out $(RESULTS)/experiment_sensitivity
 
-network-experiment: $(STAMP)  ## experiment 1: L_sat sweep, then 5 methods x (6 loads + 2 intervals, relative to L_sat) x 5 seeds, and the eq. 19 ablation
+network-experiment: $(STAMP)  ## experiment 1: L_sat sweep, then 7 variants (4 methods, queue term, 2 on the Table-1 channel) x (6 loads + 2 intervals, relative to L_sat) x 5 seeds, and the eq. 19 ablation
 	$(BIN)/dynaroute experiment network --seeds 5 --duration 10 --out $(RESULTS)/experiment_network
 
 joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 5 conditions x 5 seeds
