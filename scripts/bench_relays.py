@@ -1,0 +1,35 @@
+"""The relay part of ``make bench`` alone: the 30 s straight road (case 1, DMPC) per
+``beacons.relay`` mode, timed in turn within each repetition.
+
+    .venv/bin/python scripts/bench_relays.py [REPEAT]     (default 5)
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from dynaroute_sumo.studies.bench import _print_relays, relay_runs
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main(argv: list[str]) -> int:
+    try:
+        repeat = int(argv[0]) if argv else 5
+    except ValueError:
+        print(f"bench_relays.py: REPEAT: expected a whole number, got {argv[0]!r}",
+              file=sys.stderr)
+        return 2
+    report = {"relays": relay_runs(ROOT / "sumo_scenarios" / "straight_road", repeat)}
+    _print_relays(report)
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"{repeat} repetitions, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"load average {load}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
