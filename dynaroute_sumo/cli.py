@@ -394,7 +394,11 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError("--controllers", "", f"expected some of {', '.join(CONTROLLERS)}, "
                           f"got {', '.join(unknown)}")
-    if args.scheme == "joint" and "dmpc" in controllers:
+    if args.scheme == "joint":
+        if "dmpc" not in controllers:
+            raise ConfigError("--scheme", "", "joint adds the DMPC rows under the joint "
+                              "scheme: expected dmpc among --controllers, got "
+                              f"{', '.join(controllers)}")
         controllers += ("dmpc_joint",)
     load_scenario(args.scenario)  # fail early, in this process, on a bad scenario
     names, files = _conditions(args.conditions, CONDITIONS, args)

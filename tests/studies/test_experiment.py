@@ -130,3 +130,11 @@ def test_paired_table_by_hand():
     # differences 0.1, 0.2, 0.3: mean 0.2, sd 0.1, t(0.975, 2) = 4.303 -> +-0.2484
     assert line == ["| c | sequential | 3 | +0.2000 [-0.0484, +0.4484] | +0.0000 [+0.0000, "
                     "+0.0000] | +0.0000 [+0.0000, +0.0000] | 0.100 | 0.100 | 0.000 |"]
+
+
+def test_scheme_joint_without_dmpc_is_one_line_and_exit_2(tmp_path, capsys):
+    code = main(["experiment", "platoon", "--scheme", "joint", "--controllers", "cacc",
+                 "--out", str(tmp_path / "e")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--scheme" in err
+    assert not (tmp_path / "e").exists()
