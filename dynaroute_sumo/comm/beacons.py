@@ -224,18 +224,20 @@ class BeaconExchange:
         reach = self.channel.carrier_sense_range_m
         slots = self.slots_per_step
         d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
-        hears = d <= reach
-        placed = np.zeros(len(slot), dtype=bool)
-        out = slot.copy()
-        for s in self.rng_access.permutation(len(slot)):
-            near = placed & hears[s] & (channel == channel[s])
-            busy = np.zeros(slots, dtype=bool)
-            busy[out[near]] = True
-            free = np.flatnonzero(~np.roll(busy, -out[s]))
-            if len(free):
-                out[s] = (out[s] + free[0]) % slots
+        # who hears whom on the same channel, once; the placement itself is sequential
+        rivals = [np.flatnonzero(row).tolist()
+                  for row in (d <= reach) & (channel[:, None] == channel[None, :])]
+        placed = [False] * len(slot)
+        out = slot.tolist()
+        for s in self.rng_access.permutation(len(slot)).tolist():
+            busy = {out[k] for k in rivals[s] if placed[k]}
+            start = out[s]
+            for j in range(slots):
+                if (start + j) % slots not in busy:
+                    out[s] = (start + j) % slots
+                    break
             placed[s] = True
-        return out
+        return np.asarray(out, dtype=slot.dtype)
 
     def step(self, t: float, links: LinkGraph, access: np.ndarray | None = None,
              data: list[tuple[int, int]] = ()) -> tuple[np.ndarray, dict]:
