@@ -186,3 +186,17 @@ def test_bad_beacon_fields(straight_road):
     with pytest.raises(ConfigError, match="beacons.relay"):
         load_scenario(straight_road, extra={"beacons": {"relay": "platoon+rsu"},
                                             "rsu": {"positions_m": []}})
+
+
+def test_a_relayed_hop_under_the_sinr_rule_takes_the_networks_success_draw(straight_road):
+    """Under the default SINR rule a hop of a copy passes by the packet network's SINR
+    success probability and the link state: a hopeless hop (p = 0) never passes, a sure
+    one (p = 1) always does with a loss-free chain; in between it passes about p."""
+    config = _config(straight_road, "platoon", channel={
+        "loss_model": "sinr", "markov": {"p_gb": 0.0, "p_bg": 1.0, "loss_good": 0.0,
+                                         "loss_bad": 0.0}})
+    loss = RelayLoss(config.channel, BeaconExchange(config.channel, 3, 0.1, 0), 1, 7)
+    assert not any(loss.passes(0, 1, 0.0, 3) for _ in range(200))
+    assert all(loss.passes(0, 1, 1.0, 3) for _ in range(200))
+    assert np.mean([loss.passes(0, 1, 0.4, 3) for _ in range(4000)]) == pytest.approx(
+        0.4, abs=0.03)
