@@ -158,6 +158,15 @@ class BatchedQP:
         self.x = np.zeros((count, horizon))
         self.buffer.set_res(0, memoryview(self.x))
         self.key: object = None  # what the constant parts of h and a were built for
+        self.weights = np.full((2, count), np.nan)  # (w_p, w_v) each problem's h holds
+
+    def changed_weights(self, wp: np.ndarray, wv: np.ndarray, every: bool = False
+                        ) -> np.ndarray:
+        """The problems whose weights (w_p, w_v) differ from those their h was built
+        with (all of them with ``every``); remembers the new ones."""
+        rows = np.flatnonzero(every | (wp != self.weights[0]) | (wv != self.weights[1]))
+        self.weights[:, rows] = wp[rows], wv[rows]
+        return rows
 
     def solve(self) -> np.ndarray:
         self.trigger()
@@ -345,9 +354,14 @@ class DmpcController:
         qp = solver.inputs
         key = wp.tobytes() + (f.tobytes() if self.heterogeneous else b"")
         if solver.key != key:  # H and the constant rows of A
+            # H is rebuilt only for the problems whose weights changed (the others'
+            # rows would come out the same): a stale plan changes one follower's
+            # weights, not all of theirs.
+            rows = solver.changed_weights(wp, wv, self.heterogeneous or solver.key is None)
             solver.key = key
-            qp["h"][:] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[:, None, None]
-                                * gp2 + wv[:, None, None] * gv2)
+            gp2_r, gv2_r = (gp2, gv2) if gp2.ndim == 2 else (gp2[rows], gv2[rows])
+            qp["h"][rows] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[rows, None, None]
+                                   * gp2_r + wv[rows, None, None] * gv2_r)
             qp["a"][:, :, :T] = np.swapaxes(gv, -1, -2)
             qp["a"][:, :, T:2 * T] = np.swapaxes(gp, -1, -2)
             qp["lbx"][:], qp["ubx"][:] = a_min[:, None], a_max[:, None]

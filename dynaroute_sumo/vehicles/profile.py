@@ -68,13 +68,13 @@ def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: 
     profile over the next ``horizon`` steps: what a leader broadcasts, since
     it knows its own plan (Algorithm 1 "prearranges" the leader's x and u).
     """
-    k = t + np.arange(horizon + 1) * dt
-    ds = leader_position(k, 0.0, 0.0, profile) - leader_position(t, 0.0, 0.0, profile)
-    dv = leader_speed(k, 0.0, profile) - leader_speed(t, 0.0, profile)
+    k = t + np.arange(horizon + 1) * dt  # k[0] is t itself: the profile at t is row 0
+    position, speed = leader_position(k, 0.0, 0.0, profile), leader_speed(k, 0.0, profile)
+    ds, dv = position - position[0], speed - speed[0]
     s_now, v_now = np.asarray(s_now, dtype=float), np.asarray(v_now, dtype=float)
     # ds integrates the profile's speed gain g only; the rest of the speed,
     # v_now - g(t), is constant.
-    base = v_now - leader_speed(t, 0.0, profile)
+    base = v_now - speed[0]
     s = s_now[:, None] + ds[None, :] + base[:, None] * (k - t)[None, :]
     v = v_now[:, None] + dv[None, :]
     a = np.broadcast_to(leader_acceleration(k, profile), v.shape)
