@@ -60,6 +60,17 @@ def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profil
     return s0 + v0 * t + gain.sum(axis=-1)
 
 
+def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np.ndarray]:
+    """(leader_position(t, 0, 0), leader_speed(t, 0)) sharing their common terms: the same
+    operations on the same values, so the same bits."""
+    start, end, accel = _rows(profile)
+    duration = end - start
+    inside = np.clip(t[..., None] - start, 0.0, duration)  # leader_speed's ``elapsed``
+    after = np.clip(t[..., None] - end, 0.0, None)
+    gain = accel * (0.5 * inside**2 + duration * after)
+    return 0.0 + 0.0 * t + gain.sum(axis=-1), 0.0 + (inside * accel).sum(axis=-1)
+
+
 def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: Profile,
                        horizon: int, dt: float) -> np.ndarray:
     """The leaders' plans from time ``t``: (m, T+1, 3) rows of (s, v, a).
@@ -69,7 +80,7 @@ def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: 
     it knows its own plan (Algorithm 1 "prearranges" the leader's x and u).
     """
     k = t + np.arange(horizon + 1) * dt  # k[0] is t itself: the profile at t is row 0
-    position, speed = leader_position(k, 0.0, 0.0, profile), leader_speed(k, 0.0, profile)
+    position, speed = _position_and_speed(k, profile)
     ds, dv = position - position[0], speed - speed[0]
     s_now, v_now = np.asarray(s_now, dtype=float), np.asarray(v_now, dtype=float)
     # ds integrates the profile's speed gain g only; the rest of the speed,
