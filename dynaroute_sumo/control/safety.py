@@ -43,6 +43,8 @@ predecessor's plan is known.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from dynaroute_sumo.config import SafetyConfig
@@ -99,7 +101,7 @@ def clearance_margin(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     mode = np.asarray(mode)
     dv = np.maximum(np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float), 0.0)
     if _all_following(mode, dv, a_max):
-        return np.zeros(np.broadcast_shapes(mode.shape, dv.shape, np.shape(a_max)))
+        return np.zeros(np.broadcast(mode, dv, a_max).shape)
     braking = dv * safety.tau1_s + dv * dv / (2.0 * a_max)
     d2 = dv * safety.tau2_s + 0.5 * a_max * safety.tau2_s**2
     d3 = ((dv + a_max * safety.tau3_s) ** 2 - dv * dv) / (2.0 * a_max)
@@ -111,7 +113,7 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     mode = np.asarray(mode)
     dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
     if _all_following(mode, dv, a_max):
-        return np.zeros(np.broadcast_shapes(mode.shape, dv.shape, np.shape(a_max)))
+        return np.zeros(np.broadcast(mode, dv, a_max).shape)
     closing = dv > 0
     braking = closing * (safety.tau1_s + dv / a_max)
     lane = closing * (safety.tau2_s + safety.tau3_s)
@@ -122,8 +124,9 @@ def _all_following(mode: np.ndarray, dv: np.ndarray, a_max) -> bool:
     """Every pair in following mode with finite terms: the margin and its gradient are
     then 0 everywhere (the full formulas give exactly +0.0 there), so the loop skips
     them; a NaN or infinite term takes the full formulas, which propagate it."""
-    return (not mode.any() and bool(np.isfinite(dv).all())
-            and bool(np.all(np.asarray(a_max) > 0)))
+    # (ufunc reductions: the loop calls this several times a step on a few values)
+    return (np.count_nonzero(mode) == 0 and math.isfinite(np.add.reduce(dv, axis=None))
+            and np.minimum.reduce(np.asarray(a_max, dtype=float), axis=None) > 0)
 
 
 def barrier(gap, margin, safe_radius: float):

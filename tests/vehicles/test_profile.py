@@ -49,3 +49,16 @@ def test_vectorised_and_consistent_with_numeric_integration():
 def test_empty_profile_is_constant_speed():
     assert leader_speed(12.0, 15.0, ()) == pytest.approx(15.0)
     assert leader_acceleration(12.0, ()) == 0.0
+
+
+def test_plan_position_and_speed_are_those_of_the_single_integrals():
+    from dynaroute_sumo.vehicles.profile import _position_and_speed
+
+    rng = np.random.default_rng(2)
+    for profile in (((3.5, 5.5, 0.5), (6.0, 7.5, 1.0), (14.5, 16.5, -0.5)),
+                    ((1.0, 2.0, -0.5),), ((0.0, 1.0, 1.0), (0.5, 3.0, -2.0))):
+        for t0 in (0.0, 3.7, *rng.uniform(0.0, 40.0, 50)):
+            k = t0 + np.arange(51) * 0.1
+            position, speed = _position_and_speed(k, profile)
+            assert position.tobytes() == leader_position(k, 0.0, 0.0, profile).tobytes()
+            assert speed.tobytes() == leader_speed(k, 0.0, profile).tobytes()

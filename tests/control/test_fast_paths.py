@@ -1,0 +1,69 @@
+"""The control block's shortcuts (speed, issue 16) give the same bits as the full
+computations they skip: each against the formula it replaces, written out here."""
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.config import SafetyConfig
+from dynaroute_sumo.control import safety as sf
+from dynaroute_sumo.control.dmpc import BatchedQP
+
+SC = SafetyConfig()
+
+
+def _margin_in_full(mode, v_i, v_p, safety, a_max):
+    dv = np.maximum(np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float), 0.0)
+    braking = dv * safety.tau1_s + dv * dv / (2.0 * a_max)
+    d2 = dv * safety.tau2_s + 0.5 * a_max * safety.tau2_s**2
+    d3 = ((dv + a_max * safety.tau3_s) ** 2 - dv * dv) / (2.0 * a_max)
+    return (mode == sf.BRAKING) * braking + (mode == sf.LANE_CHANGE) * (d2 + d3)
+
+
+def _gradient_in_full(mode, v_i, v_p, safety, a_max):
+    dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
+    closing = dv > 0
+    braking = closing * (safety.tau1_s + dv / a_max)
+    lane = closing * (safety.tau2_s + safety.tau3_s)
+    return (mode == sf.BRAKING) * braking + (mode == sf.LANE_CHANGE) * lane
+
+
+@pytest.mark.parametrize("shape", [(), (1,), (6,), (6, 20)])
+def test_margins_in_following_mode_are_the_full_formulas_bits(shape):
+    rng = np.random.default_rng(len(shape))
+    for trial in range(200):
+        mode = (np.zeros(shape, dtype=np.int64) if trial % 2
+                else rng.integers(0, 3, shape))
+        v_i, v_p = rng.uniform(-1.0, 30.0, shape), rng.uniform(0.0, 30.0, shape)
+        if shape and trial % 5 == 0:  # non-finite terms and signed zeros
+            v_i.flat[0], v_p.flat[0] = [(np.nan, 1.0), (np.inf, 2.0), (-0.0, 0.0),
+                                        (0.0, -0.0), (5.0, 5.0)][trial // 5 % 5]
+        a_max = rng.uniform(0.5, 3.0, shape[:1] + (1,) * max(len(shape) - 1, 0))
+        with np.errstate(invalid="ignore"):
+            for fast, full in ((sf.clearance_margin, _margin_in_full),
+                               (sf.margin_speed_gradient, _gradient_in_full)):
+                got = np.asarray(fast(mode, v_i, v_p, SC, a_max))
+                want = np.asarray(full(mode, v_i, v_p, SC, a_max))
+                assert got.shape == want.shape and got.tobytes() == want.tobytes()
+
+
+def test_margins_in_following_mode_are_zero_and_nan_still_propagates():
+    mode = np.zeros(3, dtype=np.int64)
+    assert sf.clearance_margin(mode, [25.0, 20.0, 10.0], [20.0, 20.0, 15.0], SC,
+                               2.5).tolist() == [0.0, 0.0, 0.0]
+    with np.errstate(invalid="ignore"):
+        assert np.isnan(sf.clearance_margin(mode, [np.nan, 1.0, 1.0], [0.0, 0.0, 0.0], SC,
+                                            2.5)[0])
+    # braking mode: dv = 5, tau1 = SC.tau1_s, a_max = 2.5
+    assert sf.clearance_margin(np.array([1]), [25.0], [20.0], SC, 2.5)[0] == pytest.approx(
+        5.0 * SC.tau1_s + 25.0 / 5.0)
+
+
+def test_batched_qp_rebuilds_only_problems_whose_weights_changed():
+    qp = BatchedQP(3, 9, 4)
+    assert qp.changed_weights(np.ones(4), np.ones(4)).tolist() == [0, 1, 2, 3]  # first
+    assert qp.changed_weights(np.ones(4), np.ones(4)).tolist() == []
+    wp = np.array([1.0, 0.5, 1.0, 1.0])
+    assert qp.changed_weights(wp, np.ones(4)).tolist() == [1]
+    wv = np.array([1.0, 1.0, 1.0, 2.0])
+    assert qp.changed_weights(wp, wv).tolist() == [3]
+    assert qp.changed_weights(wp, wv, every=True).tolist() == [0, 1, 2, 3]
