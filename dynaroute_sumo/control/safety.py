@@ -186,7 +186,7 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     ``v_i``, ``a_i``: the follower's speed [m/s] and actual acceleration [m/s^2];
     ``v_p``: the predecessor's speed [m/s]; brakes are positive decelerations.
     """
-    v_i, a_i, v_p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (v_i, a_i, v_p)))
+    v_i, a_i, v_p = _same_shape(*(np.asarray(x, dtype=float) for x in (v_i, a_i, v_p)))
     v_i, v_p = np.maximum(v_i, 0.0), np.maximum(v_p, 0.0)
     B, b, tau = follower_brake, predecessor_brake, lag_s
     c = v_i + np.maximum(a_i, 0.0) * tau
@@ -206,7 +206,8 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     hold = np.maximum(v_e - c, 0.0) / B
     stop_i, stop_p = c / B, v_p / b
     # (all candidates at once: one array operation each instead of one per candidate)
-    t = np.stack(np.broadcast_arrays(t1, eq1, np.clip(eq2, t1, None), t_f, t_p))
+    # (np.maximum is what np.clip does without an upper bound)
+    t = np.stack(_same_shape(t1, eq1, np.maximum(eq2, t1), t_f, t_p))
     tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
     tp = np.minimum(np.maximum(t, 0.0), stop_p)
     closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
@@ -215,6 +216,15 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     for candidate in closing:
         best = np.maximum(best, candidate)
     return best
+
+
+def _same_shape(*arrays: np.ndarray):
+    """``np.broadcast_arrays(*arrays)``, without its cost when they already share a shape
+    (the loop's case: one value per follower)."""
+    shape = arrays[0].shape
+    if all(x.shape == shape for x in arrays):
+        return arrays
+    return np.broadcast_arrays(*arrays)
 
 
 def closing_gradients(v_i, a_i, v_p, lag_s: float, follower_brake: float,

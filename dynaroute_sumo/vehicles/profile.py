@@ -66,7 +66,7 @@ def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np
     start, end, accel = _rows(profile)
     duration = end - start
     inside = np.clip(t[..., None] - start, 0.0, duration)  # leader_speed's ``elapsed``
-    after = np.clip(t[..., None] - end, 0.0, None)
+    after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     gain = accel * (0.5 * inside**2 + duration * after)
     return 0.0 + 0.0 * t + gain.sum(axis=-1), 0.0 + (inside * accel).sum(axis=-1)
 

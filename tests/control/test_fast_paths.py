@@ -67,3 +67,23 @@ def test_batched_qp_rebuilds_only_problems_whose_weights_changed():
     wv = np.array([1.0, 1.0, 1.0, 2.0])
     assert qp.changed_weights(wp, wv).tolist() == [3]
     assert qp.changed_weights(wp, wv, every=True).tolist() == [0, 1, 2, 3]
+
+
+def test_worst_case_closing_batched_is_each_vehicle_alone():
+    """One call over all followers (the loop's) gives each follower's value bit for bit,
+    with one model for all and with one brake and lag per follower."""
+    rng = np.random.default_rng(7)
+    v_i, a_i, v_p = rng.uniform(0.0, 35.0, 40), rng.uniform(-3.0, 3.0, 40), rng.uniform(
+        0.0, 35.0, 40)
+    a_i[:4], v_p[4:8] = 0.0, 0.0  # phase boundaries
+    lag, B = rng.uniform(0.1, 1.0, 40), rng.uniform(1.0, 4.0, 40)
+    for b in (2.5, 3.0):
+        shared = sf.worst_case_closing(v_i, a_i, v_p, 0.5, 2.5, b)
+        own = sf.worst_case_closing(v_i, a_i, v_p, lag, B, b)
+        for k in range(40):
+            assert shared[k] == sf.worst_case_closing(v_i[k], a_i[k], v_p[k], 0.5, 2.5, b)
+            assert own[k] == sf.worst_case_closing(v_i[k], a_i[k], v_p[k], lag[k], B[k], b)
+    # (m, T) against the horizon's predecessor speeds (m, 1): broadcast
+    grid = sf.worst_case_closing(v_i[:4, None], a_i[:4, None], rng.uniform(0, 30, (4, 20)),
+                                 0.5, 2.5, 2.5)
+    assert grid.shape == (4, 20) and np.all(grid >= 0.0)
