@@ -450,14 +450,7 @@ class DmpcController:
         shifted to now (row 0 is what the plan said about now); ``gap`` and ``v_p``: the
         radar's, lowered by its error bounds; ``v_measured``: the radar's speed as
         measured, with ``speed_bound`` what it may be off by."""
-        lag, B, b = self._worst_case(f)
         sc = self.safety
-        closing = sf.worst_case_closing(states.speed[f], states.accel[f], v_p, lag, B, b)
-        inside = sf.barrier(gap, closing, sc.safe_radius_m) >= -1e-9
-        # Hysteresis: safe mode hands over to rule 1 only once the gap exceeds the safe
-        # gap by the buffer, so rule 1 does not start on its boundary with a hard brake.
-        clear = sf.barrier(gap, closing + sc.safe_gap_buffer_m, sc.safe_radius_m) >= 0.0
-        radar = np.where(self.rule[f] == RULE_SAFE, clear, inside)
         age = states.t - inbox.t[f, pred]
         # A plan is fresh while it is young and the radar does not contradict it: a
         # predecessor that is now slower than its plan said by more than the emergency-
@@ -468,6 +461,23 @@ class DmpcController:
         kept = v_measured >= held[:, 0, 1] - allowed - speed_bound
         fresh = (age <= sc.plan_max_age_s + 1e-9) & kept
         self.plans_contradicted += int(np.count_nonzero((age <= sc.plan_max_age_s + 1e-9) & ~kept))
+        # Rules 1 and safe, and the worst-case closing they rest on, only for the followers
+        # without a fresh plan (elementwise per follower: the same values as for all);
+        # the closing is NaN for the others, which do not use it.
+        closing = np.full(len(f), np.nan)
+        radar = np.zeros(len(f), dtype=bool)
+        stale = np.flatnonzero(~fresh)
+        if len(stale):
+            lag, B, b = self._worst_case(f[stale])
+            fs, gs = f[stale], gap[stale]
+            closing[stale] = sf.worst_case_closing(states.speed[fs], states.accel[fs],
+                                                   v_p[stale], lag, B, b)
+            inside = sf.barrier(gs, closing[stale], sc.safe_radius_m) >= -1e-9
+            # Hysteresis: safe mode hands over to rule 1 only once the gap exceeds the safe
+            # gap by the buffer, so rule 1 does not start on its boundary with a hard brake.
+            clear = sf.barrier(gs, closing[stale] + sc.safe_gap_buffer_m,
+                               sc.safe_radius_m) >= 0.0
+            radar[stale] = np.where(self.rule[fs] == RULE_SAFE, clear, inside)
         rule = np.where(fresh, RULE_PLAN, np.where(radar, RULE_RADAR, RULE_SAFE))
         self.rule[:] = -1
         self.rule[f] = rule
