@@ -113,6 +113,13 @@ class VehicleModels:
                       for f in dataclasses.fields(cls)})
 
 
+def _per_vehicle(length, shape: tuple) -> np.ndarray:
+    """``length`` as one value per vehicle: the array itself when it already is (the
+    loop's case), else broadcast."""
+    length = np.asarray(length, dtype=float)
+    return length if length.shape == shape else np.broadcast_to(length, shape)
+
+
 def gap_to_predecessor(s: np.ndarray, predecessor: np.ndarray, length) -> np.ndarray:
     """Bumper-to-bumper gap to the controller's predecessor along the route [m].
 
@@ -120,7 +127,7 @@ def gap_to_predecessor(s: np.ndarray, predecessor: np.ndarray, length) -> np.nda
     or one per vehicle (the predecessor's counts); NaN where there is no predecessor.
     """
     has = predecessor != NO_VEHICLE
-    length = np.broadcast_to(np.asarray(length, dtype=float), s.shape)
+    length = _per_vehicle(length, s.shape)
     gap = np.full(s.shape, np.nan)
     gap[has] = s[predecessor[has]] - length[predecessor[has]] - s[has]
     return gap
@@ -134,7 +141,7 @@ def same_lane_gap(s: np.ndarray, lane: np.ndarray, length) -> np.ndarray:
     """
     order = np.lexsort((s, lane))
     s_sorted, lane_sorted = s[order], lane[order]
-    length_sorted = np.broadcast_to(np.asarray(length, dtype=float), s.shape)[order]
+    length_sorted = _per_vehicle(length, s.shape)[order]
     gap_sorted = np.full(s.shape, np.nan)
     same = lane_sorted[1:] == lane_sorted[:-1]
     gap_sorted[:-1][same] = (s_sorted[1:] - length_sorted[1:] - s_sorted[:-1])[same]

@@ -86,7 +86,8 @@ def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: 
     # ds integrates the profile's speed gain g only; the rest of the speed,
     # v_now - g(t), is constant.
     base = v_now - speed[0]
-    s = s_now[:, None] + ds[None, :] + base[:, None] * (k - t)[None, :]
-    v = v_now[:, None] + dv[None, :]
-    a = np.broadcast_to(leader_acceleration(k, profile), v.shape)
-    return np.stack([s, v, a], axis=-1)
+    plans = np.empty((len(s_now), horizon + 1, 3))
+    plans[:, :, 0] = s_now[:, None] + ds[None, :] + base[:, None] * (k - t)[None, :]
+    plans[:, :, 1] = v_now[:, None] + dv[None, :]
+    plans[:, :, 2] = leader_acceleration(k, profile)
+    return plans
