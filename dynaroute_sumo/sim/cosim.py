@@ -162,7 +162,7 @@ def _min_assumed_accel(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, n
     held = inbox.plans[receiver, sender, :, 2]
     last = held.shape[1] - 1
     ahead = steps[:, None] + np.arange(length + 1)
-    accel = np.take_along_axis(held, np.minimum(ahead, last), axis=1)
+    accel = held[np.arange(len(held))[:, None], np.minimum(ahead, last)]  # take_along_axis
     accel *= ahead <= last
     return accel.min(axis=1)
 
