@@ -76,7 +76,6 @@ applies the safe action, maximum braking a_min, and the failure is counted
 
 from __future__ import annotations
 
-import math
 import time
 
 import casadi as ca
@@ -388,7 +387,7 @@ class DmpcController:
         mode = sf.active_mode(topology.changing_lane[f], pp[:, :, 2].min(axis=1), sc)
         pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
             rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc, closing,
-            length, pp)
+            length)
         gap_bar = pred_bar - length[:, None] - own_p
         slope = sf.barrier_slope(gap_bar, margin)
         hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
@@ -512,15 +511,13 @@ class DmpcController:
         self.gap_offset[f] = offset + np.clip(target - offset, -step, step)
 
     def _barrier_terms(self, rule, mode, raw, beyond, gap, f, states, own_v, own_a,
-                       a_radar, v_p, closing, length, cost_plans=None):
+                       a_radar, v_p, closing, length):
         """What the CBF rows are linearised on, per follower and horizon step k = 1..T:
         the predecessor's front position [m] (from the follower's position now), the
         clearance margin [m] and its derivatives in the follower's speed [s] and
         acceleration [s^2], and h(0) measured [m^2] (``closing``: rule 1's worst-case
         closing now, from :meth:`_rule`). Each rule's terms are computed for its own
-        followers only; ``length``: their predecessors' lengths [m]; ``cost_plans``: the
-        held plans continued for the cost with ``a_radar``, whose rows of rule 2 are
-        reused where no plan has run out)."""
+        followers only; ``length``: their predecessors' lengths [m])."""
         sc, T = self.safety, self.horizon
         lag, B, b = self._worst_case(f)
         a_max, v_i = self.models.a_max_mps2[f], states.speed[f]
@@ -531,13 +528,7 @@ class DmpcController:
         front = (length + gap)[:, None]
         r = rule == RULE_PLAN
         if r.any():  # the plan, continued at the braking limit, lowered by the bound
-            if cost_plans is not None and not beyond[r].any() and math.isfinite(
-                    np.add.reduce(a_radar[r], axis=None)):
-                # no plan has run out: any finite continuation leaves it as it is, so the
-                # cost's (``cost_plans``, continued with the radar's acceleration) is it
-                plan = cost_plans[r]
-            else:
-                plan = _continue_plans(raw[r].copy(), beyond[r], np.full(int(r.sum()), -b))
+            plan = _continue_plans(raw[r].copy(), beyond[r], np.full(int(r.sum()), -b))
             dev = sc.plan_deviation_mps2
             v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev * t_k,
                                 0.0)

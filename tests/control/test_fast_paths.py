@@ -88,19 +88,3 @@ def test_worst_case_closing_batched_is_each_vehicle_alone():
                                  0.5, 2.5, 2.5)
     assert grid.shape == (4, 20) and np.all(grid >= 0.0)
 
-
-def test_a_plan_that_has_not_run_out_is_continued_the_same_whatever_the_acceleration():
-    """Rule 2's barrier reuses the cost's continuation (radar acceleration) where no plan
-    has run out: it must equal the continuation at the braking limit bit for bit."""
-    from dynaroute_sumo.control.dmpc import _continue_plans
-
-    rng = np.random.default_rng(3)
-    plans = rng.uniform(-1.0, 30.0, (6, 21, 3))
-    plans[0, :3, 1] = [-0.0, 0.0, -1e-7]  # signed zeros, a slightly negative speed
-    beyond = np.zeros((6, 21))
-    radar = _continue_plans(plans.copy(), beyond, rng.uniform(-3.0, 3.0, 6))
-    braking = _continue_plans(plans.copy(), beyond, np.full(6, -2.5))
-    assert radar.tobytes() == braking.tobytes()
-    beyond[2, 15:] = 0.1 * np.arange(1, 7)  # one plan ran out: now they differ
-    assert not np.array_equal(_continue_plans(plans.copy(), beyond, np.full(6, 1.0)),
-                              _continue_plans(plans.copy(), beyond, np.full(6, -2.5)))
