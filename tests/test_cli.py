@@ -1,5 +1,6 @@
 """Bad input: one clear line on stderr naming file and field, exit 2, nothing written."""
 
+import contextlib
 import json
 import os
 import signal
@@ -200,24 +201,38 @@ def test_bench_out_that_is_a_folder(lane_merge, tmp_path, capsys):
     _one_line_error(capsys, code, "--out", "JSON file")
 
 
-def _slow_run(straight_road, tmp_path, out: Path, run_id: str) -> list[str]:
+def _slow_run(straight_road, tmp_path, out: Path, run_id: str,
+              duration_s: int = 30) -> list[str]:
     """A run that takes seconds of wall time (data flows at one packet per slot)."""
     load = tmp_path / "load.toml"
     load.write_text('[data]\nenabled = true\nrouter = "gpsr"\nload_pps = 1000.0\n')
     return [sys.executable, "-m", "dynaroute_sumo.cli", "run", str(straight_road), "--out",
-            str(out), "--run-id", run_id, "--override", str(load), "--duration", "30",
+            str(out), "--run-id", run_id, "--override", str(load), "--duration", str(duration_s),
             "--no-plots"]
+
+
+@contextlib.contextmanager
+def _killed_at_exit(proc: subprocess.Popen):
+    """A child still running when the test ends (a timeout, a failed assert) is killed, not
+    left behind."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def test_sigterm_cleans_up_and_exits_143(straight_road, tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen(_slow_run(straight_road, tmp_path, out, "r"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while not list(out.glob(".tmp-r-*/routes.rou.xml")) and time.time() < deadline:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    with _killed_at_exit(proc):
+        deadline = time.time() + 60
+        while not list(out.glob(".tmp-r-*/routes.rou.xml")) and time.time() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     assert "terminated" in err and "Traceback" not in err
     assert list(out.iterdir()) == []
@@ -227,14 +242,16 @@ def test_overlapping_runs_with_one_run_id(straight_road, tmp_path):
     """The second claims the name while the first runs: refused at once, one line, and the
     first completes into it."""
     out = tmp_path / "o"
-    cmd = _slow_run(straight_road, tmp_path, out, "same")
+    # 8 simulated seconds: several times the second's start-up, a third of the 30 s run
+    cmd = _slow_run(straight_road, tmp_path, out, "same", duration_s=8)
     first = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while not list(out.glob(".tmp-same-*/routes.rou.xml")) and time.time() < deadline:
-        time.sleep(0.05)
-    second = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert first.poll() is None  # refused while the first was still running
-    assert first.wait(timeout=120) == 0, first.stderr.read()
+    with _killed_at_exit(first):
+        deadline = time.time() + 60
+        while not list(out.glob(".tmp-same-*/routes.rou.xml")) and time.time() < deadline:
+            time.sleep(0.05)
+        second = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert first.poll() is None  # refused while the first was still running
+        assert first.wait(timeout=120) == 0, first.stderr.read()
     assert second.returncode == 1
     assert len(second.stderr.strip().splitlines()) == 1 and "already exists" in second.stderr
     assert (out / "same" / "summary.json").is_file()
