@@ -33,6 +33,16 @@ def path_loss_db(distance_m, carrier_hz: float, eta_los_db: float, min_distance_
             + 20.0 * np.log10(d) + eta_los_db)
 
 
+def received_power_dbm(tx_power_dbm, distance_m, l0_m, carrier_hz: float, eta_los_db: float,
+                       min_distance_m: float = 1.0, antenna_gain_db=0.0):
+    """Mean received power P_TX + G - PL (eq. 11's signal term, eq. 10's loss) at the 3-D
+    distance sqrt(d^2 + L_0^2) [dBm]: ``distance_m`` the ground distance, ``l0_m`` L_0 (the
+    antenna-height difference), ``antenna_gain_db`` G (the RSU's, on a link with an RSU)."""
+    gain = np.asarray(tx_power_dbm, dtype=float) + antenna_gain_db
+    return gain - path_loss_db(np.hypot(distance_m, l0_m), carrier_hz, eta_los_db,
+                               min_distance_m)
+
+
 def noise_power_dbm(bandwidth_hz: float, noise_figure_db: float) -> float:
     """Receiver noise N_noise = -174 dBm/Hz + 10 log10(B) + NF [dBm]."""
     return THERMAL_NOISE_DBM_PER_HZ + 10.0 * np.log10(bandwidth_hz) + noise_figure_db

@@ -78,6 +78,46 @@ class Packet:
     fanout: list[str] = field(default_factory=list)  # an RSU sends it on to each of these
 
 
+class StepRadio:
+    """What the SINR rule needs of one step's geometry, computed once (nodes do not move
+    within a step): the mean received power at a receiver from every node, in dBm and mW
+    (``channel.received_power_dbm``; a link with an RSU at either end has its antenna gain
+    and L_V2I,0), and the MCS of each (sender, receiver, size) (``channel.best_mcs`` on the
+    link's interference-free SINR, ``metrics.link_sinr_db``). Plain lists: the slot loop
+    reads single values."""
+
+    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float):
+        self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
+        self._power: dict[int, tuple[list[float], list[float]]] = {}
+        self._mcs: dict[tuple[int, int, int], int] = {}
+
+    def power(self, receiver: int) -> tuple[list[float], list[float]]:
+        """(dBm, mW) at ``receiver`` from each node (graph order)."""
+        got = self._power.get(receiver)
+        if got is None:
+            c, pos = self.channel, self.pos
+            v2i = (np.arange(len(pos)) >= self.nv) | (receiver >= self.nv)
+            diff = pos - pos[receiver]
+            dbm = ch.received_power_dbm(
+                c.tx_power_dbm, np.hypot(diff[:, 0], diff[:, 1]),
+                np.where(v2i, c.l0_v2i_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db,
+                c.min_distance_m, np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
+            got = self._power[receiver] = (dbm.tolist(), ch.dbm_to_mw(dbm).tolist())
+        return got
+
+    def mcs(self, sender: int, receiver: int, bits: int) -> int:
+        """The MCS ``sender`` picks for a ``bits``-bit packet to ``receiver``."""
+        key = (sender, receiver, bits)
+        got = self._mcs.get(key)
+        if got is None:
+            c, pos = self.channel, self.pos
+            v2i = receiver >= self.nv or sender >= self.nv
+            sinr = m.link_sinr_db(float(np.hypot(*(pos[receiver] - pos[sender]))), v2i, c)
+            got = self._mcs[key] = int(ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm,
+                                                   c.implementation_margin_db))
+        return got
+
+
 class PacketNetwork:
     """Owns the queues, the packets and the relay records; ``step`` runs one control step."""
 
@@ -123,6 +163,8 @@ class PacketNetwork:
         self.control_max_age_s = config.beacons.relay_max_age_s
         self.control_landed: list[tuple[str, Packet]] = []
         self.control_counts: dict[str, int] = {}
+        self._radio: StepRadio | None = None  # this step's (StepRadio)
+        self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
 
     @property
     def active(self) -> bool:
@@ -182,6 +224,8 @@ class PacketNetwork:
         base = self.step_index * self.slots
         self.step_index += 1
         self.view, self.index = None, index
+        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        self._beacons_at = None
         self._generate(t, links, index)
         # Packets held by vehicles that left the road are lost.
         for node in [n for n in self.queues if n not in index]:
@@ -265,13 +309,26 @@ class PacketNetwork:
     def _k(self) -> int:
         return int(m.nominal_slots(self.cfg.packet_bits, self.channel, self.cfg))
 
+    def _radio_for(self, pos: np.ndarray, nv: int) -> StepRadio:
+        """The step's StepRadio (a new one for other positions: direct calls in tests)."""
+        radio = self._radio
+        if radio is None or radio.pos is not pos or radio.nv != nv:
+            radio = self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        return radio
+
+    def _beacon_senders(self, beacon_access: np.ndarray) -> dict[int, list[int]]:
+        """The beacon senders per access code (ascending), once per step."""
+        if self._beacons_at is None or self._beacons_at[0] is not beacon_access:
+            by_code: dict[int, list[int]] = {}
+            for b, code in enumerate(beacon_access.tolist()):
+                by_code.setdefault(code, []).append(b)
+            self._beacons_at = (beacon_access, by_code)
+        return self._beacons_at[1]
+
     def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
         """The MCS i picks for a ``bits``-bit packet on the hop to ``hop``: on the link's
         interference-free SINR (a control copy is valued at its own size)."""
-        v2i = hop >= nv or i >= nv
-        sinr = m.link_sinr_db(float(np.hypot(*(pos[hop] - pos[i]))), v2i, self.channel)
-        return int(ch.best_mcs(sinr, bits, self.channel.slot_s,
-                               self.noise_dbm, self.channel.implementation_margin_db))
+        return self._radio_for(pos, nv).mcs(i, hop, bits)
 
     def _slots(self, i: int, hop: int, packet: Packet, pos: np.ndarray, nv: int) -> int:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
@@ -290,29 +347,24 @@ class PacketNetwork:
         receiver itself sends (half-duplex). A link with an RSU at either end (V2I, and
         I2V for relayed control copies) has the RSU's antenna gain and L_V2I,0."""
         c, C = self.channel, self.channel.channels
-        mcs = self._mcs(i, hop, pos, nv, self.cfg.packet_bits if bits is None else bits)
-
-        def power_dbm(k_node):
-            v2i = hop >= nv or k_node >= nv
-            gain = c.rsu_antenna_gain_dbi if v2i else 0.0
-            l0 = c.l0_v2i_m if v2i else c.l0_v2v_m
-            d = float(np.hypot(*(pos[k_node] - pos[hop])))
-            return c.tx_power_dbm + gain - float(ch.path_loss_db(
-                np.hypot(d, l0), c.carrier_hz, c.eta_los_db, c.min_distance_m))
-
-        signal = power_dbm(i)
+        radio = self._radio_for(pos, nv)
+        mcs = radio.mcs(i, hop, self.cfg.packet_bits if bits is None else bits)
+        dbm, mw = radio.power(hop)
+        beacons = self._beacon_senders(beacon_access)
+        hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
+        signal = dbm[i]
         p = 1.0
         for s in range(k):
             if slot + s >= self.slots:
                 break
             code = (slot + s) * C + channel
-            in_slot = [n for c2 in range(C) for n in active.get((slot + s) * C + c2, [])]
-            if hop in in_slot or (hop < nv and beacon_access[hop] // C == slot + s):
+            if hop_beacon_slot == slot + s or any(
+                    hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
                 self._stat("sinr_half_duplex")
                 return 0.0
-            others = [n for n in active.get(code, []) if n != i]
-            others += [int(b) for b in np.flatnonzero(beacon_access == code) if b != i]
-            interference = float(sum(ch.dbm_to_mw(power_dbm(n)) for n in others))
+            others = [n for n in active.get(code, ()) if n != i]
+            others += [b for b in beacons.get(code, ()) if b != i]
+            interference = float(sum(mw[n] for n in others))
             sinr = float(ch.sinr_db(signal, 0.0, self.noise_dbm, interference))
             p *= float(ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs]
                                          + c.implementation_margin_db, signal,
@@ -397,20 +449,20 @@ class PacketNetwork:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
         ``queue`` holds it."""
         C, nv = self.channel.channels, links.nodes.n_vehicles
-        code = slot * C + channel
-        others = [k for k in active.get(code, []) if k != i]
-        beaconing = np.flatnonzero(beacon_access == code)
-        near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
-                if np.hypot(*(pos[k] - pos[hop])) <= self.channel.v2v_range_m]
-        n = 1 + len(near)
-        v2i = hop >= nv or i >= nv  # an RSU sends too (I2V: relayed control messages)
-        distance = float(np.hypot(*(pos[hop] - pos[i])))
         if self.channel.loss_model == "perfect":
             p = 1.0
         elif self.channel.loss_model == "sinr":
             p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active,
                                    packet.size_bits)
-        else:
+        else:  # eq. 17's N: the other senders of the slot and channel within range of hop
+            code = slot * C + channel
+            others = [k for k in active.get(code, []) if k != i]
+            beaconing = np.flatnonzero(beacon_access == code)
+            near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
+                    if np.hypot(*(pos[k] - pos[hop])) <= self.channel.v2v_range_m]
+            n = 1 + len(near)
+            v2i = hop >= nv or i >= nv  # an RSU sends too (I2V: relayed control messages)
+            distance = float(np.hypot(*(pos[hop] - pos[i])))
             p = m.multi_slot_success_probability(
                 packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,
                 self.channel.l0_v2i_m if v2i else self.channel.l0_v2v_m,
