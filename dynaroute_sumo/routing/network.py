@@ -34,6 +34,7 @@ kept as packet records.
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,6 +77,13 @@ class Packet:
     plan_time: float = float("nan")
     payload: np.ndarray | None = None
     fanout: list[str] = field(default_factory=list)  # an RSU sends it on to each of these
+
+
+@lru_cache(maxsize=None)
+def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
+    """(K of a ``bits``-bit packet at MCS ``mcs``, its attempt counter's name)."""
+    rate = ch.MCS_RATES_BPS[mcs]
+    return int(ch.mcs_slots(bits, rate, slot_s)), f"sinr_attempts_{rate / 1e6:g}mbps"
 
 
 class StepRadio:
@@ -297,9 +305,13 @@ class PacketNetwork:
                         code = (slot + s) * C + channel
                         active.setdefault(code, []).append(i)
                         data_access.append((code, i))
-            for i, hop, channel, packet, queue in attempts:
+            p_sinr = (self._sinr_batch([(i, hop, channel, packet.size_bits, slots_of[packet.id])
+                                        for i, hop, channel, packet, _ in attempts],
+                                       slot, pos, nv, beacon_access, active)
+                      if self.channel.loss_model == "sinr" else [None] * len(attempts))
+            for (i, hop, channel, packet, queue), p in zip(attempts, p_sinr, strict=True):
                 self._transmit(i, hop, channel, packet, queue, slot, g, now, links, pos,
-                               speed, beacon_access, active, names, slots_of[packet.id])
+                               speed, beacon_access, active, names, slots_of[packet.id], p)
         self._cancel_plans(base + self.slots)
         return data_access
 
@@ -334,9 +346,9 @@ class PacketNetwork:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        rate = ch.MCS_RATES_BPS[self._mcs(i, hop, pos, nv, packet.size_bits)]
-        k = int(ch.mcs_slots(packet.size_bits, rate, self.channel.slot_s))
-        self._stat(f"sinr_attempts_{rate / 1e6:g}mbps")
+        k, counter = _mcs_slots(packet.size_bits, self._mcs(i, hop, pos, nv, packet.size_bits),
+                                self.channel.slot_s)
+        self._stat(counter)
         return k
 
     def _sinr_success(self, i, hop, channel, slot, k, pos, nv, beacon_access, active,
@@ -346,30 +358,57 @@ class PacketNetwork:
         transmissions of the slot and channel as interference, 0 in a slot where the
         receiver itself sends (half-duplex). A link with an RSU at either end (V2I, and
         I2V for relayed control copies) has the RSU's antenna gain and L_V2I,0."""
+        bits = self.cfg.packet_bits if bits is None else bits
+        (p,) = self._sinr_batch([(i, hop, channel, bits, k)], slot, pos, nv, beacon_access,
+                                active)
+        if p is None:
+            self._stat("sinr_half_duplex")
+            return 0.0
+        return p
+
+    def _sinr_batch(self, attempts, slot, pos, nv, beacon_access, active
+                    ) -> list[float | None]:
+        """:meth:`_sinr_success` of every attempt (sender, receiver, channel, bits, K)
+        starting in ``slot``, the per-slot SINRs and fading laws evaluated on one array;
+        None for an attempt whose receiver sends in one of its slots (P = 0: half-duplex).
+        Interference is summed in the order the senders started, as one attempt alone."""
         c, C = self.channel, self.channel.channels
         radio = self._radio_for(pos, nv)
-        mcs = radio.mcs(i, hop, self.cfg.packet_bits if bits is None else bits)
-        dbm, mw = radio.power(hop)
         beacons = self._beacon_senders(beacon_access)
-        hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
-        signal = dbm[i]
-        p = 1.0
-        for s in range(k):
-            if slot + s >= self.slots:
-                break
-            code = (slot + s) * C + channel
-            if hop_beacon_slot == slot + s or any(
-                    hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
-                self._stat("sinr_half_duplex")
-                return 0.0
-            others = [n for n in active.get(code, ()) if n != i]
-            others += [b for b in beacons.get(code, ()) if b != i]
-            interference = float(sum(mw[n] for n in others))
-            sinr = float(ch.sinr_db(signal, 0.0, self.noise_dbm, interference))
-            p *= float(ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs]
-                                         + c.implementation_margin_db, signal,
-                                         ch.MCS_SENSITIVITY_DBM[mcs]))
-        return p
+        signal, interference, mcs, rows = [], [], [], []
+        for i, hop, channel, bits, k in attempts:
+            dbm, mw = radio.power(hop)
+            hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
+            first = len(signal)
+            for s in range(min(k, self.slots - slot)):
+                code = (slot + s) * C + channel
+                if hop_beacon_slot == slot + s or any(
+                        hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
+                    del signal[first:], interference[first:], mcs[first:]
+                    first = None
+                    break
+                others = [n for n in active.get(code, ()) if n != i]
+                others += [b for b in beacons.get(code, ()) if b != i]
+                interference.append(float(sum(mw[n] for n in others)))
+                signal.append(dbm[i])
+                mcs.append(radio.mcs(i, hop, bits))
+            rows.append(None if first is None else range(first, len(signal)))
+        if signal:
+            mcs_ = np.array(mcs)
+            sinr = ch.sinr_db(np.array(signal), 0.0, self.noise_dbm, np.array(interference))
+            per_slot = ch.fading_success(
+                sinr, ch.MCS_SINR_THRESHOLD_DB[mcs_] + c.implementation_margin_db,
+                np.array(signal), ch.MCS_SENSITIVITY_DBM[mcs_]).tolist()
+        out = []
+        for r in rows:
+            if r is None:
+                out.append(None)
+                continue
+            p = 1.0
+            for row in r:
+                p *= per_slot[row]
+            out.append(p)
+        return out
 
     def _take_plans(self, heads) -> None:
         """Register the plans the scheduler set on head-of-line packets."""
@@ -445,15 +484,17 @@ class PacketNetwork:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                  beacon_access, active, names, k) -> None:
+                  beacon_access, active, names, k, p_sinr: float | None = None) -> None:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
-        ``queue`` holds it."""
+        ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
+        (None: half-duplex)."""
         C, nv = self.channel.channels, links.nodes.n_vehicles
         if self.channel.loss_model == "perfect":
             p = 1.0
         elif self.channel.loss_model == "sinr":
-            p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active,
-                                   packet.size_bits)
+            if p_sinr is None:
+                self._stat("sinr_half_duplex")
+            p = 0.0 if p_sinr is None else p_sinr
         else:  # eq. 17's N: the other senders of the slot and channel within range of hop
             code = slot * C + channel
             others = [k for k in active.get(code, []) if k != i]
