@@ -163,6 +163,31 @@ def reception(loss_model: str, fading_ok, markov_ok):
     return np.ones(np.shape(markov_ok), dtype=bool)
 
 
+def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: float
+                        ) -> list[list[int]]:
+    """For each sender (rows of ``position``, (n, 2) [m]), the senders on its ``channel``
+    within ``reach_m`` of it (itself included), ascending: the pairs with
+    hypot(dx, dy) <= reach_m. Only pairs whose x lie within reach (and a rounding margin)
+    of each other are measured: a pair farther apart in x is farther apart in the plane."""
+    n = len(position)
+    order = np.argsort(position[:, 0], kind="stable")
+    x = position[order, 0]
+    margin = reach_m * (1.0 + 1e-9) + 1e-6
+    lo = np.searchsorted(x, x - margin, side="left")
+    hi = np.searchsorted(x, x + margin, side="right")
+    counts = hi - lo
+    rows = np.repeat(np.arange(n), counts)
+    cols = lo[rows] + np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+    a, b = order[rows], order[cols]
+    d = np.hypot(position[a, 0] - position[b, 0], position[a, 1] - position[b, 1])
+    keep = (d <= reach_m) & (channel[a] == channel[b])
+    a, b = a[keep], b[keep]
+    by = np.lexsort((b, a))
+    flat = b[by].tolist()
+    ends = np.cumsum(np.bincount(a, minlength=n)).tolist()
+    return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
+
+
 class BeaconExchange:
     """Draws which beacons arrive each step; keeps the Gilbert-Elliott link states."""
 
@@ -223,10 +248,7 @@ class BeaconExchange:
         """Carrier sense (see :meth:`draw_access`): slots deferred past busy ones."""
         reach = self.channel.carrier_sense_range_m
         slots = self.slots_per_step
-        d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
-        # who hears whom on the same channel, once; the placement itself is sequential
-        rivals = [np.flatnonzero(row).tolist()
-                  for row in (d <= reach) & (channel[:, None] == channel[None, :])]
+        rivals = same_channel_within(position, channel, reach)
         placed = [False] * len(slot)
         out = slot.tolist()
         for s in self.rng_access.permutation(len(slot)).tolist():

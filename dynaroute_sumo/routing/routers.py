@@ -113,7 +113,9 @@ def _candidates(view: RoutingView, i: int, packet: Packet):
     visited = {view.index[name] for name in packet.path if name in view.index}
     vehicle = ~view.is_rsu(dst) & view.has_room[dst]
     if visited:
-        vehicle &= ~np.isin(dst, list(visited))
+        seen = np.zeros(len(view.links.nodes.names), dtype=bool)
+        seen[list(visited)] = True
+        vehicle &= ~seen[dst]
     return edges[vehicle], (int(direct[0]) if len(direct) else None), z
 
 
