@@ -9,6 +9,7 @@ from dynaroute_sumo.comm.beacons import (
     BeaconExchange,
     Inbox,
     constant_acceleration_plans,
+    same_channel_within,
     shift_plans,
 )
 from dynaroute_sumo.comm.linkgraph import Nodes, build_link_graph
@@ -181,3 +182,20 @@ def test_carrier_sense_defers_a_sender_that_hears_the_slot_busy():
     draws = [BeaconExchange(off, 3, 0.1, 4).draw_access(3, close) for _ in range(2)]
     assert (draws[0] == BeaconExchange(off, 3, 0.1, 4).draw_access(3)).all()
     assert (draws[0] == draws[1]).all()
+
+
+def test_same_channel_within_by_hand_and_against_the_dense_matrix():
+    # 0 and 1 are 100 m apart (exactly the reach), 2 is 100.5 m from 1 diagonally,
+    # 3 sits on 0 but on the other channel
+    pos = np.array([[0.0, 0.0], [100.0, 0.0], [160.3, 80.5], [0.0, 0.0]])
+    assert same_channel_within(pos, np.array([0, 0, 0, 1]), 100.0) == [[0, 1], [0, 1], [2],
+                                                                         [3]]
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 40, 300):
+        pos = np.c_[rng.uniform(0.0, 2000.0, n), rng.uniform(-15.0, 15.0, n)]
+        pos[n // 2, 0] = pos[0, 0] + 100.0  # a pair at the reach in x
+        channel = rng.integers(2, size=n)
+        d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+        dense = [np.flatnonzero(row).tolist()
+                 for row in (d <= 100.0) & (channel[:, None] == channel[None, :])]
+        assert same_channel_within(pos, channel, 100.0) == dense

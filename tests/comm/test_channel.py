@@ -222,3 +222,25 @@ def test_the_configs_beacon_rates_are_the_mcs_table():
     from dynaroute_sumo.config import BEACON_RATES_MBPS
 
     assert np.array(BEACON_RATES_MBPS) * 1e6 == pytest.approx(ch.MCS_RATES_BPS)
+
+
+def test_received_power_by_hand():
+    # P_TX + G - PL at the 3-D distance: 30 m on the ground, L_0 = 40 m -> 50 m;
+    # 20 + 3 - (47.86 + 20 log10 50 = 33.98) = -58.84 dBm; the RSU-less link has G = 0
+    assert ch.received_power_dbm(20.0, 30.0, 40.0, 5.9e9, 0.0, 1.0, 3.0) == pytest.approx(
+        -58.8446, abs=1e-3)
+    got = ch.received_power_dbm(20.0, np.array([30.0, 100.0]), np.array([40.0, 0.0]),
+                                5.9e9, 2.0, 1.0, np.array([3.0, 0.0]))
+    assert got == pytest.approx([-60.8446, 20.0 - FSPL_1M_5_9GHZ - 40.0 - 2.0], abs=1e-3)
+
+
+def test_received_power_on_arrays_equals_the_scalar_formula_bit_for_bit():
+    """The array form replaces a per-node scalar loop: every element is what the scalar
+    formula gives (the packet network's results depend on these exact values)."""
+    rng = np.random.default_rng(3)
+    d, l0 = rng.uniform(0.0, 3000.0, 300), rng.choice([1.5, 50.0, 200.0], 300)
+    gain = rng.choice([0.0, 5.0], 300)
+    got = ch.received_power_dbm(23.0, d, l0, 5.9e9, 2.5, 1.0, gain)
+    scalar = [23.0 + g - float(ch.path_loss_db(np.hypot(float(x), h), 5.9e9, 2.5, 1.0))
+              for x, h, g in zip(d, l0, gain, strict=True)]
+    assert got.tolist() == scalar

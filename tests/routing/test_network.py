@@ -230,3 +230,51 @@ def test_an_rsu_downlink_is_valued_as_its_uplink_and_a_copy_at_its_own_size(stra
     assert 0.05 < up < 1.0 and down == pytest.approx(up)
     sizes = [network._mcs(0, 2, pos, 2, bits) for bits in (2400, 8000)]
     assert sizes[0] < sizes[1]  # every rate fits 2400 bit in a slot: the most robust wins
+
+
+def test_step_radio_power_and_mcs_agree_with_the_scalar_link_budget(straight_road):
+    """The step's cached received power (dBm, mW) and MCS are the scalar formulas' values
+    for each pair, bit for bit: eq. 11's P_TX + G - PL at sqrt(d^2 + L_0^2), the RSU's
+    gain and L_V2I,0 on a link with an RSU at either end, best_mcs on link_sinr_db."""
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.network import StepRadio
+
+    network, config = _sinr_network(straight_road)
+    c = config.channel
+    # three vehicles and two RSUs (nodes 3 and 4)
+    pos = np.array([[0.0, 0.0], [45.0, 3.2], [730.0, -3.2], [400.0, 15.0], [1200.0, 15.0]])
+    radio = StepRadio(c, pos, 3, network.noise_dbm)
+    for hop in range(5):
+        dbm, mw = radio.power(hop)
+        for k in range(5):
+            v2i = hop >= 3 or k >= 3
+            d = float(np.hypot(*(pos[k] - pos[hop])))
+            scalar = (c.tx_power_dbm + (c.rsu_antenna_gain_dbi if v2i else 0.0) - float(
+                ch.path_loss_db(np.hypot(d, c.l0_v2i_m if v2i else c.l0_v2v_m), c.carrier_hz,
+                                c.eta_los_db, c.min_distance_m)))
+            assert dbm[k] == scalar and mw[k] == float(ch.dbm_to_mw(scalar))
+            for bits in (2400, 8000):
+                sinr = m.link_sinr_db(d, v2i, c)
+                assert radio.mcs(k, hop, bits) == int(ch.best_mcs(
+                    sinr, bits, c.slot_s, network.noise_dbm, c.implementation_margin_db))
+    # the network's step radio is reused for the same positions, rebuilt for others
+    assert network._radio_for(pos, 3) is network._radio_for(pos, 3)
+    assert network._radio_for(pos.copy(), 3) is not network._radio_for(pos, 3)
+
+
+def test_sinr_batch_of_a_slot_equals_each_attempt_alone(straight_road):
+    """All attempts of a slot valued on one array give each one's own P (same interference,
+    same order), with None where the receiver itself sends (half-duplex)."""
+    network, _ = _sinr_network(straight_road)
+    pos = np.array([[0.0, 0.0], [150.0, 0.0], [210.0, 0.0], [900.0, 0.0], [980.0, 0.0]])
+    beacons = np.array([90 * 2, 5 * 2, 5 * 2 + 1, 91 * 2, 95 * 2])
+    active = {5 * 2: [0, 3], 6 * 2: [0, 3], 5 * 2 + 1: [2]}
+    attempts = [(0, 1, 0, 8000, 2), (3, 4, 0, 8000, 2), (0, 2, 0, 2400, 1),
+                (3, 2, 0, 8000, 1)]
+    batch = network._sinr_batch(attempts, 5, pos, 5, beacons, active)
+    alone = [network._sinr_success(i, hop, ch, 5, k, pos, 5, beacons, active, bits)
+             for i, hop, ch, bits, k in attempts]
+    assert batch[0] is None and batch[2] is None and batch[3] is None  # 1 and 2 send
+    assert alone[0] == alone[2] == alone[3] == 0.0
+    assert batch[1] == alone[1] and 0.0 < batch[1] < 1.0
