@@ -7,6 +7,8 @@ Powers are in dBm, gains and losses in dB unless a name says ``_mw`` or
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 SPEED_OF_LIGHT_MPS = 299_792_458.0
@@ -186,9 +188,23 @@ def best_mcs(sinr, size_bits, slot_s: float, noise_dbm: float,
     An ideal rate adaptation (what Minstrel-type algorithms converge to) on the
     interference-free link budget: interference is not known ahead of the slot.
     """
+    return _best_of(mcs_success(sinr, noise_dbm, margin_db), size_bits, slot_s)
+
+
+@lru_cache(maxsize=64)
+def _slots_per_mcs(size_bits: float, slot_s: float) -> np.ndarray:
+    """:func:`mcs_slots` of one packet size at every rate (read-only, cached)."""
+    k = mcs_slots(np.asarray(size_bits, dtype=float)[..., None], MCS_RATES_BPS, slot_s)
+    k.flags.writeable = False
+    return k
+
+
+def _best_of(success, size_bits, slot_s: float) -> np.ndarray:
+    """:func:`best_mcs` from the per-slot success of every MCS (last axis)."""
     size = np.asarray(size_bits, dtype=float)[..., None]
-    k = mcs_slots(size, MCS_RATES_BPS, slot_s)
-    goodput = size / (k * slot_s) * mcs_success(sinr, noise_dbm, margin_db) ** k
+    k = (_slots_per_mcs(float(size_bits), slot_s) if np.ndim(size_bits) == 0
+         else mcs_slots(size, MCS_RATES_BPS, slot_s))
+    goodput = size / (k * slot_s) * success ** k
     return np.argmax(goodput, axis=-1)
 
 
@@ -199,10 +215,11 @@ def sinr_rule_success(size_bits, sinr, slot_s: float, noise_dbm: float,
     with the MCS of :func:`best_mcs`: P = per-slot success^K, one independent fading draw
     per slot (eq. 18's product; at 5.9 GHz and 30 m/s the coherence time is about
     0.7 ms)."""
-    m = best_mcs(sinr, size_bits, slot_s, noise_dbm, margin_db)
-    k = mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s)
-    per_slot = np.take_along_axis(mcs_success(sinr, noise_dbm, margin_db),
-                                  np.asarray(m)[..., None], axis=-1)[..., 0]
+    success = mcs_success(sinr, noise_dbm, margin_db)
+    m = _best_of(success, size_bits, slot_s)
+    k = (_slots_per_mcs(float(size_bits), slot_s)[m] if np.ndim(size_bits) == 0
+         else mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s))
+    per_slot = np.take_along_axis(success, np.asarray(m)[..., None], axis=-1)[..., 0]
     return per_slot ** k, k
 
 
