@@ -163,13 +163,19 @@ def reception(loss_model: str, fading_ok, markov_ok):
     return np.ones(np.shape(markov_ok), dtype=bool)
 
 
-def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: float
-                        ) -> list[list[int]]:
+def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: float,
+                        band_from: int = 64) -> list[list[int]]:
     """For each sender (rows of ``position``, (n, 2) [m]), the senders on its ``channel``
     within ``reach_m`` of it (itself included), ascending: the pairs with
-    hypot(dx, dy) <= reach_m. Only pairs whose x lie within reach (and a rounding margin)
-    of each other are measured: a pair farther apart in x is farther apart in the plane."""
+    hypot(dx, dy) <= reach_m. Below ``band_from`` senders every pair is measured (the
+    n x n matrix is cheapest); from it on only pairs whose x lie within reach (and a
+    rounding margin) of each other: a pair farther apart in x is farther apart in the
+    plane, so both give the same lists."""
     n = len(position)
+    if n < band_from:
+        d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
+        return [np.flatnonzero(row).tolist()
+                for row in (d <= reach_m) & (channel[:, None] == channel[None, :])]
     order = np.argsort(position[:, 0], kind="stable")
     x = position[order, 0]
     margin = reach_m * (1.0 + 1e-9) + 1e-6

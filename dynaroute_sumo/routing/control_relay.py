@@ -106,6 +106,6 @@ def control_next_hop(view: RoutingView, i: int, packet) -> int | None:
     except ValueError:
         return None
     nxt = view.index.get(route[k + 1]) if k + 1 < len(route) else None
-    if nxt is None or not (view.links.dst[view.bounds[i]:view.bounds[i + 1]] == nxt).any():
+    if nxt is None or not view.is_neighbour(i, nxt):
         return None
     return nxt

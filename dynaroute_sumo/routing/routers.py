@@ -72,6 +72,15 @@ class RoutingView:
         busy = (self.heard_queue[links.src] > 0).astype(float)
         self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
             / self.channel.channels
+        self._neighbours: dict[int, frozenset[int]] = {}
+
+    def is_neighbour(self, i: int, j: int) -> bool:
+        """Whether the link graph has the link i -> j (i's out-neighbours kept as a set)."""
+        near = self._neighbours.get(i)
+        if near is None:
+            near = self._neighbours[i] = frozenset(
+                self.links.dst[self.bounds[i]:self.bounds[i + 1]].tolist())
+        return j in near
 
     @property
     def heard_age_s(self) -> float:

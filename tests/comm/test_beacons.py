@@ -188,8 +188,9 @@ def test_same_channel_within_by_hand_and_against_the_dense_matrix():
     # 0 and 1 are 100 m apart (exactly the reach), 2 is 100.5 m from 1 diagonally,
     # 3 sits on 0 but on the other channel
     pos = np.array([[0.0, 0.0], [100.0, 0.0], [160.3, 80.5], [0.0, 0.0]])
-    assert same_channel_within(pos, np.array([0, 0, 0, 1]), 100.0) == [[0, 1], [0, 1], [2],
-                                                                         [3]]
+    for band_from in (0, 64):
+        assert same_channel_within(pos, np.array([0, 0, 0, 1]), 100.0, band_from) == [
+            [0, 1], [0, 1], [2], [3]]
     rng = np.random.default_rng(5)
     for n in (1, 2, 40, 300):
         pos = np.c_[rng.uniform(0.0, 2000.0, n), rng.uniform(-15.0, 15.0, n)]
@@ -199,3 +200,4 @@ def test_same_channel_within_by_hand_and_against_the_dense_matrix():
         dense = [np.flatnonzero(row).tolist()
                  for row in (d <= 100.0) & (channel[:, None] == channel[None, :])]
         assert same_channel_within(pos, channel, 100.0) == dense
+        assert same_channel_within(pos, channel, 100.0, band_from=0) == dense  # the band
