@@ -34,8 +34,8 @@ kept as packet records.
 from __future__ import annotations
 
 from collections import deque
-from functools import lru_cache
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class Packet:
     fanout: list[str] = field(default_factory=list)  # an RSU sends it on to each of these
 
 
-@lru_cache(maxsize=None)
+@cache
 def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
     """(K of a ``bits``-bit packet at MCS ``mcs``, its attempt counter's name)."""
     rate = ch.MCS_RATES_BPS[mcs]
