@@ -484,14 +484,17 @@ class PacketNetwork:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                  beacon_access, active, names, k, p_sinr: float | None = None) -> None:
+                  beacon_access, active, names, k, p_sinr="unset") -> None:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
         ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
-        (None: half-duplex)."""
+        (None: half-duplex; computed here when not given)."""
         C, nv = self.channel.channels, links.nodes.n_vehicles
         if self.channel.loss_model == "perfect":
             p = 1.0
         elif self.channel.loss_model == "sinr":
+            if p_sinr == "unset":
+                (p_sinr,) = self._sinr_batch([(i, hop, channel, packet.size_bits, k)], slot,
+                                             pos, nv, beacon_access, active)
             if p_sinr is None:
                 self._stat("sinr_half_duplex")
             p = 0.0 if p_sinr is None else p_sinr
