@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -76,6 +77,53 @@ class Packet:
     plan_time: float = float("nan")
     payload: np.ndarray | None = None
     fanout: list[str] = field(default_factory=list)  # an RSU sends it on to each of these
+
+
+@cache
+def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
+    """(K of a ``bits``-bit packet at MCS ``mcs``, its attempt counter's name)."""
+    rate = ch.MCS_RATES_BPS[mcs]
+    return int(ch.mcs_slots(bits, rate, slot_s)), f"sinr_attempts_{rate / 1e6:g}mbps"
+
+
+class StepRadio:
+    """What the SINR rule needs of one step's geometry, computed once (nodes do not move
+    within a step): the mean received power at a receiver from every node, in dBm and mW
+    (``channel.received_power_dbm``; a link with an RSU at either end has its antenna gain
+    and L_V2I,0), and the MCS of each (sender, receiver, size) (``channel.best_mcs`` on the
+    link's interference-free SINR, ``metrics.link_sinr_db``). Plain lists: the slot loop
+    reads single values."""
+
+    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float):
+        self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
+        self._power: dict[int, tuple[list[float], list[float]]] = {}
+        self._mcs: dict[tuple[int, int, int], int] = {}
+
+    def power(self, receiver: int) -> tuple[list[float], list[float]]:
+        """(dBm, mW) at ``receiver`` from each node (graph order)."""
+        got = self._power.get(receiver)
+        if got is None:
+            c, pos = self.channel, self.pos
+            v2i = (np.arange(len(pos)) >= self.nv) | (receiver >= self.nv)
+            diff = pos - pos[receiver]
+            dbm = ch.received_power_dbm(
+                c.tx_power_dbm, np.hypot(diff[:, 0], diff[:, 1]),
+                np.where(v2i, c.l0_v2i_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db,
+                c.min_distance_m, np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
+            got = self._power[receiver] = (dbm.tolist(), ch.dbm_to_mw(dbm).tolist())
+        return got
+
+    def mcs(self, sender: int, receiver: int, bits: int) -> int:
+        """The MCS ``sender`` picks for a ``bits``-bit packet to ``receiver``."""
+        key = (sender, receiver, bits)
+        got = self._mcs.get(key)
+        if got is None:
+            c, pos = self.channel, self.pos
+            v2i = receiver >= self.nv or sender >= self.nv
+            sinr = m.link_sinr_db(float(np.hypot(*(pos[receiver] - pos[sender]))), v2i, c)
+            got = self._mcs[key] = int(ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm,
+                                                   c.implementation_margin_db))
+        return got
 
 
 class PacketNetwork:
@@ -123,6 +171,8 @@ class PacketNetwork:
         self.control_max_age_s = config.beacons.relay_max_age_s
         self.control_landed: list[tuple[str, Packet]] = []
         self.control_counts: dict[str, int] = {}
+        self._radio: StepRadio | None = None  # this step's (StepRadio)
+        self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
 
     @property
     def active(self) -> bool:
@@ -182,6 +232,8 @@ class PacketNetwork:
         base = self.step_index * self.slots
         self.step_index += 1
         self.view, self.index = None, index
+        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        self._beacons_at = None
         self._generate(t, links, index)
         # Packets held by vehicles that left the road are lost.
         for node in [n for n in self.queues if n not in index]:
@@ -253,9 +305,13 @@ class PacketNetwork:
                         code = (slot + s) * C + channel
                         active.setdefault(code, []).append(i)
                         data_access.append((code, i))
-            for i, hop, channel, packet, queue in attempts:
+            p_sinr = (self._sinr_batch([(i, hop, channel, packet.size_bits, slots_of[packet.id])
+                                        for i, hop, channel, packet, _ in attempts],
+                                       slot, pos, nv, beacon_access, active)
+                      if self.channel.loss_model == "sinr" else [None] * len(attempts))
+            for (i, hop, channel, packet, queue), p in zip(attempts, p_sinr, strict=True):
                 self._transmit(i, hop, channel, packet, queue, slot, g, now, links, pos,
-                               speed, beacon_access, active, names, slots_of[packet.id])
+                               speed, beacon_access, active, names, slots_of[packet.id], p)
         self._cancel_plans(base + self.slots)
         return data_access
 
@@ -265,21 +321,34 @@ class PacketNetwork:
     def _k(self) -> int:
         return int(m.nominal_slots(self.cfg.packet_bits, self.channel, self.cfg))
 
+    def _radio_for(self, pos: np.ndarray, nv: int) -> StepRadio:
+        """The step's StepRadio (a new one for other positions: direct calls in tests)."""
+        radio = self._radio
+        if radio is None or radio.pos is not pos or radio.nv != nv:
+            radio = self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        return radio
+
+    def _beacon_senders(self, beacon_access: np.ndarray) -> dict[int, list[int]]:
+        """The beacon senders per access code (ascending), once per step."""
+        if self._beacons_at is None or self._beacons_at[0] is not beacon_access:
+            by_code: dict[int, list[int]] = {}
+            for b, code in enumerate(beacon_access.tolist()):
+                by_code.setdefault(code, []).append(b)
+            self._beacons_at = (beacon_access, by_code)
+        return self._beacons_at[1]
+
     def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
         """The MCS i picks for a ``bits``-bit packet on the hop to ``hop``: on the link's
         interference-free SINR (a control copy is valued at its own size)."""
-        v2i = hop >= nv or i >= nv
-        sinr = m.link_sinr_db(float(np.hypot(*(pos[hop] - pos[i]))), v2i, self.channel)
-        return int(ch.best_mcs(sinr, bits, self.channel.slot_s,
-                               self.noise_dbm, self.channel.implementation_margin_db))
+        return self._radio_for(pos, nv).mcs(i, hop, bits)
 
     def _slots(self, i: int, hop: int, packet: Packet, pos: np.ndarray, nv: int) -> int:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        rate = ch.MCS_RATES_BPS[self._mcs(i, hop, pos, nv, packet.size_bits)]
-        k = int(ch.mcs_slots(packet.size_bits, rate, self.channel.slot_s))
-        self._stat(f"sinr_attempts_{rate / 1e6:g}mbps")
+        k, counter = _mcs_slots(packet.size_bits, self._mcs(i, hop, pos, nv, packet.size_bits),
+                                self.channel.slot_s)
+        self._stat(counter)
         return k
 
     def _sinr_success(self, i, hop, channel, slot, k, pos, nv, beacon_access, active,
@@ -289,35 +358,57 @@ class PacketNetwork:
         transmissions of the slot and channel as interference, 0 in a slot where the
         receiver itself sends (half-duplex). A link with an RSU at either end (V2I, and
         I2V for relayed control copies) has the RSU's antenna gain and L_V2I,0."""
-        c, C = self.channel, self.channel.channels
-        mcs = self._mcs(i, hop, pos, nv, self.cfg.packet_bits if bits is None else bits)
-
-        def power_dbm(k_node):
-            v2i = hop >= nv or k_node >= nv
-            gain = c.rsu_antenna_gain_dbi if v2i else 0.0
-            l0 = c.l0_v2i_m if v2i else c.l0_v2v_m
-            d = float(np.hypot(*(pos[k_node] - pos[hop])))
-            return c.tx_power_dbm + gain - float(ch.path_loss_db(
-                np.hypot(d, l0), c.carrier_hz, c.eta_los_db, c.min_distance_m))
-
-        signal = power_dbm(i)
-        p = 1.0
-        for s in range(k):
-            if slot + s >= self.slots:
-                break
-            code = (slot + s) * C + channel
-            in_slot = [n for c2 in range(C) for n in active.get((slot + s) * C + c2, [])]
-            if hop in in_slot or (hop < nv and beacon_access[hop] // C == slot + s):
-                self._stat("sinr_half_duplex")
-                return 0.0
-            others = [n for n in active.get(code, []) if n != i]
-            others += [int(b) for b in np.flatnonzero(beacon_access == code) if b != i]
-            interference = float(sum(ch.dbm_to_mw(power_dbm(n)) for n in others))
-            sinr = float(ch.sinr_db(signal, 0.0, self.noise_dbm, interference))
-            p *= float(ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs]
-                                         + c.implementation_margin_db, signal,
-                                         ch.MCS_SENSITIVITY_DBM[mcs]))
+        bits = self.cfg.packet_bits if bits is None else bits
+        (p,) = self._sinr_batch([(i, hop, channel, bits, k)], slot, pos, nv, beacon_access,
+                                active)
+        if p is None:
+            self._stat("sinr_half_duplex")
+            return 0.0
         return p
+
+    def _sinr_batch(self, attempts, slot, pos, nv, beacon_access, active
+                    ) -> list[float | None]:
+        """:meth:`_sinr_success` of every attempt (sender, receiver, channel, bits, K)
+        starting in ``slot``, the per-slot SINRs and fading laws evaluated on one array;
+        None for an attempt whose receiver sends in one of its slots (P = 0: half-duplex).
+        Interference is summed in the order the senders started, as one attempt alone."""
+        c, C = self.channel, self.channel.channels
+        radio = self._radio_for(pos, nv)
+        beacons = self._beacon_senders(beacon_access)
+        signal, interference, mcs, rows = [], [], [], []
+        for i, hop, channel, bits, k in attempts:
+            dbm, mw = radio.power(hop)
+            hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
+            first = len(signal)
+            for s in range(min(k, self.slots - slot)):
+                code = (slot + s) * C + channel
+                if hop_beacon_slot == slot + s or any(
+                        hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
+                    del signal[first:], interference[first:], mcs[first:]
+                    first = None
+                    break
+                others = [n for n in active.get(code, ()) if n != i]
+                others += [b for b in beacons.get(code, ()) if b != i]
+                interference.append(float(sum(mw[n] for n in others)))
+                signal.append(dbm[i])
+                mcs.append(radio.mcs(i, hop, bits))
+            rows.append(None if first is None else range(first, len(signal)))
+        if signal:
+            mcs_ = np.array(mcs)
+            sinr = ch.sinr_db(np.array(signal), 0.0, self.noise_dbm, np.array(interference))
+            per_slot = ch.fading_success(
+                sinr, ch.MCS_SINR_THRESHOLD_DB[mcs_] + c.implementation_margin_db,
+                np.array(signal), ch.MCS_SENSITIVITY_DBM[mcs_]).tolist()
+        out = []
+        for r in rows:
+            if r is None:
+                out.append(None)
+                continue
+            p = 1.0
+            for row in r:
+                p *= per_slot[row]
+            out.append(p)
+        return out
 
     def _take_plans(self, heads) -> None:
         """Register the plans the scheduler set on head-of-line packets."""
@@ -393,24 +484,29 @@ class PacketNetwork:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                  beacon_access, active, names, k) -> None:
+                  beacon_access, active, names, k, p_sinr="unset") -> None:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
-        ``queue`` holds it."""
+        ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
+        (None: half-duplex; computed here when not given)."""
         C, nv = self.channel.channels, links.nodes.n_vehicles
-        code = slot * C + channel
-        others = [k for k in active.get(code, []) if k != i]
-        beaconing = np.flatnonzero(beacon_access == code)
-        near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
-                if np.hypot(*(pos[k] - pos[hop])) <= self.channel.v2v_range_m]
-        n = 1 + len(near)
-        v2i = hop >= nv or i >= nv  # an RSU sends too (I2V: relayed control messages)
-        distance = float(np.hypot(*(pos[hop] - pos[i])))
         if self.channel.loss_model == "perfect":
             p = 1.0
         elif self.channel.loss_model == "sinr":
-            p = self._sinr_success(i, hop, channel, slot, k, pos, nv, beacon_access, active,
-                                   packet.size_bits)
-        else:
+            if p_sinr == "unset":
+                (p_sinr,) = self._sinr_batch([(i, hop, channel, packet.size_bits, k)], slot,
+                                             pos, nv, beacon_access, active)
+            if p_sinr is None:
+                self._stat("sinr_half_duplex")
+            p = 0.0 if p_sinr is None else p_sinr
+        else:  # eq. 17's N: the other senders of the slot and channel within range of hop
+            code = slot * C + channel
+            others = [k for k in active.get(code, []) if k != i]
+            beaconing = np.flatnonzero(beacon_access == code)
+            near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
+                    if np.hypot(*(pos[k] - pos[hop])) <= self.channel.v2v_range_m]
+            n = 1 + len(near)
+            v2i = hop >= nv or i >= nv  # an RSU sends too (I2V: relayed control messages)
+            distance = float(np.hypot(*(pos[hop] - pos[i])))
             p = m.multi_slot_success_probability(
                 packet.size_bits, n, distance, self.varpi_v2i if v2i else self.varpi_v2v,
                 self.channel.l0_v2i_m if v2i else self.channel.l0_v2v_m,
