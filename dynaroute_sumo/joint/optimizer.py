@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.routing import metrics as m
 
 
 @dataclass
@@ -120,6 +121,25 @@ class JointInstance:
     collide: float = 0.0  # K / (S C): a data activation hits a given beacon
     plain_offsets: np.ndarray | None = None  # (P, 3): the reachable offsets nearest zero
     heading: np.ndarray = field(default=None)  # (nodes, 2) unit vectors
+    # The channel the network executes (channel.loss_model): "sinr" values data hops and
+    # beacons with the SINR rule (metrics.sinr_hop_success) on the decision's own
+    # same-slot activations and this step's beacon slots; otherwise ``success`` and
+    # ``beacon_success`` (eq. 17-18) with N and ``collide``.
+    rule: str = "paper"
+    channel: object = None  # ChannelConfig (the SINR rule's parameters)
+    packet_bits: int = 8000
+    beacon_bits: int = 2400
+    beacon_mcs: int = 2  # index of the beacons' fixed rate in channel.MCS_RATES_BPS
+    frame_slots: int = 1  # K: slots of one frame
+    step_slots: int = 100  # S: slots of one step
+    beacon_access: np.ndarray | None = None  # this step's beacon code slot * C + channel
+    # Relayed control messages (beacons.relay): per follower row, the copies' paths from
+    # its predecessor to it (node lists); each hop's interference-free success from
+    # ``control_success(distance, v2i)``, tried up to ``control_attempts`` times.
+    control_paths: list = field(default_factory=list)
+    control_success: callable = None
+    control_attempts: int = 1
+    n_vehicles: int = 10**9  # nodes from this index on are RSUs
 
     def __post_init__(self) -> None:
         if self.heading is None:
@@ -255,18 +275,70 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
             near_h = np.hypot(*(p_s[:, g] - p_r[:, h]).T) <= inst.interference_m
             n_cont[:, g] += cochannel & near_g
             n_cont[:, h] += cochannel & near_h
-    p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
+    if inst.rule == "sinr":
+        p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, snd, hop, v2i, p_s,
+                                            p_r, d, ok, t), 0.0)
+    else:
+        p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
-    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i)
+    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok, p_s)
     j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
-def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) -> np.ndarray:
-    """P_fresh (n, followers): the predecessor's beacon arrives, eq. 17 averaged over the
-    horizon at the candidate positions, N = 2 with the probability that one of this
-    step's data activations (first hops sent now, plus the relay's next hop) within
-    interference reach of the follower shares the beacon's slot and channel."""
+def _sinr_data_success(inst: JointInstance, hold, frame, channel, snd, hop, v2i, p_s, p_r, d,
+                       ok, t) -> np.ndarray:
+    """P (n, G) of each first hop under the SINR rule: interferers are the individual's
+    other packets in the same step, frame and channel (all K slots) and, for packets sent
+    in this step, the vehicles beaconing in the frame's slots on its channel; a next hop
+    that beacons in one of them receives nothing there (half-duplex)."""
+    n, G = hold.shape
+    K = inst.frame_slots
+    d_data = np.hypot(*(p_s[:, None, :, :] - p_r[:, :, None, :]).transpose(3, 0, 1, 2))
+    same = ((hold[:, :, None] == hold[:, None, :]) & (frame[:, :, None] == frame[:, None, :])
+            & (channel[:, :, None] == channel[:, None, :]) & ok[:, None, :]
+            & ~np.eye(G, dtype=bool)[None])
+    interferer = np.broadcast_to(np.where(same, d_data, np.inf)[:, :, None, :], (n, G, K, G))
+    blocked = None
+    access = inst.beacon_access
+    if access is not None and len(access):
+        B, C = len(access), inst.channels
+        b_slot, b_ch = access // C, access % C
+        slot = frame[..., None] * K + np.arange(K)  # (n, G, K) the frame's slots
+        pos_b = inst.position[:B][None, None] + inst.velocity[:B][None, None] * t[..., None, None]
+        d_b = np.hypot(*(pos_b - p_r[:, :, None, :]).transpose(3, 0, 1, 2))  # (n, G, B)
+        now = (hold == 0)[..., None]
+        on = ((b_slot == slot[..., None]) & (b_ch == channel[:, :, None, None])
+              & now[..., None] & (np.arange(B) != snd[:, :, None, None]))
+        interferer = np.concatenate([interferer, np.where(on, d_b[:, :, None, :], np.inf)],
+                                    axis=-1)
+        rx_slot = np.where(hop < B, b_slot[np.minimum(hop, B - 1)], -1)
+        blocked = (rx_slot[..., None] == slot) & now
+    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interferer, blocked)[0]
+
+
+def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
+                      ok=None, p_s=None) -> np.ndarray:
+    """P_fresh (n, followers): the probability that follower f gets its predecessor's
+    message in the step, by at least one path: the single-hop beacon or, with relayed
+    control messages, one of the copies' paths (``inst.control_paths``),
+    1 - (1 - P_beacon) prod_paths (1 - P_path).
+
+    P_beacon: ``rule = "sinr"``: this step's beacon at its slot and channel
+    (``beacon_access``) by the SINR rule at the beacon rate, with the other beacons of
+    the code and the decision's data first hops in that slot and channel as interference,
+    0 when the follower sends data in that slot (half-duplex); otherwise eq. 17 averaged
+    over the horizon at the candidate positions, N = 2 with the probability that one of
+    this step's data activations (first hops sent now, plus the relay's next hop) within
+    interference reach of the follower shares the beacon's slot and channel.
+
+    P_path: the product over its hops of 1 - (1 - p q)^attempts: p the hop's
+    interference-free success, q the probability that no data activation of the step
+    spoils it: the copy's slot is not known ahead (the MAC sends it), so an activation
+    whose sender is within interference reach of the hop's receiver hits it with
+    probability K / (S C) (``collide``), and one the receiver itself sends blocks it with
+    probability K / S (half-duplex, one radio).
+    """
     n = moved.shape[0]
     rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
     out = np.ones((n, len(inst.followers)))
@@ -274,6 +346,40 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) ->
         return out
     me = np.array([inst.followers[r].node for r in rows])
     pred = np.array([inst.followers[r].predecessor for r in rows])
+    now = hold == 0
+    pos = inst.position
+    activations = ((snd, now), (hop, now & ~v2i))  # the relay forwards in the step
+    if inst.rule == "sinr":
+        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, p_s, me, pred)
+    else:
+        direct = _paper_beacon(inst, moved, rows, me, pred, activations)
+    if inst.control_paths:
+        miss = 1.0 - direct
+        hit_receiver = min(1.0, inst.frame_slots / max(inst.step_slots, 1))
+        for k, r in enumerate(rows):
+            for path in inst.control_paths[r] if r < len(inst.control_paths) else ():
+                p_path = np.ones(n)
+                for a, b in zip(path, path[1:], strict=False):
+                    dist = float(np.hypot(*(pos[b] - pos[a])))
+                    link_v2i = max(a, b) >= inst.n_vehicles
+                    p = float(inst.control_success(dist, link_v2i))
+                    q = np.ones(n)
+                    for senders, active in activations:
+                        near = np.hypot(*(pos[senders] - pos[b]).transpose(2, 0, 1)) \
+                            <= inst.interference_m
+                        q *= np.prod(np.where(active & (senders == b), 1.0 - hit_receiver,
+                                              np.where(active & near & (senders != a),
+                                                       1.0 - inst.collide, 1.0)), axis=1)
+                    p_path *= 1.0 - (1.0 - p * q) ** inst.control_attempts
+                miss[:, k] *= 1.0 - p_path
+        direct = 1.0 - miss
+    out[:, rows] = direct
+    return out
+
+
+def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np.ndarray:
+    """Eq. 17's beacon freshness (n, F) over the horizon (see :func:`fresh_probability`)."""
+    n = moved.shape[0]
     # at the horizon's steps the displacement is moved[..., k] itself: no interpolation
     t = inst.horizon_t[:, None]
     a0 = inst.position[me][:, None] + inst.velocity[me][:, None] * t  # (F, T, 2)
@@ -287,17 +393,57 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) ->
     d = np.hypot(*(a - b).transpose(3, 0, 1, 2))
     p1 = inst.beacon_success(d, 1.0).mean(axis=2)
     p2 = inst.beacon_success(d, 2.0).mean(axis=2)
-    now = hold == 0
     pos = inst.position
     clear = np.ones((n, len(rows)))
-    for senders, active in ((snd, now), (hop, now & ~v2i)):  # relay forwards in the step
+    for senders, active in activations:
         near = np.hypot(*(pos[senders][:, :, None, :] - pos[me][None, None]).transpose(
             3, 0, 1, 2)) <= inst.interference_m  # (n, G, followers)
         own = senders[:, :, None] == pred[None, None]  # its own beacon's sender: one radio
         hit = active[:, :, None] & near & ~own
         clear *= np.prod(np.where(hit, 1.0 - inst.collide, 1.0), axis=1)
-    out[:, rows] = p1 * clear + p2 * (1.0 - clear)
-    return out
+    return p1 * clear + p2 * (1.0 - clear)
+
+
+def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, p_s, me, pred
+                 ) -> np.ndarray:
+    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`)."""
+    n, F = moved.shape[0], len(me)
+    access = inst.beacon_access
+    if access is None or not len(access):  # no slot known: the interference-free beacon
+        t = np.zeros((n, F))
+        d = np.hypot(*(_displace(inst, moved, np.broadcast_to(me, (n, F)), t)
+                       - _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)).T).T
+        return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
+                                  mcs=inst.beacon_mcs)[0]
+    B, C, K = len(access), inst.channels, inst.frame_slots
+    code = access[pred]
+    slot, ch_b = code // C, code % C
+    t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
+    a = _displace(inst, moved, np.broadcast_to(me, (n, F)), t)  # (n, F, 2)
+    b = _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)
+    d = np.hypot(*(a - b).transpose(2, 0, 1))
+    # other beacons on the same code
+    others = (access[None, :] == code[:, None]) & (np.arange(B)[None] != pred[:, None]) \
+        & (np.arange(B)[None] != me[:, None])  # (F, B)
+    pos_b = inst.position[:B]
+    d_b = np.hypot(*(pos_b[None, None] - a[:, :, None, :]).transpose(3, 0, 1, 2))  # (n, F, B)
+    beacons = np.where(others[None], d_b, np.inf)
+    G = hold.shape[1]
+    if G:  # the decision's first hops sent now, on the beacon's slot and channel
+        on = ((hold == 0) & ok)[:, None, :] & (frame[:, None, :] * K <= slot[None, :, None]) \
+            & (slot[None, :, None] < frame[:, None, :] * K + K)  # (n, F, G)
+        sending_me = on & (snd[:, None, :] == me[None, :, None])
+        on &= (channel[:, None, :] == ch_b[None, :, None]) \
+            & (snd[:, None, :] != pred[None, :, None])
+        d_g = np.hypot(*(p_s[:, None, :, :] - a[:, :, None, :]).transpose(3, 0, 1, 2))
+        data = np.where(on, d_g, np.inf)
+        blocked = sending_me.any(axis=2)
+    else:
+        data, blocked = np.full((n, F, 0), np.inf), np.zeros((n, F), bool)
+    blocked = blocked | (access[me] // C == slot)[None]
+    interferer = np.concatenate([beacons, data], axis=-1)[:, :, None, :]
+    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel, interferer,
+                              blocked[..., None], mcs=inst.beacon_mcs)[0]
 
 
 def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:

@@ -37,7 +37,8 @@ from dynaroute_sumo.joint.optimizer import (
     stale_cost,
 )
 from dynaroute_sumo.joint.scheduler import Instance, Schedule, solve
-from dynaroute_sumo.routing.metrics import slots_needed
+from dynaroute_sumo.routing.control_relay import control_routes
+from dynaroute_sumo.routing.metrics import nominal_slots, slots_needed
 from dynaroute_sumo.routing.routers import DynaRouteRouter, RoutingView
 from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Roster
 
@@ -134,7 +135,8 @@ class SchemeRunner:
         self.fronts: list[dict] = []
         self.ip_status: dict[str, int] = {}
         ch_cfg = config.channel
-        self.k = int(slots_needed(config.data.packet_bits, config.data.bits_per_slot))
+        # a frame is the K slots the network plans a data hop with (its MCS's under sinr)
+        self.k = int(nominal_slots(config.data.packet_bits, config.channel, config.data))
         self.varpi_beacon = ch.varpi_linear(ch_cfg.varpi_dbm, ch_cfg.tx_power_dbm,
                                             ch_cfg.carrier_hz, ch_cfg.eta_los_db)
 
@@ -216,7 +218,25 @@ class SchemeRunner:
             channels=c.channels, frame_s=self.k * c.slot_s, step_s=dt,
             hold_steps=cfg.hold_steps, discount=cfg.hold_discount,
             collide=min(1.0, self.k / (slots * c.channels)),
-            plain_offsets=np.clip(0.0, lo, hi))
+            plain_offsets=np.clip(0.0, lo, hi), rule=c.loss_model, channel=c,
+            packet_bits=bits, beacon_bits=beacon_bits,
+            beacon_mcs=int(ch.mcs_index(c.beacon_rate_mbps * 1e6)), frame_slots=self.k,
+            step_slots=slots, beacon_access=getattr(view, "beacon_access", None),
+            control_paths=self._control_paths(view, followers),
+            control_success=lambda d, v2i: view.success(beacon_bits, d, v2i),
+            control_attempts=config.data.retry_limit + 1,
+            n_vehicles=view.links.nodes.n_vehicles)
+
+    def _control_paths(self, view: RoutingView, followers: list[FollowerCost]) -> list:
+        """Per follower the paths its predecessor's relayed copies take to it this step
+        (``beacons.relay``: control_relay.control_routes, cut where the follower is)."""
+        relay = self.config.beacons.relay
+        if relay == "none" or not followers:
+            return []
+        routes = control_routes(view, self.roster.topology, relay,
+                                self.config.channel.beacon_bits)
+        return [[route[: route.index(f.node) + 1] for origin, route in routes
+                 if origin == f.predecessor and f.node in route[1:]] for f in followers]
 
     def _followers(self, view: RoutingView, horizon: int, dt: float) -> list[FollowerCost]:
         qp = getattr(self.controller, "last_qp", None)

@@ -16,7 +16,7 @@ from dynaroute_sumo.comm.linkgraph import link_expiration_time, staying_time
 __all__ = ["direction_ratio", "hop_success", "link_expiration_time", "link_sinr_db",
            "multi_slot_success_probability", "neighbour_relays", "node_weight",
            "nominal_slots", "path_value", "relay_reliability", "slots_needed",
-           "staying_time", "vehicle_status", "velocity_std"]
+           "sinr_hop_success", "staying_time", "vehicle_status", "velocity_std"]
 
 
 def vehicle_status(queue, q_max: int) -> np.ndarray:
@@ -127,6 +127,48 @@ def hop_success(size_bits, distance_m, v2i, n_contending, channel, data, varpi_v
                                            channel.bandwidth_hz, channel.slot_s,
                                            data.bits_per_slot),
             slots_needed(size_bits, data.bits_per_slot))
+
+
+def sinr_hop_success(size_bits, distance_m, v2i, channel, interferer_m=None, blocked=None,
+                     mcs=None) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K) of a hop under the SINR rule with the slot's transmissions known: the
+    packet network's rule (``PacketNetwork._sinr_success``) over arrays.
+
+    The sender's MCS comes from the link's interference-free SINR (``channel.best_mcs``:
+    interference is not known to it) unless ``mcs`` fixes it (beacons: the beacon rate),
+    and with it K; slot s of the K succeeds with the Rayleigh law at that MCS
+    (``channel.mcs_success``) on eq. 11's SINR with the senders at ``interferer_m``
+    (..., S, I) [m] from the receiver (inf: none) as interference, and fails where
+    ``blocked`` (..., S) (the receiver sends in it: half-duplex). Slots past the S given
+    are interference-free. An interferer's power is eq. 10 at the 3-D distance with the
+    receiver's link model (RSU gain and L_V2I,0 when ``v2i``). Without ``interferer_m``
+    and ``mcs`` this is :func:`hop_success` under ``loss_model = "sinr"``.
+    """
+    c = channel
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sinr0 = link_sinr_db(distance_m, v2i, c)
+    if mcs is None:
+        mcs = ch.best_mcs(sinr0, size_bits, c.slot_s, noise, c.implementation_margin_db)
+    mcs = np.broadcast_to(mcs, np.shape(sinr0))
+    k = ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+    clear_slot = np.take_along_axis(ch.mcs_success(sinr0, noise, c.implementation_margin_db),
+                                    mcs[..., None], axis=-1)[..., 0]
+    if interferer_m is None:
+        return clear_slot ** k, k
+    v2i_i = np.asarray(v2i)[..., None, None]
+    i_mw = ch.dbm_to_mw(link_sinr_db(np.asarray(interferer_m, dtype=float), v2i_i, c)
+                        + noise).sum(axis=-1)  # (..., S)
+    signal = np.asarray(sinr0)[..., None] + noise
+    sinr = ch.sinr_db(signal, 0.0, noise, i_mw)
+    rise = ch.mw_to_dbm(1.0 + i_mw / ch.dbm_to_mw(noise))  # 10 log10((N + I) / N)
+    per = np.take_along_axis(ch.mcs_success(sinr, noise, c.implementation_margin_db, rise),
+                             mcs[..., None, None], axis=-1)[..., 0]
+    if blocked is not None:
+        per = np.where(blocked, 0.0, per)
+    n_slots = per.shape[-1]
+    counts = np.arange(n_slots) < k[..., None]
+    beyond = np.maximum(k - n_slots, 0)
+    return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond, k
 
 
 def node_weight(status, n_path, reliability, kappa1: float, kappa2: float, kappa3: float):

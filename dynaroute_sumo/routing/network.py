@@ -198,6 +198,7 @@ class PacketNetwork:
                            heard_queue=held, heard_at=t)
         self.view = view
         view.first_slot = base
+        view.beacon_access = beacon_access
         if control is not None:
             self.send_control(t, links, control(view))
         if assign is not None:

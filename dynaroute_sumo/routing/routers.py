@@ -48,6 +48,7 @@ class RoutingView:
     heard_queue: np.ndarray | None = None  # queues as last beaconed; None = ``queue``
     heard_at: float | None = None  # when the heard queues were sent [s]
     first_slot: int = 0  # global index of the step's first slot (schedules use it)
+    beacon_access: np.ndarray | None = None  # this step's beacon code per vehicle (schemes)
 
     def __post_init__(self) -> None:
         links = self.links

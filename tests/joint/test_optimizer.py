@@ -197,3 +197,78 @@ def test_same_seed_same_decision():
     a, b = (JointOptimizer(load_scenario(SCENARIO), seed=3, generations=2, j_budget=1e6)
             .solve(_edge_case()) for _ in range(2))
     assert np.array_equal(a.x, b.x) and a.Y == b.Y and a.J == b.J
+
+
+def _sinr(inst, access):
+    """The instance on the SINR rule the network executes, beacons on ``access`` codes."""
+    inst.rule, inst.channel = "sinr", load_scenario(SCENARIO).channel
+    inst.frame_slots, inst.step_slots = 2, 100
+    inst.beacon_access = np.asarray(access)
+    return inst
+
+
+def test_the_rule_the_network_executes_decides_the_hop():
+    # A is worth twice B, eq. 18 (here 0.9 flat) rates both alike; under the SINR rule A's
+    # receiver beacons in the only frame's first slot, on the other channel (half-duplex):
+    # A gets nothing there
+    positions = [[100.0, 0.0], [80.0, 0.0], [180.0, 0.0], [170.0, 0.0]]
+    packet = PacketChoices(1, np.array([2, 3]), np.array([2.0, 1.0]), np.array([False, False]))
+    cfg = load_scenario(SCENARIO)
+    paper = _instance([packet], positions, frames=1, channels=2)
+    paper.hold_steps = 1
+    assert JointOptimizer(cfg, seed=1).solve(paper, free_offsets=False).choice[0] == 0
+    sinr = _sinr(_instance([packet], positions, frames=1, channels=2), [100, 120, 1, 140])
+    sinr.hold_steps = 1
+    ev = evaluate(sinr, np.vstack([_x(None, [c], [0], [0], [0, 0, 0]) for c in (0, 1)]))
+    assert ev["P"][0, 0] == 0.0 and ev["P"][1, 0] > 0.9
+    assert JointOptimizer(cfg, seed=1).solve(sinr, free_offsets=False).choice[0] == 1
+    # with the beacon elsewhere A is back
+    sinr.beacon_access = np.array([100, 120, 61, 140])
+    assert JointOptimizer(cfg, seed=1).solve(sinr, free_offsets=False).choice[0] == 0
+
+
+def test_data_in_the_beacons_slot_spoils_it_under_sinr():
+    # the predecessor (0) beacons in slot 1; a packet from node 3, 20 m behind the
+    # follower, in frame 0 (slots 0-1) on that channel interferes with it
+    positions = [[100.0, 0.0], [80.0, 0.0], [160.0, 0.0], [60.0, 0.0]]
+    packet = PacketChoices(3, np.array([2]), np.array([1.0]), np.array([False]))
+    inst = _sinr(_instance([packet], positions, frames=10, channels=1, stale=50.0),
+                 [1, 40, 41, 42])
+    frame0, frame5, held = (evaluate(inst, _x(None, [0], [h], [f], [0, 0, 0]))
+                            for h, f in ((0, 0), (0, 5), (1, 0)))
+    assert held["p_fresh"][0, 0] == frame5["p_fresh"][0, 0] > 0.99
+    assert frame0["p_fresh"][0, 0] < 0.5 * frame5["p_fresh"][0, 0]
+    assert frame0["J_comm"][0] > frame5["J_comm"][0]
+    # the follower sending in the beacon's slot hears nothing (half-duplex)
+    own = PacketChoices(1, np.array([2]), np.array([1.0]), np.array([False]))
+    inst = _sinr(_instance([own], positions, frames=10, channels=1, stale=50.0), [1, 40, 41, 42])
+    assert evaluate(inst, _x(None, [0], [0], [0], [0, 0, 0]))["p_fresh"][0, 0] == 0.0
+
+
+def test_a_data_hop_that_spoils_the_relayed_copy_costs_j_and_is_avoided():
+    # No beacon gets through (P_beacon = 0); the predecessor's copy goes 0 -> RSU 5 -> 1.
+    # Candidate A (node 4) forwards next to the RSU and the follower, B (node 6) far away.
+    positions = [[100.0, 0.0], [80.0, 0.0], [1000.0, 0.0], [180.0, 0.0], [70.0, 0.0],
+                 [90.0, 10.0], [300.0, 0.0]]
+    packet = PacketChoices(3, np.array([4, 6]), np.array([1.0, 1.0]), np.array([False, False]))
+    cfg = load_scenario(SCENARIO)
+
+    def instance(paths):
+        inst = _instance([packet], positions, stale=50.0, collide=0.5,
+                         beacon=lambda d, n: np.zeros_like(d))
+        inst.interference_m, inst.n_vehicles = 50.0, 5
+        inst.control_paths, inst.control_success = paths, lambda d, v2i: 0.9
+        return inst
+
+    x = np.vstack([_x(None, [c], [0], [0], [0, 0, 0]) for c in (0, 1)])
+    plain = evaluate(instance([]), x)
+    assert plain["J_comm"][0] == plain["J_comm"][1] == pytest.approx(50.0)
+    route = lambda paths: JointOptimizer(cfg, seed=1).solve(  # noqa: E731
+        instance(paths), free_offsets=False).choice[0]
+    assert route([]) == 0  # greedy: A
+    relayed = evaluate(instance([[[0, 5, 1]]]), x)
+    # B: both hops clear, P = 0.81; A: each hop hit with probability 0.5 by A's relay
+    assert relayed["p_fresh"][1, 0] == pytest.approx(0.81)
+    assert relayed["p_fresh"][0, 0] == pytest.approx(0.45 ** 2)
+    assert relayed["J_comm"][0] > relayed["J_comm"][1]
+    assert route([[[0, 5, 1]]]) == 1

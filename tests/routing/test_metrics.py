@@ -76,3 +76,35 @@ def test_hop_success_sees_the_rate_under_the_sinr_rule():
     # V2I: the RSU's antenna gain and mast height enter the link's SINR
     assert m.link_sinr_db(100.0, True, sinr_channel) > m.link_sinr_db(100.0, False,
                                                                        sinr_channel)
+
+
+def test_sinr_hop_success_with_known_interferers_is_the_networks_rule_by_hand():
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.config import ChannelConfig, DataConfig
+
+    c = ChannelConfig(loss_model="sinr")
+    # no interferer: the router's estimate (hop_success), array in, array out
+    d = np.array([50.0, 400.0])
+    p0, k0 = m.sinr_hop_success(8000, d, False, c)
+    hop = m.hop_success(8000, d, False, 1, c, DataConfig(), 1.0, 1.0)
+    assert np.allclose(p0, hop[0]) and (k0 == hop[1]).all()
+    # one interferer 300 m from the receiver in the hop's slots, by hand
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sig = c.tx_power_dbm - ch.path_loss_db(np.hypot(400.0, c.l0_v2v_m), c.carrier_hz,
+                                           c.eta_los_db)
+    i_dbm = c.tx_power_dbm - ch.path_loss_db(np.hypot(300.0, c.l0_v2v_m), c.carrier_hz,
+                                             c.eta_los_db)
+    mcs = int(ch.best_mcs(sig - noise, 8000, c.slot_s, noise, c.implementation_margin_db))
+    k = int(ch.mcs_slots(8000, ch.MCS_RATES_BPS[mcs], c.slot_s))
+    sinr = sig - ch.mw_to_dbm(ch.dbm_to_mw(noise) + ch.dbm_to_mw(i_dbm))
+    per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
+                            sig, ch.MCS_SENSITIVITY_DBM[mcs])
+    interferer = np.full((k, 1), 300.0)
+    p1, k1 = m.sinr_hop_success(8000, 400.0, False, c, interferer)
+    assert k1 == k and p1 == pytest.approx(per ** k) and p1 < p0[1]
+    # an interferer in one slot only; the receiver sending in a slot: nothing gets through
+    one = np.array([[300.0], [np.inf]])[:k]
+    assert m.sinr_hop_success(8000, 400.0, False, c, one)[0] == pytest.approx(
+        per * p0[1] ** ((k - 1) / k))
+    assert m.sinr_hop_success(8000, 400.0, False, c, interferer,
+                              np.eye(k, dtype=bool)[0])[0] == 0.0

@@ -230,3 +230,23 @@ def test_an_rsu_downlink_is_valued_as_its_uplink_and_a_copy_at_its_own_size(stra
     assert 0.05 < up < 1.0 and down == pytest.approx(up)
     sizes = [network._mcs(0, 2, pos, 2, bits) for bits in (2400, 8000)]
     assert sizes[0] < sizes[1]  # every rate fits 2400 bit in a slot: the most robust wins
+
+
+def test_the_joint_schemes_sinr_rule_is_the_networks(straight_road):
+    """metrics.sinr_hop_success (what the joint optimiser values a hop with) gives the
+    network's success on the same geometry and slot: alone, with a same-slot interferer,
+    and with the receiver sending (half-duplex)."""
+    from dynaroute_sumo.routing import metrics as m
+
+    network, config = _sinr_network(straight_road)
+    pos = np.array([[0.0, 0.0], [150.0, 0.0], [210.0, 0.0]])
+    quiet = np.array([90 * 2, 91 * 2, 92 * 2])
+    k = network._slots(0, 1, _packet(), pos, 3)
+    alone = network._sinr_success(0, 1, 0, 5, k, pos, 3, quiet, {})
+    hit = network._sinr_success(0, 1, 0, 5, k, pos, 3, quiet, {5 * 2: [0, 2]})
+    c = config.channel
+    assert m.sinr_hop_success(8000, 150.0, False, c)[0] == pytest.approx(alone)
+    assert m.sinr_hop_success(8000, 150.0, False, c, np.full((k, 1), 60.0))[0] == \
+        pytest.approx(hit)
+    assert m.sinr_hop_success(8000, 150.0, False, c, np.full((k, 1), np.inf),
+                              np.ones(k, bool))[0] == 0.0
