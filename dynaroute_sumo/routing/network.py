@@ -237,7 +237,7 @@ class PacketNetwork:
                     if packet.waiting_since is None:
                         packet.waiting_since = now
                     elif now - packet.waiting_since > self.cfg.route_wait_s:
-                        queues[channel].popleft()
+                        queues[channel].remove(packet)
                         self._count(node, -1)
                         self._drop(packet, "no_route", now)
                     continue
@@ -383,12 +383,16 @@ class PacketNetwork:
             while q and now - q[0].created_s > self._deadline(q[0]):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
-            # a packet the schedule plans (or the joint scheme holds) waits for its slot
-            if q and q[0].created_s <= now and not q[0].plan and q[0].hold_until <= now \
-                    and (best is None
-                                                 or q[0].created_s < queues[best][0].created_s):
-                best = c
-        return (best, queues[best][0]) if best is not None else (None, None)
+            # a packet the schedule plans (or the joint scheme holds) waits for its slot;
+            # control copies queued behind it go on (up to their own deadline)
+            head = q[0] if q else None
+            if head is not None and (head.plan or head.hold_until > now):
+                head = next((p for p in q if p.kind == "control" and not p.plan
+                             and now - p.created_s <= self._deadline(p)), None)
+            if head is not None and head.created_s <= now and (
+                    best is None or head.created_s < best[1].created_s):
+                best = (c, head)
+        return best if best is not None else (None, None)
 
     def _deadline(self, packet: Packet) -> float:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s

@@ -250,3 +250,24 @@ def test_the_joint_schemes_sinr_rule_is_the_networks(straight_road):
         pytest.approx(hit)
     assert m.sinr_hop_success(8000, 150.0, False, c, np.full((k, 1), np.inf),
                               np.ones(k, bool))[0] == 0.0
+
+
+def test_a_held_data_packet_does_not_block_the_control_copy_behind_it(straight_road):
+    """The joint scheme holds a data packet at its source (hold_until); a control copy
+    queued behind it in the same FIFO is sent meanwhile, until its own deadline."""
+    from collections import deque
+
+    from dynaroute_sumo.routing.network import Packet
+
+    network, _ = _sinr_network(straight_road)
+    queues = [deque()]
+    data = Packet(0, "s0->rsu0", "s0", "rsu0", 8000, 0.0, hold_until=0.5)
+    copy = Packet(-1, "control", "s0", "s1", 2400, 0.05, kind="control")
+    queues[0].extend([data, copy])
+    assert network._head("s0", queues, 0.1) == (0, copy)
+    late = network.control_max_age_s + 0.05 + 1e-6
+    assert network._head("s0", queues, late) == (None, None)  # the copy is too old
+    assert network._head("s0", queues, 0.6) == (0, data)  # the hold is over
+    # without a hold, FIFO as before: the data packet goes first
+    data.hold_until = -np.inf
+    assert network._head("s0", queues, 0.1) == (0, data)
