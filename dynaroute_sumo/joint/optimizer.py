@@ -98,6 +98,9 @@ class PacketChoices:
 
 @dataclass
 class JointInstance:
+    """One step's eq. 25 instance; not changed once evaluated (its interference geometry
+    is cached on it)."""
+
     packets: list[PacketChoices]
     position: np.ndarray  # (nodes, 2) now [m]
     velocity: np.ndarray  # (nodes, 2) [m/s]
@@ -276,49 +279,99 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
             n_cont[:, g] += cochannel & near_g
             n_cont[:, h] += cochannel & near_h
     if inst.rule == "sinr":
-        p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, snd, hop, v2i, p_s,
-                                            p_r, d, ok, t), 0.0)
+        p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
+                     0.0)
     else:
         p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
-    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok, p_s)
+    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
     j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
-def _sinr_data_success(inst: JointInstance, hold, frame, channel, snd, hop, v2i, p_s, p_r, d,
-                       ok, t) -> np.ndarray:
+def _sinr_tables(inst: JointInstance) -> dict:
+    """The step's interference geometry, computed once per instance (it does not depend
+    on the individual): per packet g and candidate c, the power [mW] of each packet's
+    sender at that candidate's receiver (G, C_max, G), the summed power of the beacons of
+    each access code there (G, C_max, S C; the packet's own sender's beacon left out)
+    and the receiver's beacon slot (-1: none, or an RSU); per follower, the power of
+    the other beacons on its predecessor's code, and of each packet's sender, at it.
+    Interferers are taken at their positions at the step's start (offsets move them by
+    centimetres within a step)."""
+    cached = inst.__dict__.get("_sinr")
+    if cached is not None:
+        return cached
+    c, pos = inst.channel, inst.position
+    G = inst.n_packets
+    width = max((len(p.hops) for p in inst.packets), default=1)
+    hops = np.zeros((G, width), int)
+    v2i = np.zeros((G, width), bool)
+    for g, p in enumerate(inst.packets):
+        hops[g, :len(p.hops)], v2i[g, :len(p.hops)] = p.hops, p.v2i
+        hops[g, len(p.hops):] = p.hops[-1]
+    snd = np.array([p.sender for p in inst.packets], dtype=int)
+
+    def power(src, rx, rx_v2i):
+        d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
+        return m.received_power_mw(d, rx_v2i, c)
+
+    out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
+    access = inst.beacon_access
+    B = 0 if access is None else len(access)
+    codes = inst.step_slots * inst.channels
+    if B:
+        vehicles = np.arange(B)
+        pb = power(vehicles[None, None, :], hops[:, :, None], v2i[:, :, None])  # (G, Cm, B)
+        pb[(vehicles[None, None] == snd[:, None, None]) | (vehicles == hops[..., None])] = 0.0
+        onehot = np.zeros((B, codes))
+        onehot[vehicles, np.minimum(access, codes - 1)] = access < codes
+        out["beacon"] = pb @ onehot
+        out["rx_slot"] = np.where(hops < B, access[np.minimum(hops, B - 1)] // inst.channels,
+                                  -1)
+    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    if rows and B:
+        me = np.array([inst.followers[r].node for r in rows])
+        pred = np.array([inst.followers[r].predecessor for r in rows])
+        code = access[pred]
+        others = (access[None, :] == code[:, None]) & (vehicles[None] != pred[:, None]) \
+            & (vehicles[None] != me[:, None])
+        out["beacon_f"] = np.where(others, power(vehicles[None, :], me[:, None], False),
+                                   0.0).sum(axis=1)
+        out["data_f"] = power(snd[None, :], me[:, None], False)  # (F, G)
+    inst.__dict__["_sinr"] = out
+    return out
+
+
+def _sinr_data_success(inst: JointInstance, hold, frame, channel, choice, v2i, d, ok
+                       ) -> np.ndarray:
     """P (n, G) of each first hop under the SINR rule: interferers are the individual's
     other packets in the same step, frame and channel (all K slots) and, for packets sent
     in this step, the vehicles beaconing in the frame's slots on its channel; a next hop
     that beacons in one of them receives nothing there (half-duplex)."""
     n, G = hold.shape
-    K = inst.frame_slots
-    d_data = np.hypot(*(p_s[:, None, :, :] - p_r[:, :, None, :]).transpose(3, 0, 1, 2))
+    K, tab = inst.frame_slots, _sinr_tables(inst)
     same = ((hold[:, :, None] == hold[:, None, :]) & (frame[:, :, None] == frame[:, None, :])
             & (channel[:, :, None] == channel[:, None, :]) & ok[:, None, :]
             & ~np.eye(G, dtype=bool)[None])
-    interferer = np.broadcast_to(np.where(same, d_data, np.inf)[:, :, None, :], (n, G, K, G))
+    g_idx = np.arange(G)
+    data = tab["data"][g_idx[None, :, None], choice[:, :, None], g_idx[None, None, :]]
+    interference = np.broadcast_to(np.sum(same * data, axis=2)[..., None], (n, G, K))
     blocked = None
-    access = inst.beacon_access
-    if access is not None and len(access):
-        B, C = len(access), inst.channels
-        b_slot, b_ch = access // C, access % C
+    if "beacon" in tab:
         slot = frame[..., None] * K + np.arange(K)  # (n, G, K) the frame's slots
-        pos_b = inst.position[:B][None, None] + inst.velocity[:B][None, None] * t[..., None, None]
-        d_b = np.hypot(*(pos_b - p_r[:, :, None, :]).transpose(3, 0, 1, 2))  # (n, G, B)
+        code = slot * inst.channels + channel[..., None]
+        codes = tab["beacon"].shape[-1]
         now = (hold == 0)[..., None]
-        on = ((b_slot == slot[..., None]) & (b_ch == channel[:, :, None, None])
-              & now[..., None] & (np.arange(B) != snd[:, :, None, None]))
-        interferer = np.concatenate([interferer, np.where(on, d_b[:, :, None, :], np.inf)],
-                                    axis=-1)
-        rx_slot = np.where(hop < B, b_slot[np.minimum(hop, B - 1)], -1)
-        blocked = (rx_slot[..., None] == slot) & now
-    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interferer, blocked)[0]
+        beacons = tab["beacon"][g_idx[None, :, None], choice[..., None],
+                                np.minimum(code, codes - 1)]
+        interference = interference + np.where(now & (code < codes), beacons, 0.0)
+        blocked = (tab["rx_slot"][g_idx[None, :], choice][..., None] == slot) & now
+    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interference,
+                              blocked)[0]
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
-                      ok=None, p_s=None) -> np.ndarray:
+                      ok=None) -> np.ndarray:
     """P_fresh (n, followers): the probability that follower f gets its predecessor's
     message in the step, by at least one path: the single-hop beacon or, with relayed
     control messages, one of the copies' paths (``inst.control_paths``),
@@ -350,7 +403,7 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, ch
     pos = inst.position
     activations = ((snd, now), (hop, now & ~v2i))  # the relay forwards in the step
     if inst.rule == "sinr":
-        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, p_s, me, pred)
+        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, me, pred)
     else:
         direct = _paper_beacon(inst, moved, rows, me, pred, activations)
     if inst.control_paths:
@@ -404,46 +457,34 @@ def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np
     return p1 * clear + p2 * (1.0 - clear)
 
 
-def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, p_s, me, pred
+def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, pred
                  ) -> np.ndarray:
     """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`)."""
     n, F = moved.shape[0], len(me)
     access = inst.beacon_access
-    if access is None or not len(access):  # no slot known: the interference-free beacon
-        t = np.zeros((n, F))
-        d = np.hypot(*(_displace(inst, moved, np.broadcast_to(me, (n, F)), t)
-                       - _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)).T).T
-        return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
-                                  mcs=inst.beacon_mcs)[0]
-    B, C, K = len(access), inst.channels, inst.frame_slots
-    code = access[pred]
-    slot, ch_b = code // C, code % C
-    t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
+    t = np.zeros((n, F))
+    if access is not None and len(access):
+        slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
+        t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
     a = _displace(inst, moved, np.broadcast_to(me, (n, F)), t)  # (n, F, 2)
     b = _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)
     d = np.hypot(*(a - b).transpose(2, 0, 1))
-    # other beacons on the same code
-    others = (access[None, :] == code[:, None]) & (np.arange(B)[None] != pred[:, None]) \
-        & (np.arange(B)[None] != me[:, None])  # (F, B)
-    pos_b = inst.position[:B]
-    d_b = np.hypot(*(pos_b[None, None] - a[:, :, None, :]).transpose(3, 0, 1, 2))  # (n, F, B)
-    beacons = np.where(others[None], d_b, np.inf)
-    G = hold.shape[1]
-    if G:  # the decision's first hops sent now, on the beacon's slot and channel
+    if access is None or not len(access):  # no slot known: the interference-free beacon
+        return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
+                                  mcs=inst.beacon_mcs)[0]
+    tab, K = _sinr_tables(inst), inst.frame_slots
+    interference = np.broadcast_to(tab["beacon_f"], (n, F))
+    blocked = np.broadcast_to(access[me] // inst.channels == slot, (n, F))
+    if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
         on = ((hold == 0) & ok)[:, None, :] & (frame[:, None, :] * K <= slot[None, :, None]) \
             & (slot[None, :, None] < frame[:, None, :] * K + K)  # (n, F, G)
-        sending_me = on & (snd[:, None, :] == me[None, :, None])
+        blocked = blocked | np.any(on & (snd[:, None, :] == me[None, :, None]), axis=2)
         on &= (channel[:, None, :] == ch_b[None, :, None]) \
             & (snd[:, None, :] != pred[None, :, None])
-        d_g = np.hypot(*(p_s[:, None, :, :] - a[:, :, None, :]).transpose(3, 0, 1, 2))
-        data = np.where(on, d_g, np.inf)
-        blocked = sending_me.any(axis=2)
-    else:
-        data, blocked = np.full((n, F, 0), np.inf), np.zeros((n, F), bool)
-    blocked = blocked | (access[me] // C == slot)[None]
-    interferer = np.concatenate([beacons, data], axis=-1)[:, :, None, :]
-    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel, interferer,
-                              blocked[..., None], mcs=inst.beacon_mcs)[0]
+        interference = interference + np.sum(on * tab["data_f"][None], axis=2)
+    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
+                              interference[..., None], blocked[..., None],
+                              mcs=inst.beacon_mcs)[0]
 
 
 def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:

@@ -15,8 +15,8 @@ from dynaroute_sumo.comm.linkgraph import link_expiration_time, staying_time
 
 __all__ = ["direction_ratio", "hop_success", "link_expiration_time", "link_sinr_db",
            "multi_slot_success_probability", "neighbour_relays", "node_weight",
-           "nominal_slots", "path_value", "relay_reliability", "slots_needed",
-           "sinr_hop_success", "staying_time", "vehicle_status", "velocity_std"]
+           "nominal_slots", "path_value", "received_power_mw", "relay_reliability",
+           "slots_needed", "sinr_hop_success", "staying_time", "vehicle_status", "velocity_std"]
 
 
 def vehicle_status(queue, q_max: int) -> np.ndarray:
@@ -129,7 +129,16 @@ def hop_success(size_bits, distance_m, v2i, n_contending, channel, data, varpi_v
             slots_needed(size_bits, data.bits_per_slot))
 
 
-def sinr_hop_success(size_bits, distance_m, v2i, channel, interferer_m=None, blocked=None,
+def received_power_mw(distance_m, v2i, channel) -> np.ndarray:
+    """Mean power a sender's transmission arrives with at a receiver ``distance_m`` away,
+    eq. 10 at the 3-D distance (RSU gain and L_V2I,0 when ``v2i``) [mW]: an interferer's
+    contribution to eq. 11's I (inf: 0)."""
+    c = channel
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    return ch.dbm_to_mw(link_sinr_db(np.asarray(distance_m, dtype=float), v2i, c) + noise)
+
+
+def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, blocked=None,
                      mcs=None) -> tuple[np.ndarray, np.ndarray]:
     """(P, K) of a hop under the SINR rule with the slot's transmissions known: the
     packet network's rule (``PacketNetwork._sinr_success``) over arrays.
@@ -137,12 +146,11 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interferer_m=None, blo
     The sender's MCS comes from the link's interference-free SINR (``channel.best_mcs``:
     interference is not known to it) unless ``mcs`` fixes it (beacons: the beacon rate),
     and with it K; slot s of the K succeeds with the Rayleigh law at that MCS
-    (``channel.mcs_success``) on eq. 11's SINR with the senders at ``interferer_m``
-    (..., S, I) [m] from the receiver (inf: none) as interference, and fails where
-    ``blocked`` (..., S) (the receiver sends in it: half-duplex). Slots past the S given
-    are interference-free. An interferer's power is eq. 10 at the 3-D distance with the
-    receiver's link model (RSU gain and L_V2I,0 when ``v2i``). Without ``interferer_m``
-    and ``mcs`` this is :func:`hop_success` under ``loss_model = "sinr"``.
+    (``channel.mcs_success``) on eq. 11's SINR with ``interference_mw`` (..., S) [mW]
+    (:func:`received_power_mw` summed over the slot's other senders on the channel), and
+    fails where ``blocked`` (..., S) (the receiver sends in it: half-duplex). Slots past
+    the S given are interference-free. Without ``interference_mw`` and ``mcs`` this is
+    :func:`hop_success` under ``loss_model = "sinr"``.
     """
     c = channel
     noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
@@ -153,11 +161,9 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interferer_m=None, blo
     k = ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
     clear_slot = np.take_along_axis(ch.mcs_success(sinr0, noise, c.implementation_margin_db),
                                     mcs[..., None], axis=-1)[..., 0]
-    if interferer_m is None:
+    if interference_mw is None:
         return clear_slot ** k, k
-    v2i_i = np.asarray(v2i)[..., None, None]
-    i_mw = ch.dbm_to_mw(link_sinr_db(np.asarray(interferer_m, dtype=float), v2i_i, c)
-                        + noise).sum(axis=-1)  # (..., S)
+    i_mw = np.asarray(interference_mw, dtype=float)
     signal = np.asarray(sinr0)[..., None] + noise
     sinr = ch.sinr_db(signal, 0.0, noise, i_mw)
     rise = ch.mw_to_dbm(1.0 + i_mw / ch.dbm_to_mw(noise))  # 10 log10((N + I) / N)

@@ -223,7 +223,8 @@ def test_the_rule_the_network_executes_decides_the_hop():
     assert ev["P"][0, 0] == 0.0 and ev["P"][1, 0] > 0.9
     assert JointOptimizer(cfg, seed=1).solve(sinr, free_offsets=False).choice[0] == 1
     # with the beacon elsewhere A is back
-    sinr.beacon_access = np.array([100, 120, 61, 140])
+    sinr = _sinr(_instance([packet], positions, frames=1, channels=2), [100, 120, 61, 140])
+    sinr.hold_steps = 1
     assert JointOptimizer(cfg, seed=1).solve(sinr, free_offsets=False).choice[0] == 0
 
 

@@ -99,12 +99,14 @@ def test_sinr_hop_success_with_known_interferers_is_the_networks_rule_by_hand():
     sinr = sig - ch.mw_to_dbm(ch.dbm_to_mw(noise) + ch.dbm_to_mw(i_dbm))
     per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
                             sig, ch.MCS_SENSITIVITY_DBM[mcs])
-    interferer = np.full((k, 1), 300.0)
+    interferer = np.full(k, m.received_power_mw(300.0, False, c))
+    assert interferer[0] == pytest.approx(ch.dbm_to_mw(i_dbm))
     p1, k1 = m.sinr_hop_success(8000, 400.0, False, c, interferer)
     assert k1 == k and p1 == pytest.approx(per ** k) and p1 < p0[1]
     # an interferer in one slot only; the receiver sending in a slot: nothing gets through
-    one = np.array([[300.0], [np.inf]])[:k]
+    one = interferer * (np.arange(k) == 0)
     assert m.sinr_hop_success(8000, 400.0, False, c, one)[0] == pytest.approx(
         per * p0[1] ** ((k - 1) / k))
     assert m.sinr_hop_success(8000, 400.0, False, c, interferer,
                               np.eye(k, dtype=bool)[0])[0] == 0.0
+    assert m.received_power_mw(np.inf, False, c) == 0.0

@@ -246,10 +246,9 @@ def test_the_joint_schemes_sinr_rule_is_the_networks(straight_road):
     hit = network._sinr_success(0, 1, 0, 5, k, pos, 3, quiet, {5 * 2: [0, 2]})
     c = config.channel
     assert m.sinr_hop_success(8000, 150.0, False, c)[0] == pytest.approx(alone)
-    assert m.sinr_hop_success(8000, 150.0, False, c, np.full((k, 1), 60.0))[0] == \
-        pytest.approx(hit)
-    assert m.sinr_hop_success(8000, 150.0, False, c, np.full((k, 1), np.inf),
-                              np.ones(k, bool))[0] == 0.0
+    at_60 = np.full(k, m.received_power_mw(60.0, False, c))
+    assert m.sinr_hop_success(8000, 150.0, False, c, at_60)[0] == pytest.approx(hit)
+    assert m.sinr_hop_success(8000, 150.0, False, c, np.zeros(k), np.ones(k, bool))[0] == 0.0
 
 
 def test_a_held_data_packet_does_not_block_the_control_copy_behind_it(straight_road):
