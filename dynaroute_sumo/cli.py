@@ -129,7 +129,8 @@ def _parser() -> argparse.ArgumentParser:
                      "traffic_iid50data (data flows on), each also with _relay (beacons "
                      "relayed along the platoon and through the RSUs); stoch_ge50 (50%% "
                      "loss held per step, as iid30) and stoch_ge50_relay; joint: "
-                     "straight_case1, straight_case2, lane_merge, multihop. An item "
+                     "straight_case1, straight_case2, lane_merge, multihop, multihop_relay. "
+                     "An item "
                      "FILE.toml adds the conditions of a conditions file: each table [NAME] "
                      "is a TOML fragment merged over the scenario (joint: may name its own "
                      "scenario = DIR)")

@@ -747,6 +747,10 @@ SCHEME_CONDITIONS = {
     "lane_merge": ("lane_merge", STOCHASTIC),
     "multihop": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0},
                                    **STOCHASTIC}),
+    # the multi-hop set-up with the beacons also relayed (platoon and RSU): routing decides
+    # which followers' control copies data spoils (J_comm over the relayed paths)
+    "multihop_relay": ("straight_road", {**NETWORK_SETUP, "data": {"load_pps": 20.0},
+                                         "beacons": {"relay": "platoon+rsu"}, **STOCHASTIC}),
     # the same on the paper's Table-1 channel (issue 13's extra condition)
     "multihop_table1": ("straight_road", deep_merge(NETWORK_SETUP, {
         "channel": TABLE1_CHANNEL, "data": {"load_pps": 20.0}, **STOCHASTIC})),
