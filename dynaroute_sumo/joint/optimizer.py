@@ -168,6 +168,26 @@ def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
     return p + v * t + 0.5 * a * t * t, v + a * t
 
 
+def _stacked(inst: JointInstance) -> dict:
+    """The followers' QP pieces stacked over followers (F, ...), once per instance."""
+    cached = inst.__dict__.get("_stacked")
+    if cached is None:
+        fs = inst.followers
+        cached = {k: np.stack([getattr(f, k) for f in fs])
+                  for k in ("h", "h_inv", "r_p", "r_v", "gp", "gv")}
+        cached["wp"] = np.array([f.wp for f in fs])[:, None]
+        cached["wv"] = np.array([f.wv for f in fs])[:, None]
+        cached["platoon"] = np.array([f.platoon for f in fs], dtype=int)
+        st = cached
+        st["g0"] = 2.0 * (st["wp"] * np.einsum("ft,fts->fs", st["r_p"], st["gp"])
+                          + st["wv"] * np.einsum("ft,fts->fs", st["r_v"], st["gv"]))
+        st["c0"] = (st["wp"][:, 0] * np.sum(st["r_p"] ** 2, axis=1)
+                    + st["wv"][:, 0] * np.sum(st["r_v"] ** 2, axis=1))
+        st["u0"] = np.einsum("ft,fts->fs", st["g0"], st["h_inv"])  # -U*(0)
+        inst.__dict__["_stacked"] = cached
+    return cached
+
+
 def follower_response(inst: JointInstance, offsets: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(J_track (n,), displacement (n, followers, T+1)) for offsets (n, platoons, 3).
@@ -176,19 +196,22 @@ def follower_response(inst: JointInstance, offsets: np.ndarray
     the offsets; J_track is their DMPC cost against the formation's own
     (unshifted) targets, so it is smallest at zero offsets; the displacement is
     how far the predicted positions move, Gamma_p (U*(delta) - U*(0)), with 0 at t = 0.
+    All followers at once (their QP pieces stacked, :func:`_stacked`).
     """
     n = offsets.shape[0]
-    total = np.zeros(n)
     moved = np.zeros((n, len(inst.followers), len(inst.horizon_t) + 1))
-    for r, f in enumerate(inst.followers):
-        dp, dv = offsets_shift(offsets[:, f.platoon], inst.horizon_t)
-        g0 = 2.0 * (f.wp * f.r_p @ f.gp + f.wv * f.r_v @ f.gv)
-        c0 = f.wp * f.r_p @ f.r_p + f.wv * f.r_v @ f.r_v
-        rp, rv = f.r_p[None] - dp, f.r_v[None] - dv  # targets move by +delta
-        g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
-        U = -g @ f.h_inv  # H symmetric
-        total += 0.5 * np.einsum("nt,ts,ns->n", U, f.h, U) + U @ g0 + c0
-        moved[:, r, 1:] = (U + g0 @ f.h_inv) @ f.gp.T
+    if not inst.followers:
+        return np.zeros(n), moved
+    st = _stacked(inst)
+    dp, dv = offsets_shift(offsets[:, st["platoon"]], inst.horizon_t)  # (n, F, T)
+    rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+    g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
+               + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+    U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
+    hu = np.einsum("fts,nfs->nft", st["h"], U)
+    total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
+             + st["c0"]).sum(axis=1)
+    moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
 
 

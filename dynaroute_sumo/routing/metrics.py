@@ -163,12 +163,12 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
                                     mcs[..., None], axis=-1)[..., 0]
     if interference_mw is None:
         return clear_slot ** k, k
-    i_mw = np.asarray(interference_mw, dtype=float)
-    signal = np.asarray(sinr0)[..., None] + noise
-    sinr = ch.sinr_db(signal, 0.0, noise, i_mw)
-    rise = ch.mw_to_dbm(1.0 + i_mw / ch.dbm_to_mw(noise))  # 10 log10((N + I) / N)
-    per = np.take_along_axis(ch.mcs_success(sinr, noise, c.implementation_margin_db, rise),
-                             mcs[..., None, None], axis=-1)[..., 0]
+    signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
+    sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference_mw, dtype=float))
+    # mcs_success at the chosen MCS only (the per-slot law of every MCS is not needed)
+    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
+                                   + c.implementation_margin_db)[..., None], signal,
+                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
     if blocked is not None:
         per = np.where(blocked, 0.0, per)
     n_slots = per.shape[-1]
