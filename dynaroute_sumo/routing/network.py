@@ -389,6 +389,8 @@ class PacketNetwork:
             if head is not None and (head.plan or head.hold_until > now):
                 head = next((p for p in q if p.kind == "control" and not p.plan
                              and now - p.created_s <= self._deadline(p)), None)
+                if head is not None:
+                    self._stat("control_past_held")
             if head is not None and head.created_s <= now and (
                     best is None or head.created_s < best[1].created_s):
                 best = (c, head)

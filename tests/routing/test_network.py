@@ -264,6 +264,7 @@ def test_a_held_data_packet_does_not_block_the_control_copy_behind_it(straight_r
     copy = Packet(-1, "control", "s0", "s1", 2400, 0.05, kind="control")
     queues[0].extend([data, copy])
     assert network._head("s0", queues, 0.1) == (0, copy)
+    assert network.extra_stats["control_past_held"] == 1
     late = network.control_max_age_s + 0.05 + 1e-6
     assert network._head("s0", queues, late) == (None, None)  # the copy is too old
     assert network._head("s0", queues, 0.6) == (0, data)  # the hold is over
