@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynaroute_sumo.config import ScenarioConfig
+from dynaroute_sumo.routing import metrics as m
 
 
 @dataclass
@@ -97,6 +98,9 @@ class PacketChoices:
 
 @dataclass
 class JointInstance:
+    """One step's eq. 25 instance; not changed once evaluated (its interference geometry
+    is cached on it)."""
+
     packets: list[PacketChoices]
     position: np.ndarray  # (nodes, 2) now [m]
     velocity: np.ndarray  # (nodes, 2) [m/s]
@@ -120,6 +124,25 @@ class JointInstance:
     collide: float = 0.0  # K / (S C): a data activation hits a given beacon
     plain_offsets: np.ndarray | None = None  # (P, 3): the reachable offsets nearest zero
     heading: np.ndarray = field(default=None)  # (nodes, 2) unit vectors
+    # The channel the network executes (channel.loss_model): "sinr" values data hops and
+    # beacons with the SINR rule (metrics.sinr_hop_success) on the decision's own
+    # same-slot activations and this step's beacon slots; otherwise ``success`` and
+    # ``beacon_success`` (eq. 17-18) with N and ``collide``.
+    rule: str = "paper"
+    channel: object = None  # ChannelConfig (the SINR rule's parameters)
+    packet_bits: int = 8000
+    beacon_bits: int = 2400
+    beacon_mcs: int = 2  # index of the beacons' fixed rate in channel.MCS_RATES_BPS
+    frame_slots: int = 1  # K: slots of one frame
+    step_slots: int = 100  # S: slots of one step
+    beacon_access: np.ndarray | None = None  # this step's beacon code slot * C + channel
+    # Relayed control messages (beacons.relay): per follower row, the copies' paths from
+    # its predecessor to it (node lists); each hop's interference-free success from
+    # ``control_success(distance, v2i)``, tried up to ``control_attempts`` times.
+    control_paths: list = field(default_factory=list)
+    control_success: callable = None
+    control_attempts: int = 1
+    n_vehicles: int = 10**9  # nodes from this index on are RSUs
 
     def __post_init__(self) -> None:
         if self.heading is None:
@@ -145,6 +168,26 @@ def offsets_shift(offsets: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
     return p + v * t + 0.5 * a * t * t, v + a * t
 
 
+def _stacked(inst: JointInstance) -> dict:
+    """The followers' QP pieces stacked over followers (F, ...), once per instance."""
+    cached = inst.__dict__.get("_stacked")
+    if cached is None:
+        fs = inst.followers
+        cached = {k: np.stack([getattr(f, k) for f in fs])
+                  for k in ("h", "h_inv", "r_p", "r_v", "gp", "gv")}
+        cached["wp"] = np.array([f.wp for f in fs])[:, None]
+        cached["wv"] = np.array([f.wv for f in fs])[:, None]
+        cached["platoon"] = np.array([f.platoon for f in fs], dtype=int)
+        st = cached
+        st["g0"] = 2.0 * (st["wp"] * np.einsum("ft,fts->fs", st["r_p"], st["gp"])
+                          + st["wv"] * np.einsum("ft,fts->fs", st["r_v"], st["gv"]))
+        st["c0"] = (st["wp"][:, 0] * np.sum(st["r_p"] ** 2, axis=1)
+                    + st["wv"][:, 0] * np.sum(st["r_v"] ** 2, axis=1))
+        st["u0"] = np.einsum("ft,fts->fs", st["g0"], st["h_inv"])  # -U*(0)
+        inst.__dict__["_stacked"] = cached
+    return cached
+
+
 def follower_response(inst: JointInstance, offsets: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(J_track (n,), displacement (n, followers, T+1)) for offsets (n, platoons, 3).
@@ -153,19 +196,22 @@ def follower_response(inst: JointInstance, offsets: np.ndarray
     the offsets; J_track is their DMPC cost against the formation's own
     (unshifted) targets, so it is smallest at zero offsets; the displacement is
     how far the predicted positions move, Gamma_p (U*(delta) - U*(0)), with 0 at t = 0.
+    All followers at once (their QP pieces stacked, :func:`_stacked`).
     """
     n = offsets.shape[0]
-    total = np.zeros(n)
     moved = np.zeros((n, len(inst.followers), len(inst.horizon_t) + 1))
-    for r, f in enumerate(inst.followers):
-        dp, dv = offsets_shift(offsets[:, f.platoon], inst.horizon_t)
-        g0 = 2.0 * (f.wp * f.r_p @ f.gp + f.wv * f.r_v @ f.gv)
-        c0 = f.wp * f.r_p @ f.r_p + f.wv * f.r_v @ f.r_v
-        rp, rv = f.r_p[None] - dp, f.r_v[None] - dv  # targets move by +delta
-        g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
-        U = -g @ f.h_inv  # H symmetric
-        total += 0.5 * np.einsum("nt,ts,ns->n", U, f.h, U) + U @ g0 + c0
-        moved[:, r, 1:] = (U + g0 @ f.h_inv) @ f.gp.T
+    if not inst.followers:
+        return np.zeros(n), moved
+    st = _stacked(inst)
+    dp, dv = offsets_shift(offsets[:, st["platoon"]], inst.horizon_t)  # (n, F, T)
+    rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+    g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
+               + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+    U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
+    hu = np.einsum("fts,nfs->nft", st["h"], U)
+    total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
+             + st["c0"]).sum(axis=1)
+    moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
 
 
@@ -255,18 +301,120 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
             near_h = np.hypot(*(p_s[:, g] - p_r[:, h]).T) <= inst.interference_m
             n_cont[:, g] += cochannel & near_g
             n_cont[:, h] += cochannel & near_h
-    p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
+    if inst.rule == "sinr":
+        p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
+                     0.0)
+    else:
+        p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
-    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i)
+    p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
     j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
-def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) -> np.ndarray:
-    """P_fresh (n, followers): the predecessor's beacon arrives, eq. 17 averaged over the
-    horizon at the candidate positions, N = 2 with the probability that one of this
-    step's data activations (first hops sent now, plus the relay's next hop) within
-    interference reach of the follower shares the beacon's slot and channel."""
+def _sinr_tables(inst: JointInstance) -> dict:
+    """The step's interference geometry, computed once per instance (it does not depend
+    on the individual): per packet g and candidate c, the power [mW] of each packet's
+    sender at that candidate's receiver (G, C_max, G), the summed power of the beacons of
+    each access code there (G, C_max, S C; the packet's own sender's beacon left out)
+    and the receiver's beacon slot (-1: none, or an RSU); per follower, the power of
+    the other beacons on its predecessor's code, and of each packet's sender, at it.
+    Interferers are taken at their positions at the step's start (offsets move them by
+    centimetres within a step)."""
+    cached = inst.__dict__.get("_sinr")
+    if cached is not None:
+        return cached
+    c, pos = inst.channel, inst.position
+    G = inst.n_packets
+    width = max((len(p.hops) for p in inst.packets), default=1)
+    hops = np.zeros((G, width), int)
+    v2i = np.zeros((G, width), bool)
+    for g, p in enumerate(inst.packets):
+        hops[g, :len(p.hops)], v2i[g, :len(p.hops)] = p.hops, p.v2i
+        hops[g, len(p.hops):] = p.hops[-1]
+    snd = np.array([p.sender for p in inst.packets], dtype=int)
+
+    def power(src, rx, rx_v2i):
+        d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
+        return m.received_power_mw(d, rx_v2i, c)
+
+    out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
+    access = inst.beacon_access
+    B = 0 if access is None else len(access)
+    codes = inst.step_slots * inst.channels
+    if B:
+        vehicles = np.arange(B)
+        pb = power(vehicles[None, None, :], hops[:, :, None], v2i[:, :, None])  # (G, Cm, B)
+        pb[(vehicles[None, None] == snd[:, None, None]) | (vehicles == hops[..., None])] = 0.0
+        onehot = np.zeros((B, codes))
+        onehot[vehicles, np.minimum(access, codes - 1)] = access < codes
+        out["beacon"] = pb @ onehot
+        out["rx_slot"] = np.where(hops < B, access[np.minimum(hops, B - 1)] // inst.channels,
+                                  -1)
+    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    if rows and B:
+        me = np.array([inst.followers[r].node for r in rows])
+        pred = np.array([inst.followers[r].predecessor for r in rows])
+        code = access[pred]
+        others = (access[None, :] == code[:, None]) & (vehicles[None] != pred[:, None]) \
+            & (vehicles[None] != me[:, None])
+        out["beacon_f"] = np.where(others, power(vehicles[None, :], me[:, None], False),
+                                   0.0).sum(axis=1)
+        out["data_f"] = power(snd[None, :], me[:, None], False)  # (F, G)
+    inst.__dict__["_sinr"] = out
+    return out
+
+
+def _sinr_data_success(inst: JointInstance, hold, frame, channel, choice, v2i, d, ok
+                       ) -> np.ndarray:
+    """P (n, G) of each first hop under the SINR rule: interferers are the individual's
+    other packets in the same step, frame and channel (all K slots) and, for packets sent
+    in this step, the vehicles beaconing in the frame's slots on its channel; a next hop
+    that beacons in one of them receives nothing there (half-duplex)."""
+    n, G = hold.shape
+    K, tab = inst.frame_slots, _sinr_tables(inst)
+    same = ((hold[:, :, None] == hold[:, None, :]) & (frame[:, :, None] == frame[:, None, :])
+            & (channel[:, :, None] == channel[:, None, :]) & ok[:, None, :]
+            & ~np.eye(G, dtype=bool)[None])
+    g_idx = np.arange(G)
+    data = tab["data"][g_idx[None, :, None], choice[:, :, None], g_idx[None, None, :]]
+    interference = np.broadcast_to(np.sum(same * data, axis=2)[..., None], (n, G, K))
+    blocked = None
+    if "beacon" in tab:
+        slot = frame[..., None] * K + np.arange(K)  # (n, G, K) the frame's slots
+        code = slot * inst.channels + channel[..., None]
+        codes = tab["beacon"].shape[-1]
+        now = (hold == 0)[..., None]
+        beacons = tab["beacon"][g_idx[None, :, None], choice[..., None],
+                                np.minimum(code, codes - 1)]
+        interference = interference + np.where(now & (code < codes), beacons, 0.0)
+        blocked = (tab["rx_slot"][g_idx[None, :], choice][..., None] == slot) & now
+    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interference,
+                              blocked)[0]
+
+
+def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
+                      ok=None) -> np.ndarray:
+    """P_fresh (n, followers): the probability that follower f gets its predecessor's
+    message in the step, by at least one path: the single-hop beacon or, with relayed
+    control messages, one of the copies' paths (``inst.control_paths``),
+    1 - (1 - P_beacon) prod_paths (1 - P_path).
+
+    P_beacon: ``rule = "sinr"``: this step's beacon at its slot and channel
+    (``beacon_access``) by the SINR rule at the beacon rate, with the other beacons of
+    the code and the decision's data first hops in that slot and channel as interference,
+    0 when the follower sends data in that slot (half-duplex); otherwise eq. 17 averaged
+    over the horizon at the candidate positions, N = 2 with the probability that one of
+    this step's data activations (first hops sent now, plus the relay's next hop) within
+    interference reach of the follower shares the beacon's slot and channel.
+
+    P_path: the product over its hops of 1 - (1 - p q)^attempts: p the hop's
+    interference-free success, q the probability that no data activation of the step
+    spoils it: the copy's slot is not known ahead (the MAC sends it), so an activation
+    whose sender is within interference reach of the hop's receiver hits it with
+    probability K / (S C) (``collide``), and one the receiver itself sends blocks it with
+    probability K / S (half-duplex, one radio).
+    """
     n = moved.shape[0]
     rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
     out = np.ones((n, len(inst.followers)))
@@ -274,6 +422,40 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) ->
         return out
     me = np.array([inst.followers[r].node for r in rows])
     pred = np.array([inst.followers[r].predecessor for r in rows])
+    now = hold == 0
+    pos = inst.position
+    activations = ((snd, now), (hop, now & ~v2i))  # the relay forwards in the step
+    if inst.rule == "sinr":
+        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, me, pred)
+    else:
+        direct = _paper_beacon(inst, moved, rows, me, pred, activations)
+    if inst.control_paths:
+        miss = 1.0 - direct
+        hit_receiver = min(1.0, inst.frame_slots / max(inst.step_slots, 1))
+        for k, r in enumerate(rows):
+            for path in inst.control_paths[r] if r < len(inst.control_paths) else ():
+                p_path = np.ones(n)
+                for a, b in zip(path, path[1:], strict=False):
+                    dist = float(np.hypot(*(pos[b] - pos[a])))
+                    link_v2i = max(a, b) >= inst.n_vehicles
+                    p = float(inst.control_success(dist, link_v2i))
+                    q = np.ones(n)
+                    for senders, active in activations:
+                        near = np.hypot(*(pos[senders] - pos[b]).transpose(2, 0, 1)) \
+                            <= inst.interference_m
+                        q *= np.prod(np.where(active & (senders == b), 1.0 - hit_receiver,
+                                              np.where(active & near & (senders != a),
+                                                       1.0 - inst.collide, 1.0)), axis=1)
+                    p_path *= 1.0 - (1.0 - p * q) ** inst.control_attempts
+                miss[:, k] *= 1.0 - p_path
+        direct = 1.0 - miss
+    out[:, rows] = direct
+    return out
+
+
+def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np.ndarray:
+    """Eq. 17's beacon freshness (n, F) over the horizon (see :func:`fresh_probability`)."""
+    n = moved.shape[0]
     # at the horizon's steps the displacement is moved[..., k] itself: no interpolation
     t = inst.horizon_t[:, None]
     a0 = inst.position[me][:, None] + inst.velocity[me][:, None] * t  # (F, T, 2)
@@ -287,17 +469,45 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i) ->
     d = np.hypot(*(a - b).transpose(3, 0, 1, 2))
     p1 = inst.beacon_success(d, 1.0).mean(axis=2)
     p2 = inst.beacon_success(d, 2.0).mean(axis=2)
-    now = hold == 0
     pos = inst.position
     clear = np.ones((n, len(rows)))
-    for senders, active in ((snd, now), (hop, now & ~v2i)):  # relay forwards in the step
+    for senders, active in activations:
         near = np.hypot(*(pos[senders][:, :, None, :] - pos[me][None, None]).transpose(
             3, 0, 1, 2)) <= inst.interference_m  # (n, G, followers)
         own = senders[:, :, None] == pred[None, None]  # its own beacon's sender: one radio
         hit = active[:, :, None] & near & ~own
         clear *= np.prod(np.where(hit, 1.0 - inst.collide, 1.0), axis=1)
-    out[:, rows] = p1 * clear + p2 * (1.0 - clear)
-    return out
+    return p1 * clear + p2 * (1.0 - clear)
+
+
+def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, pred
+                 ) -> np.ndarray:
+    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`)."""
+    n, F = moved.shape[0], len(me)
+    access = inst.beacon_access
+    t = np.zeros((n, F))
+    if access is not None and len(access):
+        slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
+        t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
+    a = _displace(inst, moved, np.broadcast_to(me, (n, F)), t)  # (n, F, 2)
+    b = _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)
+    d = np.hypot(*(a - b).transpose(2, 0, 1))
+    if access is None or not len(access):  # no slot known: the interference-free beacon
+        return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
+                                  mcs=inst.beacon_mcs)[0]
+    tab, K = _sinr_tables(inst), inst.frame_slots
+    interference = np.broadcast_to(tab["beacon_f"], (n, F))
+    blocked = np.broadcast_to(access[me] // inst.channels == slot, (n, F))
+    if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
+        on = ((hold == 0) & ok)[:, None, :] & (frame[:, None, :] * K <= slot[None, :, None]) \
+            & (slot[None, :, None] < frame[:, None, :] * K + K)  # (n, F, G)
+        blocked = blocked | np.any(on & (snd[:, None, :] == me[None, :, None]), axis=2)
+        on &= (channel[:, None, :] == ch_b[None, :, None]) \
+            & (snd[:, None, :] != pred[None, :, None])
+        interference = interference + np.sum(on * tab["data_f"][None], axis=2)
+    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
+                              interference[..., None], blocked[..., None],
+                              mcs=inst.beacon_mcs)[0]
 
 
 def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:

@@ -278,3 +278,44 @@ def test_sinr_batch_of_a_slot_equals_each_attempt_alone(straight_road):
     assert batch[0] is None and batch[2] is None and batch[3] is None  # 1 and 2 send
     assert alone[0] == alone[2] == alone[3] == 0.0
     assert batch[1] == alone[1] and 0.0 < batch[1] < 1.0
+
+
+def test_the_joint_schemes_sinr_rule_is_the_networks(straight_road):
+    """metrics.sinr_hop_success (what the joint optimiser values a hop with) gives the
+    network's success on the same geometry and slot: alone, with a same-slot interferer,
+    and with the receiver sending (half-duplex)."""
+    from dynaroute_sumo.routing import metrics as m
+
+    network, config = _sinr_network(straight_road)
+    pos = np.array([[0.0, 0.0], [150.0, 0.0], [210.0, 0.0]])
+    quiet = np.array([90 * 2, 91 * 2, 92 * 2])
+    k = network._slots(0, 1, _packet(), pos, 3)
+    alone = network._sinr_success(0, 1, 0, 5, k, pos, 3, quiet, {})
+    hit = network._sinr_success(0, 1, 0, 5, k, pos, 3, quiet, {5 * 2: [0, 2]})
+    c = config.channel
+    assert m.sinr_hop_success(8000, 150.0, False, c)[0] == pytest.approx(alone)
+    at_60 = np.full(k, m.received_power_mw(60.0, False, c))
+    assert m.sinr_hop_success(8000, 150.0, False, c, at_60)[0] == pytest.approx(hit)
+    assert m.sinr_hop_success(8000, 150.0, False, c, np.zeros(k), np.ones(k, bool))[0] == 0.0
+
+
+def test_a_held_data_packet_does_not_block_the_control_copy_behind_it(straight_road):
+    """The joint scheme holds a data packet at its source (hold_until); a control copy
+    queued behind it in the same FIFO is sent meanwhile, until its own deadline."""
+    from collections import deque
+
+    from dynaroute_sumo.routing.network import Packet
+
+    network, _ = _sinr_network(straight_road)
+    queues = [deque()]
+    data = Packet(0, "s0->rsu0", "s0", "rsu0", 8000, 0.0, hold_until=0.5)
+    copy = Packet(-1, "control", "s0", "s1", 2400, 0.05, kind="control")
+    queues[0].extend([data, copy])
+    assert network._head("s0", queues, 0.1) == (0, copy)
+    assert network.extra_stats["control_past_held"] == 1
+    late = network.control_max_age_s + 0.05 + 1e-6
+    assert network._head("s0", queues, late) == (None, None)  # the copy is too old
+    assert network._head("s0", queues, 0.6) == (0, data)  # the hold is over
+    # without a hold, FIFO as before: the data packet goes first
+    data.hold_until = -np.inf
+    assert network._head("s0", queues, 0.1) == (0, data)
