@@ -42,8 +42,8 @@ sensitivity: $(STAMP)  ## DMPC vs beacon loss 0-100% x 3 leader modes x relay no
 network-experiment: $(STAMP)  ## experiment 1: L_sat sweep, then 7 variants (4 methods, queue term, 2 on the Table-1 channel) x (6 loads + 2 intervals, relative to L_sat) x 5 seeds, and the eq. 19 ablation
 	$(BIN)/dynaroute experiment network --seeds 5 --duration 10 --out $(RESULTS)/experiment_network
 
-joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 6 conditions x 5 seeds
-	$(BIN)/dynaroute experiment joint --seeds 5 --duration 20 --out $(RESULTS)/experiment_joint
+joint-experiment: $(STAMP)  ## joint vs sequential / route-only / control-only, 6 conditions x 5 seeds of 10 s
+	$(BIN)/dynaroute experiment joint --seeds 5 --duration 10 --out $(RESULTS)/experiment_joint
 
 sweep: $(STAMP)  ## small default sweep (load x router, 2 seeds) on all cores -> results/sweeps/load_router/
 	$(BIN)/dynaroute sweep sweeps/load_router.toml --out $(RESULTS)/sweeps/load_router
