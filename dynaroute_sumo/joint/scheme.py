@@ -118,6 +118,8 @@ class SchemeRunner:
         self.cfg = config.joint
         self.config = config
         self.roster = roster
+        # the topology in force (the lane merge changes it; the co-simulation sets it)
+        self.topology = roster.topology
         self.controller = controller
         self.optimizer = JointOptimizer(config, config.simulation.seed,
                                         max_packets=self.cfg.max_packets,
@@ -233,7 +235,7 @@ class SchemeRunner:
         relay = self.config.beacons.relay
         if relay == "none" or not followers:
             return []
-        routes = control_routes(view, self.roster.topology, relay,
+        routes = control_routes(view, self.topology, relay,
                                 self.config.channel.beacon_bits)
         return [[route[: route.index(f.node) + 1] for origin, route in routes
                  if origin == f.predecessor and f.node in route[1:]] for f in followers]
@@ -245,7 +247,7 @@ class SchemeRunner:
         out = []
         h_inv = np.linalg.inv(qp["h"])
         t = dt * np.arange(1, horizon + 1)
-        pred = self.roster.topology.predecessor
+        pred = self.topology.predecessor
         for k, i in enumerate(qp["f"]):
             j = int(pred[i]) if pred[i] != NO_VEHICLE else -1
             accel = max(abs(float(view.accel[j])) if j >= 0 else 0.0,

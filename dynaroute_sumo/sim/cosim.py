@@ -319,6 +319,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                     control = functools.partial(relayed_copies, topology=topology,
                                                 plans=plans, plan_time=plan_time.copy(),
                                                 config=config)
+            scheme.topology = topology  # a merged platoon's predecessors and relay paths
             data_tx = (network.step(states.t, links, access,
                                     *routing_inputs(links, states, background, plans, config),
                                     assign=scheme.assign if scheme.active else None,
