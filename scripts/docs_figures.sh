@@ -100,8 +100,9 @@ channel() {
     copy validate_channel_paper/bin_errors.md validate_channel_paper.md
 }
 
-bench() {  # results/bench.json, docs/bench_overhead.md and docs/bench_scale.md
-    make bench > /dev/null
+bench() {  # results/bench.json, docs/bench_overhead.md, docs/bench_scale.md and the printout
+    make -s bench > "$tmp/bench_report.txt"
+    cp "$tmp/bench_report.txt" docs/bench_report.txt
 }
 
 parts=("$@")
