@@ -347,7 +347,9 @@ def _sinr_tables(inst: JointInstance) -> dict:
         pb = power(vehicles[None, None, :], hops[:, :, None], v2i[:, :, None])  # (G, Cm, B)
         pb[(vehicles[None, None] == snd[:, None, None]) | (vehicles == hops[..., None])] = 0.0
         onehot = np.zeros((B, codes))
-        onehot[vehicles, np.minimum(access, codes - 1)] = access < codes
+        # a vehicle that does not beacon this step (code -1: beacons.period_s > step) is no
+        # beacon interferer
+        onehot[vehicles, np.clip(access, 0, codes - 1)] = (access >= 0) & (access < codes)
         out["beacon"] = pb @ onehot
         out["rx_slot"] = np.where(hops < B, access[np.minimum(hops, B - 1)] // inst.channels,
                                   -1)
@@ -449,6 +451,10 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, ch
                     p_path *= 1.0 - (1.0 - p * q) ** inst.control_attempts
                 miss[:, k] *= 1.0 - p_path
         direct = 1.0 - miss
+    if inst.beacon_access is not None and len(inst.beacon_access):
+        # a step without beacons (beacons.period_s > step: code -1) brings nothing fresh:
+        # the co-simulation sends neither the beacon nor relayed copies then
+        direct = np.where(inst.beacon_access[pred][None, :] < 0, 0.0, direct)
     out[:, rows] = direct
     return out
 

@@ -273,3 +273,24 @@ def test_a_data_hop_that_spoils_the_relayed_copy_costs_j_and_is_avoided():
     assert relayed["p_fresh"][0, 0] == pytest.approx(0.45 ** 2)
     assert relayed["J_comm"][0] > relayed["J_comm"][1]
     assert route([[[0, 5, 1]]]) == 1
+
+
+
+def test_a_step_without_beacons_credits_no_relayed_copy():
+    # beacons.period_s > step: on the steps between beacon rounds cosim passes code -1
+    # for every vehicle and sends neither beacons nor relayed copies, so no decision
+    # makes anything fresh: the copy's path of the test above buys nothing then
+    positions = [[100.0, 0.0], [80.0, 0.0], [1000.0, 0.0], [180.0, 0.0], [70.0, 0.0],
+                 [90.0, 10.0], [300.0, 0.0]]
+    packet = PacketChoices(3, np.array([4, 6]), np.array([1.0, 1.0]), np.array([False, False]))
+    inst = _instance([packet], positions, stale=50.0, collide=0.5,
+                     beacon=lambda d, n: np.zeros_like(d))
+    inst.interference_m, inst.n_vehicles = 50.0, 5
+    inst.control_paths, inst.control_success = [[[0, 5, 1]]], lambda d, v2i: 0.9
+    inst.beacon_access = np.full(5, -1)
+    x = np.vstack([_x(None, [c], [0], [0], [0, 0, 0]) for c in (0, 1)])
+    ev = evaluate(inst, x)
+    assert (ev["p_fresh"][:, 0] == 0.0).all()
+    assert ev["J_comm"][0] == ev["J_comm"][1] == pytest.approx(50.0)
+    cfg = load_scenario(SCENARIO)
+    assert JointOptimizer(cfg, seed=1).solve(inst, free_offsets=False).choice[0] == 0
