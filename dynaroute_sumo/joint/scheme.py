@@ -223,7 +223,7 @@ class SchemeRunner:
             plain_offsets=np.clip(0.0, lo, hi), rule=c.loss_model, channel=c,
             packet_bits=bits, beacon_bits=beacon_bits,
             beacon_mcs=int(ch.mcs_index(c.beacon_rate_mbps * 1e6)), frame_slots=self.k,
-            step_slots=slots, beacon_access=getattr(view, "beacon_access", None),
+            step_slots=slots, beacon_access=view.beacon_access,
             control_paths=self._control_paths(view, followers),
             control_success=lambda d, v2i: view.success(beacon_bits, d, v2i),
             control_attempts=config.data.retry_limit + 1,
