@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""How often the joint model's channel pieces change the executed decision in a real run.
+
+    .venv/bin/python scripts/joint_mechanisms.py [CONDITION] [SEED] [DURATION_S]
+
+Runs one joint-scheme run of a condition of studies.experiment.SCHEME_CONDITIONS
+(default multihop_relay, seed 0, 10 s), keeps every step's instance, and solves each
+instance with packets again as built and with one piece switched back, every solve from
+a fresh optimiser with the same seed (so a difference is the model's, not the warm
+start's): ``rule = "paper"`` (hops and beacons by eq. 17 instead of the SINR rule the
+network executes) and no relayed control paths in P_fresh. Prints the counts of steps
+whose executed routing, hold or slot differs.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dynaroute_sumo.config import ConfigError, deep_merge, load_scenario
+from dynaroute_sumo.joint import scheme
+from dynaroute_sumo.joint.optimizer import JointOptimizer
+from dynaroute_sumo.studies.bench import _one_run, build_network
+from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIANTS = {"as built again": {}, "paper rule": {"rule": "paper"},
+            "no relay paths": {"control_paths": []}}
+
+
+def main(argv: list[str]) -> int:
+    condition = argv[0] if argv else "multihop_relay"
+    try:
+        seed = int(argv[1]) if len(argv) > 1 else 0
+        duration = float(argv[2]) if len(argv) > 2 else 10.0
+    except ValueError:
+        print("joint_mechanisms: error: SEED: expected a whole number, DURATION_S: a "
+              f"number of seconds, got {' '.join(argv[1:3])!r}", file=sys.stderr)
+        return 2
+    if condition not in SCHEME_CONDITIONS:
+        print(f"joint_mechanisms: error: expected one of {', '.join(SCHEME_CONDITIONS)}, "
+              f"got {condition!r}", file=sys.stderr)
+        return 2
+    folder, extra = SCHEME_CONDITIONS[condition]
+    try:
+        config = load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(extra, {
+            "simulation": {"duration_s": duration, "seed": seed},
+            "data": {"enabled": True}, "joint": {"scheme": "joint"}}))
+    except ConfigError as err:
+        print(f"joint_mechanisms: error: {err}", file=sys.stderr)
+        return 2
+    instances = []
+    decide = scheme.SchemeRunner.decide
+
+    def keep(self, inst):
+        instances.append(copy.deepcopy(inst))  # the controller reuses its QP buffers
+        return decide(self, inst)
+
+    scheme.SchemeRunner.decide = keep
+    try:
+        _one_run(config, build_network(config.directory, config.network), "libsumo")
+    finally:
+        scheme.SchemeRunner.decide = decide
+    with_packets = [inst for inst in instances if inst.packets]
+
+    def decision(inst):
+        d = JointOptimizer(config, seed, population=config.joint.population).solve(
+            inst, free_offsets=bool(inst.followers))
+        return np.concatenate([d.choice, d.hold, d.code])
+
+    built = [decision(inst) for inst in with_packets]
+    report = {"condition": condition, "seed": seed, "duration_s": duration,
+              "steps_with_packets": len(with_packets),
+              "steps_with_relay_paths": sum(any(inst.control_paths) for inst in with_packets)}
+    for name, change in VARIANTS.items():
+        other = [decision(dataclasses.replace(inst, **change)) for inst in with_packets]
+        report[f"decision differs from {name}"] = sum(
+            not np.array_equal(a, b) for a, b in zip(built, other, strict=True))
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
