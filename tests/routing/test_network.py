@@ -319,3 +319,20 @@ def test_a_held_data_packet_does_not_block_the_control_copy_behind_it(straight_r
     # without a hold, FIFO as before: the data packet goes first
     data.hold_until = -np.inf
     assert network._head("s0", queues, 0.1) == (0, data)
+
+
+def test_a_planned_data_packet_waits_for_its_slot_and_the_control_copy_goes_first(
+        straight_road):
+    """A head-of-line packet with an eq. 24 plan is not sent by the MAC before its slot;
+    the control copy behind it is, and once the plan is gone the FIFO order is back."""
+    from collections import deque
+
+    from dynaroute_sumo.routing.network import Packet
+
+    network, _ = _sinr_network(straight_road)
+    data = Packet(0, "s0->rsu0", "s0", "rsu0", 8000, 0.0, plan=[("s0", "s1", 0, 150)])
+    copy = Packet(-1, "control", "s0", "s1", 2400, 0.05, kind="control")
+    queues = [deque([data, copy])]
+    assert network._head("s0", queues, 0.1) == (0, copy)
+    data.plan = []
+    assert network._head("s0", queues, 0.1) == (0, data)
