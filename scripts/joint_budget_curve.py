@@ -13,38 +13,20 @@ import sys
 import tempfile
 from pathlib import Path
 
+import joint_condition
 import pandas as pd
 
-from dynaroute_sumo.config import ConfigError, deep_merge, load_scenario
 from dynaroute_sumo.sim.runner import execute
-from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 
-ROOT = Path(__file__).resolve().parents[1]
 BUDGETS = (0.0, 0.1, 1.0, 10.0, 100.0)
 
 
 def main(argv: list[str]) -> int:
-    condition = argv[0] if argv else "multihop"
-    try:
-        seed = int(argv[1]) if len(argv) > 1 else 0
-        duration = float(argv[2]) if len(argv) > 2 else 10.0
-    except ValueError:
-        print("joint_budget_curve: error: SEED: expected a whole number, DURATION_S: a "
-              f"number of seconds, got {' '.join(argv[1:3])!r}", file=sys.stderr)
-        return 2
-    if condition not in SCHEME_CONDITIONS:
-        print(f"joint_budget_curve: error: expected one of {', '.join(SCHEME_CONDITIONS)}, "
-              f"got {condition!r}", file=sys.stderr)
-        return 2
-    folder, extra = SCHEME_CONDITIONS[condition]
-    try:  # every configuration checked before the table starts
-        configs = [load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(extra, {
-            "joint": {"scheme": "joint", "j_budget": budget},
-            "data": {"enabled": True, "router": "dynaroute"},
-            "simulation": {"duration_s": duration, "seed": seed}})) for budget in BUDGETS]
-    except ConfigError as err:
-        print(f"joint_budget_curve: error: {err}", file=sys.stderr)
-        return 2
+    condition, seed, duration = joint_condition.parse("joint_budget_curve", argv, "multihop")
+    # every configuration checked before the table starts
+    configs = [joint_condition.config("joint_budget_curve", condition, seed, duration, {
+        "joint": {"scheme": "joint", "j_budget": budget},
+        "data": {"enabled": True, "router": "dynaroute"}}) for budget in BUDGETS]
     print("| j_budget | PDR | Y gain: (sum Y - sum Y_greedy) / sum Y_greedy | mean J / J_0 "
           "| steps with offsets | non-greedy | held | max |p*| [m] | max |a| [m/s^2] "
           "| min gap [m] |")

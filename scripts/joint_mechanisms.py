@@ -18,42 +18,23 @@ import copy
 import dataclasses
 import json
 import sys
-from pathlib import Path
 
+import joint_condition
 import numpy as np
 
-from dynaroute_sumo.config import ConfigError, deep_merge, load_scenario
 from dynaroute_sumo.joint import scheme
 from dynaroute_sumo.joint.optimizer import JointOptimizer
 from dynaroute_sumo.studies.bench import _one_run, build_network
-from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 
-ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"as built again": {}, "paper rule": {"rule": "paper"},
             "no relay paths": {"control_paths": []}}
 
 
 def main(argv: list[str]) -> int:
-    condition = argv[0] if argv else "multihop_relay"
-    try:
-        seed = int(argv[1]) if len(argv) > 1 else 0
-        duration = float(argv[2]) if len(argv) > 2 else 10.0
-    except ValueError:
-        print("joint_mechanisms: error: SEED: expected a whole number, DURATION_S: a "
-              f"number of seconds, got {' '.join(argv[1:3])!r}", file=sys.stderr)
-        return 2
-    if condition not in SCHEME_CONDITIONS:
-        print(f"joint_mechanisms: error: expected one of {', '.join(SCHEME_CONDITIONS)}, "
-              f"got {condition!r}", file=sys.stderr)
-        return 2
-    folder, extra = SCHEME_CONDITIONS[condition]
-    try:
-        config = load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(extra, {
-            "simulation": {"duration_s": duration, "seed": seed},
-            "data": {"enabled": True}, "joint": {"scheme": "joint"}}))
-    except ConfigError as err:
-        print(f"joint_mechanisms: error: {err}", file=sys.stderr)
-        return 2
+    condition, seed, duration = joint_condition.parse("joint_mechanisms", argv,
+                                                      "multihop_relay")
+    config = joint_condition.config("joint_mechanisms", condition, seed, duration, {
+        "data": {"enabled": True}, "joint": {"scheme": "joint"}})
     instances = []
     decide = scheme.SchemeRunner.decide
 

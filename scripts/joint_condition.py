@@ -1,0 +1,44 @@
+"""The command line shared by the joint scheme's scripts: [CONDITION] [SEED] [DURATION_S],
+CONDITION a key of studies.experiment.SCHEME_CONDITIONS; bad input is one line, exit 2."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from dynaroute_sumo.config import ConfigError, ScenarioConfig, deep_merge, load_scenario
+from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse(prog: str, argv: list[str], default: str) -> tuple[str, int, float]:
+    """(condition, seed, duration [s]) from argv, or exit 2 with one line."""
+    condition = argv[0] if argv else default
+    try:
+        seed = int(argv[1]) if len(argv) > 1 else 0
+        duration = float(argv[2]) if len(argv) > 2 else 10.0
+    except ValueError:
+        _fail(prog, "SEED: expected a whole number, DURATION_S: a number of seconds, got "
+              f"{' '.join(argv[1:3])!r}")
+    if condition not in SCHEME_CONDITIONS:
+        _fail(prog, f"expected one of {', '.join(SCHEME_CONDITIONS)}, got {condition!r}")
+    return condition, seed, duration
+
+
+def config(prog: str, condition: str, seed: int, duration: float,
+           extra: dict) -> ScenarioConfig:
+    """The condition's scenario with ``extra`` merged in, or exit 2 with one line."""
+    folder, fragment = SCHEME_CONDITIONS[condition]
+    try:
+        return load_scenario(ROOT / "sumo_scenarios" / folder, extra=deep_merge(
+            fragment, deep_merge(extra, {"simulation": {"duration_s": duration,
+                                                         "seed": seed}})))
+    except ConfigError as err:
+        _fail(prog, str(err))
+
+
+def _fail(prog: str, message: str) -> NoReturn:
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    sys.exit(2)
