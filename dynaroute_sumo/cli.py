@@ -7,8 +7,6 @@ import os
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from dynaroute_sumo.config import ConfigError, check_name, load_scenario
 from dynaroute_sumo.studies.pool import EXIT_TERMINATED, Terminated, raise_on_sigterm
 
@@ -259,6 +257,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = load_scenario(args.scenario, args.override, extra)
     parent = args.out if args.out is not None else Path("results") / config.name
     run_id = args.run_id or new_run_id(config.controller.name, config.simulation.seed)
+    from tqdm import tqdm
+
     with tqdm(total=config.steps, desc=f"{config.name} ({config.controller.name})",
               unit="step", leave=False, disable=None) as bar:
         result, final = execute(config, parent, run_id, backend=args.backend or "libsumo",

@@ -16,13 +16,15 @@ import functools
 import gc
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.config import ChannelConfig
+
+if TYPE_CHECKING:  # networkx and scipy are imported where used (process start-up)
+    import networkx as nx
 
 EDGE_ATTRIBUTES = ("distance_m", "sinr_db", "rate_bps", "success_prob", "staying_time_s")
 SAME_HEADING_RAD = np.radians(1.0)
@@ -109,6 +111,8 @@ class LinkGraph:
         ``add_edges_from`` for the ~27,000 edges of 400 vehicles.
         ``tests/comm/test_linkgraph.py`` checks it equals the ``add_edges_from`` graph.
         """
+        import networkx as nx
+
         n = self.nodes
         g = nx.DiGraph()
         kinds = ["vehicle"] * n.n_vehicles + ["rsu"] * (len(n.names) - n.n_vehicles)
@@ -206,6 +210,8 @@ def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: floa
                      ) -> tuple[np.ndarray, np.ndarray]:
     """(i, j) with i < j of every link, one row per node pair, from a k-d tree of the
     vehicles."""
+    from scipy.spatial import cKDTree
+
     count = len(pos)
     tree = cKDTree(pos[:nv])
     pairs = tree.query_pairs(v2v_reach, output_type="ndarray")

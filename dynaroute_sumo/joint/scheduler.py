@@ -29,8 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import Bounds, LinearConstraint, milp
-from scipy.sparse import coo_matrix
 
 
 @dataclass(frozen=True)
@@ -148,6 +146,9 @@ def solve(instance: Instance, time_limit_s: float = 0.05, node_limit: int | None
                 ks = by_link_mf.get((a, m, f), []) + by_link_mf.get((b, m, f), [])
                 if by_link_mf.get((a, m, f)) and by_link_mf.get((b, m, f)):
                     row([(ny + k, 1.0) for k in ks], -np.inf, 1.0)
+    from scipy.optimize import Bounds, LinearConstraint, milp  # here: process start-up
+    from scipy.sparse import coo_matrix
+
     A = coo_matrix((vals, (rows, cols)), shape=(r, n)).tocsr()
     result = milp(cost, constraints=LinearConstraint(A, lo, hi) if r else (),
                   integrality=np.ones(n), bounds=Bounds(0, 1),

@@ -9,7 +9,6 @@ from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.control import make_controller
 from dynaroute_sumo.sim.cosim import run
 from dynaroute_sumo.sim.folders import RUN_KEY_FILE, RunFolder, run_key
-from dynaroute_sumo.sim.plots import plot_run
 from dynaroute_sumo.sim.results import write_results
 from dynaroute_sumo.sumo import build_network
 from dynaroute_sumo.sumo.routes import write_routes
@@ -38,5 +37,7 @@ def execute(config: ScenarioConfig, parent: Path, run_id: str, backend: str = "l
         for name, text in (extra_files or {}).items():
             (folder / name).write_text(text)
         if plots:
+            from dynaroute_sumo.sim.plots import plot_run  # matplotlib only for plots
+
             plot_run(folder)
     return result, Path(parent) / run_id
