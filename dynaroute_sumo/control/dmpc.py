@@ -284,11 +284,10 @@ class DmpcController:
 
         # Neighbours: slot 0 the predecessor (radar-anchored), slot 1 the leader or the
         # second predecessor when the topology has one.
-        second, has_second, off = self._neighbourhood(f, topology)
-        pred = topology.predecessor[f]
-        both = inbox.assumed(np.concatenate([f, f]), np.concatenate([pred, second]), states.t,
-                             self.dt, T)
-        horizon = np.where(topology.profile_driven[pred], self.leader_plan_steps, T)
+        second, has_second, off, pairs, (horizon, length_second) = self._neighbourhood(
+            f, topology)
+        pred = pairs[1][:nf]
+        both = inbox.assumed(*pairs, states.t, self.dt, T)
         raw = both[:nf]
         beyond = self._beyond_plan(f, pred, states, inbox, horizon)
         # The radar's picture of the predecessor: measured for the cost; for the barrier,
@@ -329,7 +328,6 @@ class DmpcController:
         # And with any rule, a second neighbour's plan counts only while it still covers
         # the present (its sender's plan length): past that it is an extrapolation.
         age_second = states.t - inbox.t[f, second]
-        length_second = np.where(topology.profile_driven[second], self.leader_plan_steps, T)
         covers = age_second <= length_second * self.dt + 1e-9
         second_fresh = age_second <= self.safety.plan_max_age_s + 1e-9
         m2 = (has_second & covers & (~stale | second_fresh)).astype(float)
@@ -428,7 +426,8 @@ class DmpcController:
             U = np.where(later[:, None], solver.solve(), U)
             self.rows_dropped += int(np.sum(later))
             ok = _feasible(U, qp)
-        U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
+        if not ok.all():
+            U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
         U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
         check = ok & guarded & (rule == RULE_RADAR)
         if check.any():
@@ -459,8 +458,10 @@ class DmpcController:
         # must not refuse a plan.
         allowed = sc.plan_deviation_mps2 * age + sc.plan_speed_tolerance_mps
         kept = v_measured >= held[:, 0, 1] - allowed - speed_bound
-        fresh = (age <= sc.plan_max_age_s + 1e-9) & kept
-        self.plans_contradicted += int(np.count_nonzero((age <= sc.plan_max_age_s + 1e-9) & ~kept))
+        young = age <= sc.plan_max_age_s + 1e-9
+        fresh = young & kept
+        if not fresh.all():
+            self.plans_contradicted += int(np.count_nonzero(young & ~kept))
         # Rules 1 and safe, and the worst-case closing they rest on, only for the followers
         # without a fresh plan (elementwise per follower: the same values as for all);
         # the closing is NaN for the others, which do not use it.
@@ -502,11 +503,12 @@ class DmpcController:
         offset = self.gap_offset[f]
         excess = gap - spacing
         changed = (rule != previous_rule) & (previous_rule >= 0)  # -1: first step
-        back = changed & (rule == RULE_PLAN)
-        leaving = changed & (previous_rule == RULE_PLAN)
-        offset = np.where(back, np.maximum(offset, excess), offset)
-        offset = np.where(leaving, np.clip(excess, np.minimum(offset, target),
-                                           np.maximum(offset, target)), offset)
+        if changed.any():  # else both np.where below would give ``offset`` back
+            back = changed & (rule == RULE_PLAN)
+            leaving = changed & (previous_rule == RULE_PLAN)
+            offset = np.where(back, np.maximum(offset, excess), offset)
+            offset = np.where(leaving, np.clip(excess, np.minimum(offset, target),
+                                               np.maximum(offset, target)), offset)
         step = sc.gap_rate_mps * self.dt
         self.gap_offset[f] = offset + np.clip(target - offset, -step, step)
 
@@ -526,9 +528,9 @@ class DmpcController:
         pred_bar, margin = np.empty((nf, T)), np.zeros((nf, T))
         dm_dv, dm_da, h0 = np.zeros((nf, T)), np.zeros((nf, T)), np.empty(nf)
         front = (length + gap)[:, None]
-        r = rule == RULE_PLAN
-        if r.any():  # the plan, continued at the braking limit, lowered by the bound
-            plan = _continue_plans(raw[r].copy(), beyond[r], np.full(int(r.sum()), -b))
+        r = _rows(rule == RULE_PLAN)
+        if r is not None:  # the plan, continued at the braking limit, lowered by the bound
+            plan = _continue_plans(raw[r].copy(), beyond[r], np.full(len(beyond[r]), -b))
             dev = sc.plan_deviation_mps2
             v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev * t_k,
                                 0.0)
@@ -591,8 +593,10 @@ class DmpcController:
         return out
 
     def _neighbourhood(self, f: np.ndarray, topology: Topology):
-        """(second neighbour, has one, Delta to predecessor and second) per follower,
-        cached while the topology stays the same."""
+        """(second neighbour, has one, Delta to predecessor and second, (receivers,
+        senders) of the predecessor plans then the second neighbour's, (plan length of
+        the predecessor, of the second neighbour) [steps]) per follower, cached while the
+        topology stays the same."""
         key = (f.tobytes(), topology.predecessor.tobytes(), topology.leader.tobytes(),
                topology.spacing.tobytes())
         if self._neighbour_cache is None or self._neighbour_cache[0] != key:
@@ -603,7 +607,11 @@ class DmpcController:
             off = np.array([[desired_offset(topology, int(i), js[0], length),
                              desired_offset(topology, int(i), js[-1], length)]
                             for i, js in zip(f, lists, strict=True)])
-            self._neighbour_cache = (key, (second, has_second, off))
+            pred = topology.predecessor[f]
+            pairs = (np.concatenate([f, f]), np.concatenate([pred, second]))
+            plan_steps = tuple(np.where(topology.profile_driven[j], self.leader_plan_steps,
+                                        self.horizon) for j in (pred, second))
+            self._neighbour_cache = (key, (second, has_second, off, pairs, plan_steps))
         return self._neighbour_cache[1]
 
     def _radar_acceleration(self, f, pred, v_now) -> np.ndarray:
@@ -653,6 +661,14 @@ def _prediction_stacks(dt: float, lags: np.ndarray, horizon: int) -> tuple[np.nd
     return tuple(np.stack(parts) for parts in zip(*out, strict=True))
 
 
+def _rows(mask: np.ndarray):
+    """Index of the rows where ``mask`` holds: every row as a slice (views, no gather or
+    scatter: the same values) when all do, None when none does, else the mask."""
+    if mask.all():
+        return slice(None)
+    return mask if mask.any() else None
+
+
 def _continue_plans(pp: np.ndarray, beyond: np.ndarray, accel: np.ndarray) -> np.ndarray:
     """Plans ``pp`` (nf, T+1, 3) continued past their end (``beyond`` [s]) with a constant
     acceleration per plan [m/s^2] and speed kept >= 0: for the cost, the radar's
@@ -682,8 +698,11 @@ def _radar_prediction(v_p: np.ndarray, a_radar: np.ndarray, horizon: int, dt: fl
 def _feasible(U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
     """Per problem: is U finite and within its bounds and constraints (to a tolerance)?"""
     isfinite = np.isfinite(U)
-    finite = np.all(isfinite, axis=1)
-    Ux = np.where(isfinite, U, 0.0)
+    if isfinite.all():  # the usual case: np.where would give U back
+        finite, Ux = np.ones(len(U), dtype=bool), U
+    else:
+        finite = np.all(isfinite, axis=1)
+        Ux = np.where(isfinite, U, 0.0)
     au = np.matmul(Ux[:, None, :], qp["a"])[:, 0, :]
     tol = FEASIBILITY_TOL * (1.0 + np.abs(au))
     rows_ok = np.all((au >= qp["lba"] - tol) & (au <= qp["uba"] + tol), axis=1)

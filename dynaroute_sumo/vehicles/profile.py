@@ -32,6 +32,12 @@ def _rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _table(profile)
 
 
+def _clip(x: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """np.clip(x, 0.0, upper) as the two comparisons np.clip's loop makes (the same
+    values), without its argument handling: several times faster on these small arrays."""
+    return np.minimum(np.maximum(x, 0.0), upper)
+
+
 def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
     """a_0(t) [m/s^2] at times ``t`` [s]."""
     t = np.asarray(t, dtype=float)
@@ -44,7 +50,7 @@ def leader_speed(t: np.ndarray | float, v0: float, profile: Profile) -> np.ndarr
     """v_0(t) = v0 + integral of a_0 from 0 to t [m/s], exact for the piecewise profile."""
     t = np.asarray(t, dtype=float)
     start, end, accel = _rows(profile)
-    elapsed = np.clip(t[..., None] - start, 0.0, end - start)
+    elapsed = _clip(t[..., None] - start, end - start)
     return v0 + (elapsed * accel).sum(axis=-1)
 
 
@@ -53,8 +59,8 @@ def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profil
     t = np.asarray(t, dtype=float)
     start, end, accel = _rows(profile)
     duration = end - start
-    inside = np.clip(t[..., None] - start, 0.0, duration)
-    after = np.clip(t[..., None] - end, 0.0, None)
+    inside = _clip(t[..., None] - start, duration)
+    after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     # Each row contributes a ramp while active, then a constant speed gain.
     gain = accel * (0.5 * inside**2 + duration * after)
     return s0 + v0 * t + gain.sum(axis=-1)
@@ -65,7 +71,7 @@ def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np
     operations on the same values, so the same bits."""
     start, end, accel = _rows(profile)
     duration = end - start
-    inside = np.clip(t[..., None] - start, 0.0, duration)  # leader_speed's ``elapsed``
+    inside = _clip(t[..., None] - start, duration)  # leader_speed's ``elapsed``
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     gain = accel * (0.5 * inside**2 + duration * after)
     return 0.0 + 0.0 * t + gain.sum(axis=-1), 0.0 + (inside * accel).sum(axis=-1)
