@@ -248,15 +248,14 @@ class DmpcController:
                 own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
                 self.deviation[f[fresh]] = np.inf
             U, ok, (p, v, a) = self._solve(f, states, topology, inbox, own, radar)
-            self.solver_failures += int(np.sum(~ok))
+            self.solver_failures += int(np.count_nonzero(~ok))
             self.safe_action[:] = False
             self.safe_action[f] = ~ok
             u[f] = U[:, 0]
             plans[f, 0] = np.column_stack([states.s[f], states.speed[f], states.accel[f]])
             plans[f, 1:, 0] = states.s[f][:, None] + p
             plans[f, 1:, 1], plans[f, 1:, 2] = v, a
-            self.deviation[f] = np.max(np.abs(p - (own[:, 1:, 0] - states.s[f][:, None])),
-                                       axis=1)
+            self.deviation[f] = np.abs(p - (own[:, 1:, 0] - states.s[f][:, None])).max(axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
         self.planned = np.zeros(n, dtype=bool)
@@ -415,7 +414,7 @@ class DmpcController:
             # infeasible and solve again.
             qp["lba"][~ok, T:2 * T], qp["uba"][~ok, T:2 * T] = -np.inf, np.inf
             U = np.where(ok[:, None], U, solver.solve())
-            self.relaxed += int(np.sum(~ok))
+            self.relaxed += int(np.count_nonzero(~ok))
             ok = _feasible(U, qp)
         later = ~ok & (rule == RULE_RADAR)
         if later.any():
@@ -424,7 +423,7 @@ class DmpcController:
             # linearisation leaves no feasible point, drop them and solve again.
             qp["lba"][later, 2 * T + 1:] = -np.inf
             U = np.where(later[:, None], solver.solve(), U)
-            self.rows_dropped += int(np.sum(later))
+            self.rows_dropped += int(np.count_nonzero(later))
             ok = _feasible(U, qp)
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
@@ -510,7 +509,8 @@ class DmpcController:
             offset = np.where(leaving, np.clip(excess, np.minimum(offset, target),
                                                np.maximum(offset, target)), offset)
         step = sc.gap_rate_mps * self.dt
-        self.gap_offset[f] = offset + np.clip(target - offset, -step, step)
+        # (np.clip's two comparisons, without its argument handling)
+        self.gap_offset[f] = offset + np.minimum(np.maximum(target - offset, -step), step)
 
     def _barrier_terms(self, rule, mode, raw, beyond, gap, f, states, own_v, own_a,
                        a_radar, v_p, closing, length):
@@ -701,11 +701,11 @@ def _feasible(U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
     if isfinite.all():  # the usual case: np.where would give U back
         finite, Ux = np.ones(len(U), dtype=bool), U
     else:
-        finite = np.all(isfinite, axis=1)
+        finite = isfinite.all(axis=1)
         Ux = np.where(isfinite, U, 0.0)
     au = np.matmul(Ux[:, None, :], qp["a"])[:, 0, :]
     tol = FEASIBILITY_TOL * (1.0 + np.abs(au))
-    rows_ok = np.all((au >= qp["lba"] - tol) & (au <= qp["uba"] + tol), axis=1)
-    bounds_ok = np.all((Ux >= qp["lbx"] - FEASIBILITY_TOL) & (Ux <= qp["ubx"] + FEASIBILITY_TOL),
-                       axis=1)
+    rows_ok = ((au >= qp["lba"] - tol) & (au <= qp["uba"] + tol)).all(axis=1)
+    bounds_ok = ((Ux >= qp["lbx"] - FEASIBILITY_TOL)
+                 & (Ux <= qp["ubx"] + FEASIBILITY_TOL)).all(axis=1)
     return finite & rows_ok & bounds_ok

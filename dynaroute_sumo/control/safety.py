@@ -194,7 +194,8 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     t_f, t_p = t1 + c / B, v_p / b
     # The closing is piecewise quadratic in t: its largest value is where the two speeds
     # are equal, at a change of phase, or where one of them stops.
-    eq1 = np.clip((v_p - c) / b, 0.0, t1)  # i holds c, the predecessor brakes
+    # i holds c, the predecessor brakes (np.clip's two comparisons, without its overhead)
+    eq1 = np.minimum(np.maximum((v_p - c) / b, 0.0), t1)
     if np.ndim(B) == 0:
         eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
     else:  # one brake per follower (heterogeneous platoons)
