@@ -88,3 +88,96 @@ def test_worst_case_closing_batched_is_each_vehicle_alone():
                                  0.5, 2.5, 2.5)
     assert grid.shape == (4, 20) and np.all(grid >= 0.0)
 
+
+
+# -- the second round (process start-up and set-up, brief C) ------------------------------
+
+
+def _continue_in_full(pp, beyond, accel):
+    v_end = pp[:, :, 1]
+    extra_v = np.maximum(v_end + accel[:, None] * beyond, 0.0) - v_end
+    pp[:, :, 0] += 0.5 * extra_v * beyond
+    pp[:, :, 1] += extra_v
+    pp[:, :, 2] = np.where(beyond > 0, accel[:, None], pp[:, :, 2])
+    return pp
+
+
+def test_continued_plans_are_the_full_formulas_bits_and_unchanged_only_when_nothing_ran_out():
+    from dynaroute_sumo.control.dmpc import _continue_plans
+
+    rng = np.random.default_rng(7)
+    changed = 0
+    for trial in range(300):
+        pp = np.stack([rng.uniform(1.0, 500.0, (6, 21)), rng.uniform(0.1, 30.0, (6, 21)),
+                       rng.uniform(-3.0, 3.0, (6, 21))], axis=-1)
+        beyond = np.zeros((6, 21))
+        accel = rng.uniform(-3.0, 3.0, 6)
+        case = trial % 6
+        if case == 1:  # a plan has run out
+            beyond[2, 15:] = 0.1 * np.arange(1, 7)
+        elif case == 2:  # a slightly negative planned speed: raised to 0 even in time
+            pp[3, 4, 1] = -1e-9
+        elif case == 3:  # a zero position: +0.0 turns -0.0 into +0.0
+            pp[0, 0, 0] = -0.0
+        elif case == 4:
+            accel[1] = np.nan
+        elif case == 5:
+            pp[4, 7, 1] = np.nan
+        with np.errstate(invalid="ignore"):
+            got = _continue_plans(pp.copy(), beyond, accel)
+            want = _continue_in_full(pp.copy(), beyond, accel)
+        assert got.tobytes() == want.tobytes()
+        changed += got.tobytes() != pp.tobytes()
+    assert changed >= 50 * 3  # cases 1, 2 and 3 change the plans; the others take the shortcut
+
+
+def test_rows_are_a_slice_only_when_every_row_is_selected():
+    from dynaroute_sumo.control.dmpc import _rows
+
+    x = np.arange(12.0).reshape(4, 3)
+    assert _rows(np.ones(4, dtype=bool)) == slice(None)
+    assert _rows(np.zeros(4, dtype=bool)) is None
+    some = np.array([True, False, True, False])
+    assert x[_rows(some)].tolist() == [[0.0, 1.0, 2.0], [6.0, 7.0, 8.0]]
+
+
+def test_feasibility_is_the_same_with_and_without_non_finite_entries():
+    from dynaroute_sumo.control.dmpc import _feasible
+
+    rng = np.random.default_rng(3)
+    T, m = 4, 6
+    qp = {"a": rng.normal(size=(3, T, m)), "lbx": np.full((3, T), -2.0),
+          "ubx": np.full((3, T), 2.0), "lba": np.full((3, m), -np.inf),
+          "uba": np.full((3, m), np.inf)}
+    U = rng.uniform(-1.0, 1.0, (3, T))
+    assert _feasible(U, qp).tolist() == [True, True, True]
+    U[1, 2] = 2.5  # out of its bounds
+    assert _feasible(U, qp).tolist() == [True, False, True]
+    U[2, 0] = np.nan  # not finite: infeasible, and the other rows are judged as before
+    assert _feasible(U, qp).tolist() == [True, False, False]
+    qp["uba"][0, 1] = (U[0] @ qp["a"][0])[1] - 1.0  # a violated row
+    assert _feasible(U, qp).tolist() == [False, False, False]
+
+
+def test_profile_clip_is_numpys_bits():
+    from dynaroute_sumo.vehicles.profile import _clip
+
+    rng = np.random.default_rng(11)
+    x = np.concatenate([rng.normal(0.0, 10.0, 5000), [0.0, -0.0, np.nan, np.inf, -np.inf]])
+    upper = np.abs(rng.normal(0.0, 3.0, x.size))
+    upper[-5:] = [0.0, 0.0, 1.0, 2.0, 3.0]
+    assert _clip(x, upper).tobytes() == np.clip(x, 0.0, upper).tobytes()
+
+
+def test_shifted_plans_with_one_step_count_per_plan_are_the_broadcast_ones():
+    from dynaroute_sumo.comm.beacons import shift_plans
+
+    rng = np.random.default_rng(5)
+    plans = rng.uniform(0.0, 30.0, (5, 21, 3))
+    for steps in (np.array([0, 1, 3, 20, 25]), np.full(5, 2)):
+        got = shift_plans(plans, steps, 0.1)
+        want = np.stack([shift_plans(plans[i:i + 1], int(s), 0.1)[0]
+                         for i, s in enumerate(steps)])
+        assert got.tobytes() == want.tobytes()
+    # a scalar count still broadcasts over every plan
+    assert shift_plans(plans, np.int64(4), 0.1, 25).shape == (5, 26, 3)
