@@ -197,6 +197,14 @@ class DmpcController:
         self._per_vehicle = _prediction_stacks(self.dt, self.models.actuator_lag_s, T) \
             if self.heterogeneous else None
         self.solvers: dict[int, BatchedQP] = {}
+        # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
+        # emergency-braking bound on the predecessor's speed and position (dev t_k and
+        # dev t_k^2 / 2): the same every step.
+        self.t_k = self.dt * np.arange(1, T + 1)
+        self.t_k2 = self.t_k**2
+        self.r_eye = self.cfg.r_weight * np.eye(T)[None]
+        dev = config.safety.plan_deviation_mps2
+        self.plan_bound = (dev * self.t_k, 0.5 * dev * self.t_k**2)
         self.plans: np.ndarray | None = None  # (n, T+1, 3) made this step
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
         self.solver_failures = 0
@@ -341,10 +349,10 @@ class DmpcController:
         # The joint optimiser's desired offsets (p*, v*, a*) shift the targets.
         self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
                         "wv": wv}
-        t_k = self.dt * np.arange(1, T + 1)
-        off = self.offsets[f]
-        tgt_p = tgt_p + off[:, :1] + off[:, 1:2] * t_k + 0.5 * off[:, 2:3] * t_k**2
-        tgt_v = tgt_v + off[:, 1:2] + off[:, 2:3] * t_k
+        t_k, off = self.t_k, self.offsets[f]
+        if off.any() or not (tgt_p.all() and tgt_v.all()):  # else they would add 0 to each
+            tgt_p = tgt_p + off[:, :1] + off[:, 1:2] * t_k + 0.5 * off[:, 2:3] * self.t_k2
+            tgt_v = tgt_v + off[:, 1:2] + off[:, 2:3] * t_k
         solver = self.solvers.get(nf)
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
@@ -357,7 +365,7 @@ class DmpcController:
             rows = solver.changed_weights(wp, wv, self.heterogeneous or solver.key is None)
             solver.key = key
             gp2_r, gv2_r = (gp2, gv2) if gp2.ndim == 2 else (gp2[rows], gv2[rows])
-            qp["h"][rows] = 2.0 * (cfg.r_weight * np.eye(T)[None] + wp[rows, None, None]
+            qp["h"][rows] = 2.0 * (self.r_eye + wp[rows, None, None]
                                    * gp2_r + wv[rows, None, None] * gv2_r)
             qp["a"][:, :, :T] = np.swapaxes(gv, -1, -2)
             qp["a"][:, :, T:2 * T] = np.swapaxes(gp, -1, -2)
@@ -523,7 +531,7 @@ class DmpcController:
         sc, T = self.safety, self.horizon
         lag, B, b = self._worst_case(f)
         a_max, v_i = self.models.a_max_mps2[f], states.speed[f]
-        t_k = self.dt * np.arange(1, T + 1)
+        t_k = self.t_k
         nf = len(f)
         pred_bar, margin = np.empty((nf, T)), np.zeros((nf, T))
         dm_dv, dm_da, h0 = np.zeros((nf, T)), np.zeros((nf, T)), np.empty(nf)
@@ -531,10 +539,9 @@ class DmpcController:
         r = _rows(rule == RULE_PLAN)
         if r is not None:  # the plan, continued at the braking limit, lowered by the bound
             plan = _continue_plans(raw[r].copy(), beyond[r], np.full(len(beyond[r]), -b))
-            dev = sc.plan_deviation_mps2
-            v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev * t_k,
-                                0.0)
-            pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - 0.5 * dev * t_k**2
+            dev_v, dev_p = self.plan_bound
+            v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev_v, 0.0)
+            pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - dev_p
             margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
                                             a_max[r, None])
             dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
