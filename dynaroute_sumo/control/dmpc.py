@@ -196,6 +196,7 @@ class DmpcController:
         self.heterogeneous = heterogeneous(config)
         self._per_vehicle = _prediction_stacks(self.dt, self.models.actuator_lag_s, T) \
             if self.heterogeneous else None
+        self._model_cache = None
         self.solvers: dict[int, BatchedQP] = {}
         # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
         # emergency-braking bound on the predecessor's speed and position (dev t_k and
@@ -260,10 +261,13 @@ class DmpcController:
             self.safe_action[:] = False
             self.safe_action[f] = ~ok
             u[f] = U[:, 0]
-            plans[f, 0] = np.column_stack([states.s[f], states.speed[f], states.accel[f]])
-            plans[f, 1:, 0] = states.s[f][:, None] + p
-            plans[f, 1:, 1], plans[f, 1:, 2] = v, a
-            self.deviation[f] = np.abs(p - (own[:, 1:, 0] - states.s[f][:, None])).max(axis=1)
+            s_f = states.s[f]
+            mine = np.empty((len(f), T + 1, 3))  # the followers' rows, scattered once
+            mine[:, 0, 0], mine[:, 0, 1], mine[:, 0, 2] = s_f, states.speed[f], states.accel[f]
+            mine[:, 1:, 0] = s_f[:, None] + p
+            mine[:, 1:, 1], mine[:, 1:, 2] = v, a
+            plans[f] = mine
+            self.deviation[f] = np.abs(p - (own[:, 1:, 0] - s_f[:, None])).max(axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
         self.planned = np.zeros(n, dtype=bool)
@@ -275,7 +279,10 @@ class DmpcController:
         vehicle has the same model, else one per follower (3-D)."""
         if self._per_vehicle is None:
             return self.phi_all, self.gp, self.gv, self.ga, self.gp2, self.gv2
-        return tuple(m[f] for m in self._per_vehicle)
+        key = f.tobytes()  # gathered again only when the followers change
+        if self._model_cache is None or self._model_cache[0] != key:
+            self._model_cache = (key, tuple(m[f] for m in self._per_vehicle))
+        return self._model_cache[1]
 
     def _solve(self, f, states, topology, inbox, own, radar):
         cfg, sc, models = self.cfg, self.safety, self.models
