@@ -408,7 +408,8 @@ class DmpcController:
         dh = hp[:, :, None] * gp + hv[:, :, None] * gv + ha[:, :, None] * ga  # dh(k)/dU
         # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
         # so a rate on top would only keep the follower from closing a large gap.
-        keep = np.where(rule == RULE_RADAR, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
+        on_radar = rule == RULE_RADAR
+        keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
         cbf = dh.copy()
         cbf[:, 1:] -= keep[:, :, None] * dh[:, :-1]
         rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
@@ -431,7 +432,7 @@ class DmpcController:
             U = np.where(ok[:, None], U, solver.solve())
             self.relaxed += int(np.count_nonzero(~ok))
             ok = _feasible(U, qp)
-        later = ~ok & (rule == RULE_RADAR)
+        later = ~ok & on_radar
         if later.any():
             # Rule 1's rows beyond the first step only shape the plan (h_w holds the whole
             # worst-case stop, and the first step is checked exactly below); where their
@@ -443,7 +444,7 @@ class DmpcController:
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
         U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
-        check = ok & guarded & (rule == RULE_RADAR)
+        check = ok & guarded & on_radar
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
                                                  v_pc[check], states, h0[check])
@@ -480,6 +481,12 @@ class DmpcController:
         # without a fresh plan (elementwise per follower: the same values as for all);
         # the closing is NaN for the others, which do not use it.
         closing = np.full(len(f), np.nan)
+        if fresh.all():  # the paper's conditions: rule 2 for every follower
+            rule = np.full(len(f), RULE_PLAN)
+            self.rule[:] = -1
+            self.rule[f] = rule
+            self.rule_steps[RULE_PLAN] += len(f)
+            return rule, closing
         radar = np.zeros(len(f), dtype=bool)
         stale = np.flatnonzero(~fresh)
         if len(stale):
@@ -515,9 +522,9 @@ class DmpcController:
             target[stale] = np.maximum(steady + sc.safe_gap_buffer_m + bound[stale]
                                        - spacing[stale], 0.0)
         offset = self.gap_offset[f]
-        excess = gap - spacing
         changed = (rule != previous_rule) & (previous_rule >= 0)  # -1: first step
         if changed.any():  # else both np.where below would give ``offset`` back
+            excess = gap - spacing
             back = changed & (rule == RULE_PLAN)
             leaving = changed & (previous_rule == RULE_PLAN)
             offset = np.where(back, np.maximum(offset, excess), offset)
