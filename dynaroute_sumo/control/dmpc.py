@@ -696,10 +696,6 @@ def _continue_plans(pp: np.ndarray, beyond: np.ndarray, accel: np.ndarray) -> np
     acceleration (the best guess); for rule 2's barrier, braking at the predecessor's
     limit (never an optimistic extrapolation)."""
     v_end = pp[:, :, 1]
-    if not beyond.any() and v_end.min() > 0 and pp[:, :, 0].all() and np.isfinite(accel).all():
-        # No plan has run out: every term below adds +0.0 to a nonzero value or keeps it
-        # (the usual case while beacons arrive), so the plans come back as they are.
-        return pp
     extra_v = np.maximum(v_end + accel[:, None] * beyond, 0.0) - v_end
     pp[:, :, 0] += 0.5 * extra_v * beyond
     pp[:, :, 1] += extra_v

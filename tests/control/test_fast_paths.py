@@ -93,44 +93,6 @@ def test_worst_case_closing_batched_is_each_vehicle_alone():
 # -- the second round (process start-up and set-up, brief C) ------------------------------
 
 
-def _continue_in_full(pp, beyond, accel):
-    v_end = pp[:, :, 1]
-    extra_v = np.maximum(v_end + accel[:, None] * beyond, 0.0) - v_end
-    pp[:, :, 0] += 0.5 * extra_v * beyond
-    pp[:, :, 1] += extra_v
-    pp[:, :, 2] = np.where(beyond > 0, accel[:, None], pp[:, :, 2])
-    return pp
-
-
-def test_continued_plans_are_the_full_formulas_bits_and_unchanged_only_when_nothing_ran_out():
-    from dynaroute_sumo.control.dmpc import _continue_plans
-
-    rng = np.random.default_rng(7)
-    changed = 0
-    for trial in range(300):
-        pp = np.stack([rng.uniform(1.0, 500.0, (6, 21)), rng.uniform(0.1, 30.0, (6, 21)),
-                       rng.uniform(-3.0, 3.0, (6, 21))], axis=-1)
-        beyond = np.zeros((6, 21))
-        accel = rng.uniform(-3.0, 3.0, 6)
-        case = trial % 6
-        if case == 1:  # a plan has run out
-            beyond[2, 15:] = 0.1 * np.arange(1, 7)
-        elif case == 2:  # a slightly negative planned speed: raised to 0 even in time
-            pp[3, 4, 1] = -1e-9
-        elif case == 3:  # a zero position: +0.0 turns -0.0 into +0.0
-            pp[0, 0, 0] = -0.0
-        elif case == 4:
-            accel[1] = np.nan
-        elif case == 5:
-            pp[4, 7, 1] = np.nan
-        with np.errstate(invalid="ignore"):
-            got = _continue_plans(pp.copy(), beyond, accel)
-            want = _continue_in_full(pp.copy(), beyond, accel)
-        assert got.tobytes() == want.tobytes()
-        changed += got.tobytes() != pp.tobytes()
-    assert changed >= 50 * 3  # cases 1, 2 and 3 change the plans; the others take the shortcut
-
-
 def test_rows_are_a_slice_only_when_every_row_is_selected():
     from dynaroute_sumo.control.dmpc import _rows
 
