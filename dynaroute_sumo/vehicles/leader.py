@@ -61,8 +61,15 @@ def ou_step(w: np.ndarray, xi: np.ndarray, sigma: float, tau: float, dt: float) 
 def limited_acceleration(a: np.ndarray, v: np.ndarray, vehicle: VehicleConfig,
                          dt: float) -> np.ndarray:
     """``a`` clipped to [a_min, a_max] and so that the speed after dt stays in [0, v_max]."""
-    a = np.clip(a, vehicle.a_min_mps2, vehicle.a_max_mps2)
-    return np.clip(a, -np.asarray(v) / dt, (vehicle.max_speed_mps - np.asarray(v)) / dt)
+    return _speed_limited(np.clip(a, vehicle.a_min_mps2, vehicle.a_max_mps2), np.asarray(v),
+                          vehicle.max_speed_mps, dt)
+
+
+def _speed_limited(a: np.ndarray, v: np.ndarray, max_speed: float, dt: float) -> np.ndarray:
+    """``a`` clipped so that the speed after dt stays in [0, max_speed]: np.clip with array
+    bounds as the two comparisons its loop makes (the same bits, signed zeros and NaN
+    included, without its argument handling)."""
+    return np.minimum(np.maximum(a, -v / dt), (max_speed - v) / dt)
 
 
 def integrate(s0: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
@@ -71,10 +78,13 @@ def integrate(s0: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float) -> n
     m, length = accel.shape
     out = np.zeros((m, length, 3))
     out[:, 0, 0], out[:, 0, 1] = s0, v0
+    # Each step's terms for every step at once (elementwise: the same values as one step
+    # at a time), then the recursion on rows of the position and speed columns.
+    gain_s, gain_v = (0.5 * accel * dt * dt).T, (accel * dt).T
+    s, v = out[:, :, 0].T, out[:, :, 1].T  # views: row j is step j
     for j in range(1, length):
-        a = accel[:, j - 1]
-        out[:, j, 0] = out[:, j - 1, 0] + out[:, j - 1, 1] * dt + 0.5 * a * dt * dt
-        out[:, j, 1] = out[:, j - 1, 1] + a * dt
+        s[j] = s[j - 1] + v[j - 1] * dt + gain_s[j - 1]
+        v[j] = v[j - 1] + gain_v[j - 1]
     out[:, :, 2] = accel
     return out
 
@@ -211,8 +221,10 @@ def _limited_plan(wanted: np.ndarray, states: VehicleStates, led: np.ndarray,
     [m/s^2] within the vehicle's acceleration and speed limits."""
     accel = np.empty_like(wanted)
     v = states.speed[led].astype(float).copy()
+    # [a_min, a_max] does not depend on the speed: one clip for the whole plan
+    within = np.clip(wanted, vehicle.a_min_mps2, vehicle.a_max_mps2)
     for j in range(wanted.shape[1]):
-        accel[:, j] = limited_acceleration(wanted[:, j], v, vehicle, dt)
+        accel[:, j] = _speed_limited(within[:, j], v, vehicle.max_speed_mps, dt)
         v = v + accel[:, j] * dt
     return integrate(states.s[led], states.speed[led], accel, dt)
 
