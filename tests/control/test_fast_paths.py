@@ -121,14 +121,66 @@ def test_feasibility_is_the_same_with_and_without_non_finite_entries():
     assert _feasible(U, qp).tolist() == [False, False, False]
 
 
+SPECIAL = [0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 2.0]
+
+
 def test_profile_clip_is_numpys_bits():
+    import itertools
+
     from dynaroute_sumo.vehicles.profile import _clip
 
     rng = np.random.default_rng(11)
-    x = np.concatenate([rng.normal(0.0, 10.0, 5000), [0.0, -0.0, np.nan, np.inf, -np.inf]])
+    x = rng.normal(0.0, 10.0, 5000)
     upper = np.abs(rng.normal(0.0, 3.0, x.size))
-    upper[-5:] = [0.0, 0.0, 1.0, 2.0, 3.0]
     assert _clip(x, upper).tobytes() == np.clip(x, 0.0, upper).tobytes()
+    # signed zeros, NaN and infinities, on either side (an array bound, as the profile's)
+    pairs = np.array(list(itertools.product(SPECIAL, SPECIAL)))
+    with np.errstate(invalid="ignore"):
+        assert (_clip(pairs[:, 0], pairs[:, 1]).tobytes()
+                == np.clip(pairs[:, 0], 0.0, pairs[:, 1]).tobytes())
+
+
+def test_leader_speed_limit_is_numpys_clip_with_array_bounds():
+    import itertools
+
+    from dynaroute_sumo.vehicles.leader import _speed_limited
+
+    a, v = (np.array(c) for c in zip(*itertools.product(SPECIAL, SPECIAL), strict=True))
+    with np.errstate(invalid="ignore"):
+        assert (_speed_limited(a, v, 40.0, 0.1).tobytes()
+                == np.clip(a, -v / 0.1, (40.0 - v) / 0.1).tobytes())
+
+
+def test_leader_plans_are_the_step_by_step_loops_bits():
+    from types import SimpleNamespace
+
+    from dynaroute_sumo.vehicles import leader as ld
+
+    vehicle = SimpleNamespace(a_min_mps2=-2.5, a_max_mps2=2.5, max_speed_mps=30.0)
+    rng = np.random.default_rng(2)
+    dt = 0.1
+    for trial in range(50):
+        m = 1 + trial % 4
+        wanted = rng.normal(0.0, 3.0, (m, 21))
+        speed = rng.uniform(0.0, 31.0, m + 1)
+        speed[0] = [0.0, 0.05, 29.9, 15.0][trial % 4]  # stopping, at the speed limit
+        states = SimpleNamespace(s=rng.uniform(0.0, 500.0, m + 1), speed=speed)
+        led = np.arange(m)
+        # the loops as they were written before (one clip per step, one step at a time)
+        accel, v = np.empty_like(wanted), speed[led].copy()
+        for j in range(wanted.shape[1]):
+            a = np.clip(wanted[:, j], vehicle.a_min_mps2, vehicle.a_max_mps2)
+            accel[:, j] = np.clip(a, -v / dt, (vehicle.max_speed_mps - v) / dt)
+            v = v + accel[:, j] * dt
+        want = np.zeros((m, 21, 3))
+        want[:, 0, 0], want[:, 0, 1] = states.s[led], speed[led]
+        for j in range(1, 21):
+            b = accel[:, j - 1]
+            want[:, j, 0] = want[:, j - 1, 0] + want[:, j - 1, 1] * dt + 0.5 * b * dt * dt
+            want[:, j, 1] = want[:, j - 1, 1] + b * dt
+        want[:, :, 2] = accel
+        got = ld._limited_plan(wanted, states, led, vehicle, dt)
+        assert got.tobytes() == want.tobytes()
 
 
 def test_shifted_plans_with_one_step_count_per_plan_are_the_broadcast_ones():
