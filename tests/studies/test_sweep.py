@@ -101,9 +101,11 @@ def test_empty_grid_is_rejected(tmp_path):
 
 
 def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path):
-    """Ctrl-C part-way (SIGINT to the sweep and its workers), then rerun."""
-    path = _spec(tmp_path, grid='"platoons.p0.spacing_m" = [10.0, 11.0, 12.0]',
-                 seeds="[0, 1]", duration=6.0)
+    """Ctrl-C part-way (SIGINT to the sweep and its workers), then rerun. Twelve points,
+    so that the sweep cannot finish all of them before the interrupt lands, even when a
+    loaded machine delays this process's polling by a few runs' time."""
+    path = _spec(tmp_path, grid='"platoons.p0.spacing_m" = [10.0, 11.0, 12.0, 13.0]',
+                 seeds="[0, 1, 2]", duration=6.0)
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "dynaroute_sumo.cli", "sweep", str(path),
                              "--workers", "1", "--out", str(out)], start_new_session=True,
@@ -117,14 +119,14 @@ def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     proc.wait(timeout=60)
     finished = {p.parent.name for p in (out / "runs").glob("*/summary.json")}
-    assert 2 <= len(finished) < 6
+    assert 2 <= len(finished) < 12
     assert all((out / "runs" / name / "timeseries.parquet").is_file() for name in finished)
     assert not [p for p in (out / "runs").iterdir() if not (p / "summary.json").is_file()
                 and not p.name.startswith(".tmp-")]
     counts = run_sweep(load_spec(path), out, workers=2)
-    assert counts["skipped"] == len(finished) and counts["done"] == 6 - len(finished)
+    assert counts["skipped"] == len(finished) and counts["done"] == 12 - len(finished)
     table = pd.read_parquet(out / "sweep.parquet")
-    assert len(table) == 6 and table["run"].is_unique and (table["status"] == "done").all()
+    assert len(table) == 12 and table["run"].is_unique and (table["status"] == "done").all()
     assert not list((out / "runs").glob(".tmp-*"))
 
 
