@@ -556,10 +556,13 @@ class DmpcController:
             dev_v, dev_p = self.plan_bound
             v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev_v, 0.0)
             pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - dev_p
-            margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
-                                            a_max[r, None])
-            dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
+            # Every pair in following mode with finite terms: both are 0 everywhere, which
+            # the arrays already hold (the two functions would check this each).
+            if not sf.all_following(mode[r, None], own_v[r] - v_plan, a_max[r, None]):
+                margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
                                                 a_max[r, None])
+                dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
+                                                    a_max[r, None])
             h0[r] = sf.cbf_value(mode[r], gap[r], v_i[r], v_p[r], sc, a_max[r])
         r = rule == RULE_RADAR
         if r.any():

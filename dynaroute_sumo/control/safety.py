@@ -100,7 +100,7 @@ def clearance_margin(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     """Extra clearance each mode demands beyond 2W [m] (module docstring)."""
     mode = np.asarray(mode)
     dv = np.maximum(np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float), 0.0)
-    if _all_following(mode, dv, a_max):
+    if all_following(mode, dv, a_max):
         return np.zeros(np.broadcast(mode, dv, a_max).shape)
     braking = dv * safety.tau1_s + dv * dv / (2.0 * a_max)
     d2 = dv * safety.tau2_s + 0.5 * a_max * safety.tau2_s**2
@@ -112,7 +112,7 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     """d(margin)/d(v_i) [s], for linearising h in the MPC."""
     mode = np.asarray(mode)
     dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
-    if _all_following(mode, dv, a_max):
+    if all_following(mode, dv, a_max):
         return np.zeros(np.broadcast(mode, dv, a_max).shape)
     closing = dv > 0
     braking = closing * (safety.tau1_s + dv / a_max)
@@ -120,7 +120,7 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     return (mode == BRAKING) * braking + (mode == LANE_CHANGE) * lane
 
 
-def _all_following(mode: np.ndarray, dv: np.ndarray, a_max) -> bool:
+def all_following(mode: np.ndarray, dv: np.ndarray, a_max) -> bool:
     """Every pair in following mode with finite terms: the margin and its gradient are
     then 0 everywhere (the full formulas give exactly +0.0 there), so the loop skips
     them; a NaN or infinite term takes the full formulas, which propagate it."""
