@@ -611,6 +611,7 @@ class JointOptimizer:
         self.seed = seed
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
+        self._array_nsga3 = None
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
@@ -619,7 +620,6 @@ class JointOptimizer:
         """The executed decision; variables not free keep their value in ``fixed``
         (default: the greedy point)."""
         from pymoo.core.problem import Problem
-        from pymoo.core.repair import Repair
 
         t0 = time.perf_counter()
         self.calls += 1
@@ -656,37 +656,31 @@ class JointOptimizer:
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
-            class _Problem(Problem):
-                def __init__(self):
-                    super().__init__(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
-                                     xu=xu[free])
-
-                def _evaluate(self, Xf, out, *args, **kwargs):
-                    out["F"], g = objectives(full(Xf))
-                    out["G"] = g[:, None]
-
-            class _Round(Repair):
-                def _do(self, problem, Xf, **kwargs):
-                    Xf[:, integer] = np.rint(Xf[:, integer])
-                    return Xf
-
             key = (free_routing, free_offsets)
-            algorithm = self._algorithm(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
-                                        _Round())
-            problem = _Problem()
+            sampling = self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G)
+
+            def repair(Xf: np.ndarray) -> np.ndarray:
+                Xf[:, integer] = np.rint(Xf[:, integer])
+                return Xf
+
+            def evaluate_free(Xf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                F, g = objectives(full(Xf))
+                return F, g[:, None]
+
             # pymoo's first generation is the initial population (the carried one):
             # ``generations`` counts the offspring generations after it
-            algorithm.setup(problem, termination=("n_gen", self.generations + 1),
-                            seed=self.seed + self.calls, verbose=False)
-            while algorithm.has_next():
-                pop = algorithm.ask()
-                algorithm.evaluator.eval(problem, pop)
-                algorithm.tell(infills=pop)
-            pop = algorithm.pop
-            self.carried[key] = full(pop.get("X"))
+            if self.algorithm == "nsga2":
+                Xp, Fp, Gp = self._pymoo_run(sampling, xl[free], xu[free], repair,
+                                             evaluate_free)
+            else:  # pymoo's NSGA-III on arrays, bit for bit its ask-and-tell (evolve.py)
+                problem = Problem(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
+                                  xu=xu[free])
+                Xp, Fp, Gp = self._nsga3().run(problem, sampling, evaluate_free, repair,
+                                               self.generations, self.seed + self.calls)
+            self.carried[key] = full(Xp)
             X = np.vstack([X, self.carried[key]])
-            F = np.vstack([F, pop.get("F")])
-            CV = np.concatenate([CV, np.maximum(pop.get("G").ravel(), 0.0)])
+            F = np.vstack([F, Fp])
+            CV = np.concatenate([CV, np.maximum(Gp.ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
         j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
@@ -704,17 +698,43 @@ class JointOptimizer:
                         float(J[best]), j0, y0, record_front, non_greedy,
                         1e3 * (time.perf_counter() - t0))
 
-    def _algorithm(self, sampling, repair):
-        if self.algorithm == "nsga2":
-            from pymoo.algorithms.moo.nsga2 import NSGA2
+    def _pymoo_run(self, sampling, xl, xu, repair, evaluate_free
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """pymoo's NSGA-II through ask-and-tell: the final population's X, F and G."""
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.core.repair import Repair
 
-            return NSGA2(pop_size=self.population, sampling=sampling, repair=repair,
-                         eliminate_duplicates=False)
-        from pymoo.algorithms.moo.nsga3 import NSGA3
+        class _Problem(Problem):
+            def __init__(self):
+                super().__init__(n_var=len(xl), n_obj=3, n_ieq_constr=1, xl=xl, xu=xu)
 
-        ref = _reference_directions()
-        return NSGA3(ref_dirs=ref, pop_size=max(self.population, len(ref)), sampling=sampling,
-                     repair=repair, eliminate_duplicates=False)
+            def _evaluate(self, Xf, out, *args, **kwargs):
+                out["F"], out["G"] = evaluate_free(Xf)
+
+        class _Round(Repair):
+            def _do(self, problem, Xf, **kwargs):
+                return repair(Xf)
+
+        algorithm = NSGA2(pop_size=self.population, sampling=sampling, repair=_Round(),
+                          eliminate_duplicates=False)
+        problem = _Problem()
+        algorithm.setup(problem, termination=("n_gen", self.generations + 1),
+                        seed=self.seed + self.calls, verbose=False)
+        while algorithm.has_next():
+            pop = algorithm.ask()
+            algorithm.evaluator.eval(problem, pop)
+            algorithm.tell(infills=pop)
+        return algorithm.pop.get("X"), algorithm.pop.get("F"), algorithm.pop.get("G")
+
+    def _nsga3(self):
+        """The NSGA-III of Step 2: the 55 reference points, population at least 55."""
+        from dynaroute_sumo.joint.evolve import ArrayNSGA3
+
+        if self._array_nsga3 is None:
+            ref = _reference_directions()
+            self._array_nsga3 = ArrayNSGA3(ref, max(self.population, len(ref)))
+        return self._array_nsga3
 
     def _sampling(self, key, xl, xu, free, x_fixed, plain, n_routing: int) -> np.ndarray:
         """Last step's population (offsets clipped to this step's bounds, routing redrawn

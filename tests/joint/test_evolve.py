@@ -1,0 +1,80 @@
+"""The array-level NSGA-III (joint/evolve.py) against pymoo's NSGA3 through ask-and-tell:
+the same final population to the bit, on problems with ties, infeasible points and
+integer variables."""
+
+import numpy as np
+import pytest
+from pymoo.algorithms.moo.nsga3 import NSGA3
+from pymoo.core.problem import Problem
+from pymoo.core.repair import Repair
+from pymoo.util.ref_dirs import get_reference_directions
+
+from dynaroute_sumo.joint.evolve import ArrayNSGA3
+
+REF = get_reference_directions("das-dennis", 3, n_partitions=9)
+
+
+def _objectives(X: np.ndarray, infeasible_share: float) -> tuple[np.ndarray, np.ndarray]:
+    """Three objectives with many ties (the first two variables are integers and
+    decide the first objective alone) and one inequality constraint."""
+    f1 = -(X[:, 0] + 2.0 * X[:, 1])
+    f2 = np.sum((X[:, 2:] - 0.3) ** 2, axis=1)
+    f3 = np.abs(X[:, 2]) + 0.1 * X[:, 0]
+    g = X[:, -1] - (1.0 - 2.0 * infeasible_share)  # x_last in [-1, 1]
+    return np.column_stack([f1, f2, f3]), g
+
+
+def _pymoo(xl, xu, X0, integer, generations, seed, pop_size, share):
+    class _Problem(Problem):
+        def __init__(self):
+            super().__init__(n_var=len(xl), n_obj=3, n_ieq_constr=1, xl=xl, xu=xu)
+
+        def _evaluate(self, X, out, *args, **kwargs):
+            out["F"], g = _objectives(X, share)
+            out["G"] = g[:, None]
+
+    class _Round(Repair):
+        def _do(self, problem, X, **kwargs):
+            X[:, integer] = np.rint(X[:, integer])
+            return X
+
+    algorithm = NSGA3(ref_dirs=REF, pop_size=pop_size, sampling=X0, repair=_Round(),
+                      eliminate_duplicates=False)
+    algorithm.setup(_Problem(), termination=("n_gen", generations + 1), seed=seed,
+                    verbose=False)
+    while algorithm.has_next():
+        pop = algorithm.ask()
+        algorithm.evaluator.eval(algorithm.problem, pop)
+        algorithm.tell(infills=pop)
+    return algorithm.pop.get("X"), algorithm.pop.get("F"), algorithm.pop.get("G"), \
+        algorithm.problem
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345])
+@pytest.mark.parametrize("generations,pop_size,share", [(1, 56, 0.2), (3, 56, 0.0),
+                                                        (2, 57, 0.5), (1, 56, 1.0)])
+def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, share):
+    rng = np.random.default_rng(seed + 100)
+    n_var = 7
+    xl = np.array([0.0, 0.0, -1.0, -1.0, -2.0, -0.5, -1.0])
+    xu = np.array([2.0, 3.0, 1.0, 1.0, 2.0, 0.5, 1.0])
+    integer = np.arange(n_var) < 2
+    X0 = xl + rng.random((pop_size, n_var)) * (xu - xl)
+    X0[:5] = X0[0]  # duplicates: equal objectives, equal distances to the niches
+    want_X, want_F, want_G, problem = _pymoo(xl, xu, X0, integer, generations, seed,
+                                             pop_size, share)
+
+    def repair(X):
+        X[:, integer] = np.rint(X[:, integer])
+        return X
+
+    def evaluate(X):
+        F, g = _objectives(X, share)
+        return F, g[:, None]
+
+    X, F, G = ArrayNSGA3(REF, pop_size).run(problem, X0, evaluate, repair, generations, seed)
+    assert X.tobytes() == want_X.tobytes()
+    assert F.tobytes() == want_F.tobytes()
+    assert G.tobytes() == want_G.tobytes()
+    # the loop evolved something: offspring entered the population
+    assert not np.array_equal(np.sort(X, axis=0), np.sort(repair(X0.copy()), axis=0))
