@@ -65,6 +65,7 @@ class ArrayNSGA3:
     generations as ``pymoo.algorithms.moo.nsga3.NSGA3(ref_dirs, pop_size, sampling=X0,
     repair=..., eliminate_duplicates=False)`` with ``setup(problem, seed=seed)`` and
     ask-and-tell would, and returns the final population's X, F and G in pymoo's order.
+    ``evaluated``: (F, G) of X0 when the caller has repaired and evaluated it already.
 
     ``problem``: a pymoo ``Problem`` (its bounds and variable count are what the
     operators read); ``evaluate(X) -> (F, G)`` evaluates a population; ``repair(X)``
@@ -82,14 +83,18 @@ class ArrayNSGA3:
         self.n_offsprings = template.n_offsprings
         self.n_max_iterations = template.mating.n_max_iterations
 
-    def run(self, problem, X0: np.ndarray, evaluate, repair, generations: int, seed: int
+    def run(self, problem, X0: np.ndarray, evaluate, repair, generations: int, seed: int,
+            evaluated: tuple[np.ndarray, np.ndarray] | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         from pymoo.algorithms.moo.nsga3 import ReferenceDirectionSurvival
 
         random_state = np.random.default_rng(seed)
         survival = ReferenceDirectionSurvival(self.ref_dirs)  # its normalisation persists
-        X = repair(np.array(X0, dtype=float))
-        F, G = evaluate(X)
+        if evaluated is None:
+            X = repair(np.array(X0, dtype=float))
+            F, G = evaluate(X)
+        else:  # X0 repaired and evaluated by the caller
+            X, (F, G) = X0, evaluated
         pop = self._survive(problem, survival, X, F, G, len(X), random_state)
         for _ in range(generations):
             Xo = self._mate(problem, pop[0], _cv(pop[2]), repair, random_state)

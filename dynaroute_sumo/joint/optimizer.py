@@ -648,35 +648,45 @@ class JointOptimizer:
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
             return F, gap_violation(inst, decode(inst, X)[3])
 
+        def repair(Xf: np.ndarray) -> np.ndarray:
+            Xf[:, integer] = np.rint(Xf[:, integer])
+            return Xf
+
+        def evaluate_free(Xf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            F, g = objectives(full(Xf))
+            return F, g[:, None]
+
         # The plain point as far as the free variables go (the fixed ones stay fixed)
         near_plain = x_fixed.copy()
         near_plain[free] = plain[free]
         X = np.stack([x_fixed, near_plain, plain])
-        F, G_raw = objectives(X)
+        key = (free_routing, free_offsets)
+        array_nsga3 = len(free) and self.algorithm != "nsga2"
+        if array_nsga3:
+            # pymoo's initialisation repairs the sample; its evaluation goes in one call
+            # with these three points (each row's objectives do not depend on the others)
+            sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
+                                     dtype=float))
+            F, G_raw = objectives(np.vstack([X, full(sample)]))
+            sample_fg = (F[3:], G_raw[3:, None])
+            F, G_raw = F[:3], G_raw[:3]
+        else:
+            F, G_raw = objectives(X)
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
-            key = (free_routing, free_offsets)
-            sampling = self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G)
-
-            def repair(Xf: np.ndarray) -> np.ndarray:
-                Xf[:, integer] = np.rint(Xf[:, integer])
-                return Xf
-
-            def evaluate_free(Xf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-                F, g = objectives(full(Xf))
-                return F, g[:, None]
-
             # pymoo's first generation is the initial population (the carried one):
             # ``generations`` counts the offspring generations after it
-            if self.algorithm == "nsga2":
-                Xp, Fp, Gp = self._pymoo_run(sampling, xl[free], xu[free], repair,
-                                             evaluate_free)
-            else:  # pymoo's NSGA-III on arrays, bit for bit its ask-and-tell (evolve.py)
+            if array_nsga3:  # pymoo's NSGA-III on arrays, bit for bit its ask-and-tell
                 problem = Problem(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
                                   xu=xu[free])
-                Xp, Fp, Gp = self._nsga3().run(problem, sampling, evaluate_free, repair,
-                                               self.generations, self.seed + self.calls)
+                Xp, Fp, Gp = self._nsga3().run(problem, sample, evaluate_free, repair,
+                                               self.generations, self.seed + self.calls,
+                                               evaluated=sample_fg)
+            else:
+                Xp, Fp, Gp = self._pymoo_run(
+                    self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G), xl[free],
+                    xu[free], repair, evaluate_free)
             self.carried[key] = full(Xp)
             X = np.vstack([X, self.carried[key]])
             F = np.vstack([F, Fp])
