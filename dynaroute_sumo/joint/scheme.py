@@ -149,13 +149,12 @@ class SchemeRunner:
     def assign(self, view: RoutingView, heads) -> None:
         self.step += 1
         if (self.step - 1) % self.cfg.period_steps:
+            # Not a deciding step: nothing is re-decided. The DMPC keeps tracking the
+            # offsets executed at the last deciding step, packets held then stay held
+            # until their hold ends, and the other packets go to the MAC, routed hop by
+            # hop by DynaRoute as without a scheme.
             return
-        # Packets created after the window's last frame starts go to the MAC when they
-        # exist, as without a scheme: the window cannot send them now.
-        last = view.now + (_window(self.config) - self.k) * self.config.channel.slot_s
-        heads = [(i, p) for i, p in heads if not p.route and not p.plan
-                 and p.created_s <= last + 1e-9][: self.cfg.max_packets]
-        found = [(i, p, c) for i, p in heads if (c := self._next_hops(view, i, p)) is not None]
+        found = self.candidates(view, heads)
         inst = self.instance(view, [c for *_, c in found])
         decision = self.decide(inst)
         if decision is None:
@@ -163,6 +162,16 @@ class SchemeRunner:
         self.execute(view, found, inst, decision)
 
     # -- the instance ------------------------------------------------------------
+
+    def candidates(self, view: RoutingView, heads) -> list[tuple[int, object, PacketChoices]]:
+        """(node, packet, candidates) of the head-of-line packets a step decides: up to
+        ``max_packets`` without a route or plan that have a candidate next hop."""
+        # Packets created after the window's last frame starts go to the MAC when they
+        # exist, as without a scheme: the window cannot send them now.
+        last = view.now + (_window(self.config) - self.k) * self.config.channel.slot_s
+        heads = [(i, p) for i, p in heads if not p.route and not p.plan
+                 and p.created_s <= last + 1e-9][: self.cfg.max_packets]
+        return [(i, p, c) for i, p in heads if (c := self._next_hops(view, i, p)) is not None]
 
     def _next_hops(self, view: RoutingView, i: int, packet) -> PacketChoices | None:
         """The candidates: the best next hops by path value (eq. 19), each with its value
