@@ -238,6 +238,9 @@ def _print_relays(report: dict) -> None:
 
 # (algorithm, generations, population) per step; the first is the default [joint]
 JOINT_SETTINGS = (("nsga3", 1, 56), ("nsga2", 1, 20), ("nsga2", 1, 56), ("nsga3", 3, 56))
+# the default setting deciding only every this many steps (joint.period_steps), on the
+# straight road and the multi-hop set-up (scripts/joint_period.py measures what it loses)
+JOINT_PERIODS = (2,)
 
 
 def joint_tradeoff(scenario_dir: Path) -> dict:
@@ -253,6 +256,10 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
     runs = [(f"{a} {g}x{p}", {"algorithm": a, "generations": g, "population": p}, {})
             for a, g, p in JOINT_SETTINGS]
     runs.append(("multihop " + runs[0][0], runs[0][1], multihop))
+    for period in JOINT_PERIODS:
+        setting = {**runs[0][1], "period_steps": period}
+        runs.append((f"{runs[0][0]} period {period}", setting, {}))
+        runs.append((f"multihop {runs[0][0]} period {period}", setting, multihop))
     for key, setting, condition in runs:
         config = load_scenario(scenario_dir, extra=deep_merge(condition, {
             "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
@@ -266,7 +273,9 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
             "optimiser_ms_median": float(records["solve_ms"].median()),
             "front_size_median": float(records["front_size"].median()),
             "executed_Y_mean": float(records["Y"].mean()),
-            "executed_J_mean": float(records["J"].mean())}
+            "executed_J_mean": float(records["J"].mean()),
+            "real_time_factor": config.steps * config.simulation.step_s
+            / (float(step.sum()) / 1e3)}
     return out
 
 
@@ -526,11 +535,12 @@ def _print(report: dict, out: Path) -> None:
               f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
     _print_relays(report)
     print("joint scheme, 10 s straight road (algorithm generations x population per step; "
-          "multihop: experiment 1's multi-hop set-up):")
+          "multihop: experiment 1's multi-hop set-up; period: joint.period_steps):")
     for key, r in report["joint"].items():
-        print(f"  {key:20s} step {r['step_ms_median']:6.2f} ms, optimiser "
+        print(f"  {key:29s} step {r['step_ms_median']:6.2f} ms, optimiser "
               f"{r['optimiser_ms_median']:5.2f} ms, front {r['front_size_median']:4.0f} points, "
-              f"executed Y {r['executed_Y_mean']:.3f}")
+              f"executed Y {r['executed_Y_mean']:.3f}, real-time factor "
+              f"{r['real_time_factor']:5.1f}x")
     o = report["overhead"]
     print(f"DMPC straight road ({o['vehicles']} vehicles, {o['steps']} steps) against a bare "
           f"libsumo loop (set speeds, step): ours {o['ours_loop_s']['median'] * 1e3:.0f} ms, "
