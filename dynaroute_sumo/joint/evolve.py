@@ -9,7 +9,8 @@ population is four arrays (X, F, G, CV) and each step of pymoo's ``NSGA3`` calls
 same pymoo operator it would call, on those arrays, with the same random generator,
 so the draws come in the same order and the result is pymoo's to the bit:
 
-- mating: ``TournamentSelection`` with NSGA-III's ``comp_by_cv_then_random``, then
+- mating: ``TournamentSelection`` with NSGA-III's ``comp_by_cv_then_random`` (as
+  :func:`cv_then_random` on arrays, the same draws), then
   the crossover's and the mutation's own array functions (``SBX._do``, ``PM._do``),
   wrapped as ``Crossover.do`` and ``Mutation.do`` wrap them; the repair after each;
 - survival: ``ReferenceDirectionSurvival._do`` itself (non-dominated sorting, the
@@ -26,9 +27,27 @@ draws differently, which that test would show).
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
-
 import numpy as np
+
+
+def cv_then_random(cv: np.ndarray, P: np.ndarray, random_state=None) -> np.ndarray:
+    """NSGA-III's binary tournament (pymoo's ``comp_by_cv_then_random``) on arrays: per
+    pair (a, b) of P, a fair coin decides between two feasible points, else the smaller
+    violation ``cv`` wins. pymoo draws the coin as ``random_state.choice([a, b])`` pair
+    by pair, one ``integers(0, 2)`` each, so one vector of them over the feasible pairs,
+    in pair order, is the same stream (``tests/joint/test_evolve.py`` checks it).
+
+    Two infeasible points of equal violation: pymoo's ``compare`` draws that coin from a
+    fresh, unseeded generator (it is not handed the algorithm's), so a run that meets
+    such a tie is not reproducible there; here the first of the pair wins, without a
+    draw, and everything else is as pymoo draws it."""
+    a, b = P[:, 0], P[:, 1]
+    ca, cb = cv[a], cv[b]
+    feasible = ~((ca > 0.0) | (cb > 0.0))
+    S = np.where(ca > cb, b, a)  # the smaller violation; ties (and NaN) to the first
+    coin = random_state.integers(0, 2, size=int(feasible.sum()))
+    S[feasible] = np.where(coin == 0, a[feasible], b[feasible])
+    return S[:, None].astype(int)
 
 
 class _Rows:
@@ -76,8 +95,12 @@ class ArrayNSGA3:
         from pymoo.algorithms.moo.nsga3 import NSGA3
 
         self.ref_dirs, self.pop_size = ref_dirs, pop_size
+        from pymoo.operators.selection.tournament import TournamentSelection
+
         template = NSGA3(ref_dirs=ref_dirs, pop_size=pop_size)
-        self.selection = template.mating.selection
+        # NSGA-III's tournament, its comparator on arrays (the population is its CV)
+        self.selection = TournamentSelection(func_comp=cv_then_random,
+                                             pressure=template.mating.selection.pressure)
         self.crossover = template.mating.crossover
         self.mutation = template.mating.mutation
         self.n_offsprings = template.n_offsprings
@@ -128,13 +151,11 @@ class ArrayNSGA3:
         ``n_offsprings`` offspring exist (no duplicate elimination)."""
         from pymoo.core.variable import get
 
-        # the comparator reads pop[i].CV: pymoo's CV of an individual is a (1,) array
-        pop = [SimpleNamespace(CV=cv[i:i + 1]) for i in range(len(X))]
         out, n_off = [], 0
         for _ in range(self.n_max_iterations):
             n_remaining = self.n_offsprings - n_off
             n_matings = math.ceil(n_remaining / self.crossover.n_offsprings)
-            parents = self.selection._do(problem, pop, n_matings,
+            parents = self.selection._do(problem, cv, n_matings,
                                          n_parents=self.crossover.n_parents,
                                          random_state=random_state)
             Xp = self._crossover(problem, np.swapaxes(X[parents], 0, 1), random_state)

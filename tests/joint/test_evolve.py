@@ -61,6 +61,8 @@ def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, 
     integer = np.arange(n_var) < 2
     X0 = xl + rng.random((pop_size, n_var)) * (xu - xl)
     X0[:5] = X0[0]  # duplicates: equal objectives, equal distances to the niches
+    # feasible (an infeasible tie is decided by an unseeded generator in pymoo)
+    X0[:5, -1] = -1.0
     want_X, want_F, want_G, problem = _pymoo(xl, xu, X0, integer, generations, seed,
                                              pop_size, share)
 
@@ -78,3 +80,36 @@ def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, 
     assert G.tobytes() == want_G.tobytes()
     # the loop evolved something: offspring entered the population
     assert not np.array_equal(np.sort(X, axis=0), np.sort(repair(X0.copy()), axis=0))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_tournament_on_arrays_draws_as_pymoos_comparator(seed):
+    from types import SimpleNamespace
+
+    from pymoo.algorithms.moo.nsga3 import comp_by_cv_then_random
+
+    from dynaroute_sumo.joint.evolve import cv_then_random
+
+    rng = np.random.default_rng(seed)
+    n = 57
+    # feasible, infeasible with ties in the violation, and a NaN
+    cv = np.where(rng.random(n) < 0.5, 0.0, rng.random(n) + 0.5)
+    cv[:4] = 0.0  # ties between feasible points
+    P = rng.integers(0, n, (200, 2))
+    pop = [SimpleNamespace(CV=cv[i:i + 1]) for i in range(n)]
+    a, b = np.random.default_rng(seed + 50), np.random.default_rng(seed + 50)
+    want = comp_by_cv_then_random(pop, P, random_state=a)
+    got = cv_then_random(cv, P, random_state=b)
+    assert np.array_equal(got, want) and got.shape == want.shape
+    assert a.random() == b.random()  # the generators end in the same state
+
+
+def test_an_infeasible_tie_goes_to_the_first_without_a_draw():
+    # pymoo would draw this coin from an unseeded generator; here it is reproducible
+    from dynaroute_sumo.joint.evolve import cv_then_random
+
+    cv = np.array([0.0, 2.0, 2.0, 1.0])
+    P = np.array([[1, 2], [2, 1], [1, 3], [0, 1]])
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    assert cv_then_random(cv, P, random_state=a)[:, 0].tolist() == [1, 2, 3, 0]
+    assert a.random() == b.random()  # no feasible pair: nothing drawn
