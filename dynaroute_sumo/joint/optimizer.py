@@ -256,11 +256,35 @@ def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.n
     return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
 
 
+def _packet_tables(inst: JointInstance) -> dict:
+    """The packets' candidates as arrays (G, C_max), padded with each packet's last
+    candidate, and the per-packet and per-follower constants, once per instance."""
+    cached = inst.__dict__.get("_packets")
+    if cached is None:
+        G = inst.n_packets
+        width = max((len(p.hops) for p in inst.packets), default=1)
+        cached = {"n_cand": np.array([len(p.hops) for p in inst.packets]),
+                  "sender": np.array([p.sender for p in inst.packets], dtype=int),
+                  "lifetime": np.array([p.lifetime_s for p in inst.packets]),
+                  "release": np.array([p.release_s for p in inst.packets]),
+                  "stale": np.array([f.stale_cost for f in inst.followers]),
+                  "g": np.arange(G)}
+        for key, dtype in (("hops", int), ("v2i", bool), ("base", float)):
+            table = np.zeros((G, width), dtype=dtype)
+            for g, p in enumerate(inst.packets):
+                values = getattr(p, key)
+                table[g, :len(values)] = values
+                table[g, len(values):] = values[-1]
+            cached[key] = table
+        inst.__dict__["_packets"] = cached
+    return cached
+
+
 def decode(inst: JointInstance, X: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(choice, hold, slot code, offsets) of a real-coded population X (n, 3G + 3P)."""
     G = inst.n_packets
-    n_cand = np.array([len(p.hops) for p in inst.packets])
+    n_cand = _packet_tables(inst)["n_cand"]
     choice = np.clip(np.rint(X[:, :G]), 0, n_cand - 1).astype(int)
     hold = np.clip(np.rint(X[:, G:2 * G]), 0, inst.hold_steps - 1).astype(int)
     code = np.clip(np.rint(X[:, 2 * G:3 * G]), 0, inst.frames * inst.channels - 1).astype(int)
@@ -273,20 +297,14 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
     n, G = choice.shape
     j_track, moved = follower_response(inst, offsets)
     frame, channel = code // inst.channels, code % inst.channels
-    sender = np.array([p.sender for p in inst.packets], dtype=int)
-    hop = np.stack([p.hops[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0), int)
-    v2i = np.stack([p.v2i[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0), bool)
-    base = np.stack([p.base[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0))
+    tab = _packet_tables(inst)
+    sender = tab["sender"]
+    hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
     snd = np.broadcast_to(sender, (n, G))
     p_s, p_r = _displace(inst, moved, snd, t), _displace(inst, moved, hop, t)
     d = np.hypot(*(p_r - p_s).transpose(2, 0, 1))
-    lifetime = np.array([p.lifetime_s for p in inst.packets])
-    release = np.array([p.release_s for p in inst.packets])
-    ok = (t + inst.frame_s <= lifetime + 1e-9) & (t >= release - 1e-9)
+    ok = (t + inst.frame_s <= tab["lifetime"] + 1e-9) & (t >= tab["release"] - 1e-9)
     ok &= d <= np.where(v2i, inst.reach_v2i, inst.reach_v2v)
     # Coupling: one radio per node and frame; same frame and channel interfere.
     n_cont = np.ones((n, G))
@@ -308,7 +326,7 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
         p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
     p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
-    j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
+    j_comm = expected_cost(tab["stale"], p_fresh)
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
