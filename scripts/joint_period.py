@@ -22,7 +22,8 @@ frame, with the offsets in force.
   decision's value with the runs' divergence.
 
 Both as the mean over seeds with the paired 95% t-interval; the PDR difference to the
-period-1 run likewise; the median step time.
+period-1 run likewise. No step time: the copy's solves on the in-between steps would
+count in it (the bench's joint rows time period_steps = 2 without them).
 """
 
 from __future__ import annotations
@@ -96,8 +97,7 @@ def _run(condition: str, seed: int, duration: float, period: int) -> dict:
         summary, _ = execute(config, Path(tmp), "period", plots=False)
     y = np.array(probe.y).reshape(-1, 2)
     return {"condition": condition, "seed": seed, "period": period, "Y": y[:, 0].sum(),
-            "Y_deciding": y[:, 1].sum(), "pdr": summary["pdr"],
-            "step_ms": summary["median_step_time_ms"]}
+            "Y_deciding": y[:, 1].sum(), "pdr": summary["pdr"]}
 
 
 def _interval(values: np.ndarray) -> str:
@@ -124,8 +124,8 @@ def main(argv: list[str]) -> int:
             for p in [1, *periods]]
     table = pd.DataFrame(rows)
     print("| condition | period_steps | seeds | Y lost, same states (mean [95% t]) "
-          "| Y lost vs the period-1 run | PDR | PDR - PDR(1) | median step [ms] |")
-    print("|" + " --- |" * 8)
+          "| Y lost vs the period-1 run | PDR | PDR - PDR(1) (mean [95% t]) |")
+    print("|" + " --- |" * 7)
     for c in conditions:
         base = table[(table.condition == c) & (table.period == 1)].set_index("seed")
         for p in [1, *periods]:
@@ -133,8 +133,8 @@ def main(argv: list[str]) -> int:
             same = (1.0 - r.Y / r.Y_deciding).to_numpy()
             runs = (1.0 - r.Y / base.Y).to_numpy()
             print(f"| {c} | {p} | {len(r)} | {_interval(same)} | {_interval(runs)} | "
-                  f"{r.pdr.mean():.4f} | {_interval((r.pdr - base.pdr).to_numpy())} | "
-                  f"{r.step_ms.median():.1f} |", flush=True)
+                  f"{r.pdr.mean():.4f} | {_interval((r.pdr - base.pdr).to_numpy())} |",
+                  flush=True)
     return 0
 
 

@@ -27,6 +27,7 @@ draws differently, which that test would show).
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 
