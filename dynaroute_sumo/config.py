@@ -671,7 +671,9 @@ class JointConfig:
     stale_accel_mps2: float = _field(0.5, doc="J_comm: a stale predecessor plan costs what "
                                      "an unforeseen predecessor acceleration of at least this "
                                      "costs over the horizon [m/s^2]", check="nonnegative")
-    period_steps: int = _field(1, doc="re-optimise every this many steps [-]",
+    period_steps: int = _field(1, doc="re-optimise every this many steps; in between, the "
+                               "last decision's offsets and holds stay in force and the other "
+                               "packets go to the MAC, routed by DynaRoute [-]",
                                check="positive")
     gap_margin_m: float = _field(3.0, doc="offsets must leave the first follower 2W + this "
                                  "from its leader [m]", check="nonnegative")
