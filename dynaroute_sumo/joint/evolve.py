@@ -94,10 +94,9 @@ class ArrayNSGA3:
 
     def __init__(self, ref_dirs: np.ndarray, pop_size: int):
         from pymoo.algorithms.moo.nsga3 import NSGA3
-
-        self.ref_dirs, self.pop_size = ref_dirs, pop_size
         from pymoo.operators.selection.tournament import TournamentSelection
 
+        self.ref_dirs, self.pop_size = ref_dirs, pop_size
         template = NSGA3(ref_dirs=ref_dirs, pop_size=pop_size)
         # NSGA-III's tournament, its comparator on arrays (the population is its CV)
         self.selection = TournamentSelection(func_comp=cv_then_random,
@@ -182,16 +181,8 @@ class ArrayNSGA3:
         if np.any(cross):
             Q = c._do(problem, X, random_state=random_state)
             Xp[:, cross] = Q[:, cross]
-        for k in np.flatnonzero(~cross):
-            if c.n_offsprings < c.n_parents:
-                s = random_state.choice(np.arange(c.n_parents), size=c.n_offsprings,
-                                        replace=False)
-            elif c.n_offsprings == c.n_parents:
-                s = np.arange(c.n_parents)
-            else:
-                s = []
-                while len(s) < c.n_offsprings:
-                    s.extend(random_state.permutation(c.n_parents))
-                s = s[:c.n_offsprings]
-            Xp[:, k] = np.copy(X[s, k])
+        # a mating without crossover passes its parents on (SBX: two parents, two
+        # offspring; other counts would draw which parents, as pymoo does)
+        assert c.n_offsprings == c.n_parents
+        Xp[:, ~cross] = X[:, ~cross]
         return Xp.reshape(-1, X.shape[-1])

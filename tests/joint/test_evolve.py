@@ -24,7 +24,7 @@ def _objectives(X: np.ndarray, infeasible_share: float) -> tuple[np.ndarray, np.
     return np.column_stack([f1, f2, f3]), g
 
 
-def _pymoo(xl, xu, X0, integer, generations, seed, pop_size, share):
+def _pymoo(xl, xu, X0, integer, generations, seed, pop_size, share, **options):
     class _Problem(Problem):
         def __init__(self):
             super().__init__(n_var=len(xl), n_obj=3, n_ieq_constr=1, xl=xl, xu=xu)
@@ -39,7 +39,7 @@ def _pymoo(xl, xu, X0, integer, generations, seed, pop_size, share):
             return X
 
     algorithm = NSGA3(ref_dirs=REF, pop_size=pop_size, sampling=X0, repair=_Round(),
-                      eliminate_duplicates=False)
+                      eliminate_duplicates=False, **options)
     algorithm.setup(_Problem(), termination=("n_gen", generations + 1), seed=seed,
                     verbose=False)
     while algorithm.has_next():
@@ -51,9 +51,13 @@ def _pymoo(xl, xu, X0, integer, generations, seed, pop_size, share):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 7, 12345])
-@pytest.mark.parametrize("generations,pop_size,share", [(1, 56, 0.2), (3, 56, 0.0),
-                                                        (2, 57, 0.5), (1, 56, 1.0)])
-def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, share):
+@pytest.mark.parametrize("generations,pop_size,share,cross", [
+    (1, 56, 0.2, 1.0), (3, 56, 0.0, 1.0), (2, 57, 0.5, 1.0), (1, 56, 1.0, 1.0),
+    (2, 56, 0.2, 0.5)])  # the last: matings without crossover pass their parents on
+def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, share,
+                                                   cross):
+    from pymoo.operators.crossover.sbx import SBX
+
     rng = np.random.default_rng(seed + 100)
     n_var = 7
     xl = np.array([0.0, 0.0, -1.0, -1.0, -2.0, -0.5, -1.0])
@@ -64,7 +68,8 @@ def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, 
     # feasible (an infeasible tie is decided by an unseeded generator in pymoo)
     X0[:5, -1] = -1.0
     want_X, want_F, want_G, problem = _pymoo(xl, xu, X0, integer, generations, seed,
-                                             pop_size, share)
+                                             pop_size, share,
+                                             crossover=SBX(eta=30, prob=cross))
 
     def repair(X):
         X[:, integer] = np.rint(X[:, integer])
@@ -74,7 +79,9 @@ def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, 
         F, g = _objectives(X, share)
         return F, g[:, None]
 
-    X, F, G = ArrayNSGA3(REF, pop_size).run(problem, X0, evaluate, repair, generations, seed)
+    algorithm = ArrayNSGA3(REF, pop_size)
+    algorithm.crossover = SBX(eta=30, prob=cross)
+    X, F, G = algorithm.run(problem, X0, evaluate, repair, generations, seed)
     assert X.tobytes() == want_X.tobytes()
     assert F.tobytes() == want_F.tobytes()
     assert G.tobytes() == want_G.tobytes()
