@@ -256,11 +256,35 @@ def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.n
     return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
 
 
+def _packet_tables(inst: JointInstance) -> dict:
+    """The packets' candidates as arrays (G, C_max), padded with each packet's last
+    candidate, and the per-packet and per-follower constants, once per instance."""
+    cached = inst.__dict__.get("_packets")
+    if cached is None:
+        G = inst.n_packets
+        width = max((len(p.hops) for p in inst.packets), default=1)
+        cached = {"n_cand": np.array([len(p.hops) for p in inst.packets]),
+                  "sender": np.array([p.sender for p in inst.packets], dtype=int),
+                  "lifetime": np.array([p.lifetime_s for p in inst.packets]),
+                  "release": np.array([p.release_s for p in inst.packets]),
+                  "stale": np.array([f.stale_cost for f in inst.followers]),
+                  "g": np.arange(G)}
+        for key, dtype in (("hops", int), ("v2i", bool), ("base", float)):
+            table = np.zeros((G, width), dtype=dtype)
+            for g, p in enumerate(inst.packets):
+                values = getattr(p, key)
+                table[g, :len(values)] = values
+                table[g, len(values):] = values[-1]
+            cached[key] = table
+        inst.__dict__["_packets"] = cached
+    return cached
+
+
 def decode(inst: JointInstance, X: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(choice, hold, slot code, offsets) of a real-coded population X (n, 3G + 3P)."""
     G = inst.n_packets
-    n_cand = np.array([len(p.hops) for p in inst.packets])
+    n_cand = _packet_tables(inst)["n_cand"]
     choice = np.clip(np.rint(X[:, :G]), 0, n_cand - 1).astype(int)
     hold = np.clip(np.rint(X[:, G:2 * G]), 0, inst.hold_steps - 1).astype(int)
     code = np.clip(np.rint(X[:, 2 * G:3 * G]), 0, inst.frames * inst.channels - 1).astype(int)
@@ -273,20 +297,14 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
     n, G = choice.shape
     j_track, moved = follower_response(inst, offsets)
     frame, channel = code // inst.channels, code % inst.channels
-    sender = np.array([p.sender for p in inst.packets], dtype=int)
-    hop = np.stack([p.hops[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0), int)
-    v2i = np.stack([p.v2i[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0), bool)
-    base = np.stack([p.base[choice[:, g]] for g, p in enumerate(inst.packets)], axis=1) \
-        if G else np.zeros((n, 0))
+    tab = _packet_tables(inst)
+    sender = tab["sender"]
+    hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
     snd = np.broadcast_to(sender, (n, G))
     p_s, p_r = _displace(inst, moved, snd, t), _displace(inst, moved, hop, t)
     d = np.hypot(*(p_r - p_s).transpose(2, 0, 1))
-    lifetime = np.array([p.lifetime_s for p in inst.packets])
-    release = np.array([p.release_s for p in inst.packets])
-    ok = (t + inst.frame_s <= lifetime + 1e-9) & (t >= release - 1e-9)
+    ok = (t + inst.frame_s <= tab["lifetime"] + 1e-9) & (t >= tab["release"] - 1e-9)
     ok &= d <= np.where(v2i, inst.reach_v2i, inst.reach_v2v)
     # Coupling: one radio per node and frame; same frame and channel interfere.
     n_cont = np.ones((n, G))
@@ -308,7 +326,7 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
         p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
     p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
-    j_comm = expected_cost(np.array([f.stale_cost for f in inst.followers]), p_fresh)
+    j_comm = expected_cost(tab["stale"], p_fresh)
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
@@ -611,6 +629,7 @@ class JointOptimizer:
         self.seed = seed
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
+        self._array_nsga3 = None
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
@@ -619,7 +638,6 @@ class JointOptimizer:
         """The executed decision; variables not free keep their value in ``fixed``
         (default: the greedy point)."""
         from pymoo.core.problem import Problem
-        from pymoo.core.repair import Repair
 
         t0 = time.perf_counter()
         self.calls += 1
@@ -648,45 +666,49 @@ class JointOptimizer:
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
             return F, gap_violation(inst, decode(inst, X)[3])
 
+        def repair(Xf: np.ndarray) -> np.ndarray:
+            Xf[:, integer] = np.rint(Xf[:, integer])
+            return Xf
+
+        def evaluate_free(Xf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            F, g = objectives(full(Xf))
+            return F, g[:, None]
+
         # The plain point as far as the free variables go (the fixed ones stay fixed)
         near_plain = x_fixed.copy()
         near_plain[free] = plain[free]
         X = np.stack([x_fixed, near_plain, plain])
-        F, G_raw = objectives(X)
+        key = (free_routing, free_offsets)
+        array_nsga3 = len(free) and self.algorithm != "nsga2"
+        if array_nsga3:
+            # pymoo's initialisation repairs the sample; its evaluation goes in one call
+            # with these three points (each row's objectives do not depend on the others)
+            sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
+                                     dtype=float))
+            F, G_raw = objectives(np.vstack([X, full(sample)]))
+            sample_fg = (F[3:], G_raw[3:, None])
+            F, G_raw = F[:3], G_raw[:3]
+        else:
+            F, G_raw = objectives(X)
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
-            class _Problem(Problem):
-                def __init__(self):
-                    super().__init__(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
-                                     xu=xu[free])
-
-                def _evaluate(self, Xf, out, *args, **kwargs):
-                    out["F"], g = objectives(full(Xf))
-                    out["G"] = g[:, None]
-
-            class _Round(Repair):
-                def _do(self, problem, Xf, **kwargs):
-                    Xf[:, integer] = np.rint(Xf[:, integer])
-                    return Xf
-
-            key = (free_routing, free_offsets)
-            algorithm = self._algorithm(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
-                                        _Round())
-            problem = _Problem()
             # pymoo's first generation is the initial population (the carried one):
             # ``generations`` counts the offspring generations after it
-            algorithm.setup(problem, termination=("n_gen", self.generations + 1),
-                            seed=self.seed + self.calls, verbose=False)
-            while algorithm.has_next():
-                pop = algorithm.ask()
-                algorithm.evaluator.eval(problem, pop)
-                algorithm.tell(infills=pop)
-            pop = algorithm.pop
-            self.carried[key] = full(pop.get("X"))
+            if array_nsga3:  # pymoo's NSGA-III on arrays, bit for bit its ask-and-tell
+                problem = Problem(n_var=len(free), n_obj=3, n_ieq_constr=1, xl=xl[free],
+                                  xu=xu[free])
+                Xp, Fp, Gp = self._nsga3().run(problem, sample, evaluate_free, repair,
+                                               self.generations, self.seed + self.calls,
+                                               evaluated=sample_fg)
+            else:
+                Xp, Fp, Gp = self._pymoo_run(
+                    self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G), xl[free],
+                    xu[free], repair, evaluate_free)
+            self.carried[key] = full(Xp)
             X = np.vstack([X, self.carried[key]])
-            F = np.vstack([F, pop.get("F")])
-            CV = np.concatenate([CV, np.maximum(pop.get("G").ravel(), 0.0)])
+            F = np.vstack([F, Fp])
+            CV = np.concatenate([CV, np.maximum(Gp.ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
         j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
@@ -704,17 +726,43 @@ class JointOptimizer:
                         float(J[best]), j0, y0, record_front, non_greedy,
                         1e3 * (time.perf_counter() - t0))
 
-    def _algorithm(self, sampling, repair):
-        if self.algorithm == "nsga2":
-            from pymoo.algorithms.moo.nsga2 import NSGA2
+    def _pymoo_run(self, sampling, xl, xu, repair, evaluate_free
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """pymoo's NSGA-II through ask-and-tell: the final population's X, F and G."""
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.core.repair import Repair
 
-            return NSGA2(pop_size=self.population, sampling=sampling, repair=repair,
-                         eliminate_duplicates=False)
-        from pymoo.algorithms.moo.nsga3 import NSGA3
+        class _Problem(Problem):
+            def __init__(self):
+                super().__init__(n_var=len(xl), n_obj=3, n_ieq_constr=1, xl=xl, xu=xu)
 
-        ref = _reference_directions()
-        return NSGA3(ref_dirs=ref, pop_size=max(self.population, len(ref)), sampling=sampling,
-                     repair=repair, eliminate_duplicates=False)
+            def _evaluate(self, Xf, out, *args, **kwargs):
+                out["F"], out["G"] = evaluate_free(Xf)
+
+        class _Round(Repair):
+            def _do(self, problem, Xf, **kwargs):
+                return repair(Xf)
+
+        algorithm = NSGA2(pop_size=self.population, sampling=sampling, repair=_Round(),
+                          eliminate_duplicates=False)
+        problem = _Problem()
+        algorithm.setup(problem, termination=("n_gen", self.generations + 1),
+                        seed=self.seed + self.calls, verbose=False)
+        while algorithm.has_next():
+            pop = algorithm.ask()
+            algorithm.evaluator.eval(problem, pop)
+            algorithm.tell(infills=pop)
+        return algorithm.pop.get("X"), algorithm.pop.get("F"), algorithm.pop.get("G")
+
+    def _nsga3(self):
+        """The NSGA-III of Step 2: the 55 reference points, population at least 55."""
+        from dynaroute_sumo.joint.evolve import ArrayNSGA3
+
+        if self._array_nsga3 is None:
+            ref = _reference_directions()
+            self._array_nsga3 = ArrayNSGA3(ref, max(self.population, len(ref)))
+        return self._array_nsga3
 
     def _sampling(self, key, xl, xu, free, x_fixed, plain, n_routing: int) -> np.ndarray:
         """Last step's population (offsets clipped to this step's bounds, routing redrawn

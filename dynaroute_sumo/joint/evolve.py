@@ -1,0 +1,188 @@
+"""pymoo's NSGA-III run on arrays: the joint optimiser's ask-and-tell loop without
+pymoo's per-individual objects.
+
+pymoo keeps a population as an array of ``Individual`` objects and reads and writes
+every attribute of every individual one by one (``Population.get``/``set``, the
+evaluator's bookkeeping, the survival's feasibility split); for the joint scheme's
+population of 56 that bookkeeping costs several times the evaluation itself. Here the
+population is four arrays (X, F, G, CV) and each step of pymoo's ``NSGA3`` calls the
+same pymoo operator it would call, on those arrays, with the same random generator,
+so the draws come in the same order and the result is pymoo's to the bit:
+
+- mating: ``TournamentSelection`` with NSGA-III's ``comp_by_cv_then_random`` (as
+  :func:`cv_then_random` on arrays, the same draws), then
+  the crossover's and the mutation's own array functions (``SBX._do``, ``PM._do``),
+  wrapped as ``Crossover.do`` and ``Mutation.do`` wrap them; the repair after each;
+- survival: ``ReferenceDirectionSurvival._do`` itself (non-dominated sorting, the
+  hyperplane normalisation it keeps across generations, niching), on a population
+  that holds only indices and objectives (:class:`_Rows`); the feasibility split
+  around it is ``Survival.do``'s.
+
+``tests/joint/test_evolve.py`` checks the result against pymoo's ``NSGA3`` through
+ask-and-tell, bit for bit, on constructed problems with ties, infeasible points and
+integer variables (pymoo is pinned in pyproject.toml: a new pymoo may order its
+draws differently, which that test would show).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def cv_then_random(cv: np.ndarray, P: np.ndarray, random_state=None) -> np.ndarray:
+    """NSGA-III's binary tournament (pymoo's ``comp_by_cv_then_random``) on arrays: per
+    pair (a, b) of P, a fair coin decides between two feasible points, else the smaller
+    violation ``cv`` wins. pymoo draws the coin as ``random_state.choice([a, b])`` pair
+    by pair, one ``integers(0, 2)`` each, so one vector of them over the feasible pairs,
+    in pair order, is the same stream (``tests/joint/test_evolve.py`` checks it).
+
+    Two infeasible points of equal violation: pymoo's ``compare`` draws that coin from a
+    fresh, unseeded generator (it is not handed the algorithm's), so a run that meets
+    such a tie is not reproducible there; here the first of the pair wins, without a
+    draw, and everything else is as pymoo draws it."""
+    a, b = P[:, 0], P[:, 1]
+    ca, cb = cv[a], cv[b]
+    feasible = ~((ca > 0.0) | (cb > 0.0))
+    S = np.where(ca > cb, b, a)  # the smaller violation; ties (and NaN) to the first
+    coin = random_state.integers(0, 2, size=int(feasible.sum()))
+    S[feasible] = np.where(coin == 0, a[feasible], b[feasible])
+    return S[:, None].astype(int)
+
+
+class _Rows:
+    """The part of a pymoo ``Population`` that ``ReferenceDirectionSurvival._do`` uses:
+    indexing, length, ``get("F")`` and ``set`` (whose attributes nothing here reads)."""
+
+    def __init__(self, index: np.ndarray, F: np.ndarray):
+        self.index, self.F = index, F
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, item) -> _Rows:
+        item = np.asarray(item, dtype=int)
+        return _Rows(self.index[item], self.F[item])
+
+    def get(self, key: str) -> np.ndarray:
+        assert key == "F", key
+        return self.F
+
+    def set(self, *args) -> _Rows:
+        return self
+
+
+def _cv(G: np.ndarray) -> np.ndarray:
+    """pymoo's constraint violation of one inequality constraint per row
+    (``calc_cv`` with the default config: max(0, g - 0) summed, plus the empty equality
+    part's 0)."""
+    return np.maximum(0.0, G[:, 0] - 0.0) + 0.0
+
+
+class ArrayNSGA3:
+    """One solve: ``run`` evolves an initial population for ``generations`` offspring
+    generations as ``pymoo.algorithms.moo.nsga3.NSGA3(ref_dirs, pop_size, sampling=X0,
+    repair=..., eliminate_duplicates=False)`` with ``setup(problem, seed=seed)`` and
+    ask-and-tell would, and returns the final population's X, F and G in pymoo's order.
+    ``evaluated``: (F, G) of X0 when the caller has repaired and evaluated it already.
+
+    ``problem``: a pymoo ``Problem`` (its bounds and variable count are what the
+    operators read); ``evaluate(X) -> (F, G)`` evaluates a population; ``repair(X)``
+    returns the repaired array (in place is fine).
+    """
+
+    def __init__(self, ref_dirs: np.ndarray, pop_size: int):
+        from pymoo.algorithms.moo.nsga3 import NSGA3
+        from pymoo.operators.selection.tournament import TournamentSelection
+
+        self.ref_dirs, self.pop_size = ref_dirs, pop_size
+        template = NSGA3(ref_dirs=ref_dirs, pop_size=pop_size)
+        # NSGA-III's tournament, its comparator on arrays (the population is its CV)
+        self.selection = TournamentSelection(func_comp=cv_then_random,
+                                             pressure=template.mating.selection.pressure)
+        self.crossover = template.mating.crossover
+        self.mutation = template.mating.mutation
+        self.n_offsprings = template.n_offsprings
+        self.n_max_iterations = template.mating.n_max_iterations
+
+    def run(self, problem, X0: np.ndarray, evaluate, repair, generations: int, seed: int,
+            evaluated: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from pymoo.algorithms.moo.nsga3 import ReferenceDirectionSurvival
+
+        random_state = np.random.default_rng(seed)
+        survival = ReferenceDirectionSurvival(self.ref_dirs)  # its normalisation persists
+        if evaluated is None:
+            X = repair(np.array(X0, dtype=float))
+            F, G = evaluate(X)
+        else:  # X0 repaired and evaluated by the caller
+            X, (F, G) = X0, evaluated
+        pop = self._survive(problem, survival, X, F, G, len(X), random_state)
+        for _ in range(generations):
+            Xo = self._mate(problem, pop[0], _cv(pop[2]), repair, random_state)
+            Fo, Go = evaluate(Xo)
+            merged = tuple(np.concatenate([a, b]) for a, b in zip(pop, (Xo, Fo, Go),
+                                                                  strict=True))
+            pop = self._survive(problem, survival, *merged, self.pop_size, random_state)
+        return pop
+
+    @staticmethod
+    def _survive(problem, survival, X, F, G, n_survive: int, random_state):
+        """``Survival.do`` with NSGA-III's ``_do``: the feasible points by reference-
+        direction survival, filled up with the infeasible ones by increasing violation."""
+        n_survive = min(n_survive, len(X))
+        cv = _cv(G)
+        feasible = np.where(cv <= 0.0)[0]
+        infeasible = np.where(~(cv <= 0.0))[0]
+        infeasible = infeasible[np.argsort(cv[infeasible])]
+        if len(feasible):
+            kept = survival._do(problem, _Rows(feasible, F[feasible]),
+                                n_survive=min(len(feasible), n_survive),
+                                random_state=random_state).index
+        else:
+            kept = np.zeros(0, dtype=int)
+        keep = np.concatenate([kept, infeasible[:n_survive - len(kept)]]).astype(int)
+        return X[keep], F[keep], G[keep]
+
+    def _mate(self, problem, X: np.ndarray, cv: np.ndarray, repair, random_state
+              ) -> np.ndarray:
+        """``Mating.do``: tournament, crossover, mutation and repair until
+        ``n_offsprings`` offspring exist (no duplicate elimination)."""
+        from pymoo.core.variable import get
+
+        out, n_off = [], 0
+        for _ in range(self.n_max_iterations):
+            n_remaining = self.n_offsprings - n_off
+            n_matings = math.ceil(n_remaining / self.crossover.n_offsprings)
+            parents = self.selection._do(problem, cv, n_matings,
+                                         n_parents=self.crossover.n_parents,
+                                         random_state=random_state)
+            Xp = self._crossover(problem, np.swapaxes(X[parents], 0, 1), random_state)
+            Xm = self.mutation._do(problem, Xp, random_state=random_state)
+            mut = random_state.random(size=len(Xp)) <= get(self.mutation.prob,
+                                                            size=len(Xp))
+            Xp[mut] = Xm[mut]
+            Xp = repair(Xp)[:n_remaining]
+            out.append(Xp)
+            n_off += len(Xp)
+            if n_off >= self.n_offsprings:
+                break
+        return np.concatenate(out)
+
+    def _crossover(self, problem, X: np.ndarray, random_state) -> np.ndarray:
+        """``Crossover.do`` on the parents' variables X (n_parents, n_matings, n_var)."""
+        from pymoo.core.variable import get
+
+        c = self.crossover
+        n_matings = X.shape[1]
+        Xp = np.empty((c.n_offsprings, n_matings, X.shape[2]), dtype=X.dtype)
+        cross = random_state.random(n_matings) < get(c.prob, size=n_matings)
+        if np.any(cross):
+            Q = c._do(problem, X, random_state=random_state)
+            Xp[:, cross] = Q[:, cross]
+        # a mating without crossover passes its parents on (SBX: two parents, two
+        # offspring; other counts would draw which parents, as pymoo does)
+        assert c.n_offsprings == c.n_parents
+        Xp[:, ~cross] = X[:, ~cross]
+        return Xp.reshape(-1, X.shape[-1])
