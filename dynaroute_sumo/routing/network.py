@@ -94,8 +94,11 @@ class StepRadio:
     link's interference-free SINR, ``metrics.link_sinr_db``). Plain lists: the slot loop
     reads single values."""
 
-    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float):
+    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float,
+                 links: LinkGraph | None = None):
         self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
+        self.links = links  # the step's link graph: whom a sender can reach
+        self._bounds: list[int] | None = None
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
 
@@ -117,13 +120,38 @@ class StepRadio:
         """The MCS ``sender`` picks for a ``bits``-bit packet to ``receiver``."""
         key = (sender, receiver, bits)
         got = self._mcs.get(key)
-        if got is None:
+        if got is None and (sender, -1, bits) not in self._mcs:
+            self._mcs_row(sender, bits)
+            got = self._mcs.get(key)
+        if got is None:  # not a link of the graph (direct calls)
             c, pos = self.channel, self.pos
             v2i = receiver >= self.nv or sender >= self.nv
             sinr = m.link_sinr_db(float(np.hypot(*(pos[receiver] - pos[sender]))), v2i, c)
             got = self._mcs[key] = int(ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm,
                                                    c.implementation_margin_db))
         return got
+
+    def _mcs_row(self, sender: int, bits: int) -> None:
+        """:meth:`mcs` from ``sender`` to every node it can reach (its out-neighbours in
+        the link graph; every node without one), on one array: the same link budget and
+        ``channel.best_mcs`` element by element."""
+        c, pos = self.channel, self.pos
+        if self.links is None:
+            receivers = np.arange(len(pos))
+        else:
+            if self._bounds is None:
+                self._bounds = np.searchsorted(self.links.src,
+                                               np.arange(len(pos) + 1)).tolist()
+            receivers = self.links.dst[self._bounds[sender]:self._bounds[sender + 1]]
+        self._mcs[(sender, -1, bits)] = -1  # the row is done
+        if not len(receivers):
+            return
+        diff = pos[receivers] - pos[sender]
+        v2i = (receivers >= self.nv) | (sender >= self.nv)
+        sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
+        best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        for r, k in zip(receivers.tolist(), best.tolist(), strict=True):
+            self._mcs[(sender, r, bits)] = k
 
 
 class PacketNetwork:
@@ -232,7 +260,7 @@ class PacketNetwork:
         base = self.step_index * self.slots
         self.step_index += 1
         self.view, self.index = None, index
-        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm, links)
         self._beacons_at = None
         self._generate(t, links, index)
         # Packets held by vehicles that left the road are lost.

@@ -74,6 +74,7 @@ class RoutingView:
         self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
             / self.channel.channels
         self._neighbours: dict[int, frozenset[int]] = {}
+        self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
 
     def is_neighbour(self, i: int, j: int) -> bool:
         """Whether the link graph has the link i -> j (i's out-neighbours kept as a set)."""
@@ -298,47 +299,40 @@ class DynaRouteRouter:
         in ``self.log`` (hop-by-hop choices only, not the beam search's probes).
         """
         self.direct = False
-        edges, direct, z = _candidates(view, i, packet)
+        z = view.index.get(packet.destination)
         if z is None:
             return np.zeros(0, int), np.zeros(0), None
         links, data = view.links, view.data
-        pos, vel = links.nodes.position, links.nodes.velocity
-        k = m.nominal_slots(packet.size_bits, view.channel, data)
-        wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
-        p_i = pos[i] + vel[i] * wait_i
+        terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         speeds = np.array(packet.speeds + [float(view.speed[i])])
-        if direct is not None:
-            d_z = np.hypot(*(p_i - pos[z]))
-            p_z = float(view.success(packet.size_bits, d_z, True))
-            if p_z >= data.direct_min_prob:
-                self.direct = True
-                sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
-                factors = {"staying_time": min(float(links.staying_time_s[direct]), remaining),
-                           "node_weight": 1.0, "direction_ratio": 1.0,
-                           "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
-                           "success_probability": p_z}
-                return np.array([z]), np.array([float(_product(factors, data))]), z
-        if not len(edges):
+        direct = terms.direct
+        if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
+            self.direct = True
+            sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
+            factors = {"staying_time": min(float(links.staying_time_s[direct]), remaining),
+                       "node_weight": 1.0, "direction_ratio": 1.0,
+                       "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
+                       "success_probability": terms.p_direct}
+            return np.array([z]), np.array([float(_product(factors, data))]), z
+        keep = _not_visited(view, terms.j, packet.path)
+        j = terms.j if keep is None else terms.j[keep]
+        if not len(j):
             return (np.array([z]), np.array([0.0]), z) if direct is not None else \
                 (np.zeros(0, int), np.zeros(0), z)
-        j = links.dst[edges]
-        p_j = pos[j] + vel[j] * wait_i
-        distance = np.hypot(*(p_j - p_i).T)
-        direction = m.direction_ratio(p_j, p_i, pos[z])
+        sel = slice(None) if keep is None else keep
+        direction = terms.direction[sel]
         sigma = m.velocity_std(np.concatenate([np.tile(speeds, (len(j), 1)),
                                                view.speed[j][:, None]], axis=1))
         # A link that outlives the packet's deadline is worth no more than one that
         # lasts exactly that long.
-        staying = np.minimum(links.staying_time_s[edges], remaining)
+        staying = np.minimum(terms.staying[sel], remaining)
         factors = {
             "staying_time": staying,
-            "node_weight": m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
-                                         data.kappa1, data.kappa2, data.kappa3),
+            "node_weight": terms.node_weight[sel],
             "direction_ratio": direction,
             "velocity_variance": 1.0 / np.maximum(sigma, data.sigma_floor_mps),
-            "success_probability": view.success(packet.size_bits, distance, False,
-                                                view.contention[j]),
+            "success_probability": terms.success[sel],
         }
         value = np.where(direction > 0.0, _product(factors, data), -np.inf)
         if data.queue_aware:
@@ -360,12 +354,17 @@ class DynaRouteRouter:
         log.status_zero += bool((view.status[j][ok] == 0).any())
         chosen = int(np.argmax(value))
         extra = 1.0 / (1.0 + view.heard_queue[j]) if data.queue_aware else 1.0
-        for name in PATH_FACTORS:
-            if name not in data.path_factors:
-                continue
-            others = {f: v for f, v in factors.items() if f != name}
-            without = np.where(ok, _product(others, data) * extra, -np.inf)
-            log.changed[name] += int(np.argmax(without)) != chosen
+        names = [f for f in PATH_FACTORS if f in data.path_factors]
+        # Row r: the product without factor names[r], as _product would form it (in the
+        # factors' order; the removed factor multiplies by 1.0, which changes no bit).
+        without = np.ones((len(names), len(value)))
+        for f, v in factors.items():
+            if f in data.path_factors:
+                gone = np.array([n == f for n in names])[:, None]
+                without = without * np.where(gone, 1.0, np.asarray(v, dtype=float))
+        without = np.where(ok, without * extra, -np.inf)
+        for name, k in zip(names, np.argmax(without, axis=1).tolist(), strict=True):
+            log.changed[name] += k != chosen
 
 
 def _product(factors: dict, data: DataConfig):
@@ -375,6 +374,68 @@ def _product(factors: dict, data: DataConfig):
         if name in data.path_factors:
             value = value * np.asarray(f, dtype=float)
     return value
+
+
+@dataclass
+class _HopTerms:
+    """What DynaRoute's value of a hop from node i towards destination z reads that is
+    fixed within a step for one size and one own queue length (the hop's start): positions,
+    velocities, the link graph and the heard state do not change within a step."""
+
+    direct: int | None  # edge i -> z, if any
+    p_direct: float | None  # eq. 18 straight to z (None: z not a neighbour)
+    j: np.ndarray  # the vehicles with room among i's neighbours (visited ones included)
+    staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
+    node_weight: np.ndarray | None = None  # eq. 20
+    direction: np.ndarray | None = None  # eq. 15
+    success: np.ndarray | None = None  # eq. 18 (SINR rule: at the link's MCS)
+
+
+def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
+    """The :class:`_HopTerms` of a ``size_bits``-bit packet at i for z, computed once per
+    step and own queue length (kept on the view) and element by element as
+    :meth:`DynaRouteRouter.scores` uses them, so a subset of them is what the subset's own
+    computation gives."""
+    key = (i, z, size_bits, int(view.queue[i]))
+    cache = view.hop_terms
+    got = cache.get(key)
+    if got is not None:
+        return got
+    links, data = view.links, view.data
+    pos, vel = links.nodes.position, links.nodes.velocity
+    edges = view.out_edges(i)
+    dst = links.dst[edges]
+    direct = edges[dst == z]
+    direct = int(direct[0]) if len(direct) else None
+    k = m.nominal_slots(size_bits, view.channel, data)
+    wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
+    p_i = pos[i] + vel[i] * wait_i
+    p_direct = None
+    if direct is not None:
+        p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
+    edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
+    got = cache[key] = _HopTerms(direct, p_direct, links.dst[edges])
+    if p_direct is not None and p_direct >= data.direct_min_prob:
+        return got  # sent straight to z: the relays are not valued
+    j = got.j
+    p_j = pos[j] + vel[j] * wait_i
+    got.staying = links.staying_time_s[edges]
+    got.node_weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
+                                    data.kappa1, data.kappa2, data.kappa3)
+    got.direction = m.direction_ratio(p_j, p_i, pos[z])
+    got.success = view.success(size_bits, np.hypot(*(p_j - p_i).T), False,
+                               view.contention[j])
+    return got
+
+
+def _not_visited(view: RoutingView, j: np.ndarray, path: list[str]) -> np.ndarray | None:
+    """Mask of the nodes ``j`` not on ``path`` (loop freedom); None when none of them is."""
+    visited = [view.index[name] for name in path if name in view.index]
+    if not visited:
+        return None
+    seen = np.zeros(len(view.links.nodes.names), dtype=bool)
+    seen[visited] = True
+    return ~seen[j]
 
 
 def _follow_route(view: RoutingView, i: int, route: list[str]) -> int | None:
