@@ -7,6 +7,7 @@ Powers are in dBm, gains and losses in dB unless a name says ``_mw`` or
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -158,6 +159,22 @@ def fading_success(sinr, threshold_db, signal_dbm=None, sensitivity_dbm=None):
         gap = np.maximum(gap, np.asarray(sensitivity_dbm, dtype=float)
                          - np.asarray(signal_dbm, dtype=float))
     return np.exp(-(10.0 ** (gap / 10.0)))
+
+
+def slot_success(signal_dbm: float, interference_mw: float, noise_mw: float,
+                 threshold_db: float, sensitivity_dbm: float) -> float:
+    """:func:`fading_success` at :func:`sinr_db`'s SINR (path loss 0: ``signal_dbm`` is
+    the received power) of one transmission in one slot, on plain floats: the packet
+    network values single slots, where numpy's per-call cost is most of the time. The same
+    operations in the same order; Python's float ``**``, ``math.log10`` and ``math.exp``
+    call the C library as numpy's float64 loops do on x86-64 without AVX-512, so the
+    result is the same bits (``noise_mw`` = ``dbm_to_mw(noise_dbm)``)."""
+    sinr = signal_dbm - 0.0 - 10.0 * math.log10(noise_mw + interference_mw)
+    gap = threshold_db - sinr
+    other = sensitivity_dbm - signal_dbm
+    if other > gap:
+        gap = other
+    return math.exp(-(10.0 ** (gap / 10.0)))
 
 
 def mcs_slots(size_bits, rate_bps, slot_s: float) -> np.ndarray:

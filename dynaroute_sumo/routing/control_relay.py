@@ -59,20 +59,25 @@ def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.n
     RSU (0 where there is no link); up- and downlink share distance and model."""
     links, nv = view.links, view.links.nodes.n_vehicles
     out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
-    edges = np.concatenate([view.out_edges(v) for v in vehicles]) if len(vehicles) else []
-    edges = np.asarray(edges, dtype=np.int64)
-    edges = edges[links.dst[edges] >= nv]
+    edges = np.flatnonzero(np.isin(links.src, vehicles) & (links.dst >= nv))
     if len(edges):
         row = np.searchsorted(vehicles, links.src[edges])
         out[row, links.dst[edges] - nv] = view.success(size_bits, links.distance_m[edges], True)
     return out
 
 
-def best_rsu(success: np.ndarray, origin: int, follower: int, n_vehicles: int) -> int | None:
-    """The RSU (graph index) with the best product of the two hops origin -> RSU ->
-    follower; ``success`` from :func:`rsu_success` over the platoon vehicles."""
+def best_rsus(success: np.ndarray, pairs: list[tuple[int, int]], n_vehicles: int
+              ) -> list[int | None]:
+    """Per (follower, origin) pair, the RSU (graph index) with the best product of the two
+    hops origin -> RSU -> follower, None when no RSU links both; ``success`` from
+    :func:`rsu_success` over the platoon vehicles."""
+    if not pairs or not success.shape[1]:
+        return [None] * len(pairs)
+    follower, origin = (list(x) for x in zip(*pairs, strict=True))
     p = success[origin] * success[follower]
-    return int(n_vehicles + np.argmax(p)) if len(p) and p.max() > 0 else None
+    best = (n_vehicles + np.argmax(p, axis=1)).tolist()
+    return [int(r) if ok else None for r, ok in zip(best, (p.max(axis=1) > 0).tolist(),
+                                                     strict=True)]
 
 
 def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits: int
@@ -90,8 +95,8 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
             routes.append((origin, max(chains, key=len)))
     if relay == "platoon+rsu":
         success = rsu_success(view, np.arange(len(topology.predecessor)), size_bits)
-        for f, origin in pairs:
-            r = best_rsu(success, origin, f, view.links.nodes.n_vehicles)
+        for (f, origin), r in zip(pairs, best_rsus(success, pairs, view.links.nodes.n_vehicles),
+                                  strict=True):
             if r is not None:
                 routes.append((origin, [origin, r, f]))
     return routes

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -94,6 +94,8 @@ class StepRadio:
     link's interference-free SINR, ``metrics.link_sinr_db``). Plain lists: the slot loop
     reads single values."""
 
+    WHOLE_GRAPH = 512  # links up to which the MCS of every link is found at once
+
     def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float,
                  links: LinkGraph | None = None):
         self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
@@ -134,24 +136,31 @@ class StepRadio:
     def _mcs_row(self, sender: int, bits: int) -> None:
         """:meth:`mcs` from ``sender`` to every node it can reach (its out-neighbours in
         the link graph; every node without one), on one array: the same link budget and
-        ``channel.best_mcs`` element by element."""
-        c, pos = self.channel, self.pos
+        ``channel.best_mcs`` element by element. A small graph (up to ``WHOLE_GRAPH``
+        links) is done whole at the first call: one array for the step."""
+        c, pos, nv = self.channel, self.pos, self.nv
         if self.links is None:
-            receivers = np.arange(len(pos))
+            senders = [sender]
+            src, dst = np.full(len(pos), sender), np.arange(len(pos))
+        elif self.links.n_edges <= self.WHOLE_GRAPH:
+            senders = range(len(pos))
+            src, dst = self.links.src, self.links.dst
         else:
             if self._bounds is None:
-                self._bounds = np.searchsorted(self.links.src,
-                                               np.arange(len(pos) + 1)).tolist()
-            receivers = self.links.dst[self._bounds[sender]:self._bounds[sender + 1]]
-        self._mcs[(sender, -1, bits)] = -1  # the row is done
-        if not len(receivers):
+                self._bounds = np.searchsorted(self.links.src, np.arange(len(pos) + 1)).tolist()
+            senders = [sender]
+            lo, hi = self._bounds[sender], self._bounds[sender + 1]
+            src, dst = self.links.src[lo:hi], self.links.dst[lo:hi]
+        for s in senders:
+            self._mcs[(s, -1, bits)] = -1  # its row is done
+        if not len(src):
             return
-        diff = pos[receivers] - pos[sender]
-        v2i = (receivers >= self.nv) | (sender >= self.nv)
+        diff = pos[dst] - pos[src]
+        v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
         best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
-        for r, k in zip(receivers.tolist(), best.tolist(), strict=True):
-            self._mcs[(sender, r, bits)] = k
+        for s, r, k in zip(src.tolist(), dst.tolist(), best.tolist(), strict=True):
+            self._mcs[(s, r, bits)] = k
 
 
 class PacketNetwork:
@@ -398,46 +407,38 @@ class PacketNetwork:
     def _sinr_batch(self, attempts, slot, pos, nv, beacon_access, active
                     ) -> list[float | None]:
         """:meth:`_sinr_success` of every attempt (sender, receiver, channel, bits, K)
-        starting in ``slot``, the per-slot SINRs and fading laws evaluated on one array;
+        starting in ``slot``, each slot by ``channel.slot_success``;
         None for an attempt whose receiver sends in one of its slots (P = 0: half-duplex).
         Interference is summed in the order the senders started, as one attempt alone."""
-        c, C = self.channel, self.channel.channels
+        C = self.channel.channels
         radio = self._radio_for(pos, nv)
         beacons = self._beacon_senders(beacon_access)
-        signal, interference, mcs, rows = [], [], [], []
+        threshold, sensitivity, noise_mw = self._sinr_constants
+        out: list[float | None] = []
         for i, hop, channel, bits, k in attempts:
             dbm, mw = radio.power(hop)
             hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
-            first = len(signal)
+            mcs = radio.mcs(i, hop, bits)
+            p = 1.0
             for s in range(min(k, self.slots - slot)):
                 code = (slot + s) * C + channel
                 if hop_beacon_slot == slot + s or any(
                         hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
-                    del signal[first:], interference[first:], mcs[first:]
-                    first = None
+                    p = None
                     break
                 others = [n for n in active.get(code, ()) if n != i]
                 others += [b for b in beacons.get(code, ()) if b != i]
-                interference.append(float(sum(mw[n] for n in others)))
-                signal.append(dbm[i])
-                mcs.append(radio.mcs(i, hop, bits))
-            rows.append(None if first is None else range(first, len(signal)))
-        if signal:
-            mcs_ = np.array(mcs)
-            sinr = ch.sinr_db(np.array(signal), 0.0, self.noise_dbm, np.array(interference))
-            per_slot = ch.fading_success(
-                sinr, ch.MCS_SINR_THRESHOLD_DB[mcs_] + c.implementation_margin_db,
-                np.array(signal), ch.MCS_SENSITIVITY_DBM[mcs_]).tolist()
-        out = []
-        for r in rows:
-            if r is None:
-                out.append(None)
-                continue
-            p = 1.0
-            for row in r:
-                p *= per_slot[row]
+                p *= ch.slot_success(dbm[i], float(sum(mw[n] for n in others)), noise_mw,
+                                     threshold[mcs], sensitivity[mcs])
             out.append(p)
         return out
+
+    @cached_property
+    def _sinr_constants(self) -> tuple[list[float], list[float], float]:
+        """(per-MCS SINR threshold with the receiver's margin [dB], sensitivity [dBm],
+        noise [mW]) as plain floats, for :func:`channel.slot_success`."""
+        return ((ch.MCS_SINR_THRESHOLD_DB + self.channel.implementation_margin_db).tolist(),
+                ch.MCS_SENSITIVITY_DBM.tolist(), float(ch.dbm_to_mw(self.noise_dbm)))
 
     def _take_plans(self, heads) -> None:
         """Register the plans the scheduler set on head-of-line packets."""
