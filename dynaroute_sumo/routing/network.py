@@ -36,6 +36,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 from functools import cache, cached_property
+from itertools import count, repeat
 
 import numpy as np
 
@@ -151,16 +152,14 @@ class StepRadio:
             senders = [sender]
             lo, hi = self._bounds[sender], self._bounds[sender + 1]
             src, dst = self.links.src[lo:hi], self.links.dst[lo:hi]
-        for s in senders:
-            self._mcs[(s, -1, bits)] = -1  # its row is done
+        self._mcs.update(((s, -1, bits), -1) for s in senders)  # their rows are done
         if not len(src):
             return
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
         best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
-        for s, r, k in zip(src.tolist(), dst.tolist(), best.tolist(), strict=True):
-            self._mcs[(s, r, bits)] = k
+        self._mcs.update(zip(zip(src.tolist(), dst.tolist(), repeat(bits)), best.tolist()))
 
 
 class PacketNetwork:
@@ -209,6 +208,15 @@ class PacketNetwork:
         self.control_landed: list[tuple[str, Packet]] = []
         self.control_counts: dict[str, int] = {}
         self._radio: StepRadio | None = None  # this step's (StepRadio)
+        # The slot loop visits only nodes that may hold packets (_holding: every node a
+        # packet was queued at, dropped once found empty), in the order of ``queues``
+        # (_rank: when its entry was made); _wake: a node whose queue heads are all made
+        # later in the step is not visited before the first of them (its _head would
+        # find nothing to send and nothing to drop).
+        self._holding: set[str] = set()
+        self._rank: dict[str, int] = {}
+        self._ranks = count()
+        self._wake: dict[str, float] = {}
         self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
 
     @property
@@ -220,6 +228,7 @@ class PacketNetwork:
     def _queues(self, node: str) -> list[deque[Packet]]:
         if node not in self.queues:
             self.queues[node] = [deque() for _ in range(self.channel.channels)]
+            self._rank[node] = next(self._ranks)
         return self.queues[node]
 
     def _drop(self, packet: Packet, reason: str, t: float) -> None:
@@ -235,6 +244,8 @@ class PacketNetwork:
             return False
         packet.path.append(node)
         q.append(packet)
+        self._holding.add(node)
+        self._wake.pop(node, None)
         self._count(node, 1)
         return True
 
@@ -273,7 +284,9 @@ class PacketNetwork:
         self._beacons_at = None
         self._generate(t, links, index)
         # Packets held by vehicles that left the road are lost.
+        self._wake = {}
         for node in [n for n in self.queues if n not in index]:
+            self._holding.discard(node)
             for q in self.queues.pop(node):
                 for packet in q:
                     self._drop(packet, "no_route", t)
@@ -302,14 +315,19 @@ class PacketNetwork:
             now = t + slot * self.channel.slot_s
             g = base + slot
             if not self.arrivals and not self.planned and not any(
-                    q for queues in self.queues.values() for q in queues):
+                    any(self.queues[n]) for n in self._holding):
                 break  # nothing queued, nothing on the air: the rest of the step is idle
             view.now = now
             self._land(g, now)
             attempts = self._scheduled(g, index) if self.planned else []
             scheduled = {names[a[0]] for a in attempts}
-            for node, queues in self.queues.items():
-                if self.busy_until.get(node, -1) > g or not any(queues) or node in scheduled:
+            for node in sorted(self._holding, key=self._rank.__getitem__):
+                queues = self.queues[node]
+                if not any(queues):
+                    self._holding.discard(node)
+                    continue
+                if (self.busy_until.get(node, -1) > g or node in scheduled
+                        or self._wake.get(node, -np.inf) > now):
                     continue
                 held_for = self.reserved.get(node)
                 if held_for and any(g <= s < g + self._k for s in held_for):
@@ -319,6 +337,7 @@ class PacketNetwork:
                     continue  # an RSU sends only relayed control messages (I2V)
                 channel, packet = self._head(node, queues, now)
                 if packet is None:
+                    self._note_wake(node, queues, now)
                     continue
                 hop = (control_next_hop(view, i, packet) if packet.kind == "control"
                        else self.router.next_hop(view, i, packet))
@@ -515,6 +534,15 @@ class PacketNetwork:
                     best is None or head.created_s < best[1].created_s):
                 best = (c, head)
         return best if best is not None else (None, None)
+
+    def _note_wake(self, node: str, queues, now: float) -> None:
+        """After ``_head`` found nothing at ``now``: when every queue head is made later
+        (and none is planned or held), nothing happens at the node before the first is
+        made, so the slot loop skips it until then (_wake; a new packet clears it)."""
+        heads = [q[0] for q in queues if q]
+        if heads and all(h.created_s > now and not h.plan and h.hold_until <= now
+                         for h in heads):
+            self._wake[node] = min(h.created_s for h in heads)
 
     def _deadline(self, packet: Packet) -> float:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
