@@ -100,8 +100,7 @@ class StepRadio:
     def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float,
                  links: LinkGraph | None = None):
         self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
-        self.links = links  # the step's link graph: whom a sender can reach
-        self._bounds: list[int] | None = None
+        self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
 
@@ -123,38 +122,37 @@ class StepRadio:
         """The MCS ``sender`` picks for a ``bits``-bit packet to ``receiver``."""
         key = (sender, receiver, bits)
         got = self._mcs.get(key)
-        if got is None and (sender, -1, bits) not in self._mcs:
-            self._mcs_row(sender, bits)
-            got = self._mcs.get(key)
-        if got is None:  # not a link of the graph (direct calls)
-            c, pos = self.channel, self.pos
-            v2i = receiver >= self.nv or sender >= self.nv
-            sinr = m.link_sinr_db(float(np.hypot(*(pos[receiver] - pos[sender]))), v2i, c)
-            got = self._mcs[key] = int(ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm,
-                                                   c.implementation_margin_db))
+        if got is None:
+            self.prefetch([key])
+            got = self._mcs[key]
         return got
 
-    def _mcs_row(self, sender: int, bits: int) -> None:
-        """:meth:`mcs` from ``sender`` to every node it can reach (its out-neighbours in
-        the link graph; every node without one), on one array: the same link budget and
-        ``channel.best_mcs`` element by element. A small graph (up to ``WHOLE_GRAPH``
-        links) is done whole at the first call: one array for the step."""
-        c, pos, nv = self.channel, self.pos, self.nv
-        if self.links is None:
-            senders = [sender]
-            src, dst = np.full(len(pos), sender), np.arange(len(pos))
-        elif self.links.n_edges <= self.WHOLE_GRAPH:
-            senders = range(len(pos))
-            src, dst = self.links.src, self.links.dst
-        else:
-            if self._bounds is None:
-                self._bounds = np.searchsorted(self.links.src, np.arange(len(pos) + 1)).tolist()
-            senders = [sender]
-            lo, hi = self._bounds[sender], self._bounds[sender + 1]
-            src, dst = self.links.src[lo:hi], self.links.dst[lo:hi]
-        self._mcs.update(((s, -1, bits), -1) for s in senders)  # their rows are done
+    def prefetch(self, keys) -> None:
+        """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
+        array per size (the slot loop asks for a slot's attempts at once). In a small
+        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call."""
+        missing: dict[int, list[tuple[int, int]]] = {}
+        for sender, receiver, bits in keys:
+            if (sender, receiver, bits) not in self._mcs:
+                missing.setdefault(bits, []).append((sender, receiver))
+        links = self.links
+        for bits, pairs in missing.items():
+            if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
+                    (-1, -1, bits) not in self._mcs:
+                self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
+                self._links_mcs(links.src, links.dst, bits)
+                pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
+            if pairs:
+                src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
+                self._links_mcs(src, dst, bits)
+
+    def _links_mcs(self, src: np.ndarray, dst: np.ndarray, bits: int) -> None:
+        """The MCS of the links ``src`` -> ``dst`` for ``bits``-bit packets, on one array:
+        ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
+        element, as for one link alone."""
         if not len(src):
             return
+        c, pos, nv = self.channel, self.pos, self.nv
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
@@ -354,6 +352,9 @@ class PacketNetwork:
             if not attempts:
                 continue
             slots_of = {}
+            if self.channel.loss_model == "sinr":
+                self._radio.prefetch([(i, hop, packet.size_bits)
+                                      for i, hop, _, packet, _ in attempts])
             for i, hop, channel, packet, _ in attempts:
                 k = slots_of[packet.id] = self._slots(i, hop, packet, pos, nv)
                 self.busy_until[names[i]] = g + k
