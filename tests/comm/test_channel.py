@@ -244,3 +244,26 @@ def test_received_power_on_arrays_equals_the_scalar_formula_bit_for_bit():
     scalar = [23.0 + g - float(ch.path_loss_db(np.hypot(float(x), h), 5.9e9, 2.5, 1.0))
               for x, h, g in zip(d, l0, gain, strict=True)]
     assert got.tolist() == scalar
+
+
+def test_slot_success_by_hand_and_equal_to_the_array_rule_bit_for_bit():
+    """channel.slot_success (one slot on plain floats) is fading_success at sinr_db's SINR,
+    bit for bit, on random links; by hand: -70 dBm over a -96 dBm floor is 26 dB of SINR,
+    3 dB over a 23 dB threshold: exp(-10^-0.3); the sensitivity binds when it is closer."""
+    noise_mw = float(ch.dbm_to_mw(-96.0))
+    assert ch.slot_success(-70.0, 0.0, noise_mw, 23.0, -90.0) == pytest.approx(
+        np.exp(-10 ** -0.3), rel=1e-12)
+    assert ch.slot_success(-70.0, 0.0, noise_mw, 10.0, -70.0) == pytest.approx(np.exp(-1.0))
+    rng = np.random.default_rng(3)
+    n = 20_000
+    signal = rng.uniform(-110.0, -40.0, n)
+    interference = np.where(rng.random(n) < 0.3, 0.0, 10.0 ** rng.uniform(-14.0, -6.0, n))
+    mcs = rng.integers(0, len(ch.MCS_RATES_BPS), n)
+    threshold = ch.MCS_SINR_THRESHOLD_DB[mcs] + 5.0
+    sensitivity = ch.MCS_SENSITIVITY_DBM[mcs]
+    arrays = ch.fading_success(ch.sinr_db(signal, 0.0, -96.0, interference), threshold,
+                               signal, sensitivity)
+    plain = [ch.slot_success(s, i, noise_mw, t, e) for s, i, t, e in
+             zip(signal.tolist(), interference.tolist(), threshold.tolist(),
+                 sensitivity.tolist(), strict=True)]
+    assert plain == arrays.tolist()

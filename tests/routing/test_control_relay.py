@@ -200,3 +200,20 @@ def test_a_relayed_hop_under_the_sinr_rule_takes_the_networks_success_draw(strai
     assert all(loss.passes(0, 1, 1.0, 3) for _ in range(200))
     assert np.mean([loss.passes(0, 1, 0.4, 3) for _ in range(4000)]) == pytest.approx(
         0.4, abs=0.03)
+
+
+def test_best_rsus_is_each_pairs_best_two_hop_product():
+    """best_rsus on every tracked pair at once: per pair the RSU maximising
+    P(origin -> RSU) x P(RSU -> follower), the first of equal ones, None where no RSU links
+    both (by hand on three vehicles and three RSUs)."""
+    from dynaroute_sumo.routing.control_relay import best_rsus
+
+    success = np.array([[0.9, 0.5, 0.0],
+                        [0.2, 0.8, 0.0],
+                        [0.0, 0.0, 0.0]])
+    # (follower, origin): 1 <- 0: 0.18 vs 0.40 -> RSU 1 (graph index 3 + 1); 2 <- 0: none
+    assert best_rsus(success, [(1, 0), (2, 0), (0, 1)], 3) == [4, None, 4]
+    equal = np.array([[0.5, 0.5], [0.5, 0.5]])
+    assert best_rsus(equal, [(1, 0)], 2) == [2]
+    assert best_rsus(np.zeros((2, 0)), [(1, 0)], 2) == [None]
+    assert best_rsus(success, [], 3) == []

@@ -336,3 +336,66 @@ def test_a_planned_data_packet_waits_for_its_slot_and_the_control_copy_goes_firs
     assert network._head("s0", queues, 0.1) == (0, copy)
     data.plan = []
     assert network._head("s0", queues, 0.1) == (0, data)
+
+
+def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_alone(
+        straight_road):
+    """StepRadio's MCS on arrays (every link of a small graph at once; the attempts of a
+    slot at once in a large one, WHOLE_GRAPH = 0) is best_mcs on link_sinr_db of each
+    link alone, bit for bit; a pair that is no link of the graph is found too."""
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.network import StepRadio
+
+    network, config = _sinr_network(straight_road)
+    c = config.channel
+    pos = np.array([[0.0, 0.0], [45.0, 3.2], [450.0, -3.2], [9000.0, 0.0], [400.0, 15.0]])
+    nodes = Nodes(("a", "b", "c", "d", "rsu0"), pos, np.zeros((5, 2)), np.zeros(5, int),
+                  np.full(5, ""), np.zeros(5, int), 4)
+    links = build_link_graph(nodes, c, 30.0)
+    assert 0 < links.n_edges < 20  # d is out of everyone's reach
+
+    def alone(s, r, bits):
+        v2i = s >= 4 or r >= 4
+        sinr = m.link_sinr_db(float(np.hypot(*(pos[r] - pos[s]))), v2i, c)
+        return int(ch.best_mcs(sinr, bits, c.slot_s, network.noise_dbm,
+                               c.implementation_margin_db))
+
+    pairs = list(zip(links.src.tolist(), links.dst.tolist(), strict=True)) + [(0, 3)]
+    for whole in (True, False):
+        radio = StepRadio(c, pos, 4, network.noise_dbm, links)
+        if not whole:
+            radio.WHOLE_GRAPH = 0
+            radio.prefetch([(s, r, 8000) for s, r in pairs[:3]])
+            assert len(radio._mcs) == 3  # only what was asked
+        for bits in (2400, 8000):
+            for s, r in pairs:
+                assert radio.mcs(s, r, bits) == alone(s, r, bits)
+        if whole:  # the graph's links in one go, the non-link on its own
+            assert len(radio._mcs) == 2 * (links.n_edges + 2)
+    assert len({alone(s, r, 8000) for s, r in pairs}) > 1  # the links' MCS differ
+
+
+def test_a_node_whose_packets_are_made_later_is_skipped_until_then(straight_road):
+    """The slot loop leaves a node alone while its queue heads are all made later in the
+    step (nothing to send or drop) and sends the packet in the first slot it exists,
+    as visiting it every slot does; a new packet queued at it clears the wait."""
+    from dynaroute_sumo.routing.network import Packet
+
+    network, config = _sinr_network(straight_road)
+    slot = config.channel.slot_s
+    late = Packet(0, "s0->rsu0", "s0", "rsu0", 8000, 0.0305)
+    network._enqueue("s0", late, 0.0)
+    queues = network.queues["s0"]
+    assert network._head("s0", queues, 0.0) == (None, None)
+    network._note_wake("s0", queues, 0.0)
+    assert network._wake["s0"] == 0.0305
+    now = next(k * slot for k in range(100) if k * slot >= 0.0305)  # the 31st slot
+    assert network._head("s0", queues, now) == (0, late)
+    early = Packet(1, "s0->rsu0", "s0", "rsu0", 8000, 0.0)
+    network._enqueue("s0", early, 0.0)
+    assert "s0" not in network._wake
+    held = Packet(2, "s1->rsu0", "s1", "rsu0", 8000, 0.05, hold_until=0.5)
+    network._enqueue("s1", held, 0.0)
+    network._note_wake("s1", network.queues["s1"], 0.0)
+    assert "s1" not in network._wake  # a held head: visited every slot, as before

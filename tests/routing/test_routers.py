@@ -206,3 +206,48 @@ def test_a_braking_neighbour_lowers_erps_score():
     _, _, hazard = router.scores(braking, 0, edges, 3)
     a = int(np.flatnonzero(j == 1)[0])
     assert hazard[a] == pytest.approx(0.2 * calm[a])
+
+
+def test_dynaroute_cached_hop_terms_give_a_fresh_views_values():
+    """The hop terms DynaRoute keeps per step (node, destination, size, own queue) give
+    the values a fresh view computes: for a packet that visited a candidate (a subset of
+    the kept terms), and after the node's own queue grew (new terms: a longer wait)."""
+    router = ROUTERS["dynaroute"]()
+    view = _view()
+    first = router.scores(view, 0, _packet())
+    visited = Packet(1, "i->rsu0", "i", "rsu0", 8000, 0.0, path=["A", "i"], speeds=[30.0])
+    assert len(view.hop_terms) == 1
+    for packet in (_packet(), visited):
+        cached = router.scores(view, 0, packet)
+        fresh = ROUTERS["dynaroute"]().scores(_view(), 0, packet)
+        for a, b in zip(cached[:2], fresh[:2], strict=True):
+            assert a.tolist() == b.tolist()
+    assert len(view.hop_terms) == 1  # both from the same terms
+    assert first[0].tolist() == [1, 2] and router.scores(view, 0, visited)[0].tolist() == [2]
+    view.queue[0] = 30  # the node's own queue, live: the hop goes later
+    longer = router.scores(view, 0, _packet())
+    again = _view()
+    again.queue[0] = 30
+    fresh = ROUTERS["dynaroute"]().scores(again, 0, _packet())
+    assert longer[1].tolist() == fresh[1].tolist() != first[1].tolist()
+    assert len(view.hop_terms) == 2
+
+
+@pytest.mark.parametrize("relayed", [(0, 0, 0, 0), (0, 30, 0, 0), (0, 0, 30, 0)])
+def test_dynaroute_factor_counts_are_the_choices_without_each_factor(relayed):
+    """DecisionLog.changed[f] (all factors' counts formed on one array) is 1 exactly when a
+    router without factor f (data.path_factors) picks another relay for the packet."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.config import PATH_FACTORS
+
+    router = ROUTERS["dynaroute"]()
+    chosen = router.next_hop(_pair_view(relayed=relayed), 0, _packet())
+    assert router.log.decisions == 1
+    for f in PATH_FACTORS:
+        without = replace(DataConfig(), path_factors=tuple(g for g in PATH_FACTORS if g != f))
+        other = ROUTERS["dynaroute"]().next_hop(_pair_view(relayed=relayed, data=without), 0,
+                                                _packet())
+        assert router.log.changed[f] == int(other != chosen), f
+    if relayed == (0, 30, 0, 0):  # A, the proven relay about to leave: eq. 14 decides
+        assert router.log.changed["staying_time"] == 1
