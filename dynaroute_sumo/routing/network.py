@@ -96,6 +96,7 @@ class StepRadio:
     reads single values."""
 
     WHOLE_GRAPH = 512  # links up to which the MCS of every link is found at once
+    WHOLE_POWER = 64  # nodes up to which every receiver's power row is found at once
 
     def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float,
                  links: LinkGraph | None = None):
@@ -105,17 +106,22 @@ class StepRadio:
         self._mcs: dict[tuple[int, int, int], int] = {}
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
-        """(dBm, mW) at ``receiver`` from each node (graph order)."""
+        """(dBm, mW) at ``receiver`` from each node (graph order). With up to
+        ``WHOLE_POWER`` nodes every receiver's row is found at the first call."""
         got = self._power.get(receiver)
         if got is None:
+            n = len(self.pos)
+            receivers = np.arange(n) if n <= self.WHOLE_POWER else np.array([receiver])
             c, pos = self.channel, self.pos
-            v2i = (np.arange(len(pos)) >= self.nv) | (receiver >= self.nv)
-            diff = pos - pos[receiver]
+            v2i = (np.arange(n) >= self.nv)[None, :] | (receivers >= self.nv)[:, None]
+            diff = pos[None, :, :] - pos[receivers][:, None, :]
             dbm = ch.received_power_dbm(
-                c.tx_power_dbm, np.hypot(diff[:, 0], diff[:, 1]),
+                c.tx_power_dbm, np.hypot(diff[..., 0], diff[..., 1]),
                 np.where(v2i, c.l0_v2i_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db,
                 c.min_distance_m, np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
-            got = self._power[receiver] = (dbm.tolist(), ch.dbm_to_mw(dbm).tolist())
+            self._power.update(zip(receivers.tolist(), zip(dbm.tolist(),
+                                                           ch.dbm_to_mw(dbm).tolist())))
+            got = self._power[receiver]
         return got
 
     def mcs(self, sender: int, receiver: int, bits: int) -> int:

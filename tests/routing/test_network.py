@@ -245,7 +245,11 @@ def test_step_radio_power_and_mcs_agree_with_the_scalar_link_budget(straight_roa
     # three vehicles and two RSUs (nodes 3 and 4)
     pos = np.array([[0.0, 0.0], [45.0, 3.2], [730.0, -3.2], [400.0, 15.0], [1200.0, 15.0]])
     radio = StepRadio(c, pos, 3, network.noise_dbm)
+    one_by_one = StepRadio(c, pos, 3, network.noise_dbm)
+    one_by_one.WHOLE_POWER = 0  # each receiver's row on its own (a large network)
     for hop in range(5):
+        assert one_by_one.power(hop) == radio.power(hop)
+        assert len(one_by_one._power) == hop + 1 and len(radio._power) == 5
         dbm, mw = radio.power(hop)
         for k in range(5):
             v2i = hop >= 3 or k >= 3
