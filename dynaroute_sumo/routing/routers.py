@@ -13,6 +13,7 @@ vehicles whose queues are full.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from typing import Protocol
 
 import numpy as np
@@ -322,8 +323,10 @@ class DynaRouteRouter:
                 (np.zeros(0, int), np.zeros(0), z)
         sel = slice(None) if keep is None else keep
         direction = terms.direction[sel]
-        sigma = m.velocity_std(np.concatenate([np.tile(speeds, (len(j), 1)),
-                                               view.speed[j][:, None]], axis=1))
+        along = np.empty((len(j), len(speeds) + 1))  # per candidate: the path's speeds, j's
+        along[:, :-1] = speeds
+        along[:, -1] = view.speed[j]
+        sigma = m.velocity_std(along)
         # A link that outlives the packet's deadline is worth no more than one that
         # lasts exactly that long.
         staying = np.minimum(terms.staying[sel], remaining)
@@ -354,17 +357,25 @@ class DynaRouteRouter:
         log.status_zero += bool((view.status[j][ok] == 0).any())
         chosen = int(np.argmax(value))
         extra = 1.0 / (1.0 + view.heard_queue[j]) if data.queue_aware else 1.0
-        names = [f for f in PATH_FACTORS if f in data.path_factors]
+        names = tuple(f for f in PATH_FACTORS if f in data.path_factors)
         # Row r: the product without factor names[r], as _product would form it (in the
         # factors' order; the removed factor multiplies by 1.0, which changes no bit).
         without = np.ones((len(names), len(value)))
         for f, v in factors.items():
             if f in data.path_factors:
-                gone = np.array([n == f for n in names])[:, None]
-                without = without * np.where(gone, 1.0, np.asarray(v, dtype=float))
+                without = without * np.where(_removed(names, f), 1.0, v)
         without = np.where(ok, without * extra, -np.inf)
         for name, k in zip(names, np.argmax(without, axis=1).tolist(), strict=True):
             log.changed[name] += k != chosen
+
+
+@cache
+def _removed(names: tuple[str, ...], factor: str) -> np.ndarray:
+    """(len(names), 1) mask of the rows of DecisionLog's counts that leave ``factor`` out
+    (row r leaves out names[r]); read-only."""
+    mask = np.array([n == factor for n in names])[:, None]
+    mask.flags.writeable = False
+    return mask
 
 
 def _product(factors: dict, data: DataConfig):
