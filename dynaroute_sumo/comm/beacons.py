@@ -156,6 +156,10 @@ def reception(loss_model: str, fading_ok, markov_ok):
     alike, per ``channel.loss_model``: sinr = the SINR rule's fading draw and the link's
     Gilbert-Elliott state, paper = eq. 17's draw and that state, markov = the
     Gilbert-Elliott state alone, perfect = always (within range)."""
+    if type(fading_ok) is bool and type(markov_ok) is bool:  # one hop on plain bools
+        if loss_model in ("sinr", "paper"):
+            return fading_ok and markov_ok
+        return markov_ok if loss_model == "markov" else True
     if loss_model in ("sinr", "paper"):
         return np.logical_and(fading_ok, markov_ok)
     if loss_model == "markov":

@@ -59,7 +59,9 @@ def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.n
     RSU (0 where there is no link); up- and downlink share distance and model."""
     links, nv = view.links, view.links.nodes.n_vehicles
     out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
-    edges = np.flatnonzero(np.isin(links.src, vehicles) & (links.dst >= nv))
+    among = np.zeros(len(links.nodes.names), dtype=bool)
+    among[vehicles] = True
+    edges = np.flatnonzero(among[links.src] & (links.dst >= nv))
     if len(edges):
         row = np.searchsorted(vehicles, links.src[edges])
         out[row, links.dst[edges] - nv] = view.success(size_bits, links.distance_m[edges], True)

@@ -165,6 +165,12 @@ def test_one_reception_rule():
     assert reception("sinr", fading, markov).tolist() == [True, False, False, False]
     assert reception("markov", fading, markov).tolist() == [True, True, False, False]
     assert reception("perfect", fading, markov).all()
+    # one hop on plain bools (RelayLoss.passes) gives the arrays' answer
+    for model in ("paper", "sinr", "markov", "perfect"):
+        rows = reception(model, fading, markov).tolist()
+        one = [reception(model, f, k) for f, k in zip(fading.tolist(), markov.tolist(),
+                                                      strict=True)]
+        assert one == rows and all(type(x) is bool for x in one)
 
 
 def test_iid_loss_applies_to_each_relayed_hop(straight_road):
