@@ -119,8 +119,8 @@ class StepRadio:
                 c.tx_power_dbm, np.hypot(diff[..., 0], diff[..., 1]),
                 np.where(v2i, c.l0_v2i_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db,
                 c.min_distance_m, np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
-            self._power.update(zip(receivers.tolist(), zip(dbm.tolist(),
-                                                           ch.dbm_to_mw(dbm).tolist())))
+            rows = zip(dbm.tolist(), ch.dbm_to_mw(dbm).tolist(), strict=True)
+            self._power.update(zip(receivers.tolist(), rows, strict=True))
             got = self._power[receiver]
         return got
 
@@ -163,7 +163,8 @@ class StepRadio:
         v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
         best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
-        self._mcs.update(zip(zip(src.tolist(), dst.tolist(), repeat(bits)), best.tolist()))
+        keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
+        self._mcs.update(zip(keys, best.tolist(), strict=True))
 
 
 class PacketNetwork:
