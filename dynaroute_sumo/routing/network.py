@@ -35,7 +35,8 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
+from itertools import count, repeat
 
 import numpy as np
 
@@ -94,23 +95,33 @@ class StepRadio:
     link's interference-free SINR, ``metrics.link_sinr_db``). Plain lists: the slot loop
     reads single values."""
 
-    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float):
+    WHOLE_GRAPH = 512  # links up to which the MCS of every link is found at once
+    WHOLE_POWER = 64  # nodes up to which every receiver's power row is found at once
+
+    def __init__(self, channel, pos: np.ndarray, nv: int, noise_dbm: float,
+                 links: LinkGraph | None = None):
         self.channel, self.pos, self.nv, self.noise_dbm = channel, pos, nv, noise_dbm
+        self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
-        """(dBm, mW) at ``receiver`` from each node (graph order)."""
+        """(dBm, mW) at ``receiver`` from each node (graph order). With up to
+        ``WHOLE_POWER`` nodes every receiver's row is found at the first call."""
         got = self._power.get(receiver)
         if got is None:
+            n = len(self.pos)
+            receivers = np.arange(n) if n <= self.WHOLE_POWER else np.array([receiver])
             c, pos = self.channel, self.pos
-            v2i = (np.arange(len(pos)) >= self.nv) | (receiver >= self.nv)
-            diff = pos - pos[receiver]
+            v2i = (np.arange(n) >= self.nv)[None, :] | (receivers >= self.nv)[:, None]
+            diff = pos[None, :, :] - pos[receivers][:, None, :]
             dbm = ch.received_power_dbm(
-                c.tx_power_dbm, np.hypot(diff[:, 0], diff[:, 1]),
+                c.tx_power_dbm, np.hypot(diff[..., 0], diff[..., 1]),
                 np.where(v2i, c.l0_v2i_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db,
                 c.min_distance_m, np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
-            got = self._power[receiver] = (dbm.tolist(), ch.dbm_to_mw(dbm).tolist())
+            rows = zip(dbm.tolist(), ch.dbm_to_mw(dbm).tolist(), strict=True)
+            self._power.update(zip(receivers.tolist(), rows, strict=True))
+            got = self._power[receiver]
         return got
 
     def mcs(self, sender: int, receiver: int, bits: int) -> int:
@@ -118,12 +129,42 @@ class StepRadio:
         key = (sender, receiver, bits)
         got = self._mcs.get(key)
         if got is None:
-            c, pos = self.channel, self.pos
-            v2i = receiver >= self.nv or sender >= self.nv
-            sinr = m.link_sinr_db(float(np.hypot(*(pos[receiver] - pos[sender]))), v2i, c)
-            got = self._mcs[key] = int(ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm,
-                                                   c.implementation_margin_db))
+            self.prefetch([key])
+            got = self._mcs[key]
         return got
+
+    def prefetch(self, keys) -> None:
+        """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
+        array per size (the slot loop asks for a slot's attempts at once). In a small
+        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call."""
+        missing: dict[int, list[tuple[int, int]]] = {}
+        for sender, receiver, bits in keys:
+            if (sender, receiver, bits) not in self._mcs:
+                missing.setdefault(bits, []).append((sender, receiver))
+        links = self.links
+        for bits, pairs in missing.items():
+            if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
+                    (-1, -1, bits) not in self._mcs:
+                self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
+                self._links_mcs(links.src, links.dst, bits)
+                pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
+            if pairs:
+                src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
+                self._links_mcs(src, dst, bits)
+
+    def _links_mcs(self, src: np.ndarray, dst: np.ndarray, bits: int) -> None:
+        """The MCS of the links ``src`` -> ``dst`` for ``bits``-bit packets, on one array:
+        ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
+        element, as for one link alone."""
+        if not len(src):
+            return
+        c, pos, nv = self.channel, self.pos, self.nv
+        diff = pos[dst] - pos[src]
+        v2i = (dst >= nv) | (src >= nv)
+        sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
+        best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
+        self._mcs.update(zip(keys, best.tolist(), strict=True))
 
 
 class PacketNetwork:
@@ -172,6 +213,15 @@ class PacketNetwork:
         self.control_landed: list[tuple[str, Packet]] = []
         self.control_counts: dict[str, int] = {}
         self._radio: StepRadio | None = None  # this step's (StepRadio)
+        # The slot loop visits only nodes that may hold packets (_holding: every node a
+        # packet was queued at, dropped once found empty), in the order of ``queues``
+        # (_rank: when its entry was made); _wake: a node whose queue heads are all made
+        # later in the step is not visited before the first of them (its _head would
+        # find nothing to send and nothing to drop).
+        self._holding: set[str] = set()
+        self._rank: dict[str, int] = {}
+        self._ranks = count()
+        self._wake: dict[str, float] = {}
         self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
 
     @property
@@ -183,6 +233,7 @@ class PacketNetwork:
     def _queues(self, node: str) -> list[deque[Packet]]:
         if node not in self.queues:
             self.queues[node] = [deque() for _ in range(self.channel.channels)]
+            self._rank[node] = next(self._ranks)
         return self.queues[node]
 
     def _drop(self, packet: Packet, reason: str, t: float) -> None:
@@ -198,6 +249,8 @@ class PacketNetwork:
             return False
         packet.path.append(node)
         q.append(packet)
+        self._holding.add(node)
+        self._wake.pop(node, None)
         self._count(node, 1)
         return True
 
@@ -232,11 +285,13 @@ class PacketNetwork:
         base = self.step_index * self.slots
         self.step_index += 1
         self.view, self.index = None, index
-        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
+        self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm, links)
         self._beacons_at = None
         self._generate(t, links, index)
         # Packets held by vehicles that left the road are lost.
+        self._wake = {}
         for node in [n for n in self.queues if n not in index]:
+            self._holding.discard(node)
             for q in self.queues.pop(node):
                 for packet in q:
                     self._drop(packet, "no_route", t)
@@ -265,14 +320,19 @@ class PacketNetwork:
             now = t + slot * self.channel.slot_s
             g = base + slot
             if not self.arrivals and not self.planned and not any(
-                    q for queues in self.queues.values() for q in queues):
+                    any(self.queues[n]) for n in self._holding):
                 break  # nothing queued, nothing on the air: the rest of the step is idle
             view.now = now
             self._land(g, now)
             attempts = self._scheduled(g, index) if self.planned else []
             scheduled = {names[a[0]] for a in attempts}
-            for node, queues in self.queues.items():
-                if self.busy_until.get(node, -1) > g or not any(queues) or node in scheduled:
+            for node in sorted(self._holding, key=self._rank.__getitem__):
+                queues = self.queues[node]
+                if not any(queues):
+                    self._holding.discard(node)
+                    continue
+                if (self.busy_until.get(node, -1) > g or node in scheduled
+                        or self._wake.get(node, -np.inf) > now):
                     continue
                 held_for = self.reserved.get(node)
                 if held_for and any(g <= s < g + self._k for s in held_for):
@@ -282,6 +342,7 @@ class PacketNetwork:
                     continue  # an RSU sends only relayed control messages (I2V)
                 channel, packet = self._head(node, queues, now)
                 if packet is None:
+                    self._note_wake(node, queues, now)
                     continue
                 hop = (control_next_hop(view, i, packet) if packet.kind == "control"
                        else self.router.next_hop(view, i, packet))
@@ -298,6 +359,9 @@ class PacketNetwork:
             if not attempts:
                 continue
             slots_of = {}
+            if self.channel.loss_model == "sinr":
+                self._radio.prefetch([(i, hop, packet.size_bits)
+                                      for i, hop, _, packet, _ in attempts])
             for i, hop, channel, packet, _ in attempts:
                 k = slots_of[packet.id] = self._slots(i, hop, packet, pos, nv)
                 self.busy_until[names[i]] = g + k
@@ -370,46 +434,38 @@ class PacketNetwork:
     def _sinr_batch(self, attempts, slot, pos, nv, beacon_access, active
                     ) -> list[float | None]:
         """:meth:`_sinr_success` of every attempt (sender, receiver, channel, bits, K)
-        starting in ``slot``, the per-slot SINRs and fading laws evaluated on one array;
+        starting in ``slot``, each slot by ``channel.slot_success``;
         None for an attempt whose receiver sends in one of its slots (P = 0: half-duplex).
         Interference is summed in the order the senders started, as one attempt alone."""
-        c, C = self.channel, self.channel.channels
+        C = self.channel.channels
         radio = self._radio_for(pos, nv)
         beacons = self._beacon_senders(beacon_access)
-        signal, interference, mcs, rows = [], [], [], []
+        threshold, sensitivity, noise_mw = self._sinr_constants
+        out: list[float | None] = []
         for i, hop, channel, bits, k in attempts:
             dbm, mw = radio.power(hop)
             hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
-            first = len(signal)
+            mcs = radio.mcs(i, hop, bits)
+            p = 1.0
             for s in range(min(k, self.slots - slot)):
                 code = (slot + s) * C + channel
                 if hop_beacon_slot == slot + s or any(
                         hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
-                    del signal[first:], interference[first:], mcs[first:]
-                    first = None
+                    p = None
                     break
                 others = [n for n in active.get(code, ()) if n != i]
                 others += [b for b in beacons.get(code, ()) if b != i]
-                interference.append(float(sum(mw[n] for n in others)))
-                signal.append(dbm[i])
-                mcs.append(radio.mcs(i, hop, bits))
-            rows.append(None if first is None else range(first, len(signal)))
-        if signal:
-            mcs_ = np.array(mcs)
-            sinr = ch.sinr_db(np.array(signal), 0.0, self.noise_dbm, np.array(interference))
-            per_slot = ch.fading_success(
-                sinr, ch.MCS_SINR_THRESHOLD_DB[mcs_] + c.implementation_margin_db,
-                np.array(signal), ch.MCS_SENSITIVITY_DBM[mcs_]).tolist()
-        out = []
-        for r in rows:
-            if r is None:
-                out.append(None)
-                continue
-            p = 1.0
-            for row in r:
-                p *= per_slot[row]
+                p *= ch.slot_success(dbm[i], float(sum(mw[n] for n in others)), noise_mw,
+                                     threshold[mcs], sensitivity[mcs])
             out.append(p)
         return out
+
+    @cached_property
+    def _sinr_constants(self) -> tuple[list[float], list[float], float]:
+        """(per-MCS SINR threshold with the receiver's margin [dB], sensitivity [dBm],
+        noise [mW]) as plain floats, for :func:`channel.slot_success`."""
+        return ((ch.MCS_SINR_THRESHOLD_DB + self.channel.implementation_margin_db).tolist(),
+                ch.MCS_SENSITIVITY_DBM.tolist(), float(ch.dbm_to_mw(self.noise_dbm)))
 
     def _take_plans(self, heads) -> None:
         """Register the plans the scheduler set on head-of-line packets."""
@@ -486,6 +542,15 @@ class PacketNetwork:
                     best is None or head.created_s < best[1].created_s):
                 best = (c, head)
         return best if best is not None else (None, None)
+
+    def _note_wake(self, node: str, queues, now: float) -> None:
+        """After ``_head`` found nothing at ``now``: when every queue head is made later
+        (and none is planned or held), nothing happens at the node before the first is
+        made, so the slot loop skips it until then (_wake; a new packet clears it)."""
+        heads = [q[0] for q in queues if q]
+        if heads and all(h.created_s > now and not h.plan and h.hold_until <= now
+                         for h in heads):
+            self._wake[node] = min(h.created_s for h in heads)
 
     def _deadline(self, packet: Packet) -> float:
         return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
