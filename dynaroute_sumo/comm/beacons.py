@@ -194,6 +194,20 @@ def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: floa
     return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
 
 
+def _count_of(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """How often each of ``queries`` occurs in ``keys`` (integer arrays)."""
+    uniq, counts = np.unique(keys, return_counts=True)
+    at = np.minimum(np.searchsorted(uniq, queries), len(uniq) - 1)
+    return np.where(uniq[at] == queries, counts[at], 0)
+
+
+# The SINR rule sums each receiver's power per slot and channel from every transmission
+# up to this many (platoon vehicles x transmissions), and only for the slots and
+# channels it receives a beacon on above it (0.19 against 0.24 ms at 10 x 112 in a
+# highway_scale run of 100 vehicles, 10.5 against 1.2 ms at 100 x 1,202 of 1,000).
+SPARSE_FROM = 2500
+
+
 class BeaconExchange:
     """Draws which beacons arrive each step; keeps the Gilbert-Elliott link states."""
 
@@ -288,8 +302,7 @@ class BeaconExchange:
             column_node = np.concatenate([column_node, nodes])
         lost_markov = self.links_lost()
 
-        pair = ~links.v2i & (links.src < n) & (links.dst < n)
-        j, i, d = links.src[pair], links.dst[pair], links.distance_m[pair]
+        j, i, d = links.platoon_links(n)
         if c.loss_model == "sinr":
             sinr, n_contending, p = self._sinr_rule(access, column_node,
                                                     links.nodes.position, j, i, d)
@@ -334,7 +347,65 @@ class BeaconExchange:
         received power (no range cut; eq. 10 at the 3-D distance); a receiver sending in
         that slot on any channel receives nothing (half-duplex). N (logged only) counts the
         transmissions on j's slot and channel within R_v of i, j's included.
+
+        Up to ``SPARSE_FROM`` (platoon vehicles x transmissions) every receiver's power
+        from every transmission is summed per slot and channel (:meth:`_sinr_rule_dense`);
+        above it only the slots and channels some beacon is received on
+        (:meth:`_sinr_rule_sparse`). Both sum the same terms in the same order: the same
+        bits.
         """
+        if self.n * len(access) <= SPARSE_FROM:
+            return self._sinr_rule_dense(access, column_node, node_pos, j, i, d)
+        return self._sinr_rule_sparse(access, column_node, node_pos, j, i, d)
+
+    def _mean_mw(self, distance_m):
+        """Mean received power of a vehicle's transmission at ground distance
+        ``distance_m`` (eq. 10 at the 3-D distance) [mW]."""
+        c = self.channel
+        return ch.dbm_to_mw(c.tx_power_dbm - ch.path_loss_db(
+            np.hypot(distance_m, c.l0_v2v_m), c.carrier_hz, c.eta_los_db, c.min_distance_m))
+
+    def _sinr_rule_sparse(self, access, column_node, node_pos, j, i, d):
+        """:meth:`_sinr_rule` from the (receiver, slot and channel) pairs the beacons are
+        received on: per pair the power of the transmissions on that slot and channel,
+        summed by ``np.bincount`` in the order of the columns as the dense rule sums them."""
+        c = self.channel
+        codes = self.slots_per_step * c.channels
+        code_j = access[j]
+        need, pair_of = np.unique(i * codes + code_j, return_inverse=True)
+        rx, code = need // codes, need % codes
+        # The columns of each pair's code, in column order (a stable sort by code).
+        by_code = np.argsort(access, kind="stable")
+        start = np.searchsorted(access[by_code], np.arange(codes + 1))
+        count = start[code + 1] - start[code]
+        row = np.repeat(np.arange(len(need)), count)
+        col = by_code[np.repeat(start[code] - (np.cumsum(count) - count), count)
+                      + np.arange(len(row))]
+        x, y = node_pos[:, 0], node_pos[:, 1]
+        at, k = rx[row], column_node[col]
+        dist = np.hypot(x[at] - x[k], y[at] - y[k])
+        power = np.bincount(row, weights=self._mean_mw(dist), minlength=len(need))
+        near = np.bincount(row, weights=(dist <= c.v2v_range_m).astype(float),
+                           minlength=len(need))
+        # How often j and i transmit on j's code (a node's own columns do not interfere
+        # with it), and whether i sends in that slot (half-duplex).
+        sent = column_node * codes + access
+        per_j, per_i = _count_of(sent, j * codes + code_j), _count_of(sent, i * codes + code_j)
+        sending = _count_of(column_node * self.slots_per_step + access // c.channels,
+                            i * self.slots_per_step + code_j // c.channels) > 0
+        interference = np.maximum(
+            power[pair_of] - per_j * self._mean_mw(np.hypot(x[i] - x[j], y[i] - y[j]))
+            - per_i * self._mean_mw(np.hypot(x[i] - x[i], y[i] - y[i])), 0.0)
+        signal = c.tx_power_dbm - ch.path_loss_db(np.hypot(d, c.l0_v2v_m), c.carrier_hz,
+                                                  c.eta_los_db, c.min_distance_m)
+        sinr = ch.sinr_db(signal, 0.0, self.noise_dbm, interference)
+        n_contending = 1 + near[pair_of] - per_j - per_i
+        p = np.where(sending, 0.0, ch.fading_success(sinr, self.beacon_threshold_db, signal,
+                                                     self.beacon_sensitivity_dbm))
+        return sinr, n_contending.astype(int), p
+
+    def _sinr_rule_dense(self, access, column_node, node_pos, j, i, d):
+        """:meth:`_sinr_rule` from every receiver's power from every node."""
         c = self.channel
         nodes, codes = len(node_pos), self.slots_per_step * c.channels
         rx = np.unique(i)
@@ -344,8 +415,7 @@ class BeaconExchange:
         # summed power and the count of transmissions within R_v.
         dist = np.hypot(*(node_pos[rx][:, None, :] - node_pos[None, :, :])
                         .transpose(2, 0, 1))
-        node_mw = ch.dbm_to_mw(c.tx_power_dbm - ch.path_loss_db(
-            np.hypot(dist, c.l0_v2v_m), c.carrier_hz, c.eta_los_db, c.min_distance_m))
+        node_mw = self._mean_mw(dist)
         flat = np.arange(len(rx))[:, None] * codes + access[None, :]
         power = np.bincount(flat.ravel(), weights=node_mw[:, column_node].ravel(),
                             minlength=len(rx) * codes).reshape(len(rx), codes)

@@ -6,8 +6,9 @@ and the link's interference-free SINR reaches xi_0. Neighbours are found with
 a k-d tree, so building the graph grows about linearly with the number of
 vehicles (up to ``DENSE_MAX_NODES`` nodes, from one dense distance matrix, which
 is cheaper there). The edge attributes live in numpy arrays (the form the
-routing and packet network compute with); :meth:`LinkGraph.graph` gives the
-same graph as a ``networkx.DiGraph``, built on first use.
+routing and packet network compute with), each computed when first read;
+:meth:`LinkGraph.graph` gives the same graph as a ``networkx.DiGraph``, built
+on first use.
 """
 
 from __future__ import annotations
@@ -50,9 +51,21 @@ def link_expiration_time(rel_position, rel_velocity, range_m, horizon_s: float):
     """
     p = np.asarray(rel_position, dtype=float)
     v = np.asarray(rel_velocity, dtype=float)
-    a = np.einsum("ij,ij->i", v, v)
-    b = 2.0 * np.einsum("ij,ij->i", p, v)
-    c = np.einsum("ij,ij->i", p, p) - np.asarray(range_m, dtype=float) ** 2
+    return _expiration(p[:, 0], p[:, 1], v[:, 0], v[:, 1], range_m, horizon_s)
+
+
+def _dot(ax, ay, bx, by):
+    """Row-wise a . b of 2-D vectors given by their components, summed as
+    ``np.einsum("ij,ij->i", a, b)`` sums (from 0.0, x then y: the same bits, signed
+    zeros included)."""
+    return 0.0 + ax * bx + ay * by
+
+
+def _expiration(px, py, vx, vy, range_m, horizon_s: float):
+    """:func:`link_expiration_time` from the components of p and v (1-D arrays)."""
+    a = _dot(vx, vy, vx, vy)
+    b = 2.0 * _dot(px, py, vx, vy)
+    c = _dot(px, py, px, py) - np.asarray(range_m, dtype=float) ** 2
     disc = np.maximum(b * b - 4.0 * a * c, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(a > 1e-12, (-b + np.sqrt(disc)) / (2.0 * a), horizon_s)
@@ -74,19 +87,117 @@ class Nodes:
 
 @dataclass(frozen=True)
 class LinkGraph:
+    """All V2V and V2I links of one step, sorted by (src, dst), with their attributes.
+
+    Only the links are found when the graph is made (``pair_i``, ``pair_j``); every edge
+    array is computed on its first read, from those links alone. A run without data flows
+    reads only the platoon's links (:meth:`platoon_links`), so most of the graph is never
+    computed; the packet network reads ``src``, ``dst``, ``distance_m`` and the routers
+    ``staying_time_s``; nothing in a run reads ``sinr_db``, ``rate_bps`` or
+    ``success_prob`` (the networkx view, tests and the bench do).
+    """
+
     nodes: Nodes
-    src: np.ndarray  # edge i -> j: transmitter index, sorted
-    dst: np.ndarray  # receiver index
-    v2i: np.ndarray  # True for vehicle <-> RSU links
-    distance_m: np.ndarray
-    sinr_db: np.ndarray
-    rate_bps: np.ndarray
-    success_prob: np.ndarray  # eq. 17 for one beacon in one slot, N = 1
-    staying_time_s: np.ndarray
+    channel: ChannelConfig
+    horizon_s: float
+    # The links as found: with ``mirrored``, one row per node pair (each a link both ways,
+    # computed once and mirrored); without, one row per directed link, already sorted.
+    pair_i: np.ndarray
+    pair_j: np.ndarray
+    mirrored: bool
 
     @property
     def n_edges(self) -> int:
-        return len(self.src)
+        return len(self.pair_i) * (2 if self.mirrored else 1)
+
+    @cached_property
+    def _order(self) -> np.ndarray | None:
+        """Permutation of the links i -> j, then j -> i, into (src, dst) order (None when
+        the links come sorted). Two stable passes of numpy's radix sort on 16-bit node
+        indices (dst, then src): the order of the unique keys src * count + dst."""
+        if not self.mirrored:
+            return None
+        src, dst = (np.concatenate([self.pair_i, self.pair_j]),
+                    np.concatenate([self.pair_j, self.pair_i]))
+        if len(self.nodes.names) > np.iinfo(np.int16).max:
+            return np.argsort(src * len(self.nodes.names) + dst)
+        by_dst = np.argsort(dst.astype(np.int16), kind="stable")
+        return by_dst[np.argsort(src[by_dst].astype(np.int16), kind="stable")]
+
+    def _edges(self, forward: np.ndarray, backward: np.ndarray | None = None) -> np.ndarray:
+        """Edge values in (src, dst) order from per-link values (``backward``: those of
+        the j -> i direction where they differ)."""
+        if self._order is None:
+            return forward
+        return np.concatenate([forward, forward if backward is None else backward]
+                              )[self._order]
+
+    @cached_property
+    def src(self) -> np.ndarray:  # edge i -> j: transmitter index, sorted
+        return self._edges(self.pair_i, self.pair_j)
+
+    @cached_property
+    def dst(self) -> np.ndarray:  # receiver index
+        return self._edges(self.pair_j, self.pair_i)
+
+    @cached_property
+    def _v2i(self) -> np.ndarray:
+        nv = self.nodes.n_vehicles
+        return (self.pair_i >= nv) | (self.pair_j >= nv)
+
+    @cached_property
+    def _offset(self) -> tuple[np.ndarray, np.ndarray]:
+        return _offset(self.pair_i, self.pair_j, self.nodes.position)
+
+    @cached_property
+    def _distance(self) -> np.ndarray:
+        return np.hypot(*self._offset)
+
+    @cached_property
+    def v2i(self) -> np.ndarray:  # True for vehicle <-> RSU links
+        return self._edges(self._v2i)
+
+    @cached_property
+    def distance_m(self) -> np.ndarray:
+        return self._edges(self._distance)
+
+    @cached_property
+    def _sinr(self) -> np.ndarray:
+        return _sinr(self._v2i, self._distance, self.channel, _constants(self.channel))
+
+    @cached_property
+    def sinr_db(self) -> np.ndarray:
+        return self._edges(self._sinr)
+
+    @cached_property
+    def rate_bps(self) -> np.ndarray:
+        return self._edges(ch.shannon_rate_bps(self.channel.bandwidth_hz, self._sinr))
+
+    @cached_property
+    def success_prob(self) -> np.ndarray:  # eq. 17 for one beacon in one slot, N = 1
+        return self._edges(_success(self._v2i, self._distance, self.channel,
+                                    _constants(self.channel)))
+
+    @cached_property
+    def staying_time_s(self) -> np.ndarray:
+        return self._edges(*_staying(self.pair_i, self.pair_j, self._offset, self._v2i,
+                                     self._distance, self.nodes, _constants(self.channel),
+                                     self.horizon_s))
+
+    def platoon_links(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(src, dst, distance [m]) of the links among the first ``n`` vehicles (the
+        platoon's, V2V), in the graph's (src, dst) order, computed for those links only."""
+        if n > self.nodes.n_vehicles:
+            raise ValueError(f"{n} platoon vehicles, but only {self.nodes.n_vehicles} "
+                             "vehicles in the graph")
+        among = (self.pair_i < n) & (self.pair_j < n)
+        i, j = self.pair_i[among], self.pair_j[among]
+        d = np.hypot(*_offset(i, j, self.nodes.position))
+        if not self.mirrored:
+            return i, j, d
+        src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+        order = np.argsort(src * n + dst)
+        return src[order], dst[order], np.concatenate([d, d])[order]
 
     @cached_property
     def graph(self) -> nx.DiGraph:
@@ -218,71 +329,75 @@ def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: floa
             np.concatenate([pairs[:, 1], np.array(v2i_rsu, dtype=np.int64)]))
 
 
-def _attributes(i: np.ndarray, j: np.ndarray, nodes: Nodes, channel: ChannelConfig,
-                const: _LinkConstants, horizon_s: float) -> tuple[np.ndarray, ...]:
-    """(v2i, distance, SINR, rate, success probability, staying time of i -> j, staying
-    time of j -> i) of the links between nodes i and j. All but the staying time are
-    symmetric; the staying time differs only through eq. 14's same-heading test, which
-    is made per direction as written."""
-    nv, pos, vel = nodes.n_vehicles, nodes.position, nodes.velocity
-    v2i = (i >= nv) | (j >= nv)
-    rel_p, rel_v = pos[j] - pos[i], vel[j] - vel[i]
-    distance = np.hypot(rel_p[:, 0], rel_p[:, 1])
+def _offset(i: np.ndarray, j: np.ndarray, position: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """p_j - p_i of each link i -> j, as (x, y) [m] (the negative of j -> i's, exactly)."""
+    x, y = position[:, 0], position[:, 1]
+    return x[j] - x[i], y[j] - y[i]
+
+
+def _sinr(v2i: np.ndarray, distance: np.ndarray, channel: ChannelConfig,
+          const: _LinkConstants) -> np.ndarray:
+    """Interference-free SINR of each link, eq. 10-11 [dB]."""
     gain = np.where(v2i, channel.rsu_antenna_gain_dbi, 0.0)
     loss = ch.path_loss_db(distance, channel.carrier_hz, channel.eta_los_db,
                            channel.min_distance_m)
-    sinr = ch.sinr_db(channel.tx_power_dbm + gain, loss, const.noise_dbm)
+    return ch.sinr_db(channel.tx_power_dbm + gain, loss, const.noise_dbm)
+
+
+def _success(v2i: np.ndarray, distance: np.ndarray, channel: ChannelConfig,
+             const: _LinkConstants) -> np.ndarray:
+    """Eq. 17's success of one beacon in one slot, N = 1, of each link [-]."""
     varpi = np.where(v2i, const.varpi_v2i, const.varpi_v2v)
     l0 = np.where(v2i, channel.l0_v2i_m, channel.l0_v2v_m)
-    prob = ch.success_probability(channel.beacon_bits, 1, channel.bandwidth_hz, channel.slot_s,
+    return ch.success_probability(channel.beacon_bits, 1, channel.bandwidth_hz, channel.slot_s,
                                   varpi, distance, l0)
+
+
+def _staying(i: np.ndarray, j: np.ndarray, offset: tuple[np.ndarray, np.ndarray],
+             v2i: np.ndarray, distance: np.ndarray, nodes: Nodes, const: _LinkConstants,
+             horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(staying time of i -> j, of j -> i) [s]: the same but for eq. 14's same-heading
+    test, which is made per direction as written. ``offset``: p_j - p_i as (x, y)."""
+    vx, vy = nodes.velocity[:, 0], nodes.velocity[:, 1]
+    vix, viy, vjx, vjy = vx[i], vy[i], vx[j], vy[j]
+    px, py = offset
+    rvx, rvy = vjx - vix, vjy - viy
+    speed = np.hypot(vx, vy)
+    speed_i, speed_j = speed[i], speed[j]
     # Same heading (eq. 14 applies): velocity vectors less than 1 degree apart.
-    vi, vj = vel[i], vel[j]
-    speed_i, speed_j = np.hypot(vi[:, 0], vi[:, 1]), np.hypot(vj[:, 0], vj[:, 1])
-    dot = vi[:, 0] * vj[:, 0] + vi[:, 1] * vj[:, 1]
+    dot = vix * vjx + viy * vjy
     cos_limit = np.cos(SAME_HEADING_RAD)
     # Eq. 14 is the expiry of vehicles drawing apart; one closing in on the other
     # (a faster vehicle behind) keeps the link until it has passed and drawn R_v
     # ahead, which the link expiration time gives.
-    apart = ~v2i & (dot > 0) & (np.einsum("ij,ij->i", rel_p, rel_v) >= 0.0)
+    apart = ~v2i & (dot > 0) & (_dot(px, py, rvx, rvy) >= 0.0)
     # R_v of eq. 14 is the reach that bounds the link (the k-d tree radius), not the
     # nominal range: with the 500 m range a 161 m link "lasted" 20 s and the factor
     # never fell below a packet's remaining lifetime (DESIGN.md, staying time).
     link_range = np.where(v2i, const.v2i_reach, const.v2v_reach)
     eq14 = staying_time(distance, const.v2v_reach, speed_i, speed_j, horizon_s)
-    expiry = link_expiration_time(rel_p, rel_v, link_range, horizon_s)
+    expiry = _expiration(px, py, rvx, rvy, link_range, horizon_s)
     staying_ij = np.where(apart & (dot >= cos_limit * speed_i * speed_j), eq14, expiry)
     staying_ji = np.where(apart & (dot >= cos_limit * speed_j * speed_i), eq14, expiry)
-    return (v2i, distance, sinr, ch.shannon_rate_bps(channel.bandwidth_hz, sinr), prob,
-            staying_ij, staying_ji)
+    return staying_ij, staying_ji
 
 
 def build_link_graph(nodes: Nodes, channel: ChannelConfig, horizon_s: float,
                      dense: bool | None = None) -> LinkGraph:
-    """All V2V and V2I links of one step with their attributes, sorted by (src, dst).
+    """All V2V and V2I links of one step, sorted by (src, dst); their attributes are
+    computed when read (:class:`LinkGraph`).
 
     ``dense``: find the links from the full distance matrix (True: every directed link
     computed as it is) or a k-d tree (False: links found and computed once per node
     pair, then mirrored, which halves the work at scale); by default the matrix up to
     ``DENSE_MAX_NODES`` nodes. Both give the same graph."""
-    count = len(nodes.names)
     const = _constants(channel)
     if dense is None:
-        dense = count <= DENSE_MAX_NODES
-    if dense:
-        src, dst = _candidates_dense(nodes.position, nodes.n_vehicles, const.v2v_reach,
-                                     const.v2i_reach)
-        *attrs, _ = _attributes(src, dst, nodes, channel, const, horizon_s)
-        return LinkGraph(nodes, src, dst, *attrs)
-    i, j = _candidates_tree(nodes.position, nodes.n_vehicles, const.v2v_reach,
-                            const.v2i_reach)
-    *symmetric, staying_ij, staying_ji = _attributes(i, j, nodes, channel, const, horizon_s)
-    # Both directions, sorted by (src, dst) (V2I: up, then down).
-    src, dst = np.concatenate([i, j]), np.concatenate([j, i])
-    order = np.argsort(src * count + dst)
-    mirrored = [np.concatenate([a, a])[order] for a in symmetric]
-    return LinkGraph(nodes, src[order], dst[order], *mirrored,
-                     np.concatenate([staying_ij, staying_ji])[order])
+        dense = len(nodes.names) <= DENSE_MAX_NODES
+    find = _candidates_dense if dense else _candidates_tree
+    i, j = find(nodes.position, nodes.n_vehicles, const.v2v_reach, const.v2i_reach)
+    return LinkGraph(nodes, channel, horizon_s, i, j, mirrored=not dense)
 
 
 def _varpi(channel: ChannelConfig, gain_db: float) -> float:
