@@ -176,20 +176,22 @@ def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: floa
         d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
         return [np.flatnonzero(row).tolist()
                 for row in (d <= reach_m) & (channel[:, None] == channel[None, :])]
-    order = np.argsort(position[:, 0], kind="stable")
-    x = position[order, 0]
+    x, y = position[:, 0], position[:, 1]
+    order = np.argsort(x, kind="stable")
+    x_sorted = x[order]
     margin = reach_m * (1.0 + 1e-9) + 1e-6
-    lo = np.searchsorted(x, x - margin, side="left")
-    hi = np.searchsorted(x, x + margin, side="right")
+    lo = np.searchsorted(x_sorted, x_sorted - margin, side="left")
+    hi = np.searchsorted(x_sorted, x_sorted + margin, side="right")
     counts = hi - lo
     rows = np.repeat(np.arange(n), counts)
     cols = lo[rows] + np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
     a, b = order[rows], order[cols]
-    d = np.hypot(position[a, 0] - position[b, 0], position[a, 1] - position[b, 1])
-    keep = (d <= reach_m) & (channel[a] == channel[b])
-    a, b = a[keep], b[keep]
-    by = np.lexsort((b, a))
-    flat = b[by].tolist()
+    same = channel[a] == channel[b]
+    a, b = a[same], b[same]
+    near = np.hypot(x[a] - x[b], y[a] - y[b]) <= reach_m
+    # (a, b) ascending: the pairs' unique keys a * n + b, sorted.
+    a, b = np.divmod(np.sort(a[near] * n + b[near]), n)
+    flat = b.tolist()
     ends = np.cumsum(np.bincount(a, minlength=n)).tolist()
     return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
 

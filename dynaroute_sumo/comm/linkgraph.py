@@ -113,16 +113,17 @@ class LinkGraph:
     @cached_property
     def _order(self) -> np.ndarray | None:
         """Permutation of the links i -> j, then j -> i, into (src, dst) order (None when
-        the links come sorted). Two stable passes of numpy's radix sort on 16-bit node
-        indices (dst, then src): the order of the unique keys src * count + dst."""
+        the links come sorted): each link's position packed below its unique key
+        src * count + dst, one sort of those (cheaper than an argsort)."""
         if not self.mirrored:
             return None
         src, dst = (np.concatenate([self.pair_i, self.pair_j]),
                     np.concatenate([self.pair_j, self.pair_i]))
-        if len(self.nodes.names) > np.iinfo(np.int16).max:
-            return np.argsort(src * len(self.nodes.names) + dst)
-        by_dst = np.argsort(dst.astype(np.int16), kind="stable")
-        return by_dst[np.argsort(src[by_dst].astype(np.int16), kind="stable")]
+        count, edges = len(self.nodes.names), len(src)
+        bits = max(1, (edges - 1).bit_length())
+        if (count * count) << bits >= 2 ** 62:
+            return np.argsort(src * count + dst)
+        return np.sort(((src * count + dst) << bits) | np.arange(edges)) & ((1 << bits) - 1)
 
     def _edges(self, forward: np.ndarray, backward: np.ndarray | None = None) -> np.ndarray:
         """Edge values in (src, dst) order from per-link values (``backward``: those of

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynaroute_sumo.comm.linkgraph import Nodes, build_link_graph
+from dynaroute_sumo.comm.linkgraph import EDGE_ATTRIBUTES, Nodes, build_link_graph
 from dynaroute_sumo.config import ChannelConfig, deep_merge, load_scenario
 from dynaroute_sumo.sim.cosim import STEP_BLOCKS, RunData, run
 from dynaroute_sumo.sim.results import versions
@@ -63,7 +63,8 @@ def highway_nodes(n: int, headway_m: float = 30.0, rsu_spacing_m: float = 800.0,
 
 
 def link_graph_scaling(channel: ChannelConfig, repeat: int) -> dict:
-    """Time of building the link graph (arrays, then the networkx view) vs vehicles."""
+    """Time of building the link graph (every edge array, then the networkx view) vs
+    vehicles."""
     out = {}
     for n in GRAPH_SIZES:
         nodes = highway_nodes(n)
@@ -71,6 +72,8 @@ def link_graph_scaling(channel: ChannelConfig, repeat: int) -> dict:
         for _ in range(repeat + 1):  # the first is a warm-up
             t0 = time.perf_counter()
             links = build_link_graph(nodes, channel, 30.0)
+            for name in ("src", "dst", "v2i", *EDGE_ATTRIBUTES):  # computed when first read
+                getattr(links, name)
             t1 = time.perf_counter()
             _ = links.graph
             t2 = time.perf_counter()

@@ -201,3 +201,39 @@ def test_same_channel_within_by_hand_and_against_the_dense_matrix():
                  for row in (d <= 100.0) & (channel[:, None] == channel[None, :])]
         assert same_channel_within(pos, channel, 100.0) == dense
         assert same_channel_within(pos, channel, 100.0, band_from=0) == dense  # the band
+
+
+def test_sparse_and_dense_sinr_rule_give_the_same_bits():
+    # 30 vehicles (the first 12 a platoon) and 2 RSUs on 4 km; beacons in few slots so that
+    # codes are shared, data transmissions from vehicles and RSUs on top (an RSU relaying,
+    # a vehicle sending data in its own beacon slot: half-duplex and its own columns)
+    rng = np.random.default_rng(3)
+    c = _sinr_channel(v2v_range_m=500.0)
+    nv, n = 30, 12
+    pos = np.vstack([np.c_[rng.uniform(0.0, 4000.0, nv), rng.choice([-1.6, -4.8], nv)],
+                     [[1000.0, 15.0], [3000.0, 15.0]]])
+    exchange = BeaconExchange(c, n, 0.1, 0)
+    codes = exchange.slots_per_step * c.channels
+    for trial in range(20):
+        access = rng.integers(8, size=nv)
+        data_nodes = np.r_[rng.integers(nv + 2, size=15), [0, 0]]
+        data_codes = np.r_[rng.integers(8, size=15), [access[0], access[0] + c.channels]]
+        access = np.r_[access, data_codes % codes]
+        column_node = np.r_[np.arange(nv), data_nodes]
+        near = np.hypot(*(pos[:n, None, :] - pos[None, :n, :]).transpose(2, 0, 1)) < 800.0
+        i, j = np.nonzero(near & ~np.eye(n, dtype=bool))
+        d = np.hypot(*(pos[j] - pos[i]).T)
+        dense = exchange._sinr_rule_dense(access, column_node, pos, j, i, d)
+        sparse = exchange._sinr_rule_sparse(access, column_node, pos, j, i, d)
+        for a, b in zip(dense, sparse, strict=True):
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    assert (dense[2] == 0.0).any()  # some receiver was sending in the slot
+
+
+def test_the_exchange_reads_only_the_platoons_links_of_the_graph():
+    # 40 vehicles, a platoon of 3: the beacons need the platoon's links alone, so the
+    # rest of the graph's edge arrays are never computed
+    c = _sinr_channel()
+    links = _links(np.arange(40) * 25.0, c)
+    BeaconExchange(c, 3, 0.1, 0).step(0.0, links)
+    assert not {"src", "distance_m", "staying_time_s", "sinr_db"} & set(vars(links))

@@ -5,6 +5,7 @@ import pytest
 
 from dynaroute_sumo.comm.linkgraph import (
     Nodes,
+    _dot,
     build_link_graph,
     link_expiration_time,
     staying_time,
@@ -115,3 +116,40 @@ def test_dense_and_tree_candidates_give_the_same_graph(n):
                  "staying_time_s"):
         np.testing.assert_array_equal(getattr(dense, name), getattr(tree, name), err_msg=name)
     assert np.all(np.diff(dense.src * len(nodes.names) + dense.dst) > 0)  # sorted, unique
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_platoon_links_are_the_graphs_links_among_the_first_vehicles(dense):
+    rng = np.random.default_rng(7)
+    xy = np.column_stack([rng.uniform(0.0, 2000.0, 30), rng.choice([-4.8, -1.6], 30)])
+    nodes = _nodes(xy, np.tile([20.0, 0.0], (30, 1)), rsu=[(500.0, 15.0), (1500.0, 15.0)])
+    links = build_link_graph(nodes, table1_channel(sinr_threshold_db=-10.0), 30.0, dense)
+    subsets = {n: links.platoon_links(n) for n in (1, 7, 30)}
+    assert "src" not in vars(links)  # computed for those links alone
+    for n, (src, dst, distance) in subsets.items():
+        among = ~links.v2i & (links.src < n) & (links.dst < n)
+        assert among.any() or n == 1
+        np.testing.assert_array_equal(src, links.src[among])
+        np.testing.assert_array_equal(dst, links.dst[among])
+        assert distance.tobytes() == links.distance_m[among].tobytes()
+    with pytest.raises(ValueError, match="only 30 vehicles"):
+        links.platoon_links(31)
+
+
+def test_edge_arrays_are_computed_when_first_read():
+    links = build_link_graph(_nodes([(0, 0), (100, 0)], [(20, 0), (25, 0)]),
+                             table1_channel(sinr_threshold_db=-10.0), 1000.0)
+    assert "staying_time_s" not in vars(links)
+    assert links.staying_time_s.tolist() == pytest.approx([80.0, 80.0])
+    assert "staying_time_s" in vars(links) and "sinr_db" not in vars(links)
+
+
+def test_link_expiration_time_sums_as_einsum_does():
+    # the components' dot products are summed as np.einsum sums them (from 0.0, x then y),
+    # signed zeros included: the same bits as the (n, 2) form had
+    rng = np.random.default_rng(2)
+    p, v = rng.normal(size=(5000, 2)) * 300.0, rng.normal(size=(5000, 2)) * 10.0
+    p[::7, 0], p[::11, 1], v[::13] = 0.0, -0.0, -0.0
+    for a, b in ((p, v), (v, v), (p, p)):
+        assert (_dot(a[:, 0], a[:, 1], b[:, 0], b[:, 1]).tobytes()
+                == np.einsum("ij,ij->i", a, b).tobytes())
