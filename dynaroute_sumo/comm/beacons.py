@@ -174,8 +174,18 @@ def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: floa
     n = len(position)
     if n < band_from:
         d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
-        return [np.flatnonzero(row).tolist()
-                for row in (d <= reach_m) & (channel[:, None] == channel[None, :])]
+        a, b = np.nonzero((d <= reach_m) & (channel[:, None] == channel[None, :]))
+    else:
+        a, b = _band_pairs(position, channel, reach_m)
+    flat = b.tolist()
+    ends = np.cumsum(np.bincount(a, minlength=n)).tolist()
+    return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def _band_pairs(position: np.ndarray, channel: np.ndarray, reach_m: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`same_channel_within`'s pairs (a, b), ascending, from the x-sorted band."""
+    n = len(position)
     x, y = position[:, 0], position[:, 1]
     order = np.argsort(x, kind="stable")
     x_sorted = x[order]
@@ -190,10 +200,7 @@ def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: floa
     a, b = a[same], b[same]
     near = np.hypot(x[a] - x[b], y[a] - y[b]) <= reach_m
     # (a, b) ascending: the pairs' unique keys a * n + b, sorted.
-    a, b = np.divmod(np.sort(a[near] * n + b[near]), n)
-    flat = b.tolist()
-    ends = np.cumsum(np.bincount(a, minlength=n)).tolist()
-    return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
+    return np.divmod(np.sort(a[near] * n + b[near]), n)
 
 
 def _count_of(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -410,7 +417,7 @@ class BeaconExchange:
         """:meth:`_sinr_rule` from every receiver's power from every node."""
         c = self.channel
         nodes, codes = len(node_pos), self.slots_per_step * c.channels
-        rx = np.unique(i)
+        rx = np.flatnonzero(np.bincount(i, minlength=nodes))  # np.unique(i), cheaper
         row = np.full(nodes, -1)
         row[rx] = np.arange(len(rx))
         # Mean power at each receiver from each node, and per receiver and access code the

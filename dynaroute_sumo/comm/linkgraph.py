@@ -304,14 +304,23 @@ def _candidates_dense(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: flo
     against the squared reach, as the k-d tree compares)."""
     dx = pos[:, 0][:, None] - pos[:, 0][None, :]
     dy = pos[:, 1][:, None] - pos[:, 1][None, :]
-    d2 = dx * dx + dy * dy
-    vehicle = np.arange(len(pos)) < nv
-    v2v = vehicle[:, None] & vehicle[None, :]
-    reach2 = np.where(v2v, v2v_reach * v2v_reach, v2i_reach * v2i_reach)
-    linked = (d2 <= reach2) & (vehicle[:, None] | vehicle[None, :])
-    np.fill_diagonal(linked, False)
-    src, dst = np.nonzero(linked)
+    src, dst = np.nonzero(dx * dx + dy * dy <= _squared_reach(len(pos), nv, v2v_reach,
+                                                              v2i_reach))
     return src.astype(np.int64), dst.astype(np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _squared_reach(count: int, nv: int, v2v_reach: float, v2i_reach: float) -> np.ndarray:
+    """(count, count) squared reach of each directed node pair, -1 where there is no link
+    (a node to itself, RSU to RSU) [m^2]; read-only, one per layout size."""
+    vehicle = np.arange(count) < nv
+    v2v = vehicle[:, None] & vehicle[None, :]
+    allowed = vehicle[:, None] | vehicle[None, :]
+    np.fill_diagonal(allowed, False)
+    reach2 = np.where(allowed, np.where(v2v, v2v_reach * v2v_reach, v2i_reach * v2i_reach),
+                      -1.0)
+    reach2.flags.writeable = False
+    return reach2
 
 
 def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
