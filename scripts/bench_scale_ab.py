@@ -1,0 +1,95 @@
+"""Cost against size, before and after a change: highway_scale at each size without and
+with data flows (``make bench``'s size rows) and the 30 s straight road (8 vehicles,
+DMPC + channel), each point a fresh process, run alternately by another checkout's
+Python (before) and this one's (after), so both see the same load.
+
+    .venv/bin/python scripts/bench_scale_ab.py BEFORE_PYTHON [REPEAT] [SIZES]
+
+BEFORE_PYTHON: the interpreter of the other checkout (e.g. /work/main/.venv/bin/python);
+REPEAT: runs per point and side (default 3); SIZES: comma-separated vehicle counts
+(default 100,400,1000). Prints per point the medians of the real-time factor and of the
+comm block's ms per step, before and after, and the load average.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dynaroute_sumo.studies.bench import SIZE_DURATION_S
+
+ROOT = Path(__file__).resolve().parent.parent
+SCALE = ROOT / "sumo_scenarios" / "highway_scale"
+ROAD = ROOT / "sumo_scenarios" / "straight_road"
+
+# Both sides run the same code string; only names both checkouts have.
+_ROAD = """import json, numpy as np
+from pathlib import Path
+from dynaroute_sumo.config import load_scenario
+from dynaroute_sumo.studies.bench import _one_run
+from dynaroute_sumo.sumo import build_network
+config = load_scenario(Path({road!r}))
+result = _one_run(config, build_network(config.directory, config.network), "libsumo")
+step = sum(result.timings_ms.values())
+print(json.dumps({{"real_time_factor": config.simulation.duration_s / (float(step.sum()) / 1e3),
+                  "per_step_ms": {{k: float(np.median(v)) for k, v in result.timings_ms.items()}}}}))
+"""
+_SIZE = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
+         "print(json.dumps(_size_point({scale!r}, {n}, {data}, {duration!r})))")
+
+
+def _point(python: str, code: str) -> dict:
+    proc = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str]) -> int:
+    if not argv:
+        print(__doc__.strip(), file=sys.stderr)
+        return 2
+    before = argv[0]
+    try:
+        repeat = int(argv[1]) if len(argv) > 1 else 3
+        sizes = [int(s) for s in argv[2].split(",")] if len(argv) > 2 else [100, 400, 1000]
+    except ValueError:
+        print("bench_scale_ab.py: REPEAT and SIZES: expected whole numbers "
+              f"(SIZES comma-separated), got {argv[1:]}", file=sys.stderr)
+        return 2
+    if not Path(before).is_file():
+        print(f"bench_scale_ab.py: BEFORE_PYTHON: no such file {before!r}", file=sys.stderr)
+        return 2
+    unknown = [n for n in sizes if n not in SIZE_DURATION_S]
+    if unknown:
+        print(f"bench_scale_ab.py: SIZES: expected sizes of {sorted(SIZE_DURATION_S)}, got "
+              f"{unknown}", file=sys.stderr)
+        return 2
+    points = [("straight road, 8 vehicles", _ROAD.format(road=str(ROAD)))]
+    points += [(f"highway_scale {n}, data {'yes' if data else 'no'}",
+                _SIZE.format(scale=str(SCALE), n=n, data=data, duration=SIZE_DURATION_S[n]))
+               for n in sizes for data in (False, True)]
+    start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    print("point                            RTF before -> after     comm ms/step before -> after")
+    for name, code in points:
+        runs: dict[str, list[dict]] = {"before": [], "after": []}
+        for _ in range(repeat):
+            runs["before"].append(_point(before, code))
+            runs["after"].append(_point(sys.executable, code))
+        rtf = {k: statistics.median(r["real_time_factor"] for r in v) for k, v in runs.items()}
+        comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v)
+                for k, v in runs.items()}
+        print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
+              f"{comm['before']:8.3f} -> {comm['after']:8.3f} ({comm['before'] / comm['after']:.1f}x)",
+              flush=True)
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"medians of {repeat} per side, alternating; {start} to "
+          f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
