@@ -36,8 +36,9 @@ from dynaroute_sumo.sumo import build_network
 config = load_scenario(Path({road!r}))
 result = _one_run(config, build_network(config.directory, config.network), "libsumo")
 step = sum(result.timings_ms.values())
-print(json.dumps({{"real_time_factor": config.simulation.duration_s / (float(step.sum()) / 1e3),
-                  "per_step_ms": {{k: float(np.median(v)) for k, v in result.timings_ms.items()}}}}))
+rtf = config.simulation.duration_s / (float(step.sum()) / 1e3)
+medians = {{k: float(np.median(v)) for k, v in result.timings_ms.items()}}
+print(json.dumps({{"real_time_factor": rtf, "per_step_ms": medians}}))
 """
 _SIZE = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
          "print(json.dumps(_size_point({scale!r}, {n}, {data}, {duration!r})))")
@@ -83,8 +84,8 @@ def main(argv: list[str]) -> int:
         comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v)
                 for k, v in runs.items()}
         print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
-              f"{comm['before']:8.3f} -> {comm['after']:8.3f} ({comm['before'] / comm['after']:.1f}x)",
-              flush=True)
+              f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
+              f"({comm['before'] / comm['after']:.1f}x)", flush=True)
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"medians of {repeat} per side, alternating; {start} to "
           f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load}")

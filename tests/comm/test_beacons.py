@@ -214,7 +214,7 @@ def test_sparse_and_dense_sinr_rule_give_the_same_bits():
                      [[1000.0, 15.0], [3000.0, 15.0]]])
     exchange = BeaconExchange(c, n, 0.1, 0)
     codes = exchange.slots_per_step * c.channels
-    for trial in range(20):
+    for _ in range(20):
         access = rng.integers(8, size=nv)
         data_nodes = np.r_[rng.integers(nv + 2, size=15), [0, 0]]
         data_codes = np.r_[rng.integers(8, size=15), [access[0], access[0] + c.channels]]
