@@ -278,16 +278,16 @@ class BeaconExchange:
         reach = self.channel.carrier_sense_range_m
         slots = self.slots_per_step
         rivals = same_channel_within(position, channel, reach)
-        placed = [False] * len(slot)
-        out = slot.tolist()
-        for s in self.rng_access.permutation(len(slot)).tolist():
-            busy = {out[k] for k in rivals[s] if placed[k]}
-            start = out[s]
-            for j in range(slots):
-                if (start + j) % slots not in busy:
-                    out[s] = (start + j) % slots
-                    break
-            placed[s] = True
+        drawn = slot.tolist()
+        out = [-1] * len(drawn)  # -1 until placed: no slot, so never busy
+        for s in self.rng_access.permutation(len(drawn)).tolist():
+            busy = {out[k] for k in rivals[s]}
+            start = out[s] = drawn[s]
+            if start in busy:
+                for j in range(1, slots):
+                    if (start + j) % slots not in busy:
+                        out[s] = (start + j) % slots
+                        break
         return np.asarray(out, dtype=slot.dtype)
 
     def step(self, t: float, links: LinkGraph, access: np.ndarray | None = None,
