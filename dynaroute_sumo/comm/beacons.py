@@ -171,15 +171,18 @@ def same_channel_within(position: np.ndarray, channel: np.ndarray, reach_m: floa
     n x n matrix is cheapest); from it on only pairs whose x lie within reach (and a
     rounding margin) of each other: a pair farther apart in x is farther apart in the
     plane, so both give the same lists."""
-    n = len(position)
-    if n < band_from:
-        d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
-        a, b = np.nonzero((d <= reach_m) & (channel[:, None] == channel[None, :]))
-    else:
-        a, b = _band_pairs(position, channel, reach_m)
-    flat = b.tolist()
-    ends = np.cumsum(np.bincount(a, minlength=n)).tolist()
+    a, b = _rival_pairs(position, channel, reach_m, band_from)
+    flat, ends = b.tolist(), np.cumsum(np.bincount(a, minlength=len(position))).tolist()
     return [flat[start:end] for start, end in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def _rival_pairs(position: np.ndarray, channel: np.ndarray, reach_m: float,
+                 band_from: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`same_channel_within` as the pairs (a, b), sorted by a then b."""
+    if len(position) < band_from:
+        d = np.hypot(*(position[:, None, :] - position[None, :, :]).transpose(2, 0, 1))
+        return np.nonzero((d <= reach_m) & (channel[:, None] == channel[None, :]))
+    return _band_pairs(position, channel, reach_m)
 
 
 def _band_pairs(position: np.ndarray, channel: np.ndarray, reach_m: float
@@ -277,17 +280,31 @@ class BeaconExchange:
         """Carrier sense (see :meth:`draw_access`): slots deferred past busy ones."""
         reach = self.channel.carrier_sense_range_m
         slots = self.slots_per_step
-        rivals = same_channel_within(position, channel, reach)
+        a, b = _rival_pairs(position, channel, reach)
+        flat = b.tolist()
+        ends = np.cumsum(np.bincount(a, minlength=len(slot))).tolist()
+        starts = [0, *ends[:-1]]
+        # Only a sender that shares its drawn slot with a rival, or has a rival that
+        # deferred before it, can find its drawn slot busy: the others keep it unread.
+        check = np.zeros(len(slot), dtype=bool)
+        check[a[(slot[a] == slot[b]) & (a != b)]] = True
+        check = check.tolist()
         drawn = slot.tolist()
         out = [-1] * len(drawn)  # -1 until placed: no slot, so never busy
         for s in self.rng_access.permutation(len(drawn)).tolist():
-            busy = {out[k] for k in rivals[s]}
-            start = out[s] = drawn[s]
-            if start in busy:
-                for j in range(1, slots):
-                    if (start + j) % slots not in busy:
-                        out[s] = (start + j) % slots
-                        break
+            start = drawn[s]
+            if check[s]:
+                rivals = flat[starts[s]:ends[s]]
+                busy = {out[k] for k in rivals}
+                if start in busy:
+                    for j in range(1, slots):
+                        if (start + j) % slots not in busy:
+                            out[s] = (start + j) % slots
+                            for k in rivals:  # they now may find their drawn slot busy
+                                check[k] = True
+                            break
+            if out[s] < 0:
+                out[s] = start
         return np.asarray(out, dtype=slot.dtype)
 
     def step(self, t: float, links: LinkGraph, access: np.ndarray | None = None,
