@@ -237,3 +237,14 @@ def test_the_exchange_reads_only_the_platoons_links_of_the_graph():
     links = _links(np.arange(40) * 25.0, c)
     BeaconExchange(c, 3, 0.1, 0).step(0.0, links)
     assert not {"src", "distance_m", "staying_time_s", "sinr_db"} & set(vars(links))
+
+
+def test_carrier_sense_defers_a_sender_whose_drawn_slot_a_deferral_took():
+    # 0 and 1 drew slot 7, 2 drew slot 8, all within reach of each other: whoever of 0 and
+    # 1 comes second defers to 8, so 2 (whose drawn slot no rival drew) must look too
+    c = _sinr_channel(carrier_sense_range_m=300.0)
+    exchange = BeaconExchange(c, 3, 0.1, 0)
+    pos = np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 0.0]])
+    for _ in range(20):  # random orders
+        out = exchange._sense(np.array([7, 7, 8]), np.zeros(3, int), pos).tolist()
+        assert len(set(out)) == 3 and set(out) <= {7, 8, 9}
