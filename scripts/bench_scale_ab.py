@@ -45,7 +45,10 @@ _SIZE = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
 
 
 def _point(python: str, code: str) -> dict:
-    proc = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True)
+    # Run from the interpreter's own folder: ``-c`` puts the working directory first on
+    # sys.path, which would import this checkout's package into the other's Python.
+    proc = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True,
+                          cwd=Path(python).parent)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
