@@ -358,25 +358,30 @@ class PacketNetwork:
                 attempts.append((i, hop, channel, packet, queues[channel]))
             if not attempts:
                 continue
-            slots_of = {}
+            # Slots per attempt, by position: control copies all carry id -1, so an id
+            # would give every copy of a slot the last one's count.
+            slots_of = []
             if self.channel.loss_model == "sinr":
                 self._radio.prefetch([(i, hop, packet.size_bits)
                                       for i, hop, _, packet, _ in attempts])
             for i, hop, channel, packet, _ in attempts:
-                k = slots_of[packet.id] = self._slots(i, hop, packet, pos, nv)
+                k = self._slots(i, hop, packet, pos, nv)
+                slots_of.append(k)
                 self.busy_until[names[i]] = g + k
                 for s in range(k):
                     if slot + s < self.slots:
                         code = (slot + s) * C + channel
                         active.setdefault(code, []).append(i)
                         data_access.append((code, i))
-            p_sinr = (self._sinr_batch([(i, hop, channel, packet.size_bits, slots_of[packet.id])
-                                        for i, hop, channel, packet, _ in attempts],
+            p_sinr = (self._sinr_batch([(i, hop, channel, packet.size_bits, k)
+                                        for (i, hop, channel, packet, _), k
+                                        in zip(attempts, slots_of, strict=True)],
                                        slot, pos, nv, beacon_access, active)
                       if self.channel.loss_model == "sinr" else [None] * len(attempts))
-            for (i, hop, channel, packet, queue), p in zip(attempts, p_sinr, strict=True):
+            for (i, hop, channel, packet, queue), k, p in zip(attempts, slots_of, p_sinr,
+                                                               strict=True):
                 self._transmit(i, hop, channel, packet, queue, slot, g, now, links, pos,
-                               speed, beacon_access, active, names, slots_of[packet.id], p)
+                               speed, beacon_access, active, names, k, p)
         self._cancel_plans(base + self.slots)
         return data_access
 

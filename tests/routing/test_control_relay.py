@@ -223,3 +223,30 @@ def test_best_rsus_is_each_pairs_best_two_hop_product():
     assert best_rsus(equal, [(1, 0)], 2) == [2]
     assert best_rsus(np.zeros((2, 0)), [(1, 0)], 2) == [None]
     assert best_rsus(success, [], 3) == []
+
+
+def test_each_control_copy_keeps_its_own_slot_count(straight_road, monkeypatch):
+    """Control copies all carry packet id -1: the slots an attempt occupies must follow
+    the attempt, not its id, or two copies starting in one slot share the last one's
+    count (latent while every beacon needs one slot; bites with larger beacons)."""
+    comm = _Comm(_config(straight_road, "platoon+rsu"), down=((0, 2), (1, 2)))
+    given, used = [], []
+    slots, transmit = PacketNetwork._slots, PacketNetwork._transmit
+
+    def spy_slots(self, i, hop, packet, pos, nv):
+        slots(self, i, hop, packet, pos, nv)
+        given.append((i, hop, 1 + i))  # a different count per sender
+        return 1 + i
+
+    def spy_transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
+                     beacon_access, active, names, k, p_sinr="unset"):
+        used.append((i, hop, k))
+        return transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos,
+                        speed, beacon_access, active, names, k, p_sinr)
+
+    monkeypatch.setattr(PacketNetwork, "_slots", spy_slots)
+    monkeypatch.setattr(PacketNetwork, "_transmit", spy_transmit)
+    for t in (0.1, 0.2, 0.3):
+        comm.step(t)
+    assert len({i for i, _, _ in given}) >= 2  # copies from more than one sender
+    assert used == given
