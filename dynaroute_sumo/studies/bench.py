@@ -289,6 +289,8 @@ SIZES = (8, 100, 200, 400, 1000)
 # Simulated seconds per size: short at large sizes to keep the bench's total time
 # reasonable (the per-step medians need tens of steps, not hundreds).
 SIZE_DURATION_S = {8: 10.0, 100: 10.0, 200: 5.0, 400: 3.0, 1000: 2.0}
+# Runs per size point in make bench (medians): one short run is at the machine's mercy.
+SIZE_REPEAT = 3
 
 
 def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float) -> dict:
@@ -314,22 +316,37 @@ def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float)
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
-def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES) -> list[dict]:
-    """highway_scale at each size, without and with data flows, each point in a process
-    of its own (peak memory only grows within a process)."""
+def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES, repeat: int = 1
+                 ) -> list[dict]:
+    """highway_scale at each size, without and with data flows, each run in a process of
+    its own (peak memory only grows within a process); with ``repeat`` > 1 every point
+    runs that many times, the rounds in turn, and a point keeps the medians of its runs
+    (peak memory: the largest)."""
     import subprocess
     import sys
 
-    points = []
-    for n in sizes:
-        for data in (False, True):
+    keys = [(n, data) for n in sizes for data in (False, True)]
+    runs: dict[tuple[int, bool], list[dict]] = {key: [] for key in keys}
+    for _ in range(repeat):
+        for n, data in keys:
             code = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
                     f"print(json.dumps(_size_point({str(scenario_dir)!r}, {n}, {data}, "
                     f"{SIZE_DURATION_S[n]!r})))")
             proc = subprocess.run([sys.executable, "-c", code], check=True,
                                   capture_output=True, text=True)
-            points.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    return points
+            runs[n, data].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    return [_median_point(runs[key]) for key in keys]
+
+
+def _median_point(runs: list[dict]) -> dict:
+    """One size point from its runs: the medians of the times, the largest peak memory."""
+    point = dict(runs[0], runs=len(runs))
+    for name in ("real_time_factor", "step_ms"):
+        point[name] = float(np.median([r[name] for r in runs]))
+    point["per_step_ms"] = {name: float(np.median([r["per_step_ms"][name] for r in runs]))
+                            for name in runs[0]["per_step_ms"]}
+    point["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    return point
 
 
 def overhead_markdown(report: dict) -> str:
@@ -365,7 +382,8 @@ def size_table_markdown(points: list[dict]) -> str:
     """The size table as markdown, one row per point."""
     lines = ["sumo_scenarios/highway_scale (`traffic.vehicles`; 10% of them in platoons of 5 "
              "under DMPC, the channel; data flows: DynaRoute routing from every platoon "
-             "vehicle), one process per row, per-step medians:", "",
+             "vehicle), each row the median of its runs (one process per run; "
+             "the real-time factor is simulated time over the summed step times), per-step medians:", "",
              "| vehicles | platoon vehicles | data flows | simulated | real-time factor | "
              "step | step per vehicle | comm | control | SUMO step | read states | peak memory |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -484,7 +502,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     report["relays"] = relay_runs(scenario_dir, max(3, min(repeat, 5)))
     report["overhead"] = bare_loop_overhead(config, net, max(3, min(repeat, 5)))
     report["sweep"] = sweep_throughput(scenario_dir)
-    report["sizes"] = size_scaling()
+    report["sizes"] = size_scaling(repeat=SIZE_REPEAT)
     report["load_average"] = os.getloadavg()
     report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     report["versions"] = versions(version)
@@ -553,7 +571,8 @@ def _print(report: dict, out: Path) -> None:
     print(f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s on "
           f"{w['workers']} workers in {w['wall_s']:.1f} s = {w['runs_per_hour']:.0f} runs/hour "
           "(process start-up included)")
-    print("highway_scale, one process per row (per-step medians, ms):")
+    print(f"highway_scale, medians of {SIZE_REPEAT} runs per row, one process each "
+          "(per-step medians, ms):")
     print("  vehicles platoon data  sim s   RTF     step    comm  control  sumo   read  peak MB")
     for r in report["sizes"]:
         b = r["per_step_ms"]

@@ -41,3 +41,18 @@ def test_bare_loop_is_cheaper_than_ours(straight_road):
     report = bare_loop_overhead(config, build_network(config.directory, config.network), 1)
     assert report["vehicles"] == 8 and report["steps"] == 20
     assert report["ratio"]["median"] > 2  # our blocks cost more than SUMO stepping alone
+
+
+def test_a_size_point_keeps_the_medians_of_its_runs_and_the_largest_memory():
+    from dynaroute_sumo.studies.bench import _median_point
+
+    def run(rtf, step, comm, mb):
+        return {"vehicles": 8, "data_flows": False, "real_time_factor": rtf, "step_ms": step,
+                "per_step_ms": {"comm": comm, "control": 1.0}, "peak_rss_mb": mb}
+
+    point = _median_point([run(10.0, 9.0, 3.0, 250.0), run(30.0, 2.0, 1.0, 280.0),
+                           run(20.0, 4.0, 2.0, 260.0)])
+    assert point["runs"] == 3 and point["vehicles"] == 8
+    assert point["real_time_factor"] == 20.0 and point["step_ms"] == 4.0
+    assert point["per_step_ms"] == {"comm": 2.0, "control": 1.0}
+    assert point["peak_rss_mb"] == 280.0
