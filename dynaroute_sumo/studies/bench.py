@@ -382,8 +382,9 @@ def size_table_markdown(points: list[dict]) -> str:
     """The size table as markdown, one row per point."""
     lines = ["sumo_scenarios/highway_scale (`traffic.vehicles`; 10% of them in platoons of 5 "
              "under DMPC, the channel; data flows: DynaRoute routing from every platoon "
-             "vehicle), each row the median of its runs (one process per run; "
-             "the real-time factor is simulated time over the summed step times), per-step medians:", "",
+             "vehicle), each row the median of its runs (one process per run; the "
+             "real-time factor is simulated time over the summed step times), per-step "
+             "medians:", "",
              "| vehicles | platoon vehicles | data flows | simulated | real-time factor | "
              "step | step per vehicle | comm | control | SUMO step | read states | peak memory |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
