@@ -680,16 +680,14 @@ class JointOptimizer:
         X = np.stack([x_fixed, near_plain, plain])
         key = (free_routing, free_offsets)
         array_nsga3 = len(free) and self.algorithm != "nsga2"
+        F, G_raw = objectives(X)
         if array_nsga3:
-            # pymoo's initialisation repairs the sample; its evaluation goes in one call
-            # with these three points (each row's objectives do not depend on the others)
+            # pymoo's initialisation repairs the sample and evaluates it in a call of its
+            # own: not with the three points above, since a row's objectives may depend on
+            # the rows beside it in the last bits (BLAS products over 8 or more followers)
             sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
                                      dtype=float))
-            F, G_raw = objectives(np.vstack([X, full(sample)]))
-            sample_fg = (F[3:], G_raw[3:, None])
-            F, G_raw = F[:3], G_raw[:3]
-        else:
-            F, G_raw = objectives(X)
+            sample_fg = evaluate_free(sample)
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
