@@ -477,6 +477,9 @@ class BeaconExchange:
         return sinr, n_contending.astype(int), p
 
 
+UNIFORM_BATCH = 256  # RelayLoss's loss draws made at once
+
+
 class RelayLoss:
     """Loss of one hop of a relayed control message (``beacons.relay``), by the beacons' rule.
 
@@ -499,6 +502,14 @@ class RelayLoss:
         m = channel.markov
         self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
                                            m.loss_bad, np.random.default_rng(seeds[1]))
+        self._uniforms: list[float] = []  # drawn ahead from rng, next one last
+
+    def _uniform(self) -> float:
+        """The rng's next uniform draw; drawn UNIFORM_BATCH at a time, which is the same
+        stream as one at a time (nothing else draws from this rng)."""
+        if not self._uniforms:
+            self._uniforms = self.rng.random(UNIFORM_BATCH).tolist()[::-1]
+        return self._uniforms.pop()
 
     def advance(self) -> None:
         """Advance the RSU links' states one step (their own loss draws are not used)."""
@@ -517,6 +528,6 @@ class RelayLoss:
         else:  # control messages travel between platoon vehicles and RSUs only
             return False
         m = self.channel.markov
-        markov_ok = self.rng.random() >= (m.loss_bad if bad else m.loss_good)
-        fading_ok = self.rng.random() < p_fading
+        markov_ok = self._uniform() >= (m.loss_bad if bad else m.loss_good)
+        fading_ok = self._uniform() < p_fading
         return bool(reception(self.channel.loss_model, fading_ok, markov_ok))

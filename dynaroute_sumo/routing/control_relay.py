@@ -23,6 +23,9 @@ choice) or :func:`control_next_hop` (the per-hop one).
 
 from __future__ import annotations
 
+from functools import lru_cache
+from types import SimpleNamespace
+
 import numpy as np
 
 from dynaroute_sumo.routing.routers import RoutingView
@@ -88,13 +91,9 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
     beacon round. Platoon vehicles are the graph's first nodes, in roster order."""
     if relay == "none":
         return []
-    pairs = tracked_pairs(topology)
-    routes: list[tuple[int, list[int]]] = []
-    for origin in dict.fromkeys(o for _, o in pairs):
-        trackers = [f for f, o in pairs if o == origin]
-        chains = [c for c in (platoon_chain(topology, origin, f) for f in trackers) if c]
-        if chains:
-            routes.append((origin, max(chains, key=len)))
+    pairs, chains = _topology_routes(topology.predecessor.tobytes(), topology.leader.tobytes(),
+                                     topology.predecessor.dtype.str, topology.leader.dtype.str)
+    routes = [(origin, list(chain)) for origin, chain in chains]
     if relay == "platoon+rsu":
         success = rsu_success(view, np.arange(len(topology.predecessor)), size_bits)
         for (f, origin), r in zip(pairs, best_rsus(success, pairs, view.links.nodes.n_vehicles),
@@ -102,6 +101,24 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
             if r is not None:
                 routes.append((origin, [origin, r, f]))
     return routes
+
+
+@lru_cache(maxsize=64)
+def _topology_routes(predecessor: bytes, leader: bytes, predecessor_dtype: str,
+                     leader_dtype: str) -> tuple[tuple, tuple]:
+    """(tracked pairs, (origin, chain down the platoon) per origin) of one topology, given
+    by its arrays' bytes: these change only when the topology does (a merge), so the
+    beacon rounds in between reuse them (:func:`tracked_pairs`, :func:`platoon_chain`)."""
+    topology = SimpleNamespace(predecessor=np.frombuffer(predecessor, predecessor_dtype),
+                               leader=np.frombuffer(leader, leader_dtype))
+    pairs = tracked_pairs(topology)
+    routes = []
+    for origin in dict.fromkeys(o for _, o in pairs):
+        trackers = [f for f, o in pairs if o == origin]
+        chains = [c for c in (platoon_chain(topology, origin, f) for f in trackers) if c]
+        if chains:
+            routes.append((origin, tuple(max(chains, key=len))))
+    return tuple(pairs), tuple(routes)
 
 
 def control_next_hop(view: RoutingView, i: int, packet) -> int | None:

@@ -416,7 +416,8 @@ class PacketNetwork:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        k, counter = _mcs_slots(packet.size_bits, self._mcs(i, hop, pos, nv, packet.size_bits),
+        bits = packet.size_bits
+        k, counter = _mcs_slots(bits, self._radio_for(pos, nv).mcs(i, hop, bits),
                                 self.channel.slot_s)
         self._stat(counter)
         return k
@@ -447,17 +448,22 @@ class PacketNetwork:
         beacons = self._beacon_senders(beacon_access)
         threshold, sensitivity, noise_mw = self._sinr_constants
         out: list[float | None] = []
+        sending: dict[int, set[int]] = {}  # slot -> the data senders in it, any channel
         for i, hop, channel, bits, k in attempts:
-            dbm, mw = radio.power(hop)
             hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
-            mcs = radio.mcs(i, hop, bits)
             p = 1.0
             for s in range(min(k, self.slots - slot)):
                 code = (slot + s) * C + channel
-                if hop_beacon_slot == slot + s or any(
-                        hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
+                in_slot = sending.get(slot + s)
+                if in_slot is None:
+                    in_slot = sending[slot + s] = {n for c2 in range(C)
+                                                   for n in active.get((slot + s) * C + c2, ())}
+                if hop_beacon_slot == slot + s or hop in in_slot:
                     p = None
                     break
+                if s == 0:
+                    dbm, mw = radio.power(hop)
+                    mcs = radio.mcs(i, hop, bits)
                 others = [n for n in active.get(code, ()) if n != i]
                 others += [b for b in beacons.get(code, ()) if b != i]
                 p *= ch.slot_success(dbm[i], float(sum(mw[n] for n in others)), noise_mw,
@@ -531,8 +537,10 @@ class PacketNetwork:
     def _head(self, q_owner: str, queues, now):
         """Oldest head-of-line packet still within its deadline (expired ones dropped)."""
         best = None
+        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s  # _deadline
         for c, q in enumerate(queues):
-            while q and now - q[0].created_s > self._deadline(q[0]):
+            while q and now - q[0].created_s > (control_age if q[0].kind == "control"
+                                                else data_age):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
             # a packet the schedule plans (or the joint scheme holds) waits for its slot;
