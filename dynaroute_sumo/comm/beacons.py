@@ -477,7 +477,7 @@ class BeaconExchange:
         return sinr, n_contending.astype(int), p
 
 
-UNIFORM_BATCH = 256  # RelayLoss's loss draws made at once
+UNIFORM_BATCH = 256  # RelayLoss's loss draws made at once (even: two per hop)
 
 
 class RelayLoss:
@@ -502,14 +502,14 @@ class RelayLoss:
         m = channel.markov
         self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
                                            m.loss_bad, np.random.default_rng(seeds[1]))
-        self._uniforms: list[float] = []  # drawn ahead from rng, next one last
+        self._draws: list[list[float]] = []  # drawn ahead from rng, next pair last
 
-    def _uniform(self) -> float:
-        """The rng's next uniform draw; drawn UNIFORM_BATCH at a time, which is the same
-        stream as one at a time (nothing else draws from this rng)."""
-        if not self._uniforms:
-            self._uniforms = self.rng.random(UNIFORM_BATCH).tolist()[::-1]
-        return self._uniforms.pop()
+    def _draw_pair(self) -> list[float]:
+        """The rng's next two uniform draws; drawn UNIFORM_BATCH at a time, which is the
+        same stream as one at a time (nothing else draws from this rng)."""
+        if not self._draws:
+            self._draws = self.rng.random(UNIFORM_BATCH).reshape(-1, 2).tolist()[::-1]
+        return self._draws.pop()
 
     def advance(self) -> None:
         """Advance the RSU links' states one step (their own loss draws are not used)."""
@@ -528,6 +528,7 @@ class RelayLoss:
         else:  # control messages travel between platoon vehicles and RSUs only
             return False
         m = self.channel.markov
-        markov_ok = self._uniform() >= (m.loss_bad if bad else m.loss_good)
-        fading_ok = self._uniform() < p_fading
+        u_markov, u_fading = self._draw_pair()  # in this order, as one at a time
+        markov_ok = u_markov >= (m.loss_bad if bad else m.loss_good)
+        fading_ok = u_fading < p_fading
         return bool(reception(self.channel.loss_model, fading_ok, markov_ok))

@@ -104,6 +104,7 @@ class StepRadio:
         self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
+        self._slots: dict[tuple[int, int, int], tuple[int, str]] = {}
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
         """(dBm, mW) at ``receiver`` from each node (graph order). With up to
@@ -131,6 +132,16 @@ class StepRadio:
         if got is None:
             self.prefetch([key])
             got = self._mcs[key]
+        return got
+
+    def slots(self, sender: int, receiver: int, bits: int) -> tuple[int, str]:
+        """(K, attempt counter's name) of a ``bits``-bit packet from ``sender`` to
+        ``receiver`` at the MCS it picks (:meth:`mcs`)."""
+        key = (sender, receiver, bits)
+        got = self._slots.get(key)
+        if got is None:
+            got = self._slots[key] = _mcs_slots(bits, self.mcs(sender, receiver, bits),
+                                                self.channel.slot_s)
         return got
 
     def prefetch(self, keys) -> None:
@@ -416,9 +427,7 @@ class PacketNetwork:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        bits = packet.size_bits
-        k, counter = _mcs_slots(bits, self._radio_for(pos, nv).mcs(i, hop, bits),
-                                self.channel.slot_s)
+        k, counter = self._radio_for(pos, nv).slots(i, hop, packet.size_bits)
         self._stat(counter)
         return k
 
@@ -598,7 +607,8 @@ class PacketNetwork:
                 self.channel.bandwidth_hz, self.channel.slot_s, self.cfg.bits_per_slot)
         sender = names[i]
         scheduled = packet.id in self.on_air_scheduled
-        self.on_air_scheduled.discard(packet.id)
+        if scheduled:
+            self.on_air_scheduled.discard(packet.id)
         got_through = (self.control_loss.passes(i, hop, p, nv) if packet.kind == "control"
                        else self.rng.random() < p)
         if got_through:
