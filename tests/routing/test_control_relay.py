@@ -250,3 +250,46 @@ def test_each_control_copy_keeps_its_own_slot_count(straight_road, monkeypatch):
         comm.step(t)
     assert len({i for i, _, _ in given}) >= 2  # copies from more than one sender
     assert used == given
+
+
+def test_relay_loss_draws_in_batches_are_the_one_at_a_time_stream(straight_road):
+    """RelayLoss takes its uniforms UNIFORM_BATCH at a time, in pairs (Markov, fading):
+    across batch boundaries the hops see the values rng.random() gives one by one, so
+    passes() answers as drawing each value alone would."""
+    from dynaroute_sumo.comm import beacons
+
+    config = _config(straight_road, "platoon", channel={
+        "loss_model": "sinr", "markov": {"p_gb": 0.3, "p_bg": 0.3, "loss_good": 0.2,
+                                         "loss_bad": 0.7}})
+    exchange = BeaconExchange(config.channel, 3, 0.1, 0)
+    loss = RelayLoss(config.channel, exchange, 1, 7)
+    alone = np.random.default_rng(np.random.SeedSequence([7, 14]).spawn(2)[0])
+    m = config.channel.markov
+    hops = [(0, 1), (1, 2), (0, 3), (3, 2)] * (beacons.UNIFORM_BATCH // 2)  # 2 batches
+    for n, (s, r) in enumerate(hops):
+        p = (n % 7) / 6.0
+        bad = exchange.markov.bad[s, r] if max(s, r) < 3 else loss.rsu_links.bad[
+            min(s, r), max(s, r) - 3, int(s >= 3)]
+        want = (alone.random() >= (m.loss_bad if bad else m.loss_good)) \
+            & (alone.random() < p)
+        assert loss.passes(s, r, p, 3) is bool(want)
+        if n % 50 == 0:
+            exchange.advance_links()
+            loss.advance()
+    assert len(hops) * 2 > beacons.UNIFORM_BATCH
+
+
+def test_control_routes_cached_per_topology_follow_a_changed_topology(straight_road):
+    """The platoon part of the routes is reused while the topology's arrays are the same
+    and found anew for a changed one (a merge: the second follower follows the leader)."""
+    config = _config(straight_road, "platoon")
+    links = _links(_states(0.0), config)
+    view = RoutingView(links, config.data, config.channel, np.zeros(4), np.zeros(4),
+                       np.zeros(4), np.zeros(4), links.nodes.position, 0.0, 1.0, 1.0)
+    first = control_routes(view, TOPOLOGY, "platoon", 2400)
+    first[0][1].append(99)  # a caller changing its lists changes no later answer
+    assert control_routes(view, TOPOLOGY, "platoon", 2400) == [(0, [0, 1, 2]), (1, [1, 2])]
+    merged = TOPOLOGY.with_predecessor(2, 0, 0)
+    assert control_routes(view, merged, "platoon", 2400) == [(0, [0, 1])]  # the longest: first
+    assert tracked_pairs(merged) == [(1, 0), (2, 0)]
+    assert control_routes(view, TOPOLOGY, "platoon", 2400) == [(0, [0, 1, 2]), (1, [1, 2])]

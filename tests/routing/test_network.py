@@ -403,3 +403,25 @@ def test_a_node_whose_packets_are_made_later_is_skipped_until_then(straight_road
     network._enqueue("s1", held, 0.0)
     network._note_wake("s1", network.queues["s1"], 0.0)
     assert "s1" not in network._wake  # a held head: visited every slot, as before
+
+
+def test_step_radio_slots_are_the_mcs_rates_slot_count(straight_road):
+    """StepRadio.slots (K and the attempt counter, kept per link) is _mcs_slots at the
+    link's MCS, for every link and size, asked once or again."""
+    from dynaroute_sumo.routing.network import StepRadio, _mcs_slots
+
+    network, config = _sinr_network(straight_road)
+    c = config.channel
+    pos = np.array([[0.0, 0.0], [45.0, 3.2], [450.0, -3.2], [400.0, 15.0]])
+    nodes = Nodes(("a", "b", "c", "rsu0"), pos, np.zeros((4, 2)), np.zeros(4, int),
+                  np.full(4, ""), np.zeros(4, int), 3)
+    links = build_link_graph(nodes, c, 30.0)
+    radio = StepRadio(c, pos, 3, network.noise_dbm, links)
+    seen = set()
+    for _ in range(2):
+        for s, r in zip(links.src.tolist(), links.dst.tolist(), strict=True):
+            for bits in (2400, 8000, 40000):
+                k, counter = radio.slots(s, r, bits)
+                assert (k, counter) == _mcs_slots(bits, radio.mcs(s, r, bits), c.slot_s)
+                seen.add(k)
+    assert len(seen) > 1  # sizes and rates give different K
