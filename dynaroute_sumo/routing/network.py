@@ -372,7 +372,8 @@ class PacketNetwork:
             # Slots per attempt, by position: control copies all carry id -1, so an id
             # would give every copy of a slot the last one's count.
             slots_of = []
-            if self.channel.loss_model == "sinr":
+            if self.channel.loss_model == "sinr" and links.n_edges > self._radio.WHOLE_GRAPH:
+                # (a small graph's links all get their MCS at the first ask)
                 self._radio.prefetch([(i, hop, packet.size_bits)
                                       for i, hop, _, packet, _ in attempts])
             for i, hop, channel, packet, _ in attempts:
@@ -548,6 +549,8 @@ class PacketNetwork:
         best = None
         control_age, data_age = self.control_max_age_s, self.cfg.deadline_s  # _deadline
         for c, q in enumerate(queues):
+            if not q:
+                continue
             while q and now - q[0].created_s > (control_age if q[0].kind == "control"
                                                 else data_age):
                 self._drop(q.popleft(), "deadline", now)
