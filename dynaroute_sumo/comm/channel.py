@@ -232,8 +232,20 @@ def sinr_rule_success(size_bits, sinr, slot_s: float, noise_dbm: float,
     with the MCS of :func:`best_mcs`: P = per-slot success^K, one independent fading draw
     per slot (eq. 18's product; at 5.9 GHz and 30 m/s the coherence time is about
     0.7 ms)."""
+    success, m = mcs_choice(sinr, size_bits, slot_s, noise_dbm, margin_db)
+    return chosen_success(success, m, size_bits, slot_s)
+
+
+def mcs_choice(sinr, size_bits, slot_s: float, noise_dbm: float,
+               margin_db: float = STANDARD_IMPLEMENTATION_MARGIN_DB
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`mcs_success` of every MCS, :func:`best_mcs`) at once, from one array."""
     success = mcs_success(sinr, noise_dbm, margin_db)
-    m = _best_of(success, size_bits, slot_s)
+    return success, _best_of(success, size_bits, slot_s)
+
+
+def chosen_success(success, m, size_bits, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sinr_rule_success`'s (P, K) from :func:`mcs_choice`'s (success, MCS m)."""
     k = (_slots_per_mcs(float(size_bits), slot_s)[m] if np.ndim(size_bits) == 0
          else mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s))
     per_slot = np.take_along_axis(success, np.asarray(m)[..., None], axis=-1)[..., 0]

@@ -67,7 +67,10 @@ def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.n
     edges = np.flatnonzero(among[links.src] & (links.dst >= nv))
     if len(edges):
         row = np.searchsorted(vehicles, links.src[edges])
-        out[row, links.dst[edges] - nv] = view.success(size_bits, links.distance_m[edges], True)
+        every = view.link_success(size_bits) if view.link_success is not None else None
+        out[row, links.dst[edges] - nv] = (every[edges] if every is not None else
+                                          view.success(size_bits, links.distance_m[edges],
+                                                       True))
     return out
 
 

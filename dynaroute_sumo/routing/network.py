@@ -105,6 +105,8 @@ class StepRadio:
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
         self._slots: dict[tuple[int, int, int], tuple[int, str]] = {}
+        self._choice_done: dict[tuple[int, int, int], tuple | None] = {}
+        self._success: dict[int, np.ndarray] = {}  # bits -> every link's P (link_success)
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
         """(dBm, mW) at ``receiver`` from each node (graph order). With up to
@@ -156,8 +158,7 @@ class StepRadio:
         for bits, pairs in missing.items():
             if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
                     (-1, -1, bits) not in self._mcs:
-                self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
-                self._links_mcs(links.src, links.dst, bits)
+                self._whole_graph(bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
             if pairs:
                 src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
@@ -168,14 +169,40 @@ class StepRadio:
         ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
         element, as for one link alone."""
         if not len(src):
-            return
+            return None
         c, pos, nv = self.channel, self.pos, self.nv
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
-        best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        choice = ch.mcs_choice(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
         keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
-        self._mcs.update(zip(keys, best.tolist(), strict=True))
+        self._mcs.update(zip(keys, choice[1].tolist(), strict=True))
+        return choice
+
+    def link_success(self, bits: int) -> np.ndarray | None:
+        """Eq. 18's P of a ``bits``-bit packet on every link of the step's graph (edge
+        order) under the SINR rule, as ``metrics.hop_success`` gives it (the links' SINR
+        and MCS found for :meth:`mcs` once serve both); None under another loss model or
+        in a graph of more than ``WHOLE_GRAPH`` links."""
+        links = self.links
+        if self.channel.loss_model != "sinr" or links is None or \
+                links.n_edges > self.WHOLE_GRAPH:
+            return None
+        if bits not in self._success:
+            if (-1, -1, bits) in self._choice_done:
+                choice = self._choice_done[(-1, -1, bits)]
+            else:
+                choice = self._whole_graph(bits)
+            self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0] \
+                if choice is not None else np.zeros(0)
+        return self._success[bits]
+
+    def _whole_graph(self, bits: int):
+        """Every link's MCS (and the per-MCS success it was chosen on) for ``bits``."""
+        self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
+        choice = self._links_mcs(self.links.src, self.links.dst, bits)
+        self._choice_done[(-1, -1, bits)] = choice
+        return choice
 
 
 class PacketNetwork:
@@ -317,6 +344,7 @@ class PacketNetwork:
         self.view = view
         view.first_slot = base
         view.beacon_access = beacon_access
+        view.link_success = self._radio.link_success
         if control is not None:
             self.send_control(t, links, control(view))
         if assign is not None:

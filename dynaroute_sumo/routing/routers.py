@@ -12,6 +12,7 @@ vehicles whose queues are full.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from typing import Protocol
@@ -50,6 +51,9 @@ class RoutingView:
     heard_at: float | None = None  # when the heard queues were sent [s]
     first_slot: int = 0  # global index of the step's first slot (schedules use it)
     beacon_access: np.ndarray | None = None  # this step's beacon code per vehicle (schemes)
+    # bits -> eq. 18's P on every link (edge order) under the SINR rule, or None: the
+    # packet network's StepRadio.link_success (the relays' RSU choice reads it)
+    link_success: Callable[[int], np.ndarray | None] | None = None
 
     def __post_init__(self) -> None:
         links = self.links
