@@ -293,3 +293,40 @@ def test_control_routes_cached_per_topology_follow_a_changed_topology(straight_r
     assert control_routes(view, merged, "platoon", 2400) == [(0, [0, 1])]  # the longest: first
     assert tracked_pairs(merged) == [(1, 0), (2, 0)]
     assert control_routes(view, TOPOLOGY, "platoon", 2400) == [(0, [0, 1, 2]), (1, [1, 2])]
+
+
+def test_rsu_success_from_the_step_radio_is_hop_success_of_each_link(straight_road):
+    """Under the SINR rule the RSU choice reads eq. 18's P from the packet network's
+    StepRadio (link_success): bit for bit metrics.hop_success of each vehicle-RSU link
+    alone; without it (another caller's view) rsu_success computes the same values."""
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.control_relay import rsu_success
+    from dynaroute_sumo.routing.network import StepRadio
+
+    config = _config(straight_road, "platoon+rsu", channel={"loss_model": "sinr"})
+    c = config.channel
+    states = _states(0.0)
+    states.x[:] = [640.0, 700.0, 770.0]  # three different distances to the RSU
+    links = _links(states, config)
+    network = PacketNetwork(config, IDS, 0)
+    radio = StepRadio(c, links.nodes.position, 3, network.noise_dbm, links)
+    args = (links, config.data, c, np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),
+            links.nodes.position, 0.0, 1.0, 1.0)
+    with_radio = rsu_success(RoutingView(*args, link_success=radio.link_success),
+                             np.arange(3), 2400)
+    alone = rsu_success(RoutingView(*args), np.arange(3), 2400)
+    for v in range(3):
+        d = float(np.hypot(*(links.nodes.position[3] - links.nodes.position[v])))
+        want = m.hop_success(2400, np.array([d]), True, 1, c, config.data, 1.0, 1.0)[0][0]
+        assert with_radio[v, 0] == alone[v, 0] == want
+    assert len(set(with_radio[:, 0].tolist())) == 3 and with_radio.min() > 0
+    for bits in (2400, 8000):  # the MCS the links were valued at is the one they pick
+        p = radio.link_success(bits)
+        assert len(p) == links.n_edges
+        for e, (s, r) in enumerate(zip(links.src.tolist(), links.dst.tolist(), strict=True)):
+            d = float(np.hypot(*(links.nodes.position[r] - links.nodes.position[s])))
+            assert p[e] == m.hop_success(bits, np.array([d]), np.array([s >= 3 or r >= 3]), 1,
+                                         c, config.data, 1.0, 1.0)[0][0]
+    paper = _config(straight_road, "platoon+rsu", channel={"loss_model": "paper"})
+    assert StepRadio(paper.channel, links.nodes.position, 3, network.noise_dbm,
+                     links).link_success(2400) is None
