@@ -260,7 +260,7 @@ class PacketNetwork:
         self._rank: dict[str, int] = {}
         self._ranks = count()
         self._wake: dict[str, float] = {}
-        self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
+        self._beacons_at: tuple[np.ndarray, dict[int, list[int]], list[int]] | None = None
 
     @property
     def active(self) -> bool:
@@ -404,8 +404,13 @@ class PacketNetwork:
                 # (a small graph's links all get their MCS at the first ask)
                 self._radio.prefetch([(i, hop, packet.size_bits)
                                       for i, hop, _, packet, _ in attempts])
+            radio = self._radio if self.channel.loss_model == "sinr" else None
             for i, hop, channel, packet, _ in attempts:
-                k = self._slots(i, hop, packet, pos, nv)
+                if radio is not None:  # _slots, without its calls
+                    k, counter = radio.slots(i, hop, packet.size_bits)
+                    self._stat(counter)
+                else:
+                    k = self._slots(i, hop, packet, pos, nv)
                 slots_of.append(k)
                 self.busy_until[names[i]] = g + k
                 for s in range(k):
@@ -442,9 +447,10 @@ class PacketNetwork:
         """The beacon senders per access code (ascending), once per step."""
         if self._beacons_at is None or self._beacons_at[0] is not beacon_access:
             by_code: dict[int, list[int]] = {}
-            for b, code in enumerate(beacon_access.tolist()):
+            codes = beacon_access.tolist()
+            for b, code in enumerate(codes):
                 by_code.setdefault(code, []).append(b)
-            self._beacons_at = (beacon_access, by_code)
+            self._beacons_at = (beacon_access, by_code, codes)
         return self._beacons_at[1]
 
     def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
@@ -487,8 +493,9 @@ class PacketNetwork:
         threshold, sensitivity, noise_mw = self._sinr_constants
         out: list[float | None] = []
         sending: dict[int, set[int]] = {}  # slot -> the data senders in it, any channel
+        access = self._beacons_at[2]  # beacon_access as a list
         for i, hop, channel, bits, k in attempts:
-            hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
+            hop_beacon_slot = access[hop] // C if hop < nv else -1
             p = 1.0
             for s in range(min(k, self.slots - slot)):
                 code = (slot + s) * C + channel
