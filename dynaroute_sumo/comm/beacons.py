@@ -528,7 +528,8 @@ class RelayLoss:
         else:  # control messages travel between platoon vehicles and RSUs only
             return False
         m = self.channel.markov
-        u_markov, u_fading = self._draw_pair()  # in this order, as one at a time
+        draws = self._draws
+        u_markov, u_fading = draws.pop() if draws else self._draw_pair()  # in this order
         markov_ok = u_markov >= (m.loss_bad if bad else m.loss_good)
         fading_ok = u_fading < p_fading
         return bool(reception(self.channel.loss_model, fading_ok, markov_ok))

@@ -620,10 +620,10 @@ class PacketNetwork:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
         ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
         (None: half-duplex; computed here when not given)."""
-        C, nv = self.channel.channels, links.nodes.n_vehicles
-        if self.channel.loss_model == "perfect":
+        loss_model, nv = self.channel.loss_model, links.nodes.n_vehicles
+        if loss_model == "perfect":
             p = 1.0
-        elif self.channel.loss_model == "sinr":
+        elif loss_model == "sinr":
             if p_sinr == "unset":
                 (p_sinr,) = self._sinr_batch([(i, hop, channel, packet.size_bits, k)], slot,
                                              pos, nv, beacon_access, active)
@@ -631,7 +631,7 @@ class PacketNetwork:
                 self._stat("sinr_half_duplex")
             p = 0.0 if p_sinr is None else p_sinr
         else:  # eq. 17's N: the other senders of the slot and channel within range of hop
-            code = slot * C + channel
+            code = slot * self.channel.channels + channel
             others = [k for k in active.get(code, []) if k != i]
             beaconing = np.flatnonzero(beacon_access == code)
             near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
