@@ -104,6 +104,9 @@ class StepRadio:
         self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
+        self._slots: dict[tuple[int, int, int], tuple[int, str]] = {}
+        self._choice_done: dict[tuple[int, int, int], tuple | None] = {}
+        self._success: dict[int, np.ndarray] = {}  # bits -> every link's P (link_success)
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
         """(dBm, mW) at ``receiver`` from each node (graph order). With up to
@@ -133,6 +136,16 @@ class StepRadio:
             got = self._mcs[key]
         return got
 
+    def slots(self, sender: int, receiver: int, bits: int) -> tuple[int, str]:
+        """(K, attempt counter's name) of a ``bits``-bit packet from ``sender`` to
+        ``receiver`` at the MCS it picks (:meth:`mcs`)."""
+        key = (sender, receiver, bits)
+        got = self._slots.get(key)
+        if got is None:
+            got = self._slots[key] = _mcs_slots(bits, self.mcs(sender, receiver, bits),
+                                                self.channel.slot_s)
+        return got
+
     def prefetch(self, keys) -> None:
         """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
         array per size (the slot loop asks for a slot's attempts at once). In a small
@@ -145,8 +158,7 @@ class StepRadio:
         for bits, pairs in missing.items():
             if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
                     (-1, -1, bits) not in self._mcs:
-                self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
-                self._links_mcs(links.src, links.dst, bits)
+                self._whole_graph(bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
             if pairs:
                 src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
@@ -157,14 +169,40 @@ class StepRadio:
         ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
         element, as for one link alone."""
         if not len(src):
-            return
+            return None
         c, pos, nv = self.channel, self.pos, self.nv
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
         sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
-        best = ch.best_mcs(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        choice = ch.mcs_choice(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
         keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
-        self._mcs.update(zip(keys, best.tolist(), strict=True))
+        self._mcs.update(zip(keys, choice[1].tolist(), strict=True))
+        return choice
+
+    def link_success(self, bits: int) -> np.ndarray | None:
+        """Eq. 18's P of a ``bits``-bit packet on every link of the step's graph (edge
+        order) under the SINR rule, as ``metrics.hop_success`` gives it (the links' SINR
+        and MCS found for :meth:`mcs` once serve both); None under another loss model or
+        in a graph of more than ``WHOLE_GRAPH`` links."""
+        links = self.links
+        if self.channel.loss_model != "sinr" or links is None or \
+                links.n_edges > self.WHOLE_GRAPH:
+            return None
+        if bits not in self._success:
+            if (-1, -1, bits) in self._choice_done:
+                choice = self._choice_done[(-1, -1, bits)]
+            else:
+                choice = self._whole_graph(bits)
+            self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0] \
+                if choice is not None else np.zeros(0)
+        return self._success[bits]
+
+    def _whole_graph(self, bits: int):
+        """Every link's MCS (and the per-MCS success it was chosen on) for ``bits``."""
+        self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
+        choice = self._links_mcs(self.links.src, self.links.dst, bits)
+        self._choice_done[(-1, -1, bits)] = choice
+        return choice
 
 
 class PacketNetwork:
@@ -222,7 +260,7 @@ class PacketNetwork:
         self._rank: dict[str, int] = {}
         self._ranks = count()
         self._wake: dict[str, float] = {}
-        self._beacons_at: tuple[np.ndarray, dict[int, list[int]]] | None = None
+        self._beacons_at: tuple[np.ndarray, dict[int, list[int]], list[int]] | None = None
 
     @property
     def active(self) -> bool:
@@ -306,6 +344,7 @@ class PacketNetwork:
         self.view = view
         view.first_slot = base
         view.beacon_access = beacon_access
+        view.link_success = self._radio.link_success
         if control is not None:
             self.send_control(t, links, control(view))
         if assign is not None:
@@ -361,11 +400,17 @@ class PacketNetwork:
             # Slots per attempt, by position: control copies all carry id -1, so an id
             # would give every copy of a slot the last one's count.
             slots_of = []
-            if self.channel.loss_model == "sinr":
+            if self.channel.loss_model == "sinr" and links.n_edges > self._radio.WHOLE_GRAPH:
+                # (a small graph's links all get their MCS at the first ask)
                 self._radio.prefetch([(i, hop, packet.size_bits)
                                       for i, hop, _, packet, _ in attempts])
+            radio = self._radio if self.channel.loss_model == "sinr" else None
             for i, hop, channel, packet, _ in attempts:
-                k = self._slots(i, hop, packet, pos, nv)
+                if radio is not None:  # _slots, without its calls
+                    k, counter = radio.slots(i, hop, packet.size_bits)
+                    self._stat(counter)
+                else:
+                    k = self._slots(i, hop, packet, pos, nv)
                 slots_of.append(k)
                 self.busy_until[names[i]] = g + k
                 for s in range(k):
@@ -402,9 +447,10 @@ class PacketNetwork:
         """The beacon senders per access code (ascending), once per step."""
         if self._beacons_at is None or self._beacons_at[0] is not beacon_access:
             by_code: dict[int, list[int]] = {}
-            for b, code in enumerate(beacon_access.tolist()):
+            codes = beacon_access.tolist()
+            for b, code in enumerate(codes):
                 by_code.setdefault(code, []).append(b)
-            self._beacons_at = (beacon_access, by_code)
+            self._beacons_at = (beacon_access, by_code, codes)
         return self._beacons_at[1]
 
     def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
@@ -416,8 +462,7 @@ class PacketNetwork:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
         if self.channel.loss_model != "sinr":
             return int(m.slots_needed(packet.size_bits, self.cfg.bits_per_slot))
-        k, counter = _mcs_slots(packet.size_bits, self._mcs(i, hop, pos, nv, packet.size_bits),
-                                self.channel.slot_s)
+        k, counter = self._radio_for(pos, nv).slots(i, hop, packet.size_bits)
         self._stat(counter)
         return k
 
@@ -447,17 +492,23 @@ class PacketNetwork:
         beacons = self._beacon_senders(beacon_access)
         threshold, sensitivity, noise_mw = self._sinr_constants
         out: list[float | None] = []
+        sending: dict[int, set[int]] = {}  # slot -> the data senders in it, any channel
+        access = self._beacons_at[2]  # beacon_access as a list
         for i, hop, channel, bits, k in attempts:
-            dbm, mw = radio.power(hop)
-            hop_beacon_slot = int(beacon_access[hop]) // C if hop < nv else -1
-            mcs = radio.mcs(i, hop, bits)
+            hop_beacon_slot = access[hop] // C if hop < nv else -1
             p = 1.0
             for s in range(min(k, self.slots - slot)):
                 code = (slot + s) * C + channel
-                if hop_beacon_slot == slot + s or any(
-                        hop in active.get((slot + s) * C + c2, ()) for c2 in range(C)):
+                in_slot = sending.get(slot + s)
+                if in_slot is None:
+                    in_slot = sending[slot + s] = {n for c2 in range(C)
+                                                   for n in active.get((slot + s) * C + c2, ())}
+                if hop_beacon_slot == slot + s or hop in in_slot:
                     p = None
                     break
+                if s == 0:
+                    dbm, mw = radio.power(hop)
+                    mcs = radio.mcs(i, hop, bits)
                 others = [n for n in active.get(code, ()) if n != i]
                 others += [b for b in beacons.get(code, ()) if b != i]
                 p *= ch.slot_success(dbm[i], float(sum(mw[n] for n in others)), noise_mw,
@@ -531,8 +582,12 @@ class PacketNetwork:
     def _head(self, q_owner: str, queues, now):
         """Oldest head-of-line packet still within its deadline (expired ones dropped)."""
         best = None
+        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s  # _deadline
         for c, q in enumerate(queues):
-            while q and now - q[0].created_s > self._deadline(q[0]):
+            if not q:
+                continue
+            while q and now - q[0].created_s > (control_age if q[0].kind == "control"
+                                                else data_age):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
             # a packet the schedule plans (or the joint scheme holds) waits for its slot;
@@ -565,10 +620,10 @@ class PacketNetwork:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
         ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
         (None: half-duplex; computed here when not given)."""
-        C, nv = self.channel.channels, links.nodes.n_vehicles
-        if self.channel.loss_model == "perfect":
+        loss_model, nv = self.channel.loss_model, links.nodes.n_vehicles
+        if loss_model == "perfect":
             p = 1.0
-        elif self.channel.loss_model == "sinr":
+        elif loss_model == "sinr":
             if p_sinr == "unset":
                 (p_sinr,) = self._sinr_batch([(i, hop, channel, packet.size_bits, k)], slot,
                                              pos, nv, beacon_access, active)
@@ -576,7 +631,7 @@ class PacketNetwork:
                 self._stat("sinr_half_duplex")
             p = 0.0 if p_sinr is None else p_sinr
         else:  # eq. 17's N: the other senders of the slot and channel within range of hop
-            code = slot * C + channel
+            code = slot * self.channel.channels + channel
             others = [k for k in active.get(code, []) if k != i]
             beaconing = np.flatnonzero(beacon_access == code)
             near = [k for k in list(others) + [int(b) for b in beaconing if b != i]
@@ -590,7 +645,8 @@ class PacketNetwork:
                 self.channel.bandwidth_hz, self.channel.slot_s, self.cfg.bits_per_slot)
         sender = names[i]
         scheduled = packet.id in self.on_air_scheduled
-        self.on_air_scheduled.discard(packet.id)
+        if scheduled:
+            self.on_air_scheduled.discard(packet.id)
         got_through = (self.control_loss.passes(i, hop, p, nv) if packet.kind == "control"
                        else self.rng.random() < p)
         if got_through:

@@ -250,3 +250,83 @@ def test_each_control_copy_keeps_its_own_slot_count(straight_road, monkeypatch):
         comm.step(t)
     assert len({i for i, _, _ in given}) >= 2  # copies from more than one sender
     assert used == given
+
+
+def test_relay_loss_draws_in_batches_are_the_one_at_a_time_stream(straight_road):
+    """RelayLoss takes its uniforms UNIFORM_BATCH at a time, in pairs (Markov, fading):
+    across batch boundaries the hops see the values rng.random() gives one by one, so
+    passes() answers as drawing each value alone would."""
+    from dynaroute_sumo.comm import beacons
+
+    config = _config(straight_road, "platoon", channel={
+        "loss_model": "sinr", "markov": {"p_gb": 0.3, "p_bg": 0.3, "loss_good": 0.2,
+                                         "loss_bad": 0.7}})
+    exchange = BeaconExchange(config.channel, 3, 0.1, 0)
+    loss = RelayLoss(config.channel, exchange, 1, 7)
+    alone = np.random.default_rng(np.random.SeedSequence([7, 14]).spawn(2)[0])
+    m = config.channel.markov
+    hops = [(0, 1), (1, 2), (0, 3), (3, 2)] * (beacons.UNIFORM_BATCH // 2)  # 2 batches
+    for n, (s, r) in enumerate(hops):
+        p = (n % 7) / 6.0
+        bad = exchange.markov.bad[s, r] if max(s, r) < 3 else loss.rsu_links.bad[
+            min(s, r), max(s, r) - 3, int(s >= 3)]
+        want = (alone.random() >= (m.loss_bad if bad else m.loss_good)) \
+            & (alone.random() < p)
+        assert loss.passes(s, r, p, 3) is bool(want)
+        if n % 50 == 0:
+            exchange.advance_links()
+            loss.advance()
+    assert len(hops) * 2 > beacons.UNIFORM_BATCH
+
+
+def test_control_routes_cached_per_topology_follow_a_changed_topology(straight_road):
+    """The platoon part of the routes is reused while the topology's arrays are the same
+    and found anew for a changed one (a merge: the second follower follows the leader)."""
+    config = _config(straight_road, "platoon")
+    links = _links(_states(0.0), config)
+    view = RoutingView(links, config.data, config.channel, np.zeros(4), np.zeros(4),
+                       np.zeros(4), np.zeros(4), links.nodes.position, 0.0, 1.0, 1.0)
+    first = control_routes(view, TOPOLOGY, "platoon", 2400)
+    first[0][1].append(99)  # a caller changing its lists changes no later answer
+    assert control_routes(view, TOPOLOGY, "platoon", 2400) == [(0, [0, 1, 2]), (1, [1, 2])]
+    merged = TOPOLOGY.with_predecessor(2, 0, 0)
+    assert control_routes(view, merged, "platoon", 2400) == [(0, [0, 1])]  # the longest: first
+    assert tracked_pairs(merged) == [(1, 0), (2, 0)]
+    assert control_routes(view, TOPOLOGY, "platoon", 2400) == [(0, [0, 1, 2]), (1, [1, 2])]
+
+
+def test_rsu_success_from_the_step_radio_is_hop_success_of_each_link(straight_road):
+    """Under the SINR rule the RSU choice reads eq. 18's P from the packet network's
+    StepRadio (link_success): bit for bit metrics.hop_success of each vehicle-RSU link
+    alone; without it (another caller's view) rsu_success computes the same values."""
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.control_relay import rsu_success
+    from dynaroute_sumo.routing.network import StepRadio
+
+    config = _config(straight_road, "platoon+rsu", channel={"loss_model": "sinr"})
+    c = config.channel
+    states = _states(0.0)
+    states.x[:] = [640.0, 700.0, 770.0]  # three different distances to the RSU
+    links = _links(states, config)
+    network = PacketNetwork(config, IDS, 0)
+    radio = StepRadio(c, links.nodes.position, 3, network.noise_dbm, links)
+    args = (links, config.data, c, np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),
+            links.nodes.position, 0.0, 1.0, 1.0)
+    with_radio = rsu_success(RoutingView(*args, link_success=radio.link_success),
+                             np.arange(3), 2400)
+    alone = rsu_success(RoutingView(*args), np.arange(3), 2400)
+    for v in range(3):
+        d = float(np.hypot(*(links.nodes.position[3] - links.nodes.position[v])))
+        want = m.hop_success(2400, np.array([d]), True, 1, c, config.data, 1.0, 1.0)[0][0]
+        assert with_radio[v, 0] == alone[v, 0] == want
+    assert len(set(with_radio[:, 0].tolist())) == 3 and with_radio.min() > 0
+    for bits in (2400, 8000):  # the MCS the links were valued at is the one they pick
+        p = radio.link_success(bits)
+        assert len(p) == links.n_edges
+        for e, (s, r) in enumerate(zip(links.src.tolist(), links.dst.tolist(), strict=True)):
+            d = float(np.hypot(*(links.nodes.position[r] - links.nodes.position[s])))
+            assert p[e] == m.hop_success(bits, np.array([d]), np.array([s >= 3 or r >= 3]), 1,
+                                         c, config.data, 1.0, 1.0)[0][0]
+    paper = _config(straight_road, "platoon+rsu", channel={"loss_model": "paper"})
+    assert StepRadio(paper.channel, links.nodes.position, 3, network.noise_dbm,
+                     links).link_success(2400) is None
