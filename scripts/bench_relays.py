@@ -6,12 +6,11 @@
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
 
-from dynaroute_sumo.studies.bench import _print_relays, relay_runs
+from dynaroute_sumo.studies.bench import _print_relays, load_text, relay_runs
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -25,7 +24,7 @@ def main(argv: list[str]) -> int:
         return 2
     report = {"relays": relay_runs(ROOT / "sumo_scenarios" / "straight_road", repeat)}
     _print_relays(report)
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    load = load_text()
     print(f"{repeat} repetitions, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
           f"load average {load}")
     return 0

@@ -14,14 +14,13 @@ comm block's ms per step, before and after, and the load average.
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from dynaroute_sumo.studies.bench import SIZE_DURATION_S
+from dynaroute_sumo.studies.bench import SIZE_DURATION_S, load_text
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALE = ROOT / "sumo_scenarios" / "highway_scale"
@@ -89,7 +88,7 @@ def main(argv: list[str]) -> int:
         print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
               f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
               f"({comm['before'] / comm['after']:.1f}x)", flush=True)
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    load = load_text()
     print(f"medians of {repeat} per side, alternating; {start} to "
           f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load}")
     return 0

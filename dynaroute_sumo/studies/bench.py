@@ -349,10 +349,15 @@ def _median_point(runs: list[dict]) -> dict:
     return point
 
 
+def load_text(load: tuple[float, ...] | None = None) -> str:
+    """The load average (1, 5, 15 min; now unless given) as timings quote it: "1.0, 1.1, 1.2"."""
+    return ", ".join(f"{x:.1f}" for x in (os.getloadavg() if load is None else load))
+
+
 def overhead_markdown(report: dict) -> str:
     """docs/bench_overhead.md: the straight road's loop, our overhead over bare libsumo and
     the sweep throughput, from one ``make bench``, as a table."""
-    load = ", ".join(f"{x:.1f}" for x in report["load_average"])
+    load = load_text(report["load_average"])
     lib = report["backends"]["libsumo"]
     o, w = report["overhead"], report["sweep"]
     rtf, dmpc = lib["real_time_factor"], lib["dmpc_step_ms"]
