@@ -28,7 +28,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from dynaroute_sumo.routing.routers import RoutingView
+from dynaroute_sumo.routing.routers import RoutingView, follow_route
 from dynaroute_sumo.vehicles.platoon import NO_VEHICLE, Topology
 
 
@@ -127,12 +127,4 @@ def _topology_routes(predecessor: bytes, leader: bytes, predecessor_dtype: str,
 def control_next_hop(view: RoutingView, i: int, packet) -> int | None:
     """The next node of a control copy held at node ``i``: the one after i on its route
     if still i's neighbour, else None (the copy waits, then expires)."""
-    route = packet.route
-    try:
-        k = route.index(view.links.nodes.names[i])
-    except ValueError:
-        return None
-    nxt = view.index.get(route[k + 1]) if k + 1 < len(route) else None
-    if nxt is None or not view.is_neighbour(i, nxt):
-        return None
-    return nxt
+    return follow_route(view, i, packet.route)

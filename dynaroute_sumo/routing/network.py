@@ -582,7 +582,7 @@ class PacketNetwork:
     def _head(self, q_owner: str, queues, now):
         """Oldest head-of-line packet still within its deadline (expired ones dropped)."""
         best = None
-        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s  # _deadline
+        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s
         for c, q in enumerate(queues):
             if not q:
                 continue
@@ -595,7 +595,7 @@ class PacketNetwork:
             head = q[0] if q else None
             if head is not None and (head.plan or head.hold_until > now):
                 head = next((p for p in q if p.kind == "control" and not p.plan
-                             and now - p.created_s <= self._deadline(p)), None)
+                             and now - p.created_s <= control_age), None)
                 if head is not None:
                     self._stat("control_past_held")
             if head is not None and head.created_s <= now and (
@@ -611,9 +611,6 @@ class PacketNetwork:
         if heads and all(h.created_s > now and not h.plan and h.hold_until <= now
                          for h in heads):
             self._wake[node] = min(h.created_s for h in heads)
-
-    def _deadline(self, packet: Packet) -> float:
-        return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
                   beacon_access, active, names, k, p_sinr="unset") -> None:

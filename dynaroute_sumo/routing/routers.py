@@ -12,7 +12,7 @@ vehicles whose queues are full.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
 from typing import Protocol
@@ -126,12 +126,10 @@ def _candidates(view: RoutingView, i: int, packet: Packet):
     dst = view.links.dst[edges]
     z = view.index.get(packet.destination)
     direct = edges[dst == z] if z is not None else edges[:0]
-    visited = {view.index[name] for name in packet.path if name in view.index}
     vehicle = ~view.is_rsu(dst) & view.has_room[dst]
-    if visited:
-        seen = np.zeros(len(view.links.nodes.names), dtype=bool)
-        seen[list(visited)] = True
-        vehicle &= ~seen[dst]
+    keep = _not_visited(view, dst, packet.path)
+    if keep is not None:
+        vehicle &= keep
     return edges[vehicle], (int(direct[0]) if len(direct) else None), z
 
 
@@ -280,7 +278,7 @@ class DynaRouteRouter:
     def next_hop(self, view, i, packet):
         route = getattr(packet, "route", None)
         if route:  # a path chosen by the scheduler or the joint optimiser
-            hop = _follow_route(view, i, route)
+            hop = follow_route(view, i, route)
             if hop is not None:
                 return hop
             packet.route = []  # the chosen path broke: back to hop-by-hop choice
@@ -453,16 +451,14 @@ def _not_visited(view: RoutingView, j: np.ndarray, path: list[str]) -> np.ndarra
     return ~seen[j]
 
 
-def _follow_route(view: RoutingView, i: int, route: list[str]) -> int | None:
+def follow_route(view: RoutingView, i: int, route: Sequence[str]) -> int | None:
     """The node after i on ``route`` if it is still i's neighbour, else None."""
-    name = view.links.nodes.names[i]
-    if name not in route:
+    try:
+        k = route.index(view.links.nodes.names[i])
+    except ValueError:
         return None
-    k = route.index(name)
-    if k + 1 >= len(route):
-        return None
-    nxt = view.index.get(route[k + 1])
-    if nxt is None or nxt not in view.links.dst[view.out_edges(i)]:
+    nxt = view.index.get(route[k + 1]) if k + 1 < len(route) else None
+    if nxt is None or not view.is_neighbour(i, nxt):
         return None
     return nxt
 
