@@ -364,7 +364,8 @@ class DmpcController:
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)
         qp = solver.inputs
-        key = wp.tobytes() + (f.tobytes() if self.heterogeneous else b"")
+        key = (wp.tobytes() + wv.tobytes()
+               + (f.tobytes() if self.heterogeneous else b""))
         if solver.key != key:  # H and the constant rows of A
             # H is rebuilt only for the problems whose weights changed (the others'
             # rows would come out the same): a stale plan changes one follower's
