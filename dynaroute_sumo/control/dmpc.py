@@ -205,7 +205,7 @@ class DmpcController:
         self.t_k2 = self.t_k**2
         self.r_eye = self.cfg.r_weight * np.eye(T)[None]
         dev = config.safety.plan_deviation_mps2
-        self.plan_bound = (dev * self.t_k, 0.5 * dev * self.t_k**2)
+        self.plan_bound = (dev * self.t_k, 0.5 * dev * self.t_k2)
         self.plans: np.ndarray | None = None  # (n, T+1, 3) made this step
         self.deviation: np.ndarray | None = None  # eq. 22: last largest |p - p_hat| [m]
         self.solver_failures = 0
@@ -482,15 +482,9 @@ class DmpcController:
         # without a fresh plan (elementwise per follower: the same values as for all);
         # the closing is NaN for the others, which do not use it.
         closing = np.full(len(f), np.nan)
-        if fresh.all():  # the paper's conditions: rule 2 for every follower
-            rule = np.full(len(f), RULE_PLAN)
-            self.rule[:] = -1
-            self.rule[f] = rule
-            self.rule_steps[RULE_PLAN] += len(f)
-            return rule, closing
         radar = np.zeros(len(f), dtype=bool)
         stale = np.flatnonzero(~fresh)
-        if len(stale):
+        if len(stale):  # none in the paper's conditions: rule 2 for all
             lag, B, b = self._worst_case(f[stale])
             fs, gs = f[stale], gap[stale]
             closing[stale] = sf.worst_case_closing(states.speed[fs], states.accel[fs],
