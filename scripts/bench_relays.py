@@ -22,6 +22,9 @@ def main(argv: list[str]) -> int:
         print(f"bench_relays.py: REPEAT: expected a whole number, got {argv[0]!r}",
               file=sys.stderr)
         return 2
+    if repeat < 1:
+        print(f"bench_relays.py: REPEAT: expected at least 1, got {repeat}", file=sys.stderr)
+        return 2
     report = {"relays": relay_runs(ROOT / "sumo_scenarios" / "straight_road", repeat)}
     _print_relays(report)
     load = load_text()

@@ -63,6 +63,9 @@ def main(argv: list[str]) -> int:
         print("bench_scale_ab.py: REPEAT and SIZES: expected whole numbers "
               f"(SIZES comma-separated), got {argv[1:]}", file=sys.stderr)
         return 2
+    if repeat < 1:
+        print(f"bench_scale_ab.py: REPEAT: expected at least 1, got {repeat}", file=sys.stderr)
+        return 2
     if not Path(before).is_file():
         print(f"bench_scale_ab.py: BEFORE_PYTHON: no such file {before!r}", file=sys.stderr)
         return 2

@@ -75,7 +75,8 @@ joint() {
     copy experiment_joint/table.md joint_table.md
     copy experiment_joint/paired.md joint_paired.md
     copy experiment_joint/figures/pareto.png figures/joint_pareto.png
-    .venv/bin/python scripts/joint_budget_curve.py multihop 0 10 > docs/joint_budget_curve.md
+    .venv/bin/python scripts/joint_budget_curve.py multihop 0 10 > "$tmp/joint_budget_curve.md"
+    cp "$tmp/joint_budget_curve.md" docs/joint_budget_curve.md
     .venv/bin/python scripts/joint_period.py 5 10 2,5 > "$tmp/joint_period.md"
     cp "$tmp/joint_period.md" docs/joint_period.md
 }

@@ -120,6 +120,7 @@ def main(argv: list[str]) -> int:
         joint_condition.parse(PROG, [c], c)  # exit 2 on an unknown condition
     if seeds < 1 or any(p < 1 for p in periods):
         joint_condition._fail(PROG, "SEEDS and PERIODS must be at least 1")
+    periods = sorted(set(periods) - {1})  # period 1 is the reference, run once per seed
     rows = [_run(c, s, duration, p) for c in conditions for s in range(seeds)
             for p in [1, *periods]]
     table = pd.DataFrame(rows)
