@@ -404,13 +404,8 @@ class PacketNetwork:
                 # (a small graph's links all get their MCS at the first ask)
                 self._radio.prefetch([(i, hop, packet.size_bits)
                                       for i, hop, _, packet, _ in attempts])
-            radio = self._radio if self.channel.loss_model == "sinr" else None
             for i, hop, channel, packet, _ in attempts:
-                if radio is not None:  # _slots, without its calls
-                    k, counter = radio.slots(i, hop, packet.size_bits)
-                    self._stat(counter)
-                else:
-                    k = self._slots(i, hop, packet, pos, nv)
+                k = self._slots(i, hop, packet, pos, nv)
                 slots_of.append(k)
                 self.busy_until[names[i]] = g + k
                 for s in range(k):
@@ -613,17 +608,14 @@ class PacketNetwork:
             self._wake[node] = min(h.created_s for h in heads)
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                  beacon_access, active, names, k, p_sinr="unset") -> None:
+                  beacon_access, active, names, k, p_sinr) -> None:
         """One attempt of ``packet`` from i to ``hop`` on ``channel`` over ``k`` slots;
         ``queue`` holds it; ``p_sinr``: its SINR-rule success from :meth:`_sinr_batch`
-        (None: half-duplex; computed here when not given)."""
+        (None: half-duplex; unused under the other loss models)."""
         loss_model, nv = self.channel.loss_model, links.nodes.n_vehicles
         if loss_model == "perfect":
             p = 1.0
         elif loss_model == "sinr":
-            if p_sinr == "unset":
-                (p_sinr,) = self._sinr_batch([(i, hop, channel, packet.size_bits, k)], slot,
-                                             pos, nv, beacon_access, active)
             if p_sinr is None:
                 self._stat("sinr_half_duplex")
             p = 0.0 if p_sinr is None else p_sinr

@@ -239,7 +239,7 @@ def test_each_control_copy_keeps_its_own_slot_count(straight_road, monkeypatch):
         return 1 + i
 
     def spy_transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
-                     beacon_access, active, names, k, p_sinr="unset"):
+                     beacon_access, active, names, k, p_sinr):
         used.append((i, hop, k))
         return transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos,
                         speed, beacon_access, active, names, k, p_sinr)
