@@ -633,6 +633,15 @@ class JointOptimizer:
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
+
+    @classmethod
+    def from_config(cls, config: ScenarioConfig, seed: int) -> JointOptimizer:
+        """The optimiser as ``[joint]`` configures it (the scheme's, and the scripts')."""
+        j = config.joint
+        return cls(config, seed, max_packets=j.max_packets, generations=j.generations,
+                   population=j.population, algorithm=j.algorithm, j_budget=j.j_budget,
+                   y_tie=j.y_tie)
+
     def solve(self, inst: JointInstance, free_routing: bool = True, free_offsets: bool = True,
               fixed: np.ndarray | None = None) -> Decision:
         """The executed decision; variables not free keep their value in ``fixed``

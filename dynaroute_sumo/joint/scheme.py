@@ -121,13 +121,7 @@ class SchemeRunner:
         # the topology in force (the lane merge changes it; the co-simulation sets it)
         self.topology = roster.topology
         self.controller = controller
-        self.optimizer = JointOptimizer(config, config.simulation.seed,
-                                        max_packets=self.cfg.max_packets,
-                                        generations=self.cfg.generations,
-                                        population=self.cfg.population,
-                                        algorithm=self.cfg.algorithm,
-                                        j_budget=self.cfg.j_budget,
-                                        y_tie=self.cfg.y_tie)
+        self.optimizer = JointOptimizer.from_config(config, config.simulation.seed)
         self.platoons = list(dict.fromkeys(roster.platoon))
         self.member = np.array([self.platoons.index(p) for p in roster.platoon], dtype=int)
         self.router = DynaRouteRouter()

@@ -294,3 +294,12 @@ def test_a_step_without_beacons_credits_no_relayed_copy():
     assert ev["J_comm"][0] == ev["J_comm"][1] == pytest.approx(50.0)
     cfg = load_scenario(SCENARIO)
     assert JointOptimizer(cfg, seed=1).solve(inst, free_offsets=False).choice[0] == 0
+
+
+def test_the_optimiser_from_a_config_takes_every_joint_field():
+    cfg = load_scenario(SCENARIO, extra={"joint": {
+        "max_packets": 3, "generations": 2, "population": 20, "algorithm": "nsga2",
+        "j_budget": 0.5, "y_tie": 0.01}})
+    opt = JointOptimizer.from_config(cfg, 7)
+    assert (opt.max_packets, opt.generations, opt.population, opt.algorithm, opt.j_budget,
+            opt.y_tie, opt.seed) == (3, 2, 20, "nsga2", 0.5, 0.01, 7)
