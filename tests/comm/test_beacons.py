@@ -248,3 +248,45 @@ def test_carrier_sense_defers_a_sender_whose_drawn_slot_a_deferral_took():
     for _ in range(20):  # random orders
         out = exchange._sense(np.array([7, 7, 8]), np.zeros(3, int), pos).tolist()
         assert len(set(out)) == 3 and set(out) <= {7, 8, 9}
+
+
+def _sense_by_rule(slot, channel, position, reach, slots, order):
+    """Carrier sense as :meth:`BeaconExchange.draw_access` states it, sender by sender in
+    ``order``: the first slot from the drawn one on (cyclically) that no already placed
+    sender within ``reach`` on the same channel uses; the drawn slot when all are busy."""
+    out, stuck = [None] * len(slot), 0
+    for s in order:
+        busy = {out[k] for k in range(len(slot)) if out[k] is not None and
+                channel[k] == channel[s] and np.hypot(*(position[k] - position[s])) <= reach}
+        out[s] = next(((slot[s] + j) % slots for j in range(slots)
+                       if (slot[s] + j) % slots not in busy), slot[s])
+        stuck += len(busy) >= slots
+    return out, stuck
+
+
+def test_carrier_sense_places_every_sender_as_its_rule_says_on_random_layouts():
+    """300 random layouts (2 to 90 senders, so both pair searches; few drawn slots, so
+    deferrals chain, and 4 slots per step, so some find every slot busy): the shortcut that
+    leaves unread a sender no rival can disturb places every sender where the plain rule
+    does, with the same random order."""
+    import copy
+
+    rng = np.random.default_rng(11)
+    c = _sinr_channel(carrier_sense_range_m=300.0, slot_s=0.025)
+    deferred = stuck = 0
+    for _ in range(300):
+        n = int(rng.integers(2, 91))
+        exchange = BeaconExchange(c, n, 0.1, int(rng.integers(1000)))
+        slots = exchange.slots_per_step
+        position = np.column_stack([rng.uniform(0, rng.choice([400.0, 3000.0]), n),
+                                    rng.uniform(-6, 6, n)])
+        slot = rng.integers(0, rng.choice([1, 2, slots]), n)
+        channel = rng.integers(0, 2, n)
+        order = copy.deepcopy(exchange.rng_access).permutation(n).tolist()
+        got = exchange._sense(slot, channel, position).tolist()
+        want, stuck_here = _sense_by_rule(slot.tolist(), channel, position, 300.0, slots,
+                                          order)
+        assert got == want
+        deferred += sum(g != d for g, d in zip(got, slot.tolist(), strict=True))
+        stuck += stuck_here
+    assert slots == 4 and deferred > 300 and stuck > 30, (deferred, stuck)
