@@ -759,6 +759,9 @@ JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_erro
               "max_abs_accel_follower_mps2", "collisions", "cbf_violations",
               "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m", "scheme_steps",
               "joint_steps_with_offsets", "joint_steps_non_greedy", "joint_steps_held")
+# the network's counts of the joint scheme's planned first hops and of control copies sent
+# past a held or planned data packet (the runs' ``routing`` block)
+PLANNED_KEYS = ("ip_executed", "ip_succeeded", "control_past_held")
 PAIRED_KEYS = (("pdr", "PDR"), ("max_abs_accel_follower_mps2", "max |a| [m/s^2]"),
                ("min_gap_m", "min gap [m]"))
 
@@ -777,8 +780,10 @@ def _joint_extra(scenarios: str, scheme: str, condition: str, seed: int,
 
 
 def _joint_row(scheme: str, condition: str, seed: int, summary: dict) -> dict:
+    routing = summary.get("routing") or {}
     return {"scheme": scheme, "condition": condition, "seed": seed,
-            **{k: summary.get(k) for k in JOINT_KEYS}}
+            **{k: summary.get(k) for k in JOINT_KEYS},
+            **{k: routing.get(k, 0) for k in PLANNED_KEYS}}
 
 
 def _joint_point(scenarios: str, scheme: str, condition: str, seed: int,
@@ -846,6 +851,7 @@ def _joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str
                      f"{r['step_ms']:.2f} | {r['optimiser_ms']:.2f} |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "paired.md").write_text(paired_table(table))
+    (out / "planned.md").write_text(planned_table(table))
     pareto = runs / "joint-multihop-seed0" / "pareto.parquet"
     if pareto.is_file():
         from dynaroute_sumo.sim.plots import pareto_figure
@@ -889,6 +895,22 @@ def read_conditions(path: Path, scenario: Path | None, override: Path | None = N
                               ) from None
         out[name] = fragment
     return out
+
+
+def planned_table(table: pd.DataFrame) -> str:
+    """Per condition and scheme, summed over seeds: the planned first hops the network
+    executed and how many of them succeeded, and the slot offers in which a control copy
+    went past a held or planned data packet."""
+    lines = ["| condition | scheme | seeds | planned first hops executed | succeeded | share "
+             "| control copies past held data |", "|" + " --- |" * 7]
+    sums = table.groupby(["condition", "scheme"])[list(PLANNED_KEYS)].sum()
+    seeds = table.groupby(["condition", "scheme"])["seed"].nunique()
+    for (cond, scheme), r in sums.iterrows():
+        executed, succeeded = int(r["ip_executed"]), int(r["ip_succeeded"])
+        share = f"{succeeded / executed:.3f}" if executed else "-"
+        lines.append(f"| {cond} | {scheme} | {seeds[cond, scheme]} | {executed} | {succeeded} "
+                     f"| {share} | {int(r['control_past_held'])} |")
+    return "\n".join(lines) + "\n"
 
 
 def paired_table(table: pd.DataFrame) -> str:

@@ -132,6 +132,21 @@ def test_paired_table_by_hand():
                     "+0.0000] | +0.0000 [+0.0000, +0.0000] | 0.100 | 0.100 | 0.000 |"]
 
 
+def test_planned_table_sums_the_seeds_by_hand():
+    import pandas as pd
+
+    from dynaroute_sumo.studies.experiment import planned_table
+
+    rows = [{"scheme": "joint", "condition": "c", "seed": s, "ip_executed": e,
+             "ip_succeeded": k, "control_past_held": h}
+            for s, (e, k, h) in enumerate(((10, 4, 1), (30, 6, 0), (0, 0, 5)))]
+    rows.append({"scheme": "sequential", "condition": "c", "seed": 0, "ip_executed": 0,
+                 "ip_succeeded": 0, "control_past_held": 0})
+    lines = planned_table(pd.DataFrame(rows)).splitlines()[2:]
+    assert lines == ["| c | joint | 3 | 40 | 10 | 0.250 | 6 |",
+                     "| c | sequential | 1 | 0 | 0 | - | 0 |"]
+
+
 def test_scheme_joint_without_dmpc_is_one_line_and_exit_2(tmp_path, capsys):
     code = main(["experiment", "platoon", "--scheme", "joint", "--controllers", "cacc",
                  "--out", str(tmp_path / "e")])
