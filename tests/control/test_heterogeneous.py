@@ -65,3 +65,22 @@ def test_the_joint_scheme_refuses_heterogeneous_platoons(straight_road):
         load_scenario(straight_road, extra={"joint": {"scheme": "joint"},
                                             "controller": {"name": "dmpc"},
                                             "platoons": {"p1": {"vehicle": {"length_m": 7.0}}}})
+
+
+def test_the_gathered_models_follow_a_changing_follower_set(config):
+    """The per-follower model stacks are gathered once per follower set: a new set (one
+    follower left, another order) gets its own followers' matrices, and the first set's
+    come back when it returns."""
+    ctrl = DmpcController(config)
+    roster = Roster.from_config(config)
+    followers = np.flatnonzero(roster.index > 0)
+    sets = [followers, followers[1:], followers[::-1], followers]
+    for f in sets:
+        got = ctrl._model(f)
+        assert len(got) == len(ctrl._per_vehicle)
+        for mine, stack in zip(got, ctrl._per_vehicle, strict=True):
+            np.testing.assert_array_equal(mine, stack[f])
+    # p0's and p1's first followers have different lags, so the order mattered above
+    first = [int(np.flatnonzero((roster.platoon == p) & (roster.index == 1))[0])
+             for p in ("p0", "p1")]
+    assert not np.array_equal(ctrl._per_vehicle[1][first[0]], ctrl._per_vehicle[1][first[1]])
