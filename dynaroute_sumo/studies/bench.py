@@ -377,7 +377,12 @@ def overhead_markdown(report: dict) -> str:
          f"({o['ratio']['min']:.0f}-{o['ratio']['max']:.0f})"),
         (f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s (straight "
          f"road, DMPC and CACC) on {w['workers']} workers, start-up included",
-         f"{w['runs_per_hour']:.0f} runs per hour ({w['wall_s']:.1f} s)")]
+         f"{w['runs_per_hour']:.0f} runs per hour ({w['wall_s']:.1f} s)"),
+        *((("process start-up, median (min-max) of 5: `dynaroute --help`; `dynaroute run "
+            f"{report['scenario']} --duration 1 --no-plots`",
+            f"{u['help']['median']:.2f} s ({u['help']['min']:.2f}-{u['help']['max']:.2f}); "
+            f"{u['run_1s']['median']:.2f} s ({u['run_1s']['min']:.2f}-"
+            f"{u['run_1s']['max']:.2f})"),) if (u := report.get("startup")) else ())]
     lines = ["| measure | value |", "| --- | --- |"]
     lines += [f"| {name} | {value} |" for name, value in rows]
     return "\n".join(lines) + "\n"
@@ -465,6 +470,25 @@ def sweep_throughput(scenario_dir: Path, workers: int = 2, seeds: int = 4) -> di
             "runs_per_hour": runs / wall * 3600.0}
 
 
+def startup_times(scenario_dir: Path, repeat: int = 5) -> dict:
+    """Wall time of ``dynaroute --help`` and of a 1 s ``--no-plots`` run of the scenario,
+    each a fresh process (what a user waits for before a run starts), ``repeat`` times."""
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-m", "dynaroute_sumo.cli"]
+    out: dict[str, list[float]] = {"help": [], "run_1s": []}
+    with tempfile.TemporaryDirectory(prefix="dynaroute-bench-") as tmp:
+        for k in range(repeat):
+            for key, args in (("help", ["--help"]),
+                              ("run_1s", ["run", str(scenario_dir), "--duration", "1",
+                                          "--no-plots", "--out", tmp, "--run-id", f"s{k}"])):
+                t0 = time.perf_counter()
+                subprocess.run(cli + args, check=True, capture_output=True)
+                out[key].append(time.perf_counter() - t0)
+    return {key: _stats(v) for key, v in out.items()}
+
+
 def _write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     tmp.write_text(text)
@@ -508,6 +532,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     report["relays"] = relay_runs(scenario_dir, max(3, min(repeat, 5)))
     report["overhead"] = bare_loop_overhead(config, net, max(3, min(repeat, 5)))
     report["sweep"] = sweep_throughput(scenario_dir)
+    report["startup"] = startup_times(scenario_dir)
     report["sizes"] = size_scaling(repeat=SIZE_REPEAT)
     report["load_average"] = os.getloadavg()
     report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
@@ -577,6 +602,9 @@ def _print(report: dict, out: Path) -> None:
     print(f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s on "
           f"{w['workers']} workers in {w['wall_s']:.1f} s = {w['runs_per_hour']:.0f} runs/hour "
           "(process start-up included)")
+    u = report["startup"]
+    print(f"process start-up, median of 5: --help {u['help']['median']:.2f} s, a 1 s "
+          f"--no-plots run {u['run_1s']['median']:.2f} s")
     print(f"highway_scale, medians of {SIZE_REPEAT} runs per row, one process each "
           "(per-step medians, ms):")
     print("  vehicles platoon data  sim s   RTF     step    comm  control  sumo   read  peak MB")
