@@ -74,6 +74,7 @@ joint() {
     make joint-experiment RESULTS="$tmp" > /dev/null
     copy experiment_joint/table.md joint_table.md
     copy experiment_joint/paired.md joint_paired.md
+    copy experiment_joint/planned.md joint_planned.md
     copy experiment_joint/figures/pareto.png figures/joint_pareto.png
     .venv/bin/python scripts/joint_budget_curve.py multihop 0 10 > "$tmp/joint_budget_curve.md"
     cp "$tmp/joint_budget_curve.md" docs/joint_budget_curve.md
