@@ -291,8 +291,15 @@ def decode(inst: JointInstance, X: np.ndarray
     return choice, hold, code, X[:, 3 * G:].reshape(len(X), inst.n_platoons, 3)
 
 
-def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
-    """Objectives of a population: Y, J_track, J_comm (n,) and per-packet success P (n, G)."""
+def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
+             ) -> dict[str, np.ndarray]:
+    """Objectives of a population: Y, J_track, J_comm (n,) and per-packet success P (n, G).
+
+    ``blocks``: row indices where a new population starts. Every objective of a row is
+    computed from that row alone, except that the product of J_comm over 8 or more
+    followers (BLAS) may round a row differently with other rows beside it; each block's
+    is taken on its own rows, so stacking populations into one call gives each row the
+    bits it has when its population is evaluated alone."""
     choice, hold, code, offsets = decode(inst, X)
     n, G = choice.shape
     j_track, moved = follower_response(inst, offsets)
@@ -326,7 +333,9 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
         p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
     p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
-    j_comm = expected_cost(tab["stale"], p_fresh)
+    edges = (0, *blocks, n)
+    j_comm = np.concatenate([expected_cost(tab["stale"], p_fresh[a:b])
+                             for a, b in zip(edges, edges[1:], strict=False)])
     return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
 
 
@@ -670,8 +679,9 @@ class JointOptimizer:
             X[:, free] = Xf
             return X
 
-        def objectives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            ev = evaluate(inst, X)
+        def objectives(X: np.ndarray, blocks: tuple[int, ...] = ()
+                       ) -> tuple[np.ndarray, np.ndarray]:
+            ev = evaluate(inst, X, blocks)
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
             return F, gap_violation(inst, decode(inst, X)[3])
 
@@ -689,14 +699,17 @@ class JointOptimizer:
         X = np.stack([x_fixed, near_plain, plain])
         key = (free_routing, free_offsets)
         array_nsga3 = len(free) and self.algorithm != "nsga2"
-        F, G_raw = objectives(X)
         if array_nsga3:
-            # pymoo's initialisation repairs the sample and evaluates it in a call of its
-            # own: not with the three points above, since a row's objectives may depend on
-            # the rows beside it in the last bits (BLAS products over 8 or more followers)
+            # pymoo's initialisation repairs the sample and evaluates it: in one call with
+            # the three points above, as two populations (``evaluate``'s blocks), so that
+            # each row gets the bits of a call of its own
             sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
                                      dtype=float))
-            sample_fg = evaluate_free(sample)
+            F, G_raw = objectives(np.vstack([X, full(sample)]), blocks=(len(X),))
+            sample_fg = F[len(X):], G_raw[len(X):, None]
+            F, G_raw = F[:len(X)], G_raw[:len(X)]
+        else:
+            F, G_raw = objectives(X)
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
