@@ -587,13 +587,18 @@ def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float, y_tie: floa
 def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     """Indices of the feasible non-dominated points (all points if none is feasible)."""
     ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
-    F = np.round(F, 9)  # equal up to rounding is equal: no point dominated by 1e-12
-    _, first = np.unique(F[ok], axis=0, return_index=True)  # one of each distinct point
-    ok = ok[np.sort(first)]
-    Fk = F[ok]
-    dominated = np.any(np.all(Fk[:, None, :] >= Fk[None, :, :], axis=2)
-                       & np.any(Fk[:, None, :] > Fk[None, :, :], axis=2), axis=1)
-    return ok[~dominated]
+    Fk = np.round(F[ok], 9)  # equal up to rounding is equal: no point dominated by 1e-12
+    # pairwise comparisons, one objective at a time (cheaper than reducing a short axis)
+    ge = np.ones((len(ok), len(ok)), dtype=bool)
+    gt = np.zeros_like(ge)
+    for k in range(Fk.shape[1]):
+        a, b = Fk[:, None, k], Fk[None, :, k]
+        ge &= a >= b
+        gt |= a > b
+    # one of each distinct point, its first occurrence; then the non-dominated ones
+    first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
+    dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
+    return ok[first][~dominated]
 
 
 _front = front_of  # the name the tests used
