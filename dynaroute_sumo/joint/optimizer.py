@@ -188,7 +188,8 @@ def _stacked(inst: JointInstance) -> dict:
     return cached
 
 
-def follower_response(inst: JointInstance, offsets: np.ndarray
+def follower_response(inst: JointInstance, offsets: np.ndarray,
+                      shift: tuple[np.ndarray, np.ndarray] | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(J_track (n,), displacement (n, followers, T+1)) for offsets (n, platoons, 3).
 
@@ -196,14 +197,17 @@ def follower_response(inst: JointInstance, offsets: np.ndarray
     the offsets; J_track is their DMPC cost against the formation's own
     (unshifted) targets, so it is smallest at zero offsets; the displacement is
     how far the predicted positions move, Gamma_p (U*(delta) - U*(0)), with 0 at t = 0.
-    All followers at once (their QP pieces stacked, :func:`_stacked`).
+    All followers at once (their QP pieces stacked, :func:`_stacked`). ``shift``: the
+    platoons' :func:`offsets_shift` at the horizon's times when the caller has it.
     """
     n = offsets.shape[0]
     moved = np.zeros((n, len(inst.followers), len(inst.horizon_t) + 1))
     if not inst.followers:
         return np.zeros(n), moved
     st = _stacked(inst)
-    dp, dv = offsets_shift(offsets[:, st["platoon"]], inst.horizon_t)  # (n, F, T)
+    if shift is None:
+        shift = offsets_shift(offsets, inst.horizon_t)
+    dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
     rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
     g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
@@ -246,13 +250,15 @@ def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.n
     is_f = row >= 0
     if not is_f.any():
         return pos
-    u = np.clip(t / inst.step_s, 0.0, moved.shape[-1] - 1 - 1e-9)
+    n, rows, width = moved.shape
+    u = np.minimum(np.maximum(t / inst.step_s, 0.0), width - 1 - 1e-9)
     lo = np.floor(u).astype(int)
     w = u - lo
-    n_idx = np.broadcast_to(np.arange(moved.shape[0]).reshape((-1,) + (1,) * (nodes.ndim - 1)),
-                            nodes.shape)
-    r = np.where(is_f, row, 0)
-    shift = moved[n_idx, r, lo] * (1 - w) + moved[n_idx, r, lo + 1] * w
+    # moved[individual, row, lo] by flat index (moved is C-contiguous)
+    at = (np.arange(n).reshape((-1,) + (1,) * (nodes.ndim - 1)) * rows
+          + np.where(is_f, row, 0)) * width + lo
+    flat = moved.reshape(-1)
+    shift = flat.take(at) * (1 - w) + flat.take(at + 1) * w
     return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
 
 
@@ -293,7 +299,8 @@ def decode(inst: JointInstance, X: np.ndarray
 
 def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
              ) -> dict[str, np.ndarray]:
-    """Objectives of a population: Y, J_track, J_comm (n,) and per-packet success P (n, G).
+    """Objectives of a population: Y, J_track, J_comm (n,), per-packet success P (n, G),
+    P_fresh (n, followers) and the gap constraint G (n,) (:func:`gap_violation`).
 
     ``blocks``: row indices where a new population starts. Every objective of a row is
     computed from that row alone, except that the product of J_comm over 8 or more
@@ -302,7 +309,8 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     bits it has when its population is evaluated alone."""
     choice, hold, code, offsets = decode(inst, X)
     n, G = choice.shape
-    j_track, moved = follower_response(inst, offsets)
+    shift = offsets_shift(offsets, inst.horizon_t)  # (n, P, T): followers' and the gap's
+    j_track, moved = follower_response(inst, offsets, shift)
     frame, channel = code // inst.channels, code % inst.channels
     tab = _packet_tables(inst)
     sender = tab["sender"]
@@ -336,7 +344,8 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     edges = (0, *blocks, n)
     j_comm = np.concatenate([expected_cost(tab["stale"], p_fresh[a:b])
                              for a, b in zip(edges, edges[1:], strict=False)])
-    return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
+    return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh,
+            "G": _gap(inst, shift[0])}
 
 
 def _sinr_tables(inst: JointInstance) -> dict:
@@ -545,8 +554,12 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
 
 def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
     """G <= 0: the offsets leave the first follower 2W + margin from its leader."""
-    dp = offsets_shift(offsets, inst.horizon_t)[0].max(axis=-1)  # (n, P)
-    return (inst.safe_gap - (inst.spacing - dp)).max(axis=1)
+    return _gap(inst, offsets_shift(offsets, inst.horizon_t)[0])
+
+
+def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
+    """:func:`gap_violation` from the platoons' position shifts dp (n, P, T)."""
+    return (inst.safe_gap - (inst.spacing - dp.max(axis=-1))).max(axis=1)
 
 
 def greedy_point(inst: JointInstance) -> np.ndarray:
@@ -688,7 +701,7 @@ class JointOptimizer:
                        ) -> tuple[np.ndarray, np.ndarray]:
             ev = evaluate(inst, X, blocks)
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
-            return F, gap_violation(inst, decode(inst, X)[3])
+            return F, ev["G"]
 
         def repair(Xf: np.ndarray) -> np.ndarray:
             Xf[:, integer] = np.rint(Xf[:, integer])
