@@ -687,6 +687,11 @@ class JointConfig:
                                     "[s]", check="positive")
     ip_node_limit: int = _field(50, doc="HiGHS branch-and-bound node limit per IP: "
                                 "deterministic, unlike a time limit [-]", check="positive")
+    products: str = _field("einsum", doc="how the optimiser's follower model (J_track and "
+                           "the offsets' displacement) multiplies its small matrices: einsum "
+                           "(the reference results) or blas (numpy matmul, several times "
+                           "faster; it rounds differently in the last bits, so a decision "
+                           "near a tie can differ)", choices=("einsum", "blas"))
 
 
 @dataclass(frozen=True, kw_only=True)

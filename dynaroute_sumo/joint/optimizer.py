@@ -143,6 +143,7 @@ class JointInstance:
     control_success: callable = None
     control_attempts: int = 1
     n_vehicles: int = 10**9  # nodes from this index on are RSUs
+    products: str = "einsum"  # joint.products: "blas" multiplies the follower model by matmul
 
     def __post_init__(self) -> None:
         if self.heading is None:
@@ -209,6 +210,8 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
         shift = offsets_shift(offsets, inst.horizon_t)
     dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
     rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+    if inst.products == "blas":
+        return _follower_response_blas(st, rp, rv, moved)
     g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
@@ -216,6 +219,20 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
              + st["c0"]).sum(axis=1)
     moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
+    return total, moved
+
+
+def _follower_response_blas(st: dict, rp: np.ndarray, rv: np.ndarray, moved: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`follower_response`'s products by matmul (``joint.products = "blas"``), one
+    (n, T) x (T, T) product per follower, in the layout (followers, n, T)."""
+    wp, wv = st["wp"][:, :, None], st["wv"][:, :, None]  # (F, 1, 1)
+    g = 2.0 * (wp * (rp.transpose(1, 0, 2) @ st["gp"]) + wv * (rv.transpose(1, 0, 2) @ st["gv"]))
+    U = -(g @ st["h_inv"])  # (F, n, T); H symmetric
+    hu = U @ st["h"].transpose(0, 2, 1)
+    total = (0.5 * np.sum(U * hu, axis=2) + (U @ st["g0"][:, :, None])[..., 0]
+             + st["c0"][:, None]).sum(axis=0)
+    moved[:, :, 1:] = ((U + st["u0"][:, None]) @ st["gp"].transpose(0, 2, 1)).transpose(1, 0, 2)
     return total, moved
 
 

@@ -230,7 +230,7 @@ class SchemeRunner:
             control_paths=self._control_paths(view, followers),
             control_success=lambda d, v2i: view.success(beacon_bits, d, v2i),
             control_attempts=config.data.retry_limit + 1,
-            n_vehicles=view.links.nodes.n_vehicles)
+            n_vehicles=view.links.nodes.n_vehicles, products=cfg.products)
 
     def _control_paths(self, view: RoutingView, followers: list[FollowerCost]) -> list:
         """Per follower the paths its predecessor's relayed copies take to it this step

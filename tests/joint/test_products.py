@@ -1,0 +1,85 @@
+"""``joint.products``: the follower model by einsum (default) or by BLAS matmul."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.config import ConfigError, load_scenario
+from dynaroute_sumo.joint.optimizer import (
+    FollowerCost,
+    JointInstance,
+    evaluate,
+    follower_response,
+    offsets_shift,
+)
+from dynaroute_sumo.vehicles.dynamics import longitudinal_model, prediction_matrices
+
+T = 20
+SCENARIO = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "straight_road"
+
+
+def _instance(products: str) -> JointInstance:
+    """Two platoons: a leader and two followers each; the followers a little off their
+    targets, each differently, so that every follower's QP pieces differ."""
+    phi, gamma = prediction_matrices(*longitudinal_model(0.1, 0.5), T)
+    gp, gv = gamma[:, 0, :], gamma[:, 1, :]
+    rng = np.random.default_rng(3)
+    followers = []
+    for k, (node, pred) in enumerate(((1, 0), (2, 1), (4, 3), (5, 4))):
+        wp, wv = 20.5 + k, 10.5 - k
+        H = 2.0 * (np.eye(T) + wp * gp.T @ gp + wv * gv.T @ gv)
+        followers.append(FollowerCost(H, np.linalg.inv(H), rng.normal(0, 0.3, T),
+                                      rng.normal(0, 0.2, T), wp, wv, gp, gv, k // 2, node,
+                                      pred))
+    pos = np.column_stack([np.array([100.0, 90.0, 80.0, 60.0, 50.0, 40.0]), np.zeros(6)])
+    return JointInstance(packets=[], position=pos, velocity=np.tile([20.0, 0.0], (6, 1)),
+                         followers=followers, n_platoons=2,
+                         horizon_t=0.1 * np.arange(1, T + 1), spacing=10.0, safe_gap=3.2,
+                         bounds=np.tile([[-3.0, 3.0], [-6.0, 6.0], [-2.5, 2.5]], (2, 1, 1)),
+                         success=lambda d, n, v2i: np.ones_like(d),
+                         beacon_success=lambda d, n: 0.9 ** np.asarray(n) * np.ones_like(d),
+                         products=products)
+
+
+def _offsets(n=9):
+    rng = np.random.default_rng(5)
+    return rng.uniform([-3.0, -6.0, -2.5], [3.0, 6.0, 2.5], size=(n, 2, 3))
+
+
+def test_blas_products_give_the_einsum_model_up_to_rounding():
+    offsets = _offsets()
+    j_e, moved_e = follower_response(_instance("einsum"), offsets)
+    j_b, moved_b = follower_response(_instance("blas"), offsets)
+    assert np.ptp(j_e) > 1.0  # the offsets matter, so agreement is not trivial
+    assert j_b == pytest.approx(j_e, rel=1e-12)
+    assert np.abs(moved_b - moved_e).max() < 1e-12 * np.abs(moved_e).max()
+    assert np.all(moved_b[:, :, 0] == 0.0)
+    # and the whole objective vector
+    X = offsets.reshape(len(offsets), -1)  # no packets: the offsets are the whole vector
+    ev_e, ev_b = evaluate(_instance("einsum"), X), evaluate(_instance("blas"), X)
+    assert ev_b["J_track"] == pytest.approx(ev_e["J_track"], rel=1e-12)
+    assert ev_b["J_comm"] == pytest.approx(ev_e["J_comm"], rel=1e-12)
+
+
+def test_blas_products_are_the_qp_by_hand():
+    """One follower's J_track by direct products, follower by follower."""
+    inst, offsets = _instance("blas"), _offsets(3)
+    dp, dv = offsets_shift(offsets, inst.horizon_t)
+    total = np.zeros(len(offsets))
+    for f in inst.followers:
+        rp, rv = f.r_p - dp[:, f.platoon], f.r_v - dv[:, f.platoon]
+        g = 2.0 * (f.wp * rp @ f.gp + f.wv * rv @ f.gv)
+        U = -g @ f.h_inv
+        total += f.wp * np.sum((f.r_p + U @ f.gp.T) ** 2, axis=1) \
+            + f.wv * np.sum((f.r_v + U @ f.gv.T) ** 2, axis=1) + np.sum(U * U, axis=1)
+    assert follower_response(inst, offsets)[0] == pytest.approx(total, rel=1e-9)
+
+
+def test_products_field_defaults_to_einsum_and_is_checked():
+    assert load_scenario(SCENARIO).joint.products == "einsum"
+    assert load_scenario(SCENARIO, extra={"joint": {"products": "blas"}}).joint.products \
+        == "blas"
+    with pytest.raises(ConfigError) as err:
+        load_scenario(SCENARIO, extra={"joint": {"products": "gemm"}})
+    assert err.value.field_name == "joint.products"
