@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""What ``joint.products = "blas"`` changes against the default ``"einsum"``: how often a
+decision moves, by how much, and what the optimiser's time gains.
+
+    .venv/bin/python scripts/joint_products.py [SEEDS] [DURATION_S] [CONDITIONS]
+
+defaults: 2 seeds, 10 s, conditions straight_case1,multihop,straight_case2,lane_merge.
+
+- Same states: in the einsum run, every deciding step's instance is solved again by a
+  copy of the optimiser (its state before the step) with blas products. Reported: the
+  share of decisions whose executed vector differs, the largest relative difference of
+  the executed Y and J, and the median ratio of the two solves' CPU time on the same
+  instance (robust on a loaded machine: both solves run back to back).
+- Whole runs: the same seed run with blas; PDR and the mean executed Y and J of each run
+  (the runs part at the first decision that differs).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import joint_condition
+import numpy as np
+import pandas as pd
+
+from dynaroute_sumo.joint import scheme as scheme_module
+from dynaroute_sumo.sim.runner import execute
+
+PROG = "joint_products"
+CONDITIONS = ("straight_case1", "multihop", "straight_case2", "lane_merge")
+
+
+class _BlasProbe:
+    """Solves each deciding step's instance a second time with blas products, on a copy
+    of the optimiser, and keeps both decisions (the run itself is the einsum one)."""
+
+    def __init__(self):
+        self.rows: list[dict] = []
+        self.original = scheme_module.SchemeRunner.decide
+
+    def __enter__(self):
+        probe, original = self, self.original
+
+        def decide(runner, inst):
+            twin = copy.deepcopy(runner.optimizer)
+            start = time.process_time()
+            d = original(runner, inst)
+            cpu = time.process_time() - start
+            if d is None:
+                return d
+            keep, runner.optimizer = runner.optimizer, twin
+            fast = copy.copy(inst)
+            fast.products = "blas"
+            try:
+                start = time.process_time()
+                b = original(runner, fast)
+                cpu_b = time.process_time() - start
+            finally:
+                runner.optimizer = keep
+            probe.rows.append({"same": d.x.tobytes() == b.x.tobytes(),
+                               "dY": abs(b.Y - d.Y) / max(abs(d.Y), 1e-12),
+                               "dJ": abs(b.J - d.J) / max(abs(d.J), 1e-12),
+                               "cpu_ratio": cpu_b / max(cpu, 1e-9)})
+            return d
+
+        scheme_module.SchemeRunner.decide = decide
+        return self
+
+    def __exit__(self, *exc):
+        scheme_module.SchemeRunner.decide = self.original
+
+
+def _run(condition: str, seed: int, duration: float, products: str, probe: bool) -> dict:
+    config = joint_condition.config(PROG, condition, seed, duration, {
+        "joint": {"scheme": "joint", "products": products},
+        "data": {"enabled": True, "router": "dynaroute"}})
+    with tempfile.TemporaryDirectory() as tmp:
+        if probe:
+            with _BlasProbe() as p:
+                summary, folder = execute(config, Path(tmp), "products", plots=False)
+        else:
+            summary, folder = execute(config, Path(tmp), "products", plots=False)
+        records = pd.read_parquet(folder / "scheme.parquet")
+    row = {"condition": condition, "seed": seed, "products": products, "pdr": summary["pdr"],
+           "Y_mean": records["Y"].mean(), "J_mean": records["J"].mean()}
+    if probe:
+        same = pd.DataFrame(p.rows)
+        row.update(decisions=len(same), differ=int((~same["same"]).sum()),
+                   dY_max=same["dY"].max(), dJ_max=same["dJ"].max(),
+                   cpu_ratio=same["cpu_ratio"].median())
+    return row
+
+
+def main(argv: list[str]) -> int:
+    try:
+        seeds = int(argv[0]) if argv else 2
+        duration = float(argv[1]) if len(argv) > 1 else 10.0
+    except ValueError:
+        joint_condition._fail(PROG, "expected SEEDS (whole number) DURATION_S (seconds), got "
+                              f"{' '.join(argv[:2])!r}")
+    conditions = argv[2].split(",") if len(argv) > 2 else list(CONDITIONS)
+    for c in conditions:
+        joint_condition.parse(PROG, [c], c)  # exit 2 on an unknown condition
+    if seeds < 1 or duration <= 0:
+        joint_condition._fail(PROG, "SEEDS must be at least 1 and DURATION_S positive")
+    print("| condition | seed | decisions | differ (same states) | max rel. dY | max rel. dJ "
+          "| CPU blas / einsum | PDR einsum | PDR blas | mean Y einsum | mean Y blas |")
+    print("|" + " --- |" * 11)
+    for c in conditions:
+        for s in range(seeds):
+            e = _run(c, s, duration, "einsum", probe=True)
+            b = _run(c, s, duration, "blas", probe=False)
+            print(f"| {c} | {s} | {e['decisions']} | {e['differ']} | {e['dY_max']:.1e} | "
+                  f"{e['dJ_max']:.1e} | {e['cpu_ratio']:.2f} | {e['pdr']:.4f} | "
+                  f"{b['pdr']:.4f} | {e['Y_mean']:.4f} | {b['Y_mean']:.4f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
