@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 import joint_condition
-import numpy as np
 import pandas as pd
 
 from dynaroute_sumo.joint import scheme as scheme_module

@@ -334,23 +334,29 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
     snd = np.broadcast_to(sender, (n, G))
-    p_s, p_r = _displace(inst, moved, snd, t), _displace(inst, moved, hop, t)
+    ends = _displace(inst, moved, np.concatenate([snd, hop], axis=1),
+                     np.concatenate([t, t], axis=1))  # the first hops' senders, receivers
+    p_s, p_r = ends[:, :G], ends[:, G:]
     d = np.hypot(*(p_r - p_s).transpose(2, 0, 1))
     ok = (t + inst.frame_s <= tab["lifetime"] + 1e-9) & (t >= tab["release"] - 1e-9)
     ok &= d <= np.where(v2i, inst.reach_v2i, inst.reach_v2v)
-    # Coupling: one radio per node and frame; same frame and channel interfere.
+    # Coupling: one radio per node and frame; same frame and channel interfere (N of eq.
+    # 17, which the SINR rule does not use). Packet g against the earlier packets h < g.
     n_cont = np.ones((n, G))
-    for g in range(G):
-        for h in range(g):
-            same = (hold[:, g] == hold[:, h]) & (frame[:, g] == frame[:, h]) & ok[:, h]
-            radio = (snd[:, g] == snd[:, h]) | (snd[:, g] == hop[:, h]) \
-                | (hop[:, g] == snd[:, h]) | (hop[:, g] == hop[:, h])
-            ok[:, g] &= ~(same & radio)
-            cochannel = same & (channel[:, g] == channel[:, h]) & ~radio
-            near_g = np.hypot(*(p_s[:, h] - p_r[:, g]).T) <= inst.interference_m
-            near_h = np.hypot(*(p_s[:, g] - p_r[:, h]).T) <= inst.interference_m
-            n_cont[:, g] += cochannel & near_g
-            n_cont[:, h] += cochannel & near_h
+    for g in range(1, G):
+        same = (hold[:, g, None] == hold[:, :g]) & (frame[:, g, None] == frame[:, :g]) \
+            & ok[:, :g]
+        radio = (snd[:, g, None] == snd[:, :g]) | (snd[:, g, None] == hop[:, :g]) \
+            | (hop[:, g, None] == snd[:, :g]) | (hop[:, g, None] == hop[:, :g])
+        ok[:, g] &= ~np.any(same & radio, axis=1)
+        if inst.rule != "sinr":
+            cochannel = same & (channel[:, g, None] == channel[:, :g]) & ~radio
+            near_g = np.hypot(*(p_s[:, :g] - p_r[:, g, None]).transpose(2, 0, 1)) \
+                <= inst.interference_m
+            near_h = np.hypot(*(p_s[:, g, None] - p_r[:, :g]).transpose(2, 0, 1)) \
+                <= inst.interference_m
+            n_cont[:, g] += np.sum(cochannel & near_g, axis=1)
+            n_cont[:, :g] += cochannel & near_h
     if inst.rule == "sinr":
         p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
                      0.0)
@@ -548,9 +554,9 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
     if access is not None and len(access):
         slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
         t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
-    a = _displace(inst, moved, np.broadcast_to(me, (n, F)), t)  # (n, F, 2)
-    b = _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)
-    d = np.hypot(*(a - b).transpose(2, 0, 1))
+    ends = _displace(inst, moved, np.broadcast_to(np.concatenate([me, pred]), (n, 2 * F)),
+                     np.concatenate([t, t], axis=1))  # (n, 2F, 2)
+    d = np.hypot(*(ends[:, :F] - ends[:, F:]).transpose(2, 0, 1))
     if access is None or not len(access):  # no slot known: the interference-free beacon
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
