@@ -135,6 +135,11 @@ class SchemeRunner:
         self.k = int(nominal_slots(config.data.packet_bits, config.channel, config.data))
         self.varpi_beacon = ch.varpi_linear(ch_cfg.varpi_dbm, ch_cfg.tx_power_dbm,
                                             ch_cfg.carrier_hz, ch_cfg.eta_los_db)
+        self.beacon_mcs = int(ch.mcs_index(ch_cfg.beacon_rate_mbps * 1e6))
+        # per step the followers' QP Hessians are normally those of the step before, and
+        # the stale costs repeat: both kept (same inputs, same bits)
+        self._h: tuple[bytes, np.ndarray] | None = None
+        self._stale: dict[tuple[float, float, float], float] = {}
 
     @property
     def active(self) -> bool:
@@ -185,8 +190,13 @@ class SchemeRunner:
         d = np.hypot(*((pos[hops] + vel[hops] * wait) - (pos[i] + vel[i] * wait)).T)
         # as the router valued them: V2I for the direct hop, V2V with the expected
         # contention around a relay
-        p_router = np.where(v2i, view.success(packet.size_bits, d, True),
-                            view.success(packet.size_bits, d, False, view.contention[hops]))
+        p_router = np.empty(len(hops))
+        for kind in (True, False):  # each kind's model on its own candidates only
+            sel = v2i == kind
+            if sel.any():
+                p_router[sel] = (view.success(packet.size_bits, d[sel], True) if kind else
+                                 view.success(packet.size_bits, d[sel], False,
+                                              view.contention[hops[sel]]))
         lifetime = self.config.data.deadline_s - (view.now - packet.created_s)
         return PacketChoices(i, hops, values / np.maximum(p_router, 1e-12), v2i, lifetime,
                              max(0.0, packet.created_s - view.now))
@@ -225,7 +235,7 @@ class SchemeRunner:
             collide=min(1.0, self.k / (slots * c.channels)),
             plain_offsets=np.clip(0.0, lo, hi), rule=c.loss_model, channel=c,
             packet_bits=bits, beacon_bits=beacon_bits,
-            beacon_mcs=int(ch.mcs_index(c.beacon_rate_mbps * 1e6)), frame_slots=self.k,
+            beacon_mcs=self.beacon_mcs, frame_slots=self.k,
             step_slots=slots, beacon_access=view.beacon_access,
             control_paths=self._control_paths(view, followers),
             control_success=lambda d, v2i: view.success(beacon_bits, d, v2i),
@@ -248,7 +258,10 @@ class SchemeRunner:
         if qp is None or "h" not in qp:
             return []
         out = []
-        h_inv = np.linalg.inv(qp["h"])
+        key = qp["h"].tobytes()
+        if self._h is None or self._h[0] != key or self._h[1].shape != qp["h"].shape:
+            self._h = key, np.linalg.inv(qp["h"])
+        h_inv = self._h[1]
         t = dt * np.arange(1, horizon + 1)
         pred = self.topology.predecessor
         for k, i in enumerate(qp["f"]):
@@ -256,10 +269,12 @@ class SchemeRunner:
             accel = max(abs(float(view.accel[j])) if j >= 0 else 0.0,
                         self.cfg.stale_accel_mps2)
             wp, wv = float(qp["wp"][k]), float(qp["wv"][k])
+            if (wp, wv, accel) not in self._stale:
+                self._stale[wp, wv, accel] = stale_cost(wp, wv, t, accel)
             out.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k], wp, wv,
                                     self.controller.gp, self.controller.gv,
                                     int(self.member[i]), int(i), j,
-                                    stale_cost(wp, wv, t, accel)))
+                                    self._stale[wp, wv, accel]))
         return out
 
     # -- the schemes --------------------------------------------------------------

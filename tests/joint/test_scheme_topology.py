@@ -25,3 +25,27 @@ def test_followers_take_the_predecessor_of_the_topology_in_force(lane_merge):
     runner.topology = roster.topology.with_predecessor(head, tail, 0)
     after = runner._followers(view, T, config.simulation.step_s)
     assert after[0].node == head and after[0].predecessor == tail
+
+
+def test_followers_inverse_and_stale_cost_follow_a_changed_qp(straight_road):
+    """The scheme keeps H^-1 and S_f from the step before while they hold: a new Hessian
+    or a new predecessor acceleration gives the new values."""
+    from dynaroute_sumo.joint.optimizer import stale_cost
+
+    config = load_scenario(straight_road)
+    roster = Roster.from_config(config)
+    T, dt = 20, config.simulation.step_s
+    h = np.eye(T)[None] * 2.0
+    qp = {"f": np.array([1]), "h": h, "r_p": np.zeros((1, T)), "r_v": np.zeros((1, T)),
+          "wp": np.ones(1), "wv": np.ones(1)}
+    controller = SimpleNamespace(last_qp=qp, gp=np.eye(T), gv=np.eye(T))
+    runner = SchemeRunner(config, roster, controller)
+    view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
+    first = runner._followers(view, T, dt)[0]
+    assert np.allclose(first.h_inv, np.eye(T) / 2.0)
+    qp["h"] = np.eye(T)[None] * 4.0
+    view.accel[0] = 3.0  # the predecessor brakes hard: more than stale_accel_mps2
+    second = runner._followers(view, T, dt)[0]
+    assert np.allclose(second.h_inv, np.eye(T) / 4.0)
+    t = dt * np.arange(1, T + 1)
+    assert second.stale_cost == stale_cost(1.0, 1.0, t, 3.0) > first.stale_cost
