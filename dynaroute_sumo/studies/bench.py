@@ -244,12 +244,16 @@ JOINT_SETTINGS = (("nsga3", 1, 56), ("nsga2", 1, 20), ("nsga2", 1, 56), ("nsga3"
 # the default setting deciding only every this many steps (joint.period_steps), on the
 # straight road and the multi-hop set-up (scripts/joint_period.py measures what it loses)
 JOINT_PERIODS = (2,)
+# the default setting with the follower model multiplied by BLAS (joint.products, opt-in:
+# not the reference bits; scripts/joint_products.py measures what it changes)
+JOINT_PRODUCTS = ("blas",)
 
 
 def joint_tradeoff(scenario_dir: Path) -> dict:
     """The joint scheme on 10 s of the straight road per (algorithm, generations,
-    population), and with the default setting on experiment 1's multi-hop set-up:
-    median step and optimiser time against the front it keeps and the Y it executes."""
+    population), and with the default setting on experiment 1's multi-hop set-up (also
+    with ``JOINT_PERIODS`` and ``JOINT_PRODUCTS``, on both roads): median step and
+    optimiser time against the front it keeps and the Y it executes."""
     import pandas as pd
 
     from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
@@ -263,6 +267,10 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
         setting = {**runs[0][1], "period_steps": period}
         runs.append((f"{runs[0][0]} period {period}", setting, {}))
         runs.append((f"multihop {runs[0][0]} period {period}", setting, multihop))
+    for products in JOINT_PRODUCTS:
+        setting = {**runs[0][1], "products": products}
+        runs.append((f"{runs[0][0]} {products}", setting, {}))
+        runs.append((f"multihop {runs[0][0]} {products}", setting, multihop))
     for key, setting, condition in runs:
         config = load_scenario(scenario_dir, extra=deep_merge(condition, {
             "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
@@ -562,7 +570,8 @@ def _print(report: dict, out: Path) -> None:
               f"{f['max']:.1f}), comm {c['median']:.3f} ms/step, {r['packets']} packets")
     _print_relays(report)
     print("joint scheme, 10 s straight road (algorithm generations x population per step; "
-          "multihop: experiment 1's multi-hop set-up; period: joint.period_steps):")
+          "multihop: experiment 1's multi-hop set-up; period: joint.period_steps; blas: "
+          "joint.products):")
     for key, r in report["joint"].items():
         print(f"  {key:29s} step {r['step_ms_median']:6.2f} ms, optimiser "
               f"{r['optimiser_ms_median']:5.2f} ms, front {r['front_size_median']:4.0f} points, "
