@@ -79,6 +79,8 @@ joint() {
     cp "$tmp/joint_budget_curve.md" docs/joint_budget_curve.md
     .venv/bin/python scripts/joint_period.py 5 10 2,5 > "$tmp/joint_period.md"
     cp "$tmp/joint_period.md" docs/joint_period.md
+    .venv/bin/python scripts/joint_products.py 2 10 > "$tmp/joint_products.md"
+    cp "$tmp/joint_products.md" docs/joint_products.md
 }
 
 sensitivity() {

@@ -13,10 +13,10 @@ so the draws come in the same order and the result is pymoo's to the bit:
   :func:`cv_then_random` on arrays, the same draws), then
   the crossover's and the mutation's own array functions (``SBX._do``, ``PM._do``),
   wrapped as ``Crossover.do`` and ``Mutation.do`` wrap them; the repair after each;
-- survival: ``ReferenceDirectionSurvival._do`` itself (non-dominated sorting, the
-  hyperplane normalisation it keeps across generations, niching), on a population
-  that holds only indices and objectives (:class:`_Rows`); the feasibility split
-  around it is ``Survival.do``'s.
+- survival: ``ReferenceDirectionSurvival._do``'s steps on the objective array
+  (:class:`ArraySurvival`: non-dominated sorting, the hyperplane normalisation it
+  keeps across generations, niching, each by the pymoo function ``_do`` calls); the
+  feasibility split around it is ``Survival.do``'s.
 
 ``tests/joint/test_evolve.py`` checks the result against pymoo's ``NSGA3`` through
 ask-and-tell, bit for bit, on constructed problems with ties, infeasible points and
@@ -51,26 +51,59 @@ def cv_then_random(cv: np.ndarray, P: np.ndarray, random_state=None) -> np.ndarr
     return S[:, None].astype(int)
 
 
-class _Rows:
-    """The part of a pymoo ``Population`` that ``ReferenceDirectionSurvival._do`` uses:
-    indexing, length, ``get("F")`` and ``set`` (whose attributes nothing here reads)."""
+class ArraySurvival:
+    """pymoo's ``ReferenceDirectionSurvival._do`` on an objective array: the same steps
+    with the same pymoo pieces (moocore's ``pareto_rank`` as pymoo's
+    ``NonDominatedSorting`` calls it, ``HyperplaneNormalization``, which keeps its
+    extreme points across the calls of one run, the compiled perpendicular distance,
+    ``calc_niche_count`` and ``niching`` with the generator), without its population
+    objects and without the ``opt`` it records (no draw, nothing here reads it)."""
 
-    def __init__(self, index: np.ndarray, F: np.ndarray):
-        self.index, self.F = index, F
+    def __init__(self, ref_dirs: np.ndarray):
+        from pymoo.algorithms.moo.nsga3 import HyperplaneNormalization
+        from pymoo.functions import load_function
 
-    def __len__(self) -> int:
-        return len(self.index)
+        self.ref_dirs = ref_dirs
+        self.norm = HyperplaneNormalization(ref_dirs.shape[1])
+        self.distance = load_function("calc_perpendicular_distance")
 
-    def __getitem__(self, item) -> _Rows:
-        item = np.asarray(item, dtype=int)
-        return _Rows(self.index[item], self.F[item])
+    def select(self, F: np.ndarray, n_survive: int, random_state) -> np.ndarray:
+        """Indices into F (n, M) of the survivors, in the order pymoo's ``_do`` returns
+        them."""
+        from moocore import pareto_rank
+        from pymoo.algorithms.moo.nsga3 import calc_niche_count, niching
 
-    def get(self, key: str) -> np.ndarray:
-        assert key == "F", key
-        return self.F
-
-    def set(self, *args) -> _Rows:
-        return self
+        ranks = pareto_rank(F.astype(float))
+        fronts, n_ranked = [], 0
+        for r in range(ranks.max() + 1):  # NonDominatedSorting.do's n_stop_if_ranked
+            fronts.append(np.where(ranks == r)[0])
+            n_ranked += len(fronts[-1])
+            if n_ranked >= n_survive:
+                break
+        self.norm.update(F, nds=fronts[0])
+        ideal, nadir = self.norm.ideal_point, self.norm.nadir_point
+        order = np.concatenate(fronts)
+        F = F[order]
+        # associate_to_niches
+        utopian = ideal - 0.0
+        denom = nadir - utopian
+        denom[denom == 0] = 1e-12
+        dist = self.distance((F - utopian) / denom, self.ref_dirs)
+        niche = np.argmin(dist, axis=1)
+        to_niche = dist[np.arange(F.shape[0]), niche]
+        if len(order) <= n_survive:
+            return order
+        start = len(order) - len(fronts[-1])  # the splitting front, in the new order
+        last = np.arange(start, len(order))
+        if len(fronts) == 1:
+            until, n_remaining = np.array([], dtype=int), n_survive
+            count = np.zeros(len(self.ref_dirs), dtype=int)
+        else:
+            until, n_remaining = np.arange(start), n_survive - start
+            count = calc_niche_count(len(self.ref_dirs), niche[until])
+        chosen = niching(last, n_remaining, count, niche[last], to_niche[last],
+                         random_state=random_state)
+        return order[np.concatenate((until, last[chosen].tolist())).astype(int)]
 
 
 def _cv(G: np.ndarray) -> np.ndarray:
@@ -109,10 +142,8 @@ class ArrayNSGA3:
     def run(self, problem, X0: np.ndarray, evaluate, repair, generations: int, seed: int,
             evaluated: tuple[np.ndarray, np.ndarray] | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        from pymoo.algorithms.moo.nsga3 import ReferenceDirectionSurvival
-
         random_state = np.random.default_rng(seed)
-        survival = ReferenceDirectionSurvival(self.ref_dirs)  # its normalisation persists
+        survival = ArraySurvival(self.ref_dirs)  # its normalisation persists
         if evaluated is None:
             X = repair(np.array(X0, dtype=float))
             F, G = evaluate(X)
@@ -137,9 +168,8 @@ class ArrayNSGA3:
         infeasible = np.where(~(cv <= 0.0))[0]
         infeasible = infeasible[np.argsort(cv[infeasible])]
         if len(feasible):
-            kept = survival._do(problem, _Rows(feasible, F[feasible]),
-                                n_survive=min(len(feasible), n_survive),
-                                random_state=random_state).index
+            kept = feasible[survival.select(F[feasible], min(len(feasible), n_survive),
+                                            random_state)]
         else:
             kept = np.zeros(0, dtype=int)
         keep = np.concatenate([kept, infeasible[:n_survive - len(kept)]]).astype(int)

@@ -120,3 +120,31 @@ def test_an_infeasible_tie_goes_to_the_first_without_a_draw():
     a, b = np.random.default_rng(3), np.random.default_rng(3)
     assert cv_then_random(cv, P, random_state=a)[:, 0].tolist() == [1, 2, 3, 0]
     assert a.random() == b.random()  # no feasible pair: nothing drawn
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_array_survival_is_pymoos_reference_direction_survival(seed):
+    """ArraySurvival.select against ReferenceDirectionSurvival._do over five consecutive
+    calls (its normalisation carries over): same survivors in the same order, the
+    generator left in the same state; populations with many fronts, duplicated points
+    and points on a grid (ties in the niches' distances)."""
+    from pymoo.algorithms.moo.nsga3 import ReferenceDirectionSurvival
+    from pymoo.core.population import Population
+
+    from dynaroute_sumo.joint.evolve import ArraySurvival
+
+    draw = np.random.default_rng(seed)
+    ours, theirs = ArraySurvival(REF), ReferenceDirectionSurvival(REF)
+    rng_a, rng_b = np.random.default_rng(seed + 100), np.random.default_rng(seed + 100)
+    for call in range(5):
+        n = int(draw.integers(20, 120))
+        F = draw.random((n, 3)) * [1.0, 10.0, 0.1]
+        if call % 2:
+            F = np.round(F * 4) / 4  # a grid: duplicates and equal distances
+        F[: n // 5] = F[n // 5: 2 * (n // 5)]  # duplicated rows
+        n_survive = int(draw.integers(5, n + 10))
+        got = ours.select(F, n_survive, rng_a)
+        pop = Population.new(X=np.arange(n)[:, None].astype(float), F=F)
+        want = theirs._do(None, pop, n_survive=n_survive, random_state=rng_b)
+        assert np.array_equal(got, want.get("X")[:, 0].astype(int))
+        assert rng_a.bit_generator.state == rng_b.bit_generator.state
