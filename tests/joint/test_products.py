@@ -83,3 +83,15 @@ def test_products_field_defaults_to_einsum_and_is_checked():
     with pytest.raises(ConfigError) as err:
         load_scenario(SCENARIO, extra={"joint": {"products": "gemm"}})
     assert err.value.field_name == "joint.products"
+
+
+@pytest.mark.parametrize("args", [["x"], ["1", "1", "nowhere"], ["0"]])
+def test_products_script_rejects_bad_arguments_in_one_line(args):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "joint_products.py"
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True,
+                          text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("joint_products: error:") and proc.stderr.count("\n") == 1
