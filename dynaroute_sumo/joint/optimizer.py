@@ -143,6 +143,7 @@ class JointInstance:
     control_success: callable = None
     control_attempts: int = 1
     n_vehicles: int = 10**9  # nodes from this index on are RSUs
+    products: str = "einsum"  # joint.products: "blas" multiplies the follower model by matmul
 
     def __post_init__(self) -> None:
         if self.heading is None:
@@ -188,7 +189,8 @@ def _stacked(inst: JointInstance) -> dict:
     return cached
 
 
-def follower_response(inst: JointInstance, offsets: np.ndarray
+def follower_response(inst: JointInstance, offsets: np.ndarray,
+                      shift: tuple[np.ndarray, np.ndarray] | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(J_track (n,), displacement (n, followers, T+1)) for offsets (n, platoons, 3).
 
@@ -196,15 +198,20 @@ def follower_response(inst: JointInstance, offsets: np.ndarray
     the offsets; J_track is their DMPC cost against the formation's own
     (unshifted) targets, so it is smallest at zero offsets; the displacement is
     how far the predicted positions move, Gamma_p (U*(delta) - U*(0)), with 0 at t = 0.
-    All followers at once (their QP pieces stacked, :func:`_stacked`).
+    All followers at once (their QP pieces stacked, :func:`_stacked`). ``shift``: the
+    platoons' :func:`offsets_shift` at the horizon's times when the caller has it.
     """
     n = offsets.shape[0]
     moved = np.zeros((n, len(inst.followers), len(inst.horizon_t) + 1))
     if not inst.followers:
         return np.zeros(n), moved
     st = _stacked(inst)
-    dp, dv = offsets_shift(offsets[:, st["platoon"]], inst.horizon_t)  # (n, F, T)
+    if shift is None:
+        shift = offsets_shift(offsets, inst.horizon_t)
+    dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
     rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+    if inst.products == "blas":
+        return _follower_response_blas(st, rp, rv, moved)
     g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
@@ -212,6 +219,20 @@ def follower_response(inst: JointInstance, offsets: np.ndarray
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
              + st["c0"]).sum(axis=1)
     moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
+    return total, moved
+
+
+def _follower_response_blas(st: dict, rp: np.ndarray, rv: np.ndarray, moved: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`follower_response`'s products by matmul (``joint.products = "blas"``), one
+    (n, T) x (T, T) product per follower, in the layout (followers, n, T)."""
+    wp, wv = st["wp"][:, :, None], st["wv"][:, :, None]  # (F, 1, 1)
+    g = 2.0 * (wp * (rp.transpose(1, 0, 2) @ st["gp"]) + wv * (rv.transpose(1, 0, 2) @ st["gv"]))
+    U = -(g @ st["h_inv"])  # (F, n, T); H symmetric
+    hu = U @ st["h"].transpose(0, 2, 1)
+    total = (0.5 * np.sum(U * hu, axis=2) + (U @ st["g0"][:, :, None])[..., 0]
+             + st["c0"][:, None]).sum(axis=0)
+    moved[:, :, 1:] = ((U + st["u0"][:, None]) @ st["gp"].transpose(0, 2, 1)).transpose(1, 0, 2)
     return total, moved
 
 
@@ -246,13 +267,15 @@ def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.n
     is_f = row >= 0
     if not is_f.any():
         return pos
-    u = np.clip(t / inst.step_s, 0.0, moved.shape[-1] - 1 - 1e-9)
+    n, rows, width = moved.shape
+    u = np.minimum(np.maximum(t / inst.step_s, 0.0), width - 1 - 1e-9)
     lo = np.floor(u).astype(int)
     w = u - lo
-    n_idx = np.broadcast_to(np.arange(moved.shape[0]).reshape((-1,) + (1,) * (nodes.ndim - 1)),
-                            nodes.shape)
-    r = np.where(is_f, row, 0)
-    shift = moved[n_idx, r, lo] * (1 - w) + moved[n_idx, r, lo + 1] * w
+    # moved[individual, row, lo] by flat index (moved is C-contiguous)
+    at = (np.arange(n).reshape((-1,) + (1,) * (nodes.ndim - 1)) * rows
+          + np.where(is_f, row, 0)) * width + lo
+    flat = moved.reshape(-1)
+    shift = flat.take(at) * (1 - w) + flat.take(at + 1) * w
     return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
 
 
@@ -291,34 +314,49 @@ def decode(inst: JointInstance, X: np.ndarray
     return choice, hold, code, X[:, 3 * G:].reshape(len(X), inst.n_platoons, 3)
 
 
-def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
-    """Objectives of a population: Y, J_track, J_comm (n,) and per-packet success P (n, G)."""
+def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
+             ) -> dict[str, np.ndarray]:
+    """Objectives of a population: Y, J_track, J_comm (n,), per-packet success P (n, G),
+    P_fresh (n, followers) and the gap constraint G (n,) (:func:`gap_violation`).
+
+    ``blocks``: row indices where a new population starts. Every objective of a row is
+    computed from that row alone, except that the product of J_comm over 8 or more
+    followers (BLAS) may round a row differently with other rows beside it; each block's
+    is taken on its own rows, so stacking populations into one call gives each row the
+    bits it has when its population is evaluated alone."""
     choice, hold, code, offsets = decode(inst, X)
     n, G = choice.shape
-    j_track, moved = follower_response(inst, offsets)
+    shift = offsets_shift(offsets, inst.horizon_t)  # (n, P, T): followers' and the gap's
+    j_track, moved = follower_response(inst, offsets, shift)
     frame, channel = code // inst.channels, code % inst.channels
     tab = _packet_tables(inst)
     sender = tab["sender"]
     hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
     snd = np.broadcast_to(sender, (n, G))
-    p_s, p_r = _displace(inst, moved, snd, t), _displace(inst, moved, hop, t)
+    ends = _displace(inst, moved, np.concatenate([snd, hop], axis=1),
+                     np.concatenate([t, t], axis=1))  # the first hops' senders, receivers
+    p_s, p_r = ends[:, :G], ends[:, G:]
     d = np.hypot(*(p_r - p_s).transpose(2, 0, 1))
     ok = (t + inst.frame_s <= tab["lifetime"] + 1e-9) & (t >= tab["release"] - 1e-9)
     ok &= d <= np.where(v2i, inst.reach_v2i, inst.reach_v2v)
-    # Coupling: one radio per node and frame; same frame and channel interfere.
+    # Coupling: one radio per node and frame; same frame and channel interfere (N of eq.
+    # 17, which the SINR rule does not use). Packet g against the earlier packets h < g.
     n_cont = np.ones((n, G))
-    for g in range(G):
-        for h in range(g):
-            same = (hold[:, g] == hold[:, h]) & (frame[:, g] == frame[:, h]) & ok[:, h]
-            radio = (snd[:, g] == snd[:, h]) | (snd[:, g] == hop[:, h]) \
-                | (hop[:, g] == snd[:, h]) | (hop[:, g] == hop[:, h])
-            ok[:, g] &= ~(same & radio)
-            cochannel = same & (channel[:, g] == channel[:, h]) & ~radio
-            near_g = np.hypot(*(p_s[:, h] - p_r[:, g]).T) <= inst.interference_m
-            near_h = np.hypot(*(p_s[:, g] - p_r[:, h]).T) <= inst.interference_m
-            n_cont[:, g] += cochannel & near_g
-            n_cont[:, h] += cochannel & near_h
+    for g in range(1, G):
+        same = (hold[:, g, None] == hold[:, :g]) & (frame[:, g, None] == frame[:, :g]) \
+            & ok[:, :g]
+        radio = (snd[:, g, None] == snd[:, :g]) | (snd[:, g, None] == hop[:, :g]) \
+            | (hop[:, g, None] == snd[:, :g]) | (hop[:, g, None] == hop[:, :g])
+        ok[:, g] &= ~np.any(same & radio, axis=1)
+        if inst.rule != "sinr":
+            cochannel = same & (channel[:, g, None] == channel[:, :g]) & ~radio
+            near_g = np.hypot(*(p_s[:, :g] - p_r[:, g, None]).transpose(2, 0, 1)) \
+                <= inst.interference_m
+            near_h = np.hypot(*(p_s[:, g, None] - p_r[:, :g]).transpose(2, 0, 1)) \
+                <= inst.interference_m
+            n_cont[:, g] += np.sum(cochannel & near_g, axis=1)
+            n_cont[:, :g] += cochannel & near_h
     if inst.rule == "sinr":
         p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
                      0.0)
@@ -326,8 +364,11 @@ def evaluate(inst: JointInstance, X: np.ndarray) -> dict[str, np.ndarray]:
         p = np.where(ok, inst.success(d, n_cont, v2i), 0.0)
     y = np.sum(inst.discount ** hold * base * p, axis=1)
     p_fresh = fresh_probability(inst, moved, hold, frame, snd, hop, v2i, channel, ok)
-    j_comm = expected_cost(tab["stale"], p_fresh)
-    return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh}
+    edges = (0, *blocks, n)
+    j_comm = np.concatenate([expected_cost(tab["stale"], p_fresh[a:b])
+                             for a, b in zip(edges, edges[1:], strict=False)])
+    return {"Y": y, "J_track": j_track, "J_comm": j_comm, "P": p, "p_fresh": p_fresh,
+            "G": _gap(inst, shift[0])}
 
 
 def _sinr_tables(inst: JointInstance) -> dict:
@@ -513,9 +554,9 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
     if access is not None and len(access):
         slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
         t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
-    a = _displace(inst, moved, np.broadcast_to(me, (n, F)), t)  # (n, F, 2)
-    b = _displace(inst, moved, np.broadcast_to(pred, (n, F)), t)
-    d = np.hypot(*(a - b).transpose(2, 0, 1))
+    ends = _displace(inst, moved, np.broadcast_to(np.concatenate([me, pred]), (n, 2 * F)),
+                     np.concatenate([t, t], axis=1))  # (n, 2F, 2)
+    d = np.hypot(*(ends[:, :F] - ends[:, F:]).transpose(2, 0, 1))
     if access is None or not len(access):  # no slot known: the interference-free beacon
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
@@ -536,8 +577,12 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
 
 def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
     """G <= 0: the offsets leave the first follower 2W + margin from its leader."""
-    dp = offsets_shift(offsets, inst.horizon_t)[0].max(axis=-1)  # (n, P)
-    return (inst.safe_gap - (inst.spacing - dp)).max(axis=1)
+    return _gap(inst, offsets_shift(offsets, inst.horizon_t)[0])
+
+
+def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
+    """:func:`gap_violation` from the platoons' position shifts dp (n, P, T)."""
+    return (inst.safe_gap - (inst.spacing - dp.max(axis=-1))).max(axis=1)
 
 
 def greedy_point(inst: JointInstance) -> np.ndarray:
@@ -578,13 +623,18 @@ def select(Y: np.ndarray, J: np.ndarray, j0: float, j_budget: float, y_tie: floa
 def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     """Indices of the feasible non-dominated points (all points if none is feasible)."""
     ok = np.flatnonzero(CV <= 0) if np.any(CV <= 0) else np.arange(len(F))
-    F = np.round(F, 9)  # equal up to rounding is equal: no point dominated by 1e-12
-    _, first = np.unique(F[ok], axis=0, return_index=True)  # one of each distinct point
-    ok = ok[np.sort(first)]
-    Fk = F[ok]
-    dominated = np.any(np.all(Fk[:, None, :] >= Fk[None, :, :], axis=2)
-                       & np.any(Fk[:, None, :] > Fk[None, :, :], axis=2), axis=1)
-    return ok[~dominated]
+    Fk = np.round(F[ok], 9)  # equal up to rounding is equal: no point dominated by 1e-12
+    # pairwise comparisons, one objective at a time (cheaper than reducing a short axis)
+    ge = np.ones((len(ok), len(ok)), dtype=bool)
+    gt = np.zeros_like(ge)
+    for k in range(Fk.shape[1]):
+        a, b = Fk[:, None, k], Fk[None, :, k]
+        ge &= a >= b
+        gt |= a > b
+    # one of each distinct point, its first occurrence; then the non-dominated ones
+    first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
+    dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
+    return ok[first][~dominated]
 
 
 _front = front_of  # the name the tests used
@@ -670,10 +720,11 @@ class JointOptimizer:
             X[:, free] = Xf
             return X
 
-        def objectives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            ev = evaluate(inst, X)
+        def objectives(X: np.ndarray, blocks: tuple[int, ...] = ()
+                       ) -> tuple[np.ndarray, np.ndarray]:
+            ev = evaluate(inst, X, blocks)
             F = np.column_stack([-ev["Y"], ev["J_track"], ev["J_comm"]])
-            return F, gap_violation(inst, decode(inst, X)[3])
+            return F, ev["G"]
 
         def repair(Xf: np.ndarray) -> np.ndarray:
             Xf[:, integer] = np.rint(Xf[:, integer])
@@ -689,14 +740,17 @@ class JointOptimizer:
         X = np.stack([x_fixed, near_plain, plain])
         key = (free_routing, free_offsets)
         array_nsga3 = len(free) and self.algorithm != "nsga2"
-        F, G_raw = objectives(X)
         if array_nsga3:
-            # pymoo's initialisation repairs the sample and evaluates it in a call of its
-            # own: not with the three points above, since a row's objectives may depend on
-            # the rows beside it in the last bits (BLAS products over 8 or more followers)
+            # pymoo's initialisation repairs the sample and evaluates it: in one call with
+            # the three points above, as two populations (``evaluate``'s blocks), so that
+            # each row gets the bits of a call of its own
             sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
                                      dtype=float))
-            sample_fg = evaluate_free(sample)
+            F, G_raw = objectives(np.vstack([X, full(sample)]), blocks=(len(X),))
+            sample_fg = F[len(X):], G_raw[len(X):, None]
+            F, G_raw = F[:len(X)], G_raw[:len(X)]
+        else:
+            F, G_raw = objectives(X)
         F0 = F[2]  # J_0, the budget's reference: the greedy point
         X, F, CV = X[:2], F[:2], np.maximum(G_raw[:2], 0.0)
         if len(free):
