@@ -187,6 +187,31 @@ class LinkGraph:
                                      self._distance, self.nodes, _constants(self.channel),
                                      self.horizon_s))
 
+    # Graphs up to this many edges compute every staying time at the first ask of
+    # :meth:`staying_of` (its per-call cost would exceed the whole array's).
+    STAYING_WHOLE = 4096
+
+    def staying_of(self, edges) -> np.ndarray:
+        """``staying_time_s[edges]``, computed for those edges alone in a large graph whose
+        full array is not read yet (a router valuing one hop reads one edge of ~10^5); each
+        value is computed as the full array computes it, so the bits are the same."""
+        edges = np.asarray(edges, dtype=np.int64)
+        if "staying_time_s" in vars(self) or self.n_edges <= self.STAYING_WHOLE:
+            return self.staying_time_s[edges]
+        n_pairs = len(self.pair_i)
+        if self._order is None:
+            pair, forward = edges, np.ones(len(edges), dtype=bool)
+        else:
+            at = self._order[edges]
+            forward = at < n_pairs
+            pair = np.where(forward, at, at - n_pairs)
+        i, j = self.pair_i[pair], self.pair_j[pair]
+        offset = _offset(i, j, self.nodes.position)
+        nv = self.nodes.n_vehicles
+        ij, ji = _staying(i, j, offset, (i >= nv) | (j >= nv), np.hypot(*offset),
+                          self.nodes, _constants(self.channel), self.horizon_s)
+        return np.where(forward, ij, ji)
+
     def platoon_links(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(src, dst, distance [m]) of the links among the first ``n`` vehicles (the
         platoon's, V2V), in the graph's (src, dst) order, computed for those links only."""

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property, lru_cache
 from typing import Protocol
 
 import numpy as np
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.linkgraph import LinkGraph
 from dynaroute_sumo.config import PATH_FACTORS, ChannelConfig, DataConfig
 from dynaroute_sumo.routing import metrics as m
@@ -70,16 +71,47 @@ class RoutingView:
         self.status = m.vehicle_status(self.heard_queue, self.data.processing_limit)
         self.has_room = self.heard_queue < self.data.q_max * self.channel.channels
         self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
-        self.n_path = m.neighbour_relays(links.src, links.dst, self.status)
         self.reliability = m.relay_reliability(self.relayed, self.received)
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
-        # Expected contention at each node: its neighbours holding packets, spread
-        # over the channels (N of eq. 17 is the number of same-channel senders).
-        busy = (self.heard_queue[links.src] > 0).astype(float)
-        self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
-            / self.channel.channels
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+        self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
+        self._into_rsu: dict[int, float] | None = None  # edge -> staying time
+
+    # n_path and contention are over every link of the graph and made from the heard
+    # state alone (fixed for the view's life): computed when first read (a step whose
+    # packets all go straight to an RSU reads neither).
+    @cached_property
+    def n_path(self) -> np.ndarray:
+        return m.neighbour_relays(self.links.src, self.links.dst, self.status)
+
+    @cached_property
+    def contention(self) -> np.ndarray:
+        # Expected contention at each node: its neighbours holding packets, spread
+        # over the channels (N of eq. 17 is the number of same-channel senders).
+        links = self.links
+        busy = (self.heard_queue[links.src] > 0).astype(float)
+        return 1.0 + np.bincount(links.dst, weights=busy, minlength=len(links.nodes.names)) \
+            / self.channel.channels
+
+    def nominal_slots(self, size_bits: int) -> np.ndarray:
+        """``metrics.nominal_slots`` of a ``size_bits``-bit packet (kept per size)."""
+        got = self._nominal.get(size_bits)
+        if got is None:
+            got = self._nominal[size_bits] = m.nominal_slots(size_bits, self.channel, self.data)
+        return got
+
+    def staying_into_rsu(self, edge: int) -> float:
+        """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
+        hops): at the first ask those of every edge into an RSU, on one array, and only
+        those (``LinkGraph.staying_of``; another edge is computed alone)."""
+        if self._into_rsu is None:
+            links = self.links
+            edges = np.flatnonzero(links.dst >= links.nodes.n_vehicles)
+            self._into_rsu = dict(zip(edges.tolist(), links.staying_of(edges).tolist(),
+                                      strict=True))
+        got = self._into_rsu.get(edge)
+        return got if got is not None else float(self.links.staying_of([edge])[0])
 
     def is_neighbour(self, i: int, j: int) -> bool:
         """Whether the link graph has the link i -> j (i's out-neighbours kept as a set)."""
@@ -103,8 +135,61 @@ class RoutingView:
     def success(self, size_bits, distance, v2i, n_contending=1) -> np.ndarray:
         """Eq. 18 for one packet over a link with N contending senders (under the SINR
         rule: at the link's MCS, ``metrics.hop_success``)."""
+        if self.channel.loss_model == "sinr" and isinstance(v2i, bool):
+            return _sinr_hop_success(size_bits, distance, v2i, self.channel)
         return m.hop_success(size_bits, distance, v2i, n_contending, self.channel, self.data,
                              self.varpi_v2v, self.varpi_v2i)[0]
+
+
+@dataclass(frozen=True)
+class _SinrHop:
+    """What eq. 18 under the SINR rule reads of the channel for one link kind and packet
+    size, computed once (:func:`_sinr_hop_success`)."""
+
+    l0_m: float  # L_0 of the link kind
+    signal0_dbm: float  # P_TX + G
+    loss0_db: float  # 20 log10(4 pi f_c / c), eq. 10's constant term
+    noise_dbm: float
+    floor_db: float  # 10 log10 of the noise power in mW (eq. 11 without interference)
+    threshold_db: np.ndarray  # per MCS, with the receiver's margin
+    slots: np.ndarray  # K per MCS
+    goodput: np.ndarray  # size / (K tau) per MCS
+
+
+@lru_cache(maxsize=64)
+def _sinr_hop(channel: ChannelConfig, v2i: bool, size_bits: int) -> _SinrHop:
+    c = channel
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    k = ch._slots_per_mcs(float(size_bits), c.slot_s)
+    return _SinrHop(
+        l0_m=c.l0_v2i_m if v2i else c.l0_v2v_m,
+        signal0_dbm=float(c.tx_power_dbm + np.where(v2i, c.rsu_antenna_gain_dbi, 0.0)),
+        loss0_db=20.0 * np.log10(4.0 * np.pi * c.carrier_hz / ch.SPEED_OF_LIGHT_MPS),
+        noise_dbm=noise, floor_db=ch.mw_to_dbm(ch.dbm_to_mw(noise) + np.asarray(0.0)),
+        threshold_db=ch.MCS_SINR_THRESHOLD_DB + c.implementation_margin_db, slots=k,
+        goodput=np.asarray(float(size_bits))[..., None] / (k * c.slot_s))
+
+
+def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig):
+    """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
+    kind (``v2i``): the same operations in the same order on the same shapes
+    (``metrics.link_sinr_db``, ``channel.sinr_rule_success``), with what depends on the
+    channel alone computed once; a router values single hops, where numpy's per-call
+    cost is most of the time."""
+    h = _sinr_hop(channel, v2i, size_bits)
+    c = channel
+    d = np.maximum(np.hypot(distance, h.l0_m), c.min_distance_m)
+    loss = h.loss0_db + 20.0 * np.log10(d) + c.eta_los_db  # eq. 10
+    sinr = h.signal0_dbm - loss - h.floor_db  # eq. 11, interference-free
+    s = np.asarray(sinr)[..., None]
+    signal = s + h.noise_dbm + 0.0
+    gap = np.maximum(h.threshold_db - s, ch.MCS_SENSITIVITY_DBM - signal)
+    success = np.exp(-(10.0 ** (gap / 10.0)))  # per MCS (channel.fading_success)
+    best = np.argmax(h.goodput * success ** h.slots, axis=-1)  # channel.best_mcs
+    if np.ndim(best) == 0:
+        return success[..., best] ** h.slots[best]
+    per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
+    return per_slot ** h.slots[best]
 
 
 class Packet(Protocol):
@@ -305,7 +390,7 @@ class DynaRouteRouter:
         z = view.index.get(packet.destination)
         if z is None:
             return np.zeros(0, int), np.zeros(0), None
-        links, data = view.links, view.data
+        data = view.data
         terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         speeds = np.array(packet.speeds + [float(view.speed[i])])
@@ -313,7 +398,7 @@ class DynaRouteRouter:
         if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
             self.direct = True
             sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
-            factors = {"staying_time": min(float(links.staying_time_s[direct]), remaining),
+            factors = {"staying_time": min(view.staying_into_rsu(direct), remaining),
                        "node_weight": 1.0, "direction_ratio": 1.0,
                        "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
                        "success_probability": terms.p_direct}
@@ -397,7 +482,9 @@ class _HopTerms:
 
     direct: int | None  # edge i -> z, if any
     p_direct: float | None  # eq. 18 straight to z (None: z not a neighbour)
-    j: np.ndarray  # the vehicles with room among i's neighbours (visited ones included)
+    # the vehicles with room among i's neighbours (visited ones included); None when the
+    # packet goes straight to z (they are not valued)
+    j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
     node_weight: np.ndarray | None = None  # eq. 20
     direction: np.ndarray | None = None  # eq. 15
@@ -416,23 +503,25 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         return got
     links, data = view.links, view.data
     pos, vel = links.nodes.position, links.nodes.velocity
-    edges = view.out_edges(i)
-    dst = links.dst[edges]
-    direct = edges[dst == z]
-    direct = int(direct[0]) if len(direct) else None
-    k = m.nominal_slots(size_bits, view.channel, data)
+    lo, hi = int(view.bounds[i]), int(view.bounds[i + 1])
+    at = lo + int(np.searchsorted(links.dst[lo:hi], z))  # i's out-edges, sorted by dst
+    direct = at if at < hi and links.dst[at] == z else None
+    k = view.nominal_slots(size_bits)
     wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
     p_i = pos[i] + vel[i] * wait_i
     p_direct = None
     if direct is not None:
         p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
+    if p_direct is not None and p_direct >= data.direct_min_prob:
+        got = cache[key] = _HopTerms(direct, p_direct, None)
+        return got  # sent straight to z: the relays are not valued
+    edges = view.out_edges(i)
+    dst = links.dst[edges]
     edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
     got = cache[key] = _HopTerms(direct, p_direct, links.dst[edges])
-    if p_direct is not None and p_direct >= data.direct_min_prob:
-        return got  # sent straight to z: the relays are not valued
     j = got.j
     p_j = pos[j] + vel[j] * wait_i
-    got.staying = links.staying_time_s[edges]
+    got.staying = links.staying_of(edges)
     got.node_weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
                                     data.kappa1, data.kappa2, data.kappa3)
     got.direction = m.direction_ratio(p_j, p_i, pos[z])

@@ -153,3 +153,29 @@ def test_link_expiration_time_sums_as_einsum_does():
     for a, b in ((p, v), (v, v), (p, p)):
         assert (_dot(a[:, 0], a[:, 1], b[:, 0], b[:, 1]).tobytes()
                 == np.einsum("ij,ij->i", a, b).tobytes())
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_staying_of_some_edges_is_the_full_arrays_entries_bit_for_bit(dense):
+    """LinkGraph.staying_of computes a large graph's staying times for the edges asked
+    alone (the full array stays unread) and gives the full array's bits, in both
+    directions of a mirrored link, for V2V and V2I edges, headings apart and alike."""
+    rng = np.random.default_rng(5)
+    n = 260
+    xy = np.column_stack([rng.uniform(0, 3000, n), rng.choice([-3.2, 0.0, 3.2], n)])
+    v = np.column_stack([rng.uniform(15, 35, n), rng.normal(0, 1, n)])
+    v[::9] *= -1.0  # some oncoming
+    v[::17, 1] = 0.0
+    nodes = _nodes(xy, v, rsu=[[500.0, 15.0], [1500.0, 15.0], [2500.0, 15.0]])
+    make = lambda: build_link_graph(nodes, table1_channel(), 30.0, dense=dense)  # noqa: E731
+    links = make()
+    assert links.n_edges > links.STAYING_WHOLE
+    edges = np.concatenate([rng.choice(links.n_edges, 500, replace=False),
+                            np.flatnonzero(links.dst >= n)])
+    some = links.staying_of(edges)
+    assert "staying_time_s" not in vars(links)
+    full = make().staying_time_s
+    assert some.tobytes() == full[edges].tobytes()
+    assert links.staying_of(edges[:1]).tobytes() == full[edges[:1]].tobytes()
+    links.staying_time_s  # once the full array is read, it is indexed
+    assert links.staying_of(edges).tobytes() == full[edges].tobytes()

@@ -251,3 +251,57 @@ def test_dynaroute_factor_counts_are_the_choices_without_each_factor(relayed):
         assert router.log.changed[f] == int(other != chosen), f
     if relayed == (0, 30, 0, 0):  # A, the proven relay about to leave: eq. 14 decides
         assert router.log.changed["staying_time"] == 1
+
+
+@pytest.mark.parametrize("v2i", [True, False])
+def test_sinr_hop_success_is_hop_success_bit_for_bit(v2i):
+    """The router's eq. 18 under the SINR rule (constants kept per channel, kind and size)
+    gives metrics.hop_success's bits, on arrays and on single distances (0-1,500 m, two
+    channels, 1 ms and 0.2 ms slots: K of 1 to 50 slots at the robust MCS or the next)."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _sinr_hop_success
+
+    rng = np.random.default_rng(3)
+    d = np.concatenate([rng.uniform(0.0, 1500.0, 4000), [0.0, 0.5, 1.0, 5e3]])
+    slots = set()
+    for channel in (table1_channel(loss_model="sinr"),
+                    replace(table1_channel(loss_model="sinr"), implementation_margin_db=2.0,
+                            rsu_antenna_gain_dbi=3.0, tx_power_dbm=23.0, slot_s=2e-4)):
+        for size in (1000, 2400, 8000, 30000):
+            expected, k = m.hop_success(size, d, v2i, 1, channel, DataConfig(), 1.0, 1.0)
+            slots |= set(k.tolist())
+            assert _sinr_hop_success(size, d, v2i, channel).tobytes() == expected.tobytes()
+            for x in d[::50].tolist():
+                one = m.hop_success(size, x, v2i, 1, channel, DataConfig(), 1.0, 1.0)[0]
+                got = _sinr_hop_success(size, x, v2i, channel)
+                assert np.shape(got) == np.shape(one) and float(got) == float(one)
+    assert len(slots) >= 8
+
+
+def test_views_lazy_arrays_and_direct_staying_are_the_eager_values():
+    """n_path and contention, computed when first read, are eq. 20's N^path and the
+    contention formula; staying_into_rsu is the staying time of the edge; a packet sent
+    straight to the RSU keeps no relay terms."""
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _hop_terms
+
+    view = _view(queue=(2, 0, 5, 0))
+    links = view.links
+    assert "n_path" not in vars(view) and "contention" not in vars(view)
+    assert view.n_path.tolist() == m.neighbour_relays(links.src, links.dst,
+                                                      view.status).tolist()
+    busy = (view.heard_queue[links.src] > 0).astype(float)
+    assert view.contention.tolist() == (1.0 + np.bincount(
+        links.dst, weights=busy, minlength=4) / view.channel.channels).tolist()
+    near = _view()
+    near.links.nodes.position[3] = [200.0, 0.0]  # the RSU within i's reach
+    near = RoutingView(build_link_graph(near.links.nodes, near.channel, 30.0), near.data,
+                       near.channel, near.queue, near.relayed, near.received, near.accel,
+                       near.predicted, 0.0, near.varpi_v2v, near.varpi_v2i)
+    edge = _edge(near, 0, 3)
+    assert near.staying_into_rsu(edge) == float(near.links.staying_time_s[edge])
+    terms = _hop_terms(near, 0, 3, 8000)
+    assert terms.direct == edge and terms.p_direct >= near.data.direct_min_prob
+    assert terms.j is None and terms.staying is None
