@@ -45,7 +45,7 @@ from dynaroute_sumo.comm.linkgraph import LinkGraph
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.routing import metrics as m
 from dynaroute_sumo.routing.control_relay import control_next_hop
-from dynaroute_sumo.routing.routers import ROUTERS, RoutingView
+from dynaroute_sumo.routing.routers import ROUTERS, RoutingView, sinr_link_choice
 
 PACKET_COLUMNS = ("id", "flow", "source", "destination", "size_bits", "created_s",
                   "finished_s", "outcome", "reason", "hops", "path", "e2e_delay_s")
@@ -167,14 +167,13 @@ class StepRadio:
     def _links_mcs(self, src: np.ndarray, dst: np.ndarray, bits: int) -> None:
         """The MCS of the links ``src`` -> ``dst`` for ``bits``-bit packets, on one array:
         ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
-        element, as for one link alone."""
+        element, as for one link alone (``routers.sinr_link_choice``)."""
         if not len(src):
             return None
         c, pos, nv = self.channel, self.pos, self.nv
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
-        sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
-        choice = ch.mcs_choice(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        choice = sinr_link_choice(bits, np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
         keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
         self._mcs.update(zip(keys, choice[1].tolist(), strict=True))
         return choice

@@ -77,6 +77,7 @@ class RoutingView:
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
         self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
         self._into_rsu: dict[int, float] | None = None  # edge -> staying time
+        self._direct: dict[int, dict] = {}  # bits -> direct_success's values
 
     # n_path and contention are over every link of the graph and made from the heard
     # state alone (fixed for the view's life): computed when first read (a step whose
@@ -94,6 +95,11 @@ class RoutingView:
         return 1.0 + np.bincount(links.dst, weights=busy, minlength=len(links.nodes.names)) \
             / self.channel.channels
 
+    @cached_property
+    def edges_into_rsu(self) -> np.ndarray:
+        """The edges whose receiver is an RSU (edge order)."""
+        return np.flatnonzero(self.links.dst >= self.links.nodes.n_vehicles)
+
     def nominal_slots(self, size_bits: int) -> np.ndarray:
         """``metrics.nominal_slots`` of a ``size_bits``-bit packet (kept per size)."""
         got = self._nominal.get(size_bits)
@@ -101,14 +107,39 @@ class RoutingView:
             got = self._nominal[size_bits] = m.nominal_slots(size_bits, self.channel, self.data)
         return got
 
+    def direct_success(self, i: int, z: int, size_bits: int) -> float | None:
+        """Eq. 18 of DynaRoute's direct hop i -> RSU z (``_hop_terms``' p_direct at i's
+        queue now) under the SINR rule, from one array: at the first ask of a step (per
+        size) that of every vehicle holding packets to each RSU it links to, each value
+        computed as ``_hop_terms`` computes it alone; None when not among them (i's queue
+        changed since, z not an RSU, or another loss model)."""
+        if self.channel.loss_model != "sinr":
+            return None
+        got = self._direct.get(size_bits)
+        if got is None:
+            got = self._direct[size_bits] = self._direct_all(size_bits)
+        return got.get((i, z, int(self.queue[i])))
+
+    def _direct_all(self, size_bits: int) -> dict[tuple[int, int, int], float]:
+        links, edges = self.links, self.edges_into_rsu
+        edges = edges[self.queue[links.src[edges]] > 0]
+        i, z = links.src[edges], links.dst[edges]
+        pos, vel = links.nodes.position, links.nodes.velocity
+        wait = (self.queue[i] + 1) * self.nominal_slots(size_bits) * self.channel.slot_s
+        px = pos[i, 0] + vel[i, 0] * wait - pos[z, 0]
+        py = pos[i, 1] + vel[i, 1] * wait - pos[z, 1]
+        p = _sinr_hop_success(size_bits, np.hypot(px, py), True, self.channel,
+                              as_single=True)
+        return dict(zip(zip(i.tolist(), z.tolist(), self.queue[i].tolist(), strict=True),
+                        p.tolist(), strict=True))
+
     def staying_into_rsu(self, edge: int) -> float:
         """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
         hops): at the first ask those of every edge into an RSU, on one array, and only
         those (``LinkGraph.staying_of``; another edge is computed alone)."""
         if self._into_rsu is None:
-            links = self.links
-            edges = np.flatnonzero(links.dst >= links.nodes.n_vehicles)
-            self._into_rsu = dict(zip(edges.tolist(), links.staying_of(edges).tolist(),
+            edges = self.edges_into_rsu
+            self._into_rsu = dict(zip(edges.tolist(), self.links.staying_of(edges).tolist(),
                                       strict=True))
         got = self._into_rsu.get(edge)
         return got if got is not None else float(self.links.staying_of([edge])[0])
@@ -143,11 +174,11 @@ class RoutingView:
 
 @dataclass(frozen=True)
 class _SinrHop:
-    """What eq. 18 under the SINR rule reads of the channel for one link kind and packet
-    size, computed once (:func:`_sinr_hop_success`)."""
+    """What eq. 18 under the SINR rule reads of the channel for one packet size, computed
+    once (:func:`sinr_link_choice`); pairs are (V2V, V2I) links."""
 
-    l0_m: float  # L_0 of the link kind
-    signal0_dbm: float  # P_TX + G
+    l0_m: tuple[float, float]  # L_0
+    signal0_dbm: tuple[float, float]  # P_TX + G
     loss0_db: float  # 20 log10(4 pi f_c / c), eq. 10's constant term
     noise_dbm: float
     floor_db: float  # 10 log10 of the noise power in mW (eq. 11 without interference)
@@ -157,39 +188,61 @@ class _SinrHop:
 
 
 @lru_cache(maxsize=64)
-def _sinr_hop(channel: ChannelConfig, v2i: bool, size_bits: int) -> _SinrHop:
+def _sinr_hop(channel: ChannelConfig, size_bits: int) -> _SinrHop:
     c = channel
     noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
     k = ch._slots_per_mcs(float(size_bits), c.slot_s)
     return _SinrHop(
-        l0_m=c.l0_v2i_m if v2i else c.l0_v2v_m,
-        signal0_dbm=float(c.tx_power_dbm + np.where(v2i, c.rsu_antenna_gain_dbi, 0.0)),
+        l0_m=(c.l0_v2v_m, c.l0_v2i_m),
+        signal0_dbm=tuple(float(c.tx_power_dbm + np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
+                          for v2i in (False, True)),
         loss0_db=20.0 * np.log10(4.0 * np.pi * c.carrier_hz / ch.SPEED_OF_LIGHT_MPS),
         noise_dbm=noise, floor_db=ch.mw_to_dbm(ch.dbm_to_mw(noise) + np.asarray(0.0)),
         threshold_db=ch.MCS_SINR_THRESHOLD_DB + c.implementation_margin_db, slots=k,
         goodput=np.asarray(float(size_bits))[..., None] / (k * c.slot_s))
 
 
-def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig):
-    """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
-    kind (``v2i``): the same operations in the same order on the same shapes
-    (``metrics.link_sinr_db``, ``channel.sinr_rule_success``), with what depends on the
-    channel alone computed once; a router values single hops, where numpy's per-call
-    cost is most of the time."""
-    h = _sinr_hop(channel, v2i, size_bits)
+def sinr_link_choice(size_bits: int, distance, v2i, channel: ChannelConfig
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``channel.mcs_choice(metrics.link_sinr_db(distance, v2i, channel), size_bits, ...)``
+    (every MCS's per-slot success, the MCS the sender picks) with the same operations in
+    the same order on the same shapes, and what depends on the channel alone computed
+    once: routers and the packet network value a few links at a time, where numpy's
+    per-call cost is most of the time. ``v2i``: a bool (links all of one kind) or an
+    array."""
+    h = _sinr_hop(channel, size_bits)
     c = channel
-    d = np.maximum(np.hypot(distance, h.l0_m), c.min_distance_m)
+    if isinstance(v2i, bool):
+        l0, signal0 = h.l0_m[v2i], h.signal0_dbm[v2i]
+    else:
+        l0 = np.where(v2i, h.l0_m[1], h.l0_m[0])
+        signal0 = np.where(v2i, h.signal0_dbm[1], h.signal0_dbm[0])
+    d = np.maximum(np.hypot(distance, l0), c.min_distance_m)
     loss = h.loss0_db + 20.0 * np.log10(d) + c.eta_los_db  # eq. 10
-    sinr = h.signal0_dbm - loss - h.floor_db  # eq. 11, interference-free
+    sinr = signal0 - loss - h.floor_db  # eq. 11, interference-free
     s = np.asarray(sinr)[..., None]
     signal = s + h.noise_dbm + 0.0
     gap = np.maximum(h.threshold_db - s, ch.MCS_SENSITIVITY_DBM - signal)
     success = np.exp(-(10.0 ** (gap / 10.0)))  # per MCS (channel.fading_success)
-    best = np.argmax(h.goodput * success ** h.slots, axis=-1)  # channel.best_mcs
+    return success, np.argmax(h.goodput * success ** h.slots, axis=-1)  # channel.best_mcs
+
+
+def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig,
+                      as_single: bool = False):
+    """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
+    kind (``v2i``), from :func:`sinr_link_choice` as ``channel.chosen_success`` makes it.
+    ``as_single``: each element of an array of distances as a call with that distance
+    alone gives it (numpy's ``**`` squares a 0-d array for K = 2, where the C library's
+    pow, which arrays use, rounds otherwise now and then)."""
+    success, best = sinr_link_choice(size_bits, distance, v2i, channel)
+    slots = _sinr_hop(channel, size_bits).slots
     if np.ndim(best) == 0:
-        return success[..., best] ** h.slots[best]
+        return success[..., best] ** slots[best]
     per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
-    return per_slot ** h.slots[best]
+    k = slots[best]
+    if as_single:
+        return np.where(k == 2, np.square(per_slot), per_slot ** k)
+    return per_slot ** k
 
 
 class Packet(Protocol):
@@ -393,16 +446,22 @@ class DynaRouteRouter:
         data = view.data
         terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
-        speeds = np.array(packet.speeds + [float(view.speed[i])])
         direct = terms.direct
         if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
             self.direct = True
-            sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
+            sigma = float(m.velocity_std(np.array(packet.speeds + [float(view.speed[i])]))) \
+                if packet.speeds else 0.0
             factors = {"staying_time": min(view.staying_into_rsu(direct), remaining),
                        "node_weight": 1.0, "direction_ratio": 1.0,
                        "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
                        "success_probability": terms.p_direct}
-            return np.array([z]), np.array([float(_product(factors, data))]), z
+            # Python floats: the same IEEE products as _product's 0-d arrays
+            value = 1.0
+            for name, f in factors.items():
+                if name in data.path_factors:
+                    value = value * f
+            return np.array([z]), np.array([value]), z
+        speeds = np.array(packet.speeds + [float(view.speed[i])])
         keep = _not_visited(view, terms.j, packet.path)
         j = terms.j if keep is None else terms.j[keep]
         if not len(j):
@@ -511,7 +570,9 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     p_i = pos[i] + vel[i] * wait_i
     p_direct = None
     if direct is not None:
-        p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
+        p_direct = view.direct_success(i, z, size_bits)
+        if p_direct is None:
+            p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
     if p_direct is not None and p_direct >= data.direct_min_prob:
         got = cache[key] = _HopTerms(direct, p_direct, None)
         return got  # sent straight to z: the relays are not valued

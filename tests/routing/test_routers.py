@@ -305,3 +305,32 @@ def test_views_lazy_arrays_and_direct_staying_are_the_eager_values():
     terms = _hop_terms(near, 0, 3, 8000)
     assert terms.direct == edge and terms.p_direct >= near.data.direct_min_prob
     assert terms.j is None and terms.staying is None
+
+
+def test_sinr_link_choice_is_mcs_choice_on_the_link_budget_bit_for_bit():
+    """The packet network's MCS per attempt: sinr_link_choice on links of both kinds at
+    once gives channel.mcs_choice(metrics.link_sinr_db(...))'s success and MCS, and
+    _sinr_hop_success(as_single=True) on an array each single distance's value."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _sinr_hop_success, sinr_link_choice
+
+    rng = np.random.default_rng(4)
+    d = rng.uniform(0.0, 1500.0, 5000)
+    v2i = rng.random(5000) < 0.3
+    for channel in (table1_channel(loss_model="sinr"),
+                    replace(table1_channel(loss_model="sinr"), slot_s=2e-4,
+                            implementation_margin_db=2.0, rsu_antenna_gain_dbi=3.0)):
+        noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        for size in (2400, 8000, 30000):
+            success, mcs = ch.mcs_choice(m.link_sinr_db(d, v2i, channel), size, channel.slot_s,
+                                         noise, channel.implementation_margin_db)
+            got = sinr_link_choice(size, d, v2i, channel)
+            assert got[0].tobytes() == success.tobytes() and got[1].tolist() == mcs.tolist()
+            for kind in (True, False):
+                single = [float(m.hop_success(size, x, kind, 1, channel, DataConfig(), 1.0,
+                                              1.0)[0]) for x in d[:600].tolist()]
+                assert _sinr_hop_success(size, d[:600], kind, channel,
+                                         as_single=True).tolist() == single
