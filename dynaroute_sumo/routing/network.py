@@ -87,6 +87,17 @@ def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
     return int(ch.mcs_slots(bits, rate, slot_s)), f"sinr_attempts_{rate / 1e6:g}mbps"
 
 
+def _per_node(index: dict[str, int], counts: dict[str, int]) -> np.ndarray:
+    """``counts`` as an array in graph order (``index``: node -> position), 0 for a node
+    without an entry; entries of nodes not in the graph are left out."""
+    out = np.zeros(len(index), dtype=np.int64)
+    for node, n in counts.items():
+        k = index.get(node)
+        if k is not None:
+            out[k] = n
+    return out
+
+
 class StepRadio:
     """What the SINR rule needs of one step's geometry, computed once (nodes do not move
     within a step): the mean received power at a receiver from every node, in dBm and mW
@@ -334,10 +345,9 @@ class PacketNetwork:
                     self._drop(packet, "no_route", t)
         # Every vehicle's beacon of this step carries its queue at the step's start:
         # that is what its neighbours know of it until the next one (heard_queue).
-        held = np.array([self.held(n) for n in names])
+        held = _per_node(index, {n: self.held(n) for n in self.queues})
         view = RoutingView(links, self.cfg, self.channel, held,
-                           np.array([self.relayed.get(n, 0) for n in names]),
-                           np.array([self.received.get(n, 0) for n in names]),
+                           _per_node(index, self.relayed), _per_node(index, self.received),
                            accel, predicted, t, self.varpi_v2v, self.varpi_v2i,
                            heard_queue=held, heard_at=t)
         self.view = view
@@ -354,6 +364,7 @@ class PacketNetwork:
         data_access: list[tuple[int, int]] = []
         active: dict[int, list[int]] = {}  # access code -> senders busy on it this slot
         C = self.channel.channels
+        wake, never = self._wake, -np.inf
         for slot in range(self.slots):
             now = t + slot * self.channel.slot_s
             g = base + slot
@@ -365,12 +376,13 @@ class PacketNetwork:
             attempts = self._scheduled(g, index) if self.planned else []
             scheduled = {names[a[0]] for a in attempts}
             for node in sorted(self._holding, key=self._rank.__getitem__):
+                if wake.get(node, never) > now:
+                    continue  # (a node waiting for its packets holds some)
                 queues = self.queues[node]
                 if not any(queues):
                     self._holding.discard(node)
                     continue
-                if (self.busy_until.get(node, -1) > g or node in scheduled
-                        or self._wake.get(node, -np.inf) > now):
+                if self.busy_until.get(node, -1) > g or node in scheduled:
                     continue
                 held_for = self.reserved.get(node)
                 if held_for and any(g <= s < g + self._k for s in held_for):
@@ -742,7 +754,9 @@ class PacketNetwork:
                 continue
             if cfg.arrival == "poisson":
                 count = int(self.rng.poisson(cfg.load_pps * self.dt))
-                times = np.sort(t + self.rng.uniform(0, self.dt, count))
+                times = t + self.rng.uniform(0, self.dt, count)
+                if count > 1:
+                    times = np.sort(times)
             else:
                 if source not in self.next_periodic:  # a random phase per source
                     self.next_periodic[source] = t + float(self.rng.uniform(0, cfg.interval_s))
@@ -750,6 +764,8 @@ class PacketNetwork:
                 while self.next_periodic[source] < t + self.dt:
                     times.append(max(self.next_periodic[source], t))
                     self.next_periodic[source] += cfg.interval_s
+            if not len(times):
+                continue
             i = index[source]
             if cfg.destination_rsu >= 0:
                 dest = rsu_names[cfg.destination_rsu]

@@ -110,9 +110,10 @@ class RoutingView:
     def direct_success(self, i: int, z: int, size_bits: int) -> float | None:
         """Eq. 18 of DynaRoute's direct hop i -> RSU z (``_hop_terms``' p_direct at i's
         queue now) under the SINR rule, from one array: at the first ask of a step (per
-        size) that of every vehicle holding packets to each RSU it links to, each value
-        computed as ``_hop_terms`` computes it alone; None when not among them (i's queue
-        changed since, z not an RSU, or another loss model)."""
+        size) that of every vehicle holding packets to each RSU it links to, at its queue
+        then and every shorter one (its queue shrinks as it sends), each value computed as
+        ``_hop_terms`` computes it alone; None when not among them (i's queue grew since,
+        z is not an RSU, or another loss model)."""
         if self.channel.loss_model != "sinr":
             return None
         got = self._direct.get(size_bits)
@@ -123,15 +124,18 @@ class RoutingView:
     def _direct_all(self, size_bits: int) -> dict[tuple[int, int, int], float]:
         links, edges = self.links, self.edges_into_rsu
         edges = edges[self.queue[links.src[edges]] > 0]
+        held = self.queue[links.src[edges]]
+        edges = np.repeat(edges, held)  # one row per (edge, queue length 1 ... held)
+        queue = np.arange(len(edges)) - np.repeat(np.cumsum(held) - held, held) + 1
         i, z = links.src[edges], links.dst[edges]
         pos, vel = links.nodes.position, links.nodes.velocity
-        wait = (self.queue[i] + 1) * self.nominal_slots(size_bits) * self.channel.slot_s
+        wait = (queue + 1) * self.nominal_slots(size_bits) * self.channel.slot_s
         px = pos[i, 0] + vel[i, 0] * wait - pos[z, 0]
         py = pos[i, 1] + vel[i, 1] * wait - pos[z, 1]
         p = _sinr_hop_success(size_bits, np.hypot(px, py), True, self.channel,
                               as_single=True)
-        return dict(zip(zip(i.tolist(), z.tolist(), self.queue[i].tolist(), strict=True),
-                        p.tolist(), strict=True))
+        return dict(zip(zip(i.tolist(), z.tolist(), queue.tolist(), strict=True), p.tolist(),
+                        strict=True))
 
     def staying_into_rsu(self, edge: int) -> float:
         """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
@@ -567,15 +571,16 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     direct = at if at < hi and links.dst[at] == z else None
     k = view.nominal_slots(size_bits)
     wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
-    p_i = pos[i] + vel[i] * wait_i
     p_direct = None
     if direct is not None:
-        p_direct = view.direct_success(i, z, size_bits)
+        p_direct = view.direct_success(i, z, size_bits)  # the same value, kept
         if p_direct is None:
+            p_i = pos[i] + vel[i] * wait_i
             p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
     if p_direct is not None and p_direct >= data.direct_min_prob:
         got = cache[key] = _HopTerms(direct, p_direct, None)
         return got  # sent straight to z: the relays are not valued
+    p_i = pos[i] + vel[i] * wait_i
     edges = view.out_edges(i)
     dst = links.dst[edges]
     edges = edges[~view.is_rsu(dst) & view.has_room[dst]]

@@ -425,3 +425,17 @@ def test_step_radio_slots_are_the_mcs_rates_slot_count(straight_road):
                 assert (k, counter) == _mcs_slots(bits, radio.mcs(s, r, bits), c.slot_s)
                 seen.add(k)
     assert len(seen) > 1  # sizes and rates give different K
+
+
+def test_per_node_counts_are_the_list_in_graph_order():
+    """_per_node (the step's held / relayed / received arrays from the nodes with an entry)
+    equals the per-name list it replaces: 0 without an entry, a node off the graph left
+    out, int64."""
+    from dynaroute_sumo.routing.network import _per_node
+
+    names = ("v0", "v1", "v2", "rsu0")
+    index = {name: k for k, name in enumerate(names)}
+    counts = {"v2": 3, "gone": 5, "rsu0": 1}
+    got = _per_node(index, counts)
+    assert got.dtype == np.int64
+    assert got.tolist() == np.array([counts.get(n, 0) for n in names]).tolist() == [0, 0, 3, 1]

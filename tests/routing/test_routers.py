@@ -334,3 +334,51 @@ def test_sinr_link_choice_is_mcs_choice_on_the_link_budget_bit_for_bit():
                                               1.0)[0]) for x in d[:600].tolist()]
                 assert _sinr_hop_success(size, d[:600], kind, channel,
                                          as_single=True).tolist() == single
+
+
+def test_direct_success_is_each_direct_hops_own_value_at_every_shorter_queue():
+    """RoutingView.direct_success (every holding vehicle's links into RSUs on one array)
+    gives the value _hop_terms computes for the hop alone, at the queue each vehicle holds
+    and every shorter one; None for a queue that grew, a vehicle holding nothing, or the
+    paper's loss model."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.comm import channel as ch
+
+    rng = np.random.default_rng(6)
+    n, rsus = 80, np.array([[300.0, 15.0], [900.0, 15.0]])
+    pos = np.vstack([np.column_stack([rng.uniform(0, 1200, n), rng.choice([0.0, 3.2], n)]),
+                     rsus])
+    vel = np.vstack([np.column_stack([rng.uniform(15, 35, n), np.zeros(n)]), np.zeros((2, 2))])
+    names = tuple(f"v{k}" for k in range(n)) + ("rsu0", "rsu1")
+    nodes = Nodes(names, pos, vel, np.zeros(n + 2, int), np.full(n + 2, ""),
+                  np.zeros(n + 2, int), n)
+    queue = np.where(rng.random(n + 2) < 0.5, rng.integers(1, 5, n + 2), 0)
+    queue[n:] = 0
+
+    def view(channel):
+        varpi = ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0)
+        return RoutingView(build_link_graph(nodes, channel, 30.0), DataConfig(), channel,
+                           queue, np.zeros(n + 2), np.zeros(n + 2), np.zeros(n + 2), pos,
+                           0.0, varpi, varpi)
+
+    sinr = table1_channel(loss_model="sinr", rsu_range_m=400.0)
+    batch = view(sinr)
+    checked = 0
+    for edge in batch.edges_into_rsu.tolist():
+        i, z = int(batch.links.src[edge]), int(batch.links.dst[edge])
+        for q in range(int(queue[i]) + 2):
+            batch.queue[i] = q
+            got = batch.direct_success(i, z, 8000)
+            # _hop_terms' own computation of the hop alone
+            p_i = pos[i] + vel[i] * ((np.int64(q) + 1) * batch.nominal_slots(8000)
+                                     * sinr.slot_s)
+            own = float(batch.success(8000, np.hypot(*(p_i - pos[z])), True))
+            if 1 <= q <= queue[i]:
+                assert got == own
+                checked += 1
+            else:
+                assert got is None
+        batch.queue[i] = queue[i]
+    assert checked > 40
+    assert view(replace(sinr, loss_model="paper")).direct_success(0, n, 8000) is None
