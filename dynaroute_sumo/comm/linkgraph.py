@@ -187,6 +187,38 @@ class LinkGraph:
                                      self._distance, self.nodes, _constants(self.channel),
                                      self.horizon_s))
 
+    @cached_property
+    def into_rsu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(vehicle, RSU, edge, pair) of every link vehicle -> RSU, by vehicle then RSU;
+        ``edge`` its index in the (src, dst) order and ``pair`` its row of ``pair_i`` /
+        ``pair_j`` (the link's forward direction), found without sorting the graph: a
+        vehicle's RSUs are its last out-edges (RSUs come after every vehicle)."""
+        nv = self.nodes.n_vehicles
+        pair = np.flatnonzero(self.pair_j >= nv)  # (vehicle, RSU) rows: an RSU links
+        vehicle, rsu = self.pair_i[pair], self.pair_j[pair]  # only to vehicles
+        if not self.mirrored:  # directed rows in (src, dst) order: the row is the edge
+            return vehicle, rsu, pair, pair
+        by = np.lexsort((rsu, vehicle))
+        pair, vehicle, rsu = pair[by], vehicle[by], rsu[by]
+        count = len(self.nodes.names)
+        end = np.cumsum(np.bincount(self.pair_i, minlength=count)
+                        + np.bincount(self.pair_j, minlength=count))
+        n_rsu = np.bincount(vehicle, minlength=count)
+        first = np.searchsorted(vehicle, vehicle)  # the vehicle's first row here
+        edge = end[vehicle] - n_rsu[vehicle] + (np.arange(len(pair)) - first)
+        return vehicle, rsu, edge, pair
+
+    def staying_into_rsu(self) -> np.ndarray:
+        """``staying_time_s`` of the links :attr:`into_rsu` lists (in its order), computed
+        for those links alone unless the full array is read already; the same bits."""
+        vehicle, rsu, edge, pair = self.into_rsu
+        if "staying_time_s" in vars(self) or self.n_edges <= self.STAYING_WHOLE:
+            return self.staying_time_s[edge]
+        offset = _offset(vehicle, rsu, self.nodes.position)
+        return _staying(vehicle, rsu, offset, np.ones(len(pair), dtype=bool),
+                        np.hypot(*offset), self.nodes, _constants(self.channel),
+                        self.horizon_s)[0]
+
     # Graphs up to this many edges compute every staying time at the first ask of
     # :meth:`staying_of` (its per-call cost would exceed the whole array's).
     STAYING_WHOLE = 4096

@@ -58,12 +58,10 @@ class RoutingView:
 
     def __post_init__(self) -> None:
         links = self.links
-        count = len(links.nodes.names)
         self.queue = np.asarray(self.queue, dtype=np.int64).copy()
         heard = self.queue if self.heard_queue is None else self.heard_queue
         self.heard_queue = np.asarray(heard, dtype=np.int64).copy()
         self.heard_at = self.now if self.heard_at is None else self.heard_at
-        self.bounds = np.searchsorted(links.src, np.arange(count + 1))
         self.speed = np.hypot(*links.nodes.velocity.T)
         # Eq. 20's vs_j: 1 while j's backlog is below what it can forward in one
         # step (data.processing_limit); 0 for a relay that can still queue the
@@ -79,9 +77,15 @@ class RoutingView:
         self._into_rsu: dict[int, float] | None = None  # edge -> staying time
         self._direct: dict[int, dict] = {}  # bits -> direct_success's values
 
-    # n_path and contention are over every link of the graph and made from the heard
-    # state alone (fixed for the view's life): computed when first read (a step whose
-    # packets all go straight to an RSU reads neither).
+    # bounds, n_path and contention are over every link of the graph (n_path and
+    # contention made from the heard state alone, fixed for the view's life): computed
+    # when first read (a step whose packets all go straight to an RSU reads none of them,
+    # nor the graph's (src, dst) order).
+    @cached_property
+    def bounds(self) -> np.ndarray:
+        """Node k's out-edges are ``bounds[k]:bounds[k + 1]``."""
+        return np.searchsorted(self.links.src, np.arange(len(self.links.nodes.names) + 1))
+
     @cached_property
     def n_path(self) -> np.ndarray:
         return m.neighbour_relays(self.links.src, self.links.dst, self.status)
@@ -96,9 +100,21 @@ class RoutingView:
             / self.channel.channels
 
     @cached_property
-    def edges_into_rsu(self) -> np.ndarray:
-        """The edges whose receiver is an RSU (edge order)."""
-        return np.flatnonzero(self.links.dst >= self.links.nodes.n_vehicles)
+    def _edge_into_rsu(self) -> dict[tuple[int, int], int]:
+        """(vehicle, RSU) -> its edge, for every link into an RSU (``LinkGraph.into_rsu``)."""
+        vehicle, rsu, edge, _ = self.links.into_rsu
+        return dict(zip(zip(vehicle.tolist(), rsu.tolist(), strict=True), edge.tolist(),
+                        strict=True))
+
+    def edge(self, i: int, z: int) -> int | None:
+        """The edge i -> z, None when z is not i's neighbour (a link into an RSU is found
+        without the graph's (src, dst) order)."""
+        nv = self.links.nodes.n_vehicles
+        if z >= nv and i < nv:
+            return self._edge_into_rsu.get((i, z))
+        lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
+        at = lo + int(np.searchsorted(self.links.dst[lo:hi], z))  # i's out-edges by dst
+        return at if at < hi and self.links.dst[at] == z else None
 
     def nominal_slots(self, size_bits: int) -> np.ndarray:
         """``metrics.nominal_slots`` of a ``size_bits``-bit packet (kept per size)."""
@@ -122,12 +138,13 @@ class RoutingView:
         return got.get((i, z, int(self.queue[i])))
 
     def _direct_all(self, size_bits: int) -> dict[tuple[int, int, int], float]:
-        links, edges = self.links, self.edges_into_rsu
-        edges = edges[self.queue[links.src[edges]] > 0]
-        held = self.queue[links.src[edges]]
-        edges = np.repeat(edges, held)  # one row per (edge, queue length 1 ... held)
-        queue = np.arange(len(edges)) - np.repeat(np.cumsum(held) - held, held) + 1
-        i, z = links.src[edges], links.dst[edges]
+        links = self.links
+        vehicle, rsu, _, _ = links.into_rsu
+        holding = self.queue[vehicle] > 0
+        held = self.queue[vehicle[holding]]
+        # one row per (link, queue length 1 ... held)
+        i, z = np.repeat(vehicle[holding], held), np.repeat(rsu[holding], held)
+        queue = np.arange(len(i)) - np.repeat(np.cumsum(held) - held, held) + 1
         pos, vel = links.nodes.position, links.nodes.velocity
         wait = (queue + 1) * self.nominal_slots(size_bits) * self.channel.slot_s
         px = pos[i, 0] + vel[i, 0] * wait - pos[z, 0]
@@ -139,12 +156,12 @@ class RoutingView:
 
     def staying_into_rsu(self, edge: int) -> float:
         """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
-        hops): at the first ask those of every edge into an RSU, on one array, and only
-        those (``LinkGraph.staying_of``; another edge is computed alone)."""
+        hops): at the first ask those of every link into an RSU, on one array, and only
+        those (``LinkGraph.staying_into_rsu``; another edge is computed alone)."""
         if self._into_rsu is None:
-            edges = self.edges_into_rsu
-            self._into_rsu = dict(zip(edges.tolist(), self.links.staying_of(edges).tolist(),
-                                      strict=True))
+            edge_of = self.links.into_rsu[2]
+            self._into_rsu = dict(zip(edge_of.tolist(),
+                                      self.links.staying_into_rsu().tolist(), strict=True))
         got = self._into_rsu.get(edge)
         return got if got is not None else float(self.links.staying_of([edge])[0])
 
@@ -566,9 +583,7 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         return got
     links, data = view.links, view.data
     pos, vel = links.nodes.position, links.nodes.velocity
-    lo, hi = int(view.bounds[i]), int(view.bounds[i + 1])
-    at = lo + int(np.searchsorted(links.dst[lo:hi], z))  # i's out-edges, sorted by dst
-    direct = at if at < hi and links.dst[at] == z else None
+    direct = view.edge(i, z)
     k = view.nominal_slots(size_bits)
     wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
     p_direct = None

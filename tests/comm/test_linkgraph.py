@@ -177,5 +177,27 @@ def test_staying_of_some_edges_is_the_full_arrays_entries_bit_for_bit(dense):
     full = make().staying_time_s
     assert some.tobytes() == full[edges].tobytes()
     assert links.staying_of(edges[:1]).tobytes() == full[edges[:1]].tobytes()
-    links.staying_time_s  # once the full array is read, it is indexed
+    assert links.staying_time_s.tobytes() == full.tobytes()  # read: then indexed
     assert links.staying_of(edges).tobytes() == full[edges].tobytes()
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_links_into_rsus_are_found_without_the_graphs_order(dense):
+    """LinkGraph.into_rsu lists every edge vehicle -> RSU (by vehicle, then RSU) with its
+    index in the (src, dst) order, found without that order; staying_into_rsu gives their
+    staying times' bits."""
+    rng = np.random.default_rng(8)
+    n = 200
+    xy = np.column_stack([rng.uniform(0, 2500, n), rng.choice([0.0, 3.2, 6.4], n)])
+    v = np.column_stack([rng.uniform(15, 35, n), rng.normal(0, 0.5, n)])
+    rsu = [[300.0, 15.0], [700.0, 15.0], [1500.0, 15.0], [2400.0, 15.0]]
+    nodes = _nodes(xy, v, rsu=rsu)
+    links = build_link_graph(nodes, table1_channel(rsu_range_m=600.0), 30.0, dense=dense)
+    vehicle, to, edge, _ = links.into_rsu
+    stays = links.staying_into_rsu()
+    assert not {"src", "dst", "_order", "staying_time_s"} & set(vars(links))
+    expected = np.flatnonzero((links.src < n) & (links.dst >= n))
+    assert edge.tolist() == expected.tolist() and len(edge) > n
+    assert vehicle.tolist() == links.src[expected].tolist()
+    assert to.tolist() == links.dst[expected].tolist()
+    assert stays.tobytes() == links.staying_time_s[expected].tobytes()

@@ -365,8 +365,7 @@ def test_direct_success_is_each_direct_hops_own_value_at_every_shorter_queue():
     sinr = table1_channel(loss_model="sinr", rsu_range_m=400.0)
     batch = view(sinr)
     checked = 0
-    for edge in batch.edges_into_rsu.tolist():
-        i, z = int(batch.links.src[edge]), int(batch.links.dst[edge])
+    for i, z in zip(*(a.tolist() for a in batch.links.into_rsu[:2]), strict=True):
         for q in range(int(queue[i]) + 2):
             batch.queue[i] = q
             got = batch.direct_success(i, z, 8000)
@@ -382,3 +381,10 @@ def test_direct_success_is_each_direct_hops_own_value_at_every_shorter_queue():
         batch.queue[i] = queue[i]
     assert checked > 40
     assert view(replace(sinr, loss_model="paper")).direct_success(0, n, 8000) is None
+    # the edge i -> z, into an RSU found without the graph's order, as the order gives it
+    fresh = view(sinr)
+    edges = dict(zip(zip(fresh.links.src.tolist(), fresh.links.dst.tolist(), strict=True),
+                     range(fresh.links.n_edges)))
+    for i in range(n + 2):
+        for z in range(n + 2):
+            assert batch.edge(i, z) == edges.get((i, z)), (i, z)
