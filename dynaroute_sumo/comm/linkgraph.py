@@ -384,6 +384,15 @@ def _squared_reach(count: int, nv: int, v2v_reach: float, v2i_reach: float) -> n
     return reach2
 
 
+def prepare(max_nodes: int) -> None:
+    """Import what building graphs of up to ``max_nodes`` nodes needs (scipy's k-d tree,
+    about 0.5 s, above ``DENSE_MAX_NODES``): a run calls it before its first step, so
+    that step's comm block does not carry a one-off import (a short run at scale counted
+    it as a third of its step time)."""
+    if max_nodes > DENSE_MAX_NODES:
+        from scipy.spatial import cKDTree  # noqa: F401
+
+
 def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float
                      ) -> tuple[np.ndarray, np.ndarray]:
     """(i, j) with i < j of every link, one row per node pair, from a k-d tree of the

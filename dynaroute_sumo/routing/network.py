@@ -160,17 +160,25 @@ class StepRadio:
     def prefetch(self, keys) -> None:
         """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
         array per size (the slot loop asks for a slot's attempts at once). In a small
-        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call."""
+        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call; in a
+        larger one every link into an RSU (``LinkGraph.into_rsu``) at the first attempt
+        to an RSU (data goes to RSUs)."""
         missing: dict[int, list[tuple[int, int]]] = {}
         for sender, receiver, bits in keys:
             if (sender, receiver, bits) not in self._mcs:
                 missing.setdefault(bits, []).append((sender, receiver))
-        links = self.links
+        links, nv = self.links, self.nv
         for bits, pairs in missing.items():
             if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
                     (-1, -1, bits) not in self._mcs:
                 self._whole_graph(bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
+            elif links is not None and (-2, -2, bits) not in self._mcs and \
+                    any(sender < nv <= receiver for sender, receiver in pairs):
+                # a large graph: every link into an RSU at the first attempt to one
+                self._mcs[(-2, -2, bits)] = -1
+                self._links_mcs(*links.into_rsu[:2], bits)
+                pairs = [p for p in pairs if (*p, bits) not in self._mcs]
             if pairs:
                 src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
                 self._links_mcs(src, dst, bits)

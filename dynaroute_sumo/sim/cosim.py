@@ -15,6 +15,7 @@ from dynaroute_sumo.comm.beacons import (
     constant_acceleration_plans,
 )
 from dynaroute_sumo.comm.linkgraph import LinkGraph, Nodes, build_link_graph
+from dynaroute_sumo.comm.linkgraph import prepare as prepare_link_graph
 from dynaroute_sumo.comm.ns3_backend import make_beacon_exchange
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.control import Controller, make_controller
@@ -282,6 +283,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                                     config.simulation.seed, len(roster.ids) + len(
                                         background_departures(config, roster)) + 32)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
+    prepare_link_graph(len(roster.ids) + len(background_departures(config, roster)) + len(rsus))
     # Relayed control messages travel as packets of the network (beacons.relay).
     relay_loss = (RelayLoss(config.channel, exchange, len(rsus), config.simulation.seed)
                   if config.beacons.relay != "none" else None)

@@ -201,3 +201,17 @@ def test_links_into_rsus_are_found_without_the_graphs_order(dense):
     assert vehicle.tolist() == links.src[expected].tolist()
     assert to.tolist() == links.dst[expected].tolist()
     assert stays.tobytes() == links.staying_time_s[expected].tobytes()
+
+
+def test_prepare_imports_the_k_d_tree_only_for_graphs_that_use_it():
+    """linkgraph.prepare (called by a run before its first step) imports scipy's k-d tree
+    when graphs may exceed DENSE_MAX_NODES, and not for small ones (a fresh process)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from dynaroute_sumo.comm.linkgraph import DENSE_MAX_NODES, prepare; "
+            "prepare(DENSE_MAX_NODES); small = 'scipy.spatial' in sys.modules; "
+            "prepare(DENSE_MAX_NODES + 1); print(small, 'scipy.spatial' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "True"]

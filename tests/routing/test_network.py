@@ -345,8 +345,9 @@ def test_a_planned_data_packet_waits_for_its_slot_and_the_control_copy_goes_firs
 def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_alone(
         straight_road):
     """StepRadio's MCS on arrays (every link of a small graph at once; the attempts of a
-    slot at once in a large one, WHOLE_GRAPH = 0) is best_mcs on link_sinr_db of each
-    link alone, bit for bit; a pair that is no link of the graph is found too."""
+    slot at once in a large one, WHOLE_GRAPH = 0, with every link into an RSU at the first
+    attempt to one) is best_mcs on link_sinr_db of each link alone, bit for bit; a pair
+    that is no link of the graph is found too."""
     from dynaroute_sumo.comm import channel as ch
     from dynaroute_sumo.routing import metrics as m
     from dynaroute_sumo.routing.network import StepRadio
@@ -370,8 +371,13 @@ def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_
         radio = StepRadio(c, pos, 4, network.noise_dbm, links)
         if not whole:
             radio.WHOLE_GRAPH = 0
-            radio.prefetch([(s, r, 8000) for s, r in pairs[:3]])
-            assert len(radio._mcs) == 3  # only what was asked
+            asked = [(s, r, 8000) for s, r in pairs[:3]] + [(1, 4, 8000)]
+            radio.prefetch(asked)
+            # what was asked and, at the first attempt to an RSU, every link into one
+            into = {(v, z, 8000) for v, z in zip(*(a.tolist() for a in links.into_rsu[:2]),
+                                                 strict=True)}
+            assert set(radio._mcs) == set(asked) | into | {(-2, -2, 8000)}
+            assert len(into) == 3
         for bits in (2400, 8000):
             for s, r in pairs:
                 assert radio.mcs(s, r, bits) == alone(s, r, bits)
