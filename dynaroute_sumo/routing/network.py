@@ -98,6 +98,15 @@ def _per_node(index: dict[str, int], counts: dict[str, int]) -> np.ndarray:
     return out
 
 
+def _nearest_rsu(pos: np.ndarray, nv: int, vehicles: list[int]) -> dict[int, int]:
+    """Vehicle -> index among the RSUs (nodes ``nv`` on) of its nearest one, the first of
+    equals; each distance computed as for the vehicle alone."""
+    v = np.asarray(vehicles, dtype=np.int64)
+    d = np.hypot(pos[nv:, 0][None, :] - pos[v, 0][:, None],
+                 pos[nv:, 1][None, :] - pos[v, 1][:, None])
+    return dict(zip(v.tolist(), np.argmin(d, axis=1).tolist(), strict=True))
+
+
 class StepRadio:
     """What the SINR rule needs of one step's geometry, computed once (nodes do not move
     within a step): the mean received power at a receiver from every node, in dBm and mW
@@ -757,6 +766,7 @@ class PacketNetwork:
             return
         pos = links.nodes.position
         sources = links.nodes.names[:nv] if self.cfg.sources == "all" else self.sources
+        nearest = None
         for source in sources:
             if source not in index:
                 continue
@@ -778,7 +788,9 @@ class PacketNetwork:
             if cfg.destination_rsu >= 0:
                 dest = rsu_names[cfg.destination_rsu]
             else:
-                dest = rsu_names[int(np.argmin(np.hypot(*(pos[nv:] - pos[i]).T)))]
+                if nearest is None:  # every source's nearest RSU on one array
+                    nearest = _nearest_rsu(pos, nv, [index[s] for s in sources if s in index])
+                dest = rsu_names[nearest[i]]
             for created in times:
                 self.created += 1
                 if min(len(q) for q in self._queues(source)) >= cfg.q_max:

@@ -445,3 +445,17 @@ def test_per_node_counts_are_the_list_in_graph_order():
     got = _per_node(index, counts)
     assert got.dtype == np.int64
     assert got.tolist() == np.array([counts.get(n, 0) for n in names]).tolist() == [0, 0, 3, 1]
+
+
+def test_nearest_rsu_on_one_array_is_each_sources_own_argmin():
+    """_nearest_rsu (every source's destination at once) is the per-source argmin it
+    replaces, ties to the first RSU included."""
+    from dynaroute_sumo.routing.network import _nearest_rsu
+
+    rng = np.random.default_rng(9)
+    pos = np.vstack([rng.uniform(0, 3000, (60, 2)), [[500.0, 15.0], [1500.0, 15.0],
+                                                     [2500.0, 15.0]]])
+    pos[5] = [1000.0, 15.0]  # as near to RSU 0 as to RSU 1
+    got = _nearest_rsu(pos, 60, list(range(60)))
+    assert got == {i: int(np.argmin(np.hypot(*(pos[60:] - pos[i]).T))) for i in range(60)}
+    assert got[5] == 0 and len(set(got.values())) == 3
