@@ -384,7 +384,7 @@ def test_direct_success_is_each_direct_hops_own_value_at_every_shorter_queue():
     # the edge i -> z, into an RSU found without the graph's order, as the order gives it
     fresh = view(sinr)
     edges = dict(zip(zip(fresh.links.src.tolist(), fresh.links.dst.tolist(), strict=True),
-                     range(fresh.links.n_edges)))
+                     range(fresh.links.n_edges), strict=True))
     for i in range(n + 2):
         for z in range(n + 2):
             assert batch.edge(i, z) == edges.get((i, z)), (i, z)
