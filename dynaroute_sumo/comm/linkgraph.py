@@ -187,6 +187,63 @@ class LinkGraph:
                                      self._distance, self.nodes, _constants(self.channel),
                                      self.horizon_s))
 
+    @cached_property
+    def into_rsu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(vehicle, RSU, edge, pair) of every link vehicle -> RSU, by vehicle then RSU;
+        ``edge`` its index in the (src, dst) order and ``pair`` its row of ``pair_i`` /
+        ``pair_j`` (the link's forward direction), found without sorting the graph: a
+        vehicle's RSUs are its last out-edges (RSUs come after every vehicle)."""
+        nv = self.nodes.n_vehicles
+        pair = np.flatnonzero(self.pair_j >= nv)  # (vehicle, RSU) rows: an RSU links
+        vehicle, rsu = self.pair_i[pair], self.pair_j[pair]  # only to vehicles
+        if not self.mirrored:  # directed rows in (src, dst) order: the row is the edge
+            return vehicle, rsu, pair, pair
+        by = np.lexsort((rsu, vehicle))
+        pair, vehicle, rsu = pair[by], vehicle[by], rsu[by]
+        count = len(self.nodes.names)
+        end = np.cumsum(np.bincount(self.pair_i, minlength=count)
+                        + np.bincount(self.pair_j, minlength=count))
+        n_rsu = np.bincount(vehicle, minlength=count)
+        first = np.searchsorted(vehicle, vehicle)  # the vehicle's first row here
+        edge = end[vehicle] - n_rsu[vehicle] + (np.arange(len(pair)) - first)
+        return vehicle, rsu, edge, pair
+
+    def staying_into_rsu(self) -> np.ndarray:
+        """``staying_time_s`` of the links :attr:`into_rsu` lists (in its order), computed
+        for those links alone unless the full array is read already; the same bits."""
+        vehicle, rsu, edge, pair = self.into_rsu
+        if "staying_time_s" in vars(self) or self.n_edges <= self.STAYING_WHOLE:
+            return self.staying_time_s[edge]
+        offset = _offset(vehicle, rsu, self.nodes.position)
+        return _staying(vehicle, rsu, offset, np.ones(len(pair), dtype=bool),
+                        np.hypot(*offset), self.nodes, _constants(self.channel),
+                        self.horizon_s)[0]
+
+    # Graphs up to this many edges compute every staying time at the first ask of
+    # :meth:`staying_of` (its per-call cost would exceed the whole array's).
+    STAYING_WHOLE = 4096
+
+    def staying_of(self, edges) -> np.ndarray:
+        """``staying_time_s[edges]``, computed for those edges alone in a large graph whose
+        full array is not read yet (a router valuing one hop reads one edge of ~10^5); each
+        value is computed as the full array computes it, so the bits are the same."""
+        edges = np.asarray(edges, dtype=np.int64)
+        if "staying_time_s" in vars(self) or self.n_edges <= self.STAYING_WHOLE:
+            return self.staying_time_s[edges]
+        n_pairs = len(self.pair_i)
+        if self._order is None:
+            pair, forward = edges, np.ones(len(edges), dtype=bool)
+        else:
+            at = self._order[edges]
+            forward = at < n_pairs
+            pair = np.where(forward, at, at - n_pairs)
+        i, j = self.pair_i[pair], self.pair_j[pair]
+        offset = _offset(i, j, self.nodes.position)
+        nv = self.nodes.n_vehicles
+        ij, ji = _staying(i, j, offset, (i >= nv) | (j >= nv), np.hypot(*offset),
+                          self.nodes, _constants(self.channel), self.horizon_s)
+        return np.where(forward, ij, ji)
+
     def platoon_links(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(src, dst, distance [m]) of the links among the first ``n`` vehicles (the
         platoon's, V2V), in the graph's (src, dst) order, computed for those links only."""
@@ -325,6 +382,15 @@ def _squared_reach(count: int, nv: int, v2v_reach: float, v2i_reach: float) -> n
                       -1.0)
     reach2.flags.writeable = False
     return reach2
+
+
+def prepare(max_nodes: int) -> None:
+    """Import what building graphs of up to ``max_nodes`` nodes needs (scipy's k-d tree,
+    about 0.5 s, above ``DENSE_MAX_NODES``): a run calls it before its first step, so
+    that step's comm block does not carry a one-off import (a short run at scale counted
+    it as a third of its step time)."""
+    if max_nodes > DENSE_MAX_NODES:
+        from scipy.spatial import cKDTree  # noqa: F401
 
 
 def _candidates_tree(pos: np.ndarray, nv: int, v2v_reach: float, v2i_reach: float

@@ -45,7 +45,7 @@ from dynaroute_sumo.comm.linkgraph import LinkGraph
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.routing import metrics as m
 from dynaroute_sumo.routing.control_relay import control_next_hop
-from dynaroute_sumo.routing.routers import ROUTERS, RoutingView
+from dynaroute_sumo.routing.routers import ROUTERS, RoutingView, sinr_link_choice
 
 PACKET_COLUMNS = ("id", "flow", "source", "destination", "size_bits", "created_s",
                   "finished_s", "outcome", "reason", "hops", "path", "e2e_delay_s")
@@ -85,6 +85,26 @@ def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
     """(K of a ``bits``-bit packet at MCS ``mcs``, its attempt counter's name)."""
     rate = ch.MCS_RATES_BPS[mcs]
     return int(ch.mcs_slots(bits, rate, slot_s)), f"sinr_attempts_{rate / 1e6:g}mbps"
+
+
+def _per_node(index: dict[str, int], counts: dict[str, int]) -> np.ndarray:
+    """``counts`` as an array in graph order (``index``: node -> position), 0 for a node
+    without an entry; entries of nodes not in the graph are left out."""
+    out = np.zeros(len(index), dtype=np.int64)
+    for node, n in counts.items():
+        k = index.get(node)
+        if k is not None:
+            out[k] = n
+    return out
+
+
+def _nearest_rsu(pos: np.ndarray, nv: int, vehicles: list[int]) -> dict[int, int]:
+    """Vehicle -> index among the RSUs (nodes ``nv`` on) of its nearest one, the first of
+    equals; each distance computed as for the vehicle alone."""
+    v = np.asarray(vehicles, dtype=np.int64)
+    d = np.hypot(pos[nv:, 0][None, :] - pos[v, 0][:, None],
+                 pos[nv:, 1][None, :] - pos[v, 1][:, None])
+    return dict(zip(v.tolist(), np.argmin(d, axis=1).tolist(), strict=True))
 
 
 class StepRadio:
@@ -149,17 +169,25 @@ class StepRadio:
     def prefetch(self, keys) -> None:
         """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
         array per size (the slot loop asks for a slot's attempts at once). In a small
-        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call."""
+        graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call; in a
+        larger one every link into an RSU (``LinkGraph.into_rsu``) at the first attempt
+        to an RSU (data goes to RSUs)."""
         missing: dict[int, list[tuple[int, int]]] = {}
         for sender, receiver, bits in keys:
             if (sender, receiver, bits) not in self._mcs:
                 missing.setdefault(bits, []).append((sender, receiver))
-        links = self.links
+        links, nv = self.links, self.nv
         for bits, pairs in missing.items():
             if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
                     (-1, -1, bits) not in self._mcs:
                 self._whole_graph(bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
+            elif links is not None and (-2, -2, bits) not in self._mcs and \
+                    any(sender < nv <= receiver for sender, receiver in pairs):
+                # a large graph: every link into an RSU at the first attempt to one
+                self._mcs[(-2, -2, bits)] = -1
+                self._links_mcs(*links.into_rsu[:2], bits)
+                pairs = [p for p in pairs if (*p, bits) not in self._mcs]
             if pairs:
                 src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
                 self._links_mcs(src, dst, bits)
@@ -167,14 +195,13 @@ class StepRadio:
     def _links_mcs(self, src: np.ndarray, dst: np.ndarray, bits: int) -> None:
         """The MCS of the links ``src`` -> ``dst`` for ``bits``-bit packets, on one array:
         ``channel.best_mcs`` on the link budget (``metrics.link_sinr_db``) element by
-        element, as for one link alone."""
+        element, as for one link alone (``routers.sinr_link_choice``)."""
         if not len(src):
             return None
         c, pos, nv = self.channel, self.pos, self.nv
         diff = pos[dst] - pos[src]
         v2i = (dst >= nv) | (src >= nv)
-        sinr = m.link_sinr_db(np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
-        choice = ch.mcs_choice(sinr, bits, c.slot_s, self.noise_dbm, c.implementation_margin_db)
+        choice = sinr_link_choice(bits, np.hypot(diff[:, 0], diff[:, 1]), v2i, c)
         keys = zip(src.tolist(), dst.tolist(), repeat(bits, len(src)), strict=True)
         self._mcs.update(zip(keys, choice[1].tolist(), strict=True))
         return choice
@@ -335,10 +362,9 @@ class PacketNetwork:
                     self._drop(packet, "no_route", t)
         # Every vehicle's beacon of this step carries its queue at the step's start:
         # that is what its neighbours know of it until the next one (heard_queue).
-        held = np.array([self.held(n) for n in names])
+        held = _per_node(index, {n: self.held(n) for n in self.queues})
         view = RoutingView(links, self.cfg, self.channel, held,
-                           np.array([self.relayed.get(n, 0) for n in names]),
-                           np.array([self.received.get(n, 0) for n in names]),
+                           _per_node(index, self.relayed), _per_node(index, self.received),
                            accel, predicted, t, self.varpi_v2v, self.varpi_v2i,
                            heard_queue=held, heard_at=t)
         self.view = view
@@ -355,6 +381,7 @@ class PacketNetwork:
         data_access: list[tuple[int, int]] = []
         active: dict[int, list[int]] = {}  # access code -> senders busy on it this slot
         C = self.channel.channels
+        wake, never = self._wake, -np.inf
         for slot in range(self.slots):
             now = t + slot * self.channel.slot_s
             g = base + slot
@@ -366,12 +393,13 @@ class PacketNetwork:
             attempts = self._scheduled(g, index) if self.planned else []
             scheduled = {names[a[0]] for a in attempts}
             for node in sorted(self._holding, key=self._rank.__getitem__):
+                if wake.get(node, never) > now:
+                    continue  # (a node waiting for its packets holds some)
                 queues = self.queues[node]
                 if not any(queues):
                     self._holding.discard(node)
                     continue
-                if (self.busy_until.get(node, -1) > g or node in scheduled
-                        or self._wake.get(node, -np.inf) > now):
+                if self.busy_until.get(node, -1) > g or node in scheduled:
                     continue
                 held_for = self.reserved.get(node)
                 if held_for and any(g <= s < g + self._k for s in held_for):
@@ -738,12 +766,15 @@ class PacketNetwork:
             return
         pos = links.nodes.position
         sources = links.nodes.names[:nv] if self.cfg.sources == "all" else self.sources
+        nearest = None
         for source in sources:
             if source not in index:
                 continue
             if cfg.arrival == "poisson":
                 count = int(self.rng.poisson(cfg.load_pps * self.dt))
-                times = np.sort(t + self.rng.uniform(0, self.dt, count))
+                times = t + self.rng.uniform(0, self.dt, count)
+                if count > 1:
+                    times = np.sort(times)
             else:
                 if source not in self.next_periodic:  # a random phase per source
                     self.next_periodic[source] = t + float(self.rng.uniform(0, cfg.interval_s))
@@ -751,11 +782,15 @@ class PacketNetwork:
                 while self.next_periodic[source] < t + self.dt:
                     times.append(max(self.next_periodic[source], t))
                     self.next_periodic[source] += cfg.interval_s
+            if not len(times):
+                continue
             i = index[source]
             if cfg.destination_rsu >= 0:
                 dest = rsu_names[cfg.destination_rsu]
             else:
-                dest = rsu_names[int(np.argmin(np.hypot(*(pos[nv:] - pos[i]).T)))]
+                if nearest is None:  # every source's nearest RSU on one array
+                    nearest = _nearest_rsu(pos, nv, [index[s] for s in sources if s in index])
+                dest = rsu_names[nearest[i]]
             for created in times:
                 self.created += 1
                 if min(len(q) for q in self._queues(source)) >= cfg.q_max:

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property, lru_cache
 from typing import Protocol
 
 import numpy as np
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.linkgraph import LinkGraph
 from dynaroute_sumo.config import PATH_FACTORS, ChannelConfig, DataConfig
 from dynaroute_sumo.routing import metrics as m
@@ -57,12 +58,10 @@ class RoutingView:
 
     def __post_init__(self) -> None:
         links = self.links
-        count = len(links.nodes.names)
         self.queue = np.asarray(self.queue, dtype=np.int64).copy()
         heard = self.queue if self.heard_queue is None else self.heard_queue
         self.heard_queue = np.asarray(heard, dtype=np.int64).copy()
         self.heard_at = self.now if self.heard_at is None else self.heard_at
-        self.bounds = np.searchsorted(links.src, np.arange(count + 1))
         self.speed = np.hypot(*links.nodes.velocity.T)
         # Eq. 20's vs_j: 1 while j's backlog is below what it can forward in one
         # step (data.processing_limit); 0 for a relay that can still queue the
@@ -70,16 +69,101 @@ class RoutingView:
         self.status = m.vehicle_status(self.heard_queue, self.data.processing_limit)
         self.has_room = self.heard_queue < self.data.q_max * self.channel.channels
         self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
-        self.n_path = m.neighbour_relays(links.src, links.dst, self.status)
         self.reliability = m.relay_reliability(self.relayed, self.received)
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
-        # Expected contention at each node: its neighbours holding packets, spread
-        # over the channels (N of eq. 17 is the number of same-channel senders).
-        busy = (self.heard_queue[links.src] > 0).astype(float)
-        self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
-            / self.channel.channels
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+        self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
+        self._into_rsu: dict[int, float] | None = None  # edge -> staying time
+        self._direct: dict[int, dict] = {}  # bits -> direct_success's values
+
+    # bounds, n_path and contention are over every link of the graph (n_path and
+    # contention made from the heard state alone, fixed for the view's life): computed
+    # when first read (a step whose packets all go straight to an RSU reads none of them,
+    # nor the graph's (src, dst) order).
+    @cached_property
+    def bounds(self) -> np.ndarray:
+        """Node k's out-edges are ``bounds[k]:bounds[k + 1]``."""
+        return np.searchsorted(self.links.src, np.arange(len(self.links.nodes.names) + 1))
+
+    @cached_property
+    def n_path(self) -> np.ndarray:
+        return m.neighbour_relays(self.links.src, self.links.dst, self.status)
+
+    @cached_property
+    def contention(self) -> np.ndarray:
+        # Expected contention at each node: its neighbours holding packets, spread
+        # over the channels (N of eq. 17 is the number of same-channel senders).
+        links = self.links
+        busy = (self.heard_queue[links.src] > 0).astype(float)
+        return 1.0 + np.bincount(links.dst, weights=busy, minlength=len(links.nodes.names)) \
+            / self.channel.channels
+
+    @cached_property
+    def _edge_into_rsu(self) -> dict[tuple[int, int], int]:
+        """(vehicle, RSU) -> its edge, for every link into an RSU (``LinkGraph.into_rsu``)."""
+        vehicle, rsu, edge, _ = self.links.into_rsu
+        return dict(zip(zip(vehicle.tolist(), rsu.tolist(), strict=True), edge.tolist(),
+                        strict=True))
+
+    def edge(self, i: int, z: int) -> int | None:
+        """The edge i -> z, None when z is not i's neighbour (a link into an RSU is found
+        without the graph's (src, dst) order)."""
+        nv = self.links.nodes.n_vehicles
+        if z >= nv and i < nv:
+            return self._edge_into_rsu.get((i, z))
+        lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
+        at = lo + int(np.searchsorted(self.links.dst[lo:hi], z))  # i's out-edges by dst
+        return at if at < hi and self.links.dst[at] == z else None
+
+    def nominal_slots(self, size_bits: int) -> np.ndarray:
+        """``metrics.nominal_slots`` of a ``size_bits``-bit packet (kept per size)."""
+        got = self._nominal.get(size_bits)
+        if got is None:
+            got = self._nominal[size_bits] = m.nominal_slots(size_bits, self.channel, self.data)
+        return got
+
+    def direct_success(self, i: int, z: int, size_bits: int) -> float | None:
+        """Eq. 18 of DynaRoute's direct hop i -> RSU z (``_hop_terms``' p_direct at i's
+        queue now) under the SINR rule, from one array: at the first ask of a step (per
+        size) that of every vehicle holding packets to each RSU it links to, at its queue
+        then and every shorter one (its queue shrinks as it sends), each value computed as
+        ``_hop_terms`` computes it alone; None when not among them (i's queue grew since,
+        z is not an RSU, or another loss model)."""
+        if self.channel.loss_model != "sinr":
+            return None
+        got = self._direct.get(size_bits)
+        if got is None:
+            got = self._direct[size_bits] = self._direct_all(size_bits)
+        return got.get((i, z, int(self.queue[i])))
+
+    def _direct_all(self, size_bits: int) -> dict[tuple[int, int, int], float]:
+        links = self.links
+        vehicle, rsu, _, _ = links.into_rsu
+        holding = self.queue[vehicle] > 0
+        held = self.queue[vehicle[holding]]
+        # one row per (link, queue length 1 ... held)
+        i, z = np.repeat(vehicle[holding], held), np.repeat(rsu[holding], held)
+        queue = np.arange(len(i)) - np.repeat(np.cumsum(held) - held, held) + 1
+        pos, vel = links.nodes.position, links.nodes.velocity
+        wait = (queue + 1) * self.nominal_slots(size_bits) * self.channel.slot_s
+        px = pos[i, 0] + vel[i, 0] * wait - pos[z, 0]
+        py = pos[i, 1] + vel[i, 1] * wait - pos[z, 1]
+        p = _sinr_hop_success(size_bits, np.hypot(px, py), True, self.channel,
+                              as_single=True)
+        return dict(zip(zip(i.tolist(), z.tolist(), queue.tolist(), strict=True), p.tolist(),
+                        strict=True))
+
+    def staying_into_rsu(self, edge: int) -> float:
+        """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
+        hops): at the first ask those of every link into an RSU, on one array, and only
+        those (``LinkGraph.staying_into_rsu``; another edge is computed alone)."""
+        if self._into_rsu is None:
+            edge_of = self.links.into_rsu[2]
+            self._into_rsu = dict(zip(edge_of.tolist(),
+                                      self.links.staying_into_rsu().tolist(), strict=True))
+        got = self._into_rsu.get(edge)
+        return got if got is not None else float(self.links.staying_of([edge])[0])
 
     def is_neighbour(self, i: int, j: int) -> bool:
         """Whether the link graph has the link i -> j (i's out-neighbours kept as a set)."""
@@ -103,8 +187,83 @@ class RoutingView:
     def success(self, size_bits, distance, v2i, n_contending=1) -> np.ndarray:
         """Eq. 18 for one packet over a link with N contending senders (under the SINR
         rule: at the link's MCS, ``metrics.hop_success``)."""
+        if self.channel.loss_model == "sinr" and isinstance(v2i, bool):
+            return _sinr_hop_success(size_bits, distance, v2i, self.channel)
         return m.hop_success(size_bits, distance, v2i, n_contending, self.channel, self.data,
                              self.varpi_v2v, self.varpi_v2i)[0]
+
+
+@dataclass(frozen=True)
+class _SinrHop:
+    """What eq. 18 under the SINR rule reads of the channel for one packet size, computed
+    once (:func:`sinr_link_choice`); pairs are (V2V, V2I) links."""
+
+    l0_m: tuple[float, float]  # L_0
+    signal0_dbm: tuple[float, float]  # P_TX + G
+    loss0_db: float  # 20 log10(4 pi f_c / c), eq. 10's constant term
+    noise_dbm: float
+    floor_db: float  # 10 log10 of the noise power in mW (eq. 11 without interference)
+    threshold_db: np.ndarray  # per MCS, with the receiver's margin
+    slots: np.ndarray  # K per MCS
+    goodput: np.ndarray  # size / (K tau) per MCS
+
+
+@lru_cache(maxsize=64)
+def _sinr_hop(channel: ChannelConfig, size_bits: int) -> _SinrHop:
+    c = channel
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    k = ch._slots_per_mcs(float(size_bits), c.slot_s)
+    return _SinrHop(
+        l0_m=(c.l0_v2v_m, c.l0_v2i_m),
+        signal0_dbm=tuple(float(c.tx_power_dbm + np.where(v2i, c.rsu_antenna_gain_dbi, 0.0))
+                          for v2i in (False, True)),
+        loss0_db=20.0 * np.log10(4.0 * np.pi * c.carrier_hz / ch.SPEED_OF_LIGHT_MPS),
+        noise_dbm=noise, floor_db=ch.mw_to_dbm(ch.dbm_to_mw(noise) + np.asarray(0.0)),
+        threshold_db=ch.MCS_SINR_THRESHOLD_DB + c.implementation_margin_db, slots=k,
+        goodput=np.asarray(float(size_bits))[..., None] / (k * c.slot_s))
+
+
+def sinr_link_choice(size_bits: int, distance, v2i, channel: ChannelConfig
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``channel.mcs_choice(metrics.link_sinr_db(distance, v2i, channel), size_bits, ...)``
+    (every MCS's per-slot success, the MCS the sender picks) with the same operations in
+    the same order on the same shapes, and what depends on the channel alone computed
+    once: routers and the packet network value a few links at a time, where numpy's
+    per-call cost is most of the time. ``v2i``: a bool (links all of one kind) or an
+    array."""
+    h = _sinr_hop(channel, size_bits)
+    c = channel
+    if isinstance(v2i, bool):
+        l0, signal0 = h.l0_m[v2i], h.signal0_dbm[v2i]
+    else:
+        l0 = np.where(v2i, h.l0_m[1], h.l0_m[0])
+        signal0 = np.where(v2i, h.signal0_dbm[1], h.signal0_dbm[0])
+    d = np.maximum(np.hypot(distance, l0), c.min_distance_m)
+    loss = h.loss0_db + 20.0 * np.log10(d) + c.eta_los_db  # eq. 10
+    sinr = signal0 - loss - h.floor_db  # eq. 11, interference-free
+    s = np.asarray(sinr)[..., None]
+    signal = s + h.noise_dbm + 0.0
+    gap = np.maximum(h.threshold_db - s, ch.MCS_SENSITIVITY_DBM - signal)
+    success = np.exp(-(10.0 ** (gap / 10.0)))  # per MCS (channel.fading_success)
+    return success, np.argmax(h.goodput * success ** h.slots, axis=-1)  # channel.best_mcs
+
+
+def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig,
+                      as_single: bool = False):
+    """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
+    kind (``v2i``), from :func:`sinr_link_choice` as ``channel.chosen_success`` makes it.
+    ``as_single``: each element of an array of distances as a call with that distance
+    alone gives it (numpy's ``**`` squares a 0-d array for K = 2, where the C library's
+    pow, which arrays use, rounds otherwise now and then)."""
+    success, best = sinr_link_choice(size_bits, distance, v2i, channel)
+    slots = _sinr_hop(channel, size_bits).slots
+    if np.ndim(best) == 0:
+        return success[..., best] ** slots[best]
+    per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
+    k = slots[best]
+    if as_single:
+        return np.where(k == 2, np.square(per_slot), per_slot ** k)
+    return per_slot ** k
 
 
 class Packet(Protocol):
@@ -305,19 +464,25 @@ class DynaRouteRouter:
         z = view.index.get(packet.destination)
         if z is None:
             return np.zeros(0, int), np.zeros(0), None
-        links, data = view.links, view.data
+        data = view.data
         terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
-        speeds = np.array(packet.speeds + [float(view.speed[i])])
         direct = terms.direct
         if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
             self.direct = True
-            sigma = float(m.velocity_std(speeds)) if len(speeds) > 1 else 0.0
-            factors = {"staying_time": min(float(links.staying_time_s[direct]), remaining),
+            sigma = float(m.velocity_std(np.array(packet.speeds + [float(view.speed[i])]))) \
+                if packet.speeds else 0.0
+            factors = {"staying_time": min(view.staying_into_rsu(direct), remaining),
                        "node_weight": 1.0, "direction_ratio": 1.0,
                        "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
                        "success_probability": terms.p_direct}
-            return np.array([z]), np.array([float(_product(factors, data))]), z
+            # Python floats: the same IEEE products as _product's 0-d arrays
+            value = 1.0
+            for name, f in factors.items():
+                if name in data.path_factors:
+                    value = value * f
+            return np.array([z]), np.array([value]), z
+        speeds = np.array(packet.speeds + [float(view.speed[i])])
         keep = _not_visited(view, terms.j, packet.path)
         j = terms.j if keep is None else terms.j[keep]
         if not len(j):
@@ -397,7 +562,9 @@ class _HopTerms:
 
     direct: int | None  # edge i -> z, if any
     p_direct: float | None  # eq. 18 straight to z (None: z not a neighbour)
-    j: np.ndarray  # the vehicles with room among i's neighbours (visited ones included)
+    # the vehicles with room among i's neighbours (visited ones included); None when the
+    # packet goes straight to z (they are not valued)
+    j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
     node_weight: np.ndarray | None = None  # eq. 20
     direction: np.ndarray | None = None  # eq. 15
@@ -416,23 +583,26 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         return got
     links, data = view.links, view.data
     pos, vel = links.nodes.position, links.nodes.velocity
-    edges = view.out_edges(i)
-    dst = links.dst[edges]
-    direct = edges[dst == z]
-    direct = int(direct[0]) if len(direct) else None
-    k = m.nominal_slots(size_bits, view.channel, data)
+    direct = view.edge(i, z)
+    k = view.nominal_slots(size_bits)
     wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
-    p_i = pos[i] + vel[i] * wait_i
     p_direct = None
     if direct is not None:
-        p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
+        p_direct = view.direct_success(i, z, size_bits)  # the same value, kept
+        if p_direct is None:
+            p_i = pos[i] + vel[i] * wait_i
+            p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
+    if p_direct is not None and p_direct >= data.direct_min_prob:
+        got = cache[key] = _HopTerms(direct, p_direct, None)
+        return got  # sent straight to z: the relays are not valued
+    p_i = pos[i] + vel[i] * wait_i
+    edges = view.out_edges(i)
+    dst = links.dst[edges]
     edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
     got = cache[key] = _HopTerms(direct, p_direct, links.dst[edges])
-    if p_direct is not None and p_direct >= data.direct_min_prob:
-        return got  # sent straight to z: the relays are not valued
     j = got.j
     p_j = pos[j] + vel[j] * wait_i
-    got.staying = links.staying_time_s[edges]
+    got.staying = links.staying_of(edges)
     got.node_weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
                                     data.kappa1, data.kappa2, data.kappa3)
     got.direction = m.direction_ratio(p_j, p_i, pos[z])

@@ -153,3 +153,65 @@ def test_link_expiration_time_sums_as_einsum_does():
     for a, b in ((p, v), (v, v), (p, p)):
         assert (_dot(a[:, 0], a[:, 1], b[:, 0], b[:, 1]).tobytes()
                 == np.einsum("ij,ij->i", a, b).tobytes())
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_staying_of_some_edges_is_the_full_arrays_entries_bit_for_bit(dense):
+    """LinkGraph.staying_of computes a large graph's staying times for the edges asked
+    alone (the full array stays unread) and gives the full array's bits, in both
+    directions of a mirrored link, for V2V and V2I edges, headings apart and alike."""
+    rng = np.random.default_rng(5)
+    n = 260
+    xy = np.column_stack([rng.uniform(0, 3000, n), rng.choice([-3.2, 0.0, 3.2], n)])
+    v = np.column_stack([rng.uniform(15, 35, n), rng.normal(0, 1, n)])
+    v[::9] *= -1.0  # some oncoming
+    v[::17, 1] = 0.0
+    nodes = _nodes(xy, v, rsu=[[500.0, 15.0], [1500.0, 15.0], [2500.0, 15.0]])
+    make = lambda: build_link_graph(nodes, table1_channel(), 30.0, dense=dense)  # noqa: E731
+    links = make()
+    assert links.n_edges > links.STAYING_WHOLE
+    edges = np.concatenate([rng.choice(links.n_edges, 500, replace=False),
+                            np.flatnonzero(links.dst >= n)])
+    some = links.staying_of(edges)
+    assert "staying_time_s" not in vars(links)
+    full = make().staying_time_s
+    assert some.tobytes() == full[edges].tobytes()
+    assert links.staying_of(edges[:1]).tobytes() == full[edges[:1]].tobytes()
+    assert links.staying_time_s.tobytes() == full.tobytes()  # read: then indexed
+    assert links.staying_of(edges).tobytes() == full[edges].tobytes()
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_links_into_rsus_are_found_without_the_graphs_order(dense):
+    """LinkGraph.into_rsu lists every edge vehicle -> RSU (by vehicle, then RSU) with its
+    index in the (src, dst) order, found without that order; staying_into_rsu gives their
+    staying times' bits."""
+    rng = np.random.default_rng(8)
+    n = 200
+    xy = np.column_stack([rng.uniform(0, 2500, n), rng.choice([0.0, 3.2, 6.4], n)])
+    v = np.column_stack([rng.uniform(15, 35, n), rng.normal(0, 0.5, n)])
+    rsu = [[300.0, 15.0], [700.0, 15.0], [1500.0, 15.0], [2400.0, 15.0]]
+    nodes = _nodes(xy, v, rsu=rsu)
+    links = build_link_graph(nodes, table1_channel(rsu_range_m=600.0), 30.0, dense=dense)
+    vehicle, to, edge, _ = links.into_rsu
+    stays = links.staying_into_rsu()
+    assert not {"src", "dst", "_order", "staying_time_s"} & set(vars(links))
+    expected = np.flatnonzero((links.src < n) & (links.dst >= n))
+    assert edge.tolist() == expected.tolist() and len(edge) > n
+    assert vehicle.tolist() == links.src[expected].tolist()
+    assert to.tolist() == links.dst[expected].tolist()
+    assert stays.tobytes() == links.staying_time_s[expected].tobytes()
+
+
+def test_prepare_imports_the_k_d_tree_only_for_graphs_that_use_it():
+    """linkgraph.prepare (called by a run before its first step) imports scipy's k-d tree
+    when graphs may exceed DENSE_MAX_NODES, and not for small ones (a fresh process)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from dynaroute_sumo.comm.linkgraph import DENSE_MAX_NODES, prepare; "
+            "prepare(DENSE_MAX_NODES); small = 'scipy.spatial' in sys.modules; "
+            "prepare(DENSE_MAX_NODES + 1); print(small, 'scipy.spatial' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "True"]

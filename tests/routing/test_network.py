@@ -345,8 +345,9 @@ def test_a_planned_data_packet_waits_for_its_slot_and_the_control_copy_goes_firs
 def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_alone(
         straight_road):
     """StepRadio's MCS on arrays (every link of a small graph at once; the attempts of a
-    slot at once in a large one, WHOLE_GRAPH = 0) is best_mcs on link_sinr_db of each
-    link alone, bit for bit; a pair that is no link of the graph is found too."""
+    slot at once in a large one, WHOLE_GRAPH = 0, with every link into an RSU at the first
+    attempt to one) is best_mcs on link_sinr_db of each link alone, bit for bit; a pair
+    that is no link of the graph is found too."""
     from dynaroute_sumo.comm import channel as ch
     from dynaroute_sumo.routing import metrics as m
     from dynaroute_sumo.routing.network import StepRadio
@@ -370,8 +371,13 @@ def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_
         radio = StepRadio(c, pos, 4, network.noise_dbm, links)
         if not whole:
             radio.WHOLE_GRAPH = 0
-            radio.prefetch([(s, r, 8000) for s, r in pairs[:3]])
-            assert len(radio._mcs) == 3  # only what was asked
+            asked = [(s, r, 8000) for s, r in pairs[:3]] + [(1, 4, 8000)]
+            radio.prefetch(asked)
+            # what was asked and, at the first attempt to an RSU, every link into one
+            into = {(v, z, 8000) for v, z in zip(*(a.tolist() for a in links.into_rsu[:2]),
+                                                 strict=True)}
+            assert set(radio._mcs) == set(asked) | into | {(-2, -2, 8000)}
+            assert len(into) == 3
         for bits in (2400, 8000):
             for s, r in pairs:
                 assert radio.mcs(s, r, bits) == alone(s, r, bits)
@@ -425,3 +431,31 @@ def test_step_radio_slots_are_the_mcs_rates_slot_count(straight_road):
                 assert (k, counter) == _mcs_slots(bits, radio.mcs(s, r, bits), c.slot_s)
                 seen.add(k)
     assert len(seen) > 1  # sizes and rates give different K
+
+
+def test_per_node_counts_are_the_list_in_graph_order():
+    """_per_node (the step's held / relayed / received arrays from the nodes with an entry)
+    equals the per-name list it replaces: 0 without an entry, a node off the graph left
+    out, int64."""
+    from dynaroute_sumo.routing.network import _per_node
+
+    names = ("v0", "v1", "v2", "rsu0")
+    index = {name: k for k, name in enumerate(names)}
+    counts = {"v2": 3, "gone": 5, "rsu0": 1}
+    got = _per_node(index, counts)
+    assert got.dtype == np.int64
+    assert got.tolist() == np.array([counts.get(n, 0) for n in names]).tolist() == [0, 0, 3, 1]
+
+
+def test_nearest_rsu_on_one_array_is_each_sources_own_argmin():
+    """_nearest_rsu (every source's destination at once) is the per-source argmin it
+    replaces, ties to the first RSU included."""
+    from dynaroute_sumo.routing.network import _nearest_rsu
+
+    rng = np.random.default_rng(9)
+    pos = np.vstack([rng.uniform(0, 3000, (60, 2)), [[500.0, 15.0], [1500.0, 15.0],
+                                                     [2500.0, 15.0]]])
+    pos[5] = [1000.0, 15.0]  # as near to RSU 0 as to RSU 1
+    got = _nearest_rsu(pos, 60, list(range(60)))
+    assert got == {i: int(np.argmin(np.hypot(*(pos[60:] - pos[i]).T))) for i in range(60)}
+    assert got[5] == 0 and len(set(got.values())) == 3

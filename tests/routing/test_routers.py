@@ -251,3 +251,140 @@ def test_dynaroute_factor_counts_are_the_choices_without_each_factor(relayed):
         assert router.log.changed[f] == int(other != chosen), f
     if relayed == (0, 30, 0, 0):  # A, the proven relay about to leave: eq. 14 decides
         assert router.log.changed["staying_time"] == 1
+
+
+@pytest.mark.parametrize("v2i", [True, False])
+def test_sinr_hop_success_is_hop_success_bit_for_bit(v2i):
+    """The router's eq. 18 under the SINR rule (constants kept per channel, kind and size)
+    gives metrics.hop_success's bits, on arrays and on single distances (0-1,500 m, two
+    channels, 1 ms and 0.2 ms slots: K of 1 to 50 slots at the robust MCS or the next)."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _sinr_hop_success
+
+    rng = np.random.default_rng(3)
+    d = np.concatenate([rng.uniform(0.0, 1500.0, 4000), [0.0, 0.5, 1.0, 5e3]])
+    slots = set()
+    for channel in (table1_channel(loss_model="sinr"),
+                    replace(table1_channel(loss_model="sinr"), implementation_margin_db=2.0,
+                            rsu_antenna_gain_dbi=3.0, tx_power_dbm=23.0, slot_s=2e-4)):
+        for size in (1000, 2400, 8000, 30000):
+            expected, k = m.hop_success(size, d, v2i, 1, channel, DataConfig(), 1.0, 1.0)
+            slots |= set(k.tolist())
+            assert _sinr_hop_success(size, d, v2i, channel).tobytes() == expected.tobytes()
+            for x in d[::50].tolist():
+                one = m.hop_success(size, x, v2i, 1, channel, DataConfig(), 1.0, 1.0)[0]
+                got = _sinr_hop_success(size, x, v2i, channel)
+                assert np.shape(got) == np.shape(one) and float(got) == float(one)
+    assert len(slots) >= 8
+
+
+def test_views_lazy_arrays_and_direct_staying_are_the_eager_values():
+    """n_path and contention, computed when first read, are eq. 20's N^path and the
+    contention formula; staying_into_rsu is the staying time of the edge; a packet sent
+    straight to the RSU keeps no relay terms."""
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _hop_terms
+
+    view = _view(queue=(2, 0, 5, 0))
+    links = view.links
+    assert "n_path" not in vars(view) and "contention" not in vars(view)
+    assert view.n_path.tolist() == m.neighbour_relays(links.src, links.dst,
+                                                      view.status).tolist()
+    busy = (view.heard_queue[links.src] > 0).astype(float)
+    assert view.contention.tolist() == (1.0 + np.bincount(
+        links.dst, weights=busy, minlength=4) / view.channel.channels).tolist()
+    near = _view()
+    near.links.nodes.position[3] = [200.0, 0.0]  # the RSU within i's reach
+    near = RoutingView(build_link_graph(near.links.nodes, near.channel, 30.0), near.data,
+                       near.channel, near.queue, near.relayed, near.received, near.accel,
+                       near.predicted, 0.0, near.varpi_v2v, near.varpi_v2i)
+    edge = _edge(near, 0, 3)
+    assert near.staying_into_rsu(edge) == float(near.links.staying_time_s[edge])
+    terms = _hop_terms(near, 0, 3, 8000)
+    assert terms.direct == edge and terms.p_direct >= near.data.direct_min_prob
+    assert terms.j is None and terms.staying is None
+
+
+def test_sinr_link_choice_is_mcs_choice_on_the_link_budget_bit_for_bit():
+    """The packet network's MCS per attempt: sinr_link_choice on links of both kinds at
+    once gives channel.mcs_choice(metrics.link_sinr_db(...))'s success and MCS, and
+    _sinr_hop_success(as_single=True) on an array each single distance's value."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import _sinr_hop_success, sinr_link_choice
+
+    rng = np.random.default_rng(4)
+    d = rng.uniform(0.0, 1500.0, 5000)
+    v2i = rng.random(5000) < 0.3
+    for channel in (table1_channel(loss_model="sinr"),
+                    replace(table1_channel(loss_model="sinr"), slot_s=2e-4,
+                            implementation_margin_db=2.0, rsu_antenna_gain_dbi=3.0)):
+        noise = ch.noise_power_dbm(channel.bandwidth_hz, channel.noise_figure_db)
+        for size in (2400, 8000, 30000):
+            success, mcs = ch.mcs_choice(m.link_sinr_db(d, v2i, channel), size, channel.slot_s,
+                                         noise, channel.implementation_margin_db)
+            got = sinr_link_choice(size, d, v2i, channel)
+            assert got[0].tobytes() == success.tobytes() and got[1].tolist() == mcs.tolist()
+            for kind in (True, False):
+                single = [float(m.hop_success(size, x, kind, 1, channel, DataConfig(), 1.0,
+                                              1.0)[0]) for x in d[:600].tolist()]
+                assert _sinr_hop_success(size, d[:600], kind, channel,
+                                         as_single=True).tolist() == single
+
+
+def test_direct_success_is_each_direct_hops_own_value_at_every_shorter_queue():
+    """RoutingView.direct_success (every holding vehicle's links into RSUs on one array)
+    gives the value _hop_terms computes for the hop alone, at the queue each vehicle holds
+    and every shorter one; None for a queue that grew, a vehicle holding nothing, or the
+    paper's loss model."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.comm import channel as ch
+
+    rng = np.random.default_rng(6)
+    n, rsus = 80, np.array([[300.0, 15.0], [900.0, 15.0]])
+    pos = np.vstack([np.column_stack([rng.uniform(0, 1200, n), rng.choice([0.0, 3.2], n)]),
+                     rsus])
+    vel = np.vstack([np.column_stack([rng.uniform(15, 35, n), np.zeros(n)]), np.zeros((2, 2))])
+    names = tuple(f"v{k}" for k in range(n)) + ("rsu0", "rsu1")
+    nodes = Nodes(names, pos, vel, np.zeros(n + 2, int), np.full(n + 2, ""),
+                  np.zeros(n + 2, int), n)
+    queue = np.where(rng.random(n + 2) < 0.5, rng.integers(1, 5, n + 2), 0)
+    queue[n:] = 0
+
+    def view(channel):
+        varpi = ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0)
+        return RoutingView(build_link_graph(nodes, channel, 30.0), DataConfig(), channel,
+                           queue, np.zeros(n + 2), np.zeros(n + 2), np.zeros(n + 2), pos,
+                           0.0, varpi, varpi)
+
+    sinr = table1_channel(loss_model="sinr", rsu_range_m=400.0)
+    batch = view(sinr)
+    checked = 0
+    for i, z in zip(*(a.tolist() for a in batch.links.into_rsu[:2]), strict=True):
+        for q in range(int(queue[i]) + 2):
+            batch.queue[i] = q
+            got = batch.direct_success(i, z, 8000)
+            # _hop_terms' own computation of the hop alone
+            p_i = pos[i] + vel[i] * ((np.int64(q) + 1) * batch.nominal_slots(8000)
+                                     * sinr.slot_s)
+            own = float(batch.success(8000, np.hypot(*(p_i - pos[z])), True))
+            if 1 <= q <= queue[i]:
+                assert got == own
+                checked += 1
+            else:
+                assert got is None
+        batch.queue[i] = queue[i]
+    assert checked > 40
+    assert view(replace(sinr, loss_model="paper")).direct_success(0, n, 8000) is None
+    # the edge i -> z, into an RSU found without the graph's order, as the order gives it
+    fresh = view(sinr)
+    edges = dict(zip(zip(fresh.links.src.tolist(), fresh.links.dst.tolist(), strict=True),
+                     range(fresh.links.n_edges), strict=True))
+    for i in range(n + 2):
+        for z in range(n + 2):
+            assert batch.edge(i, z) == edges.get((i, z)), (i, z)
