@@ -81,7 +81,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans, shift_plans
+from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
 from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
@@ -248,10 +248,10 @@ class DmpcController:
             self.gap_offset = np.zeros(n)
             self.rule, self.safe_action = np.full(n, -1), np.zeros(n, dtype=bool)
         u = np.zeros(n)
-        f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+        f = (topology.predecessor != NO_VEHICLE).nonzero()[0]  # (np.flatnonzero's result)
         plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         if len(f):
-            own = shift_plans(self.plans[f], 1, self.dt)
+            own = _shift_one(self.plans, f, self.dt)
             fresh = ~self.planned[f]  # no plan of its own yet (first step, new follower)
             if fresh.any():
                 own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
@@ -291,7 +291,8 @@ class DmpcController:
         a_min, a_max = models.a_min_mps2[f], models.a_max_mps2[f]
         phi_all, gp, gv, ga, gp2, gv2 = self._model(f)
         s_i, v_i = states.s[f], states.speed[f]
-        x0 = np.column_stack([np.zeros(nf), v_i, states.accel[f]])
+        x0 = np.zeros((nf, 3))  # [p, v, a] with p from the follower's position now
+        x0[:, 1], x0[:, 2] = v_i, states.accel[f]
         free = _times(x0, phi_all)
         free_p, free_v, free_a = free[:, :T], free[:, T:2 * T], free[:, 2 * T:]
         own_p, own_v = own[:, 1:, 0] - s_i[:, None], own[:, 1:, 1]
@@ -301,9 +302,9 @@ class DmpcController:
         second, has_second, off, pairs, (horizon, length_second) = self._neighbourhood(
             f, topology)
         pred = pairs[1][:nf]
-        both = inbox.assumed(*pairs, states.t, self.dt, T)
+        both, age_steps = _assumed(inbox, *pairs, states.t, self.dt, T)
         raw = both[:nf]
-        beyond = self._beyond_plan(f, pred, states, inbox, horizon)
+        beyond = self._beyond_plan(age_steps[:nf], horizon)
         # The radar's picture of the predecessor: measured for the cost; for the barrier,
         # the gap shorter and the predecessor slower by what the measurement may be off.
         gap, v_pm = radar.gap[f], radar.pred_speed[f]
@@ -406,17 +407,20 @@ class DmpcController:
         hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
         h_const = (sf.barrier(gap_bar, margin, sc.safe_radius_m) + hp * (free_p - own_p)
                    + hv * (free_v - own_v) + ha * (free_a - own_a))  # h(k) at U = 0
-        dh = hp[:, :, None] * gp + hv[:, :, None] * gv + ha[:, :, None] * ga  # dh(k)/dU
+        # dh(k)/dU_j, stored as A' is: [f, j, k] (each product the same value as in the
+        # [f, k, j] layout, so no transposed copy of the rows is needed)
+        dh = (hp[:, None, :] * np.swapaxes(gp, -1, -2) + hv[:, None, :] * np.swapaxes(gv, -1, -2)
+              + ha[:, None, :] * np.swapaxes(ga, -1, -2))
         # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
         # so a rate on top would only keep the follower from closing a large gap.
         on_radar = rule == RULE_RADAR
         keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
-        cbf = dh.copy()
-        cbf[:, 1:] -= keep[:, :, None] * dh[:, :-1]
         rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
         rhs = np.where(guarded[:, None], rhs, -np.inf)
 
-        qp["a"][:, :, 2 * T:] = np.swapaxes(cbf, 1, 2)
+        cbf = qp["a"][:, :, 2 * T:]  # row k: dh(k) - keep dh(k-1)
+        cbf[:, :, 0] = dh[:, :, 0]
+        np.subtract(dh[:, :, 1:], keep[:, :, None] * dh[:, :, :-1], out=cbf[:, :, 1:])
         qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
         box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
         qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
@@ -648,11 +652,11 @@ class DmpcController:
         self.radar_pred[f], self.radar_speed[f] = pred, v_now
         return a_radar
 
-    def _beyond_plan(self, f, pred, states, inbox, horizon) -> np.ndarray:
+    def _beyond_plan(self, age, horizon) -> np.ndarray:
         """How far past the end of each held predecessor plan step k of the horizon lies
         [s], (nf, T+1): a plan runs out when its beacons were lost for longer than its
-        sender's ``horizon`` (T for a follower, the leader plan length for a leader)."""
-        age = np.rint((states.t - inbox.t[f, pred]) / self.dt).astype(np.int64)
+        sender's ``horizon`` (T for a follower, the leader plan length for a leader);
+        ``age``: the held plans' ages [steps]."""
         k = np.arange(self.horizon + 1)
         return np.maximum(k[None, :] + age[:, None] - horizon[:, None], 0) * self.dt
 
@@ -678,6 +682,33 @@ def _prediction_stacks(dt: float, lags: np.ndarray, horizon: int) -> tuple[np.nd
         out.append((np.concatenate([phi[:, 0, :].T, phi[:, 1, :].T, phi[:, 2, :].T], axis=1),
                     gp, gv, ga, gp.T @ gp, gv.T @ gv))
     return tuple(np.stack(parts) for parts in zip(*out, strict=True))
+
+
+def _shift_one(plans: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
+    """``shift_plans(plans[rows], 1, dt)`` (the own plans, one step on), gathered and
+    shifted in one pass: the same values."""
+    out = np.empty((len(rows), *plans.shape[1:]))
+    out[:, :-1] = plans[rows, 1:]
+    last = plans[rows, -1]
+    out[:, -1, 0] = last[:, 0] + dt * last[:, 1]
+    out[:, -1, 1], out[:, -1, 2] = last[:, 1], 0.0
+    return out
+
+
+def _assumed(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
+             length: int) -> tuple[np.ndarray, np.ndarray]:
+    """(``inbox.assumed(receiver, sender, now, dt, length)``, the held plans' ages
+    [steps]): the plans gathered once at their shifted indices, not gathered and then
+    gathered again; the same values."""
+    steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
+    horizon = inbox.plans.shape[2] - 1
+    ahead = steps[:, None] + np.arange(length + 1)
+    shifted = inbox.plans[receiver[:, None], sender[:, None], np.minimum(ahead, horizon)]
+    beyond = np.maximum(ahead - horizon, 0)
+    if beyond.any():
+        shifted[:, :, 0] += beyond * dt * inbox.plans[receiver, sender, horizon, 1][:, None]
+        shifted[:, :, 2] *= beyond == 0
+    return shifted, steps
 
 
 def _rows(mask: np.ndarray):

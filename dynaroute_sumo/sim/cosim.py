@@ -69,13 +69,15 @@ class Recorder:
 
     def record(self, states: VehicleStates, u: np.ndarray, topology: Topology,
                length: float, desired_gap: np.ndarray, cbf: tuple[np.ndarray, np.ndarray],
-               controller: Controller) -> None:
+               controller: Controller, gap: np.ndarray | None = None) -> None:
+        """Row k; ``gap``: ``gap_to_predecessor`` of this step when the loop has it."""
         k, c = self.k, self.columns
         self.t[k] = states.t
         for name in ("s", "x", "y", "speed", "accel", "lane"):
             c[name][k] = getattr(states, name)
         c["accel_cmd"][k] = u
-        c["gap"][k] = gap_to_predecessor(states.s, topology.predecessor, length)
+        c["gap"][k] = (gap if gap is not None
+                       else gap_to_predecessor(states.s, topology.predecessor, length))
         c["lane_gap"][k] = same_lane_gap(states.s, states.lane, length)
         c["desired_gap"][k] = np.where(topology.profile_driven, np.nan, desired_gap)
         c["spacing_error"][k] = c["gap"][k] - c["desired_gap"][k]
@@ -99,14 +101,15 @@ def broadcast_plans(states: VehicleStates, topology: Topology, controller: Contr
     if leader is None:
         leader = ProfileLeader(config, np.zeros(len(states.s)))
     own = getattr(controller, "plans", None)
-    followers = np.flatnonzero(~topology.profile_driven)
+    driven = topology.profile_driven
+    followers = (~driven).nonzero()[0]  # (np.flatnonzero's result)
     if own is not None and len(followers):
         # every row is a follower's or a leader's: nothing to extrapolate
         plans = np.empty((len(states.s), length + 1, 3))
         plans[followers] = _extend(own[followers], length, dt)
     else:
         plans = constant_acceleration_plans(states, length, dt)
-    led = np.flatnonzero(topology.profile_driven)
+    led = driven.nonzero()[0]
     plans[led] = leader.plans(states, led)
     return plans
 
@@ -125,10 +128,11 @@ def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
 
 
 def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
-                        config: ScenarioConfig, models: VehicleModels | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor,
-    with each vehicle's own model (``models``, default from ``config``).
+                        config: ScenarioConfig, models: VehicleModels | None = None,
+                        gap: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor
+    (``gap``, computed when not given), with each vehicle's own model (``models``,
+    default from ``config``).
 
     h is NaN for leaders and for a predecessor in another lane that the
     vehicle is not changing towards (no conflict possible).
@@ -136,7 +140,7 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
     models = models if models is not None else VehicleModels.from_config(config)
     n = len(states.s)
     mode, h = np.zeros(n, dtype=np.int64), np.full(n, np.nan)
-    f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+    f = (topology.predecessor != NO_VEHICLE).nonzero()[0]  # (np.flatnonzero's result)
     if not len(f):
         return mode, h
     p = topology.predecessor[f]
@@ -145,7 +149,9 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
                              _min_assumed_accel(inbox, f, p, states.t,
                                                 config.simulation.step_s, T),
                              config.safety)
-    gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)[f]
+    if gap is None:
+        gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)
+    gap = gap[f]
     guarded = topology.changing_lane[f] | (states.lane[f] == states.lane[p])
     value = sf.cbf_value(mode[f], gap, states.speed[f], states.speed[p], config.safety,
                          models.a_max_mps2[f])
@@ -159,10 +165,10 @@ def _min_assumed_accel(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, n
     pair, from the held plans' acceleration column alone (the same values, 0 past a plan's
     end) without shifting whole plans."""
     steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
-    held = inbox.plans[receiver, sender, :, 2]
-    last = held.shape[1] - 1
+    last = inbox.plans.shape[2] - 1
     ahead = steps[:, None] + np.arange(length + 1)
-    accel = held[np.arange(len(held))[:, None], np.minimum(ahead, last)]  # take_along_axis
+    # one gather of the held plans' accelerations at the shifted steps
+    accel = inbox.plans[receiver[:, None], sender[:, None], np.minimum(ahead, last), 2]
     accel *= ahead <= last
     return accel.min(axis=1)
 
@@ -347,9 +353,10 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             plan_time[:] = states.t
             gap_policy = (desired_gap(states, topology) if desired_gap is not None
                           else topology.spacing)
+            gap = gap_to_predecessor(states.s, topology.predecessor, length)  # once, for both
             recorder.record(states, u, topology, length, gap_policy,
-                            barrier_diagnostics(states, topology, inbox, config, models),
-                            controller)
+                            barrier_diagnostics(states, topology, inbox, config, models, gap),
+                            controller, gap)
             if k == steps:
                 break
             # Followers: commanded acceleration through the powertrain lag.

@@ -74,7 +74,17 @@ def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np
     inside = _clip(t[..., None] - start, duration)  # leader_speed's ``elapsed``
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     gain = accel * (0.5 * inside**2 + duration * after)
-    return 0.0 + 0.0 * t + gain.sum(axis=-1), 0.0 + (inside * accel).sum(axis=-1)
+    # leader_position's ``0.0 + 0.0 * t`` is +0.0 for every finite t, and adding +0.0 is
+    # commutative: the same bits without two operations over the horizon
+    return gain.sum(axis=-1) + 0.0, 0.0 + (inside * accel).sum(axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(horizon: int, dt: float) -> np.ndarray:
+    """j dt for j = 0..horizon [s], read-only: the same every step."""
+    steps = np.arange(horizon + 1) * dt
+    steps.flags.writeable = False
+    return steps
 
 
 def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: Profile,
@@ -85,7 +95,7 @@ def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: 
     profile over the next ``horizon`` steps: what a leader broadcasts, since
     it knows its own plan (Algorithm 1 "prearranges" the leader's x and u).
     """
-    k = t + np.arange(horizon + 1) * dt  # k[0] is t itself: the profile at t is row 0
+    k = t + _offsets(horizon, dt)  # k[0] is t itself: the profile at t is row 0
     position, speed = _position_and_speed(k, profile)
     ds, dv = position - position[0], speed - speed[0]
     s_now, v_now = np.asarray(s_now, dtype=float), np.asarray(v_now, dtype=float)
