@@ -304,6 +304,11 @@ class DmpcConfig:
     eps: float = _field(1e-5, doc="OSQP absolute and relative tolerance [-]",
                         check="positive")
     max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
+    compiled: bool = _field(
+        False, doc="set up the followers' QPs with numba kernels instead of numpy (the same "
+        "operations in the same order; needs numba, compiles once per machine, adds its "
+        "import to every run's start-up); platoons of one vehicle model only, "
+        "heterogeneous ones keep numpy")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -197,6 +197,13 @@ class DmpcController:
         self._per_vehicle = _prediction_stacks(self.dt, self.models.actuator_lag_s, T) \
             if self.heterogeneous else None
         self._model_cache = None
+        # The set-up as numba kernels (``compiled``), for one vehicle model for all; the
+        # same values as the numpy blocks they replace (dmpc_kernels)
+        self.kernels = None
+        if self.cfg.compiled and not self.heterogeneous:
+            from dynaroute_sumo.control import dmpc_kernels  # numba, only when asked for
+
+            self.kernels = dmpc_kernels
         self.solvers: dict[int, BatchedQP] = {}
         # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
         # emergency-braking bound on the predecessor's speed and position (dev t_k and
@@ -302,16 +309,21 @@ class DmpcController:
         second, has_second, off, pairs, (horizon, length_second) = self._neighbourhood(
             f, topology)
         pred = pairs[1][:nf]
-        both, age_steps = _assumed(inbox, *pairs, states.t, self.dt, T)
-        raw = both[:nf]
-        beyond = self._beyond_plan(age_steps[:nf], horizon)
         # The radar's picture of the predecessor: measured for the cost; for the barrier,
         # the gap shorter and the predecessor slower by what the measurement may be off.
         gap, v_pm = radar.gap[f], radar.pred_speed[f]
         gap_c = gap - radar.gap_bound[f]
         v_pc = np.maximum(v_pm - radar.speed_bound[f], 0.0)
         a_radar = self._radar_acceleration(f, pred, v_pm)
-        pp = _continue_plans(raw.copy(), beyond, a_radar)
+        kern = self.kernels
+        if kern is not None:
+            both, _, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
+                                                  self.dt, T, horizon, a_radar)
+        else:
+            both, age_steps = _assumed(inbox, *pairs, states.t, self.dt, T)
+            beyond = self._beyond_plan(age_steps[:nf], horizon)
+            pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
+        raw = both[:nf]
         other = both[nf:]
         previous_rule = self.rule[f].copy()
         rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
@@ -323,8 +335,6 @@ class DmpcController:
             pp[stale] = _radar_prediction(v_pm[stale], a_radar[stale], T,
                                           self.dt)
         safe = rule == RULE_SAFE
-        p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
-        v_pred = np.maximum(v_pm[:, None] + (pp[:, :, 1] - pp[:, :1, 1]), 0.0)
         self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
                      radar.gap_bound[f])
         off = off.copy()
@@ -346,14 +356,23 @@ class DmpcController:
         covers = age_second <= length_second * self.dt + 1e-9
         second_fresh = age_second <= self.safety.plan_max_age_s + 1e-9
         m2 = (has_second & covers & (~stale | second_fresh)).astype(float)
-        wp = cfg.f_position_weight + (trust + m2) * cfg.g_position_weight
-        wv = cfg.f_speed_weight + (trust + m2) * cfg.g_speed_weight
-        tgt_p = (cfg.f_position_weight * own_p
-                 + trust[:, None] * cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
-                 + m2[:, None] * cfg.g_position_weight
-                 * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
-        tgt_v = (cfg.f_speed_weight * own_v + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
-                 + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
+        if kern is not None:
+            wp, wv, tgt_p, tgt_v, v_pred = kern.targets(
+                own_p, own_v, pp, length, gap, v_pm, other, s_i, off, trust, m2,
+                cfg.f_position_weight, cfg.g_position_weight, cfg.f_speed_weight,
+                cfg.g_speed_weight)
+        else:
+            p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
+            v_pred = np.maximum(v_pm[:, None] + (pp[:, :, 1] - pp[:, :1, 1]), 0.0)
+            wp = cfg.f_position_weight + (trust + m2) * cfg.g_position_weight
+            wv = cfg.f_speed_weight + (trust + m2) * cfg.g_speed_weight
+            tgt_p = (cfg.f_position_weight * own_p
+                     + trust[:, None] * cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
+                     + m2[:, None] * cfg.g_position_weight
+                     * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
+            tgt_v = (cfg.f_speed_weight * own_v
+                     + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
+                     + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
         # The joint optimiser's desired offsets (p*, v*, a*) shift the targets.
         self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
                         "wv": wv}
@@ -379,64 +398,52 @@ class DmpcController:
             qp["a"][:, :, :T] = np.swapaxes(gv, -1, -2)
             qp["a"][:, :, T:2 * T] = np.swapaxes(gp, -1, -2)
             qp["lbx"][:], qp["ubx"][:] = a_min[:, None], a_max[:, None]
-        qp["g"][:] = 2.0 * (_times(wp[:, None] * (free_p - tgt_p), gp)
-                            + _times(wv[:, None] * (free_v - tgt_v), gv))
         # Below the radar-only safe gap, a follower that sees the gap closing does not
         # accelerate towards its predecessor, whatever any plan says.
         closing_in = safe & (v_i > v_pc)
-        qp["ubx"][:, 0] = np.where(closing_in, 0.0, a_max)
-
         # Speed bounds with the terminal condition, eq. 22's box.
         same_lane = states.lane[f] == states.lane[pred]
         guarded = topology.changing_lane[f] | same_lane
-        v_hi = np.repeat(models.max_speed_mps[f][:, None], T, axis=1)
         terminal = guarded & (rule == RULE_PLAN)
-        v_hi[:, -1] = np.where(terminal, np.minimum(v_hi[:, -1], v_pred[:, -1]
-                                                    + cfg.terminal_speed_margin_mps), v_hi[:, -1])
         delta = np.maximum(cfg.self_deviation_floor_m, self.deviation[f] / cfg.gamma)[:, None]
 
         # CBF rows h(k+1) - (1 - alpha) h(k) >= 0, linearised on the own assumed trajectory,
         # for the barrier of each follower's rule.
         own_a = own[:, 1:, 2]
         mode = sf.active_mode(topology.changing_lane[f], pp[:, :, 2].min(axis=1), sc)
-        pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
-            rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc, closing,
-            length)
-        gap_bar = pred_bar - length[:, None] - own_p
-        slope = sf.barrier_slope(gap_bar, margin)
-        hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
-        h_const = (sf.barrier(gap_bar, margin, sc.safe_radius_m) + hp * (free_p - own_p)
-                   + hv * (free_v - own_v) + ha * (free_a - own_a))  # h(k) at U = 0
-        # dh(k)/dU_j, stored as A' is: [f, j, k] (each product the same value as in the
-        # [f, k, j] layout, so no transposed copy of the rows is needed)
-        dh = (hp[:, None, :] * np.swapaxes(gp, -1, -2) + hv[:, None, :] * np.swapaxes(gv, -1, -2)
-              + ha[:, None, :] * np.swapaxes(ga, -1, -2))
-        # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
-        # so a rate on top would only keep the follower from closing a large gap.
         on_radar = rule == RULE_RADAR
-        keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
-        rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
-        rhs = np.where(guarded[:, None], rhs, -np.inf)
-
-        cbf = qp["a"][:, :, 2 * T:]  # row k: dh(k) - keep dh(k-1)
-        cbf[:, :, 0] = dh[:, :, 0]
-        np.subtract(dh[:, :, 1:], keep[:, :, None] * dh[:, :, :-1], out=cbf[:, :, 1:])
-        qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
-        box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
-        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
-        qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+        if kern is not None and not stale.any():  # rule 2 for all: the paper's conditions
+            pred_bar, margin, dm_dv, dm_da, h0 = kern.plan_barrier(
+                raw, beyond, sc.predecessor_max_brake_mps2, v_pc, gap_c, length, own_v, v_i,
+                mode, *self.plan_bound, a_max, sc.tau1_s, sc.tau2_s, sc.tau2_s**2, sc.tau3_s,
+                sc.safe_radius_m)
+        else:
+            pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
+                rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc,
+                closing, length)
+        if kern is not None:
+            kern.assemble(free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp, wv,
+                          gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded,
+                          on_radar, cfg.cbf_alpha, sc.safe_radius_m, models.max_speed_mps[f],
+                          terminal, v_pred[:, -1], cfg.terminal_speed_margin_mps, delta[:, 0],
+                          closing_in, a_max, qp["g"], qp["a"], qp["lba"], qp["uba"], qp["ubx"])
+        else:
+            self._assemble(qp, free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp,
+                           wv, gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded,
+                           on_radar, models.max_speed_mps[f], terminal, v_pred, delta,
+                           closing_in, a_max)
         if self.recorded is not None:
             self.recorded.append({name: value.copy() for name, value in qp.items()})
         self.last_qp["h"] = qp["h"]
         U = solver.solve()
-        ok = _feasible(U, qp)
+        ok = self._feasible(U, qp)
         if not ok.all():
             # Safety before compatibility: drop eq. 22's box where it made the problem
             # infeasible and solve again.
             qp["lba"][~ok, T:2 * T], qp["uba"][~ok, T:2 * T] = -np.inf, np.inf
             U = np.where(ok[:, None], U, solver.solve())
             self.relaxed += int(np.count_nonzero(~ok))
-            ok = _feasible(U, qp)
+            ok = self._feasible(U, qp)
         later = ~ok & on_radar
         if later.any():
             # Rule 1's rows beyond the first step only shape the plan (h_w holds the whole
@@ -445,7 +452,7 @@ class DmpcController:
             qp["lba"][later, 2 * T + 1:] = -np.inf
             U = np.where(later[:, None], solver.solve(), U)
             self.rows_dropped += int(np.count_nonzero(later))
-            ok = _feasible(U, qp)
+            ok = self._feasible(U, qp)
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
         U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
@@ -453,8 +460,52 @@ class DmpcController:
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
                                                  v_pc[check], states, h0[check])
+        if kern is not None:
+            return U, ok, kern.trajectories(U, free_p, free_v, free_a, gp.T, gv.T, ga.T)
         return U, ok, tuple(free + _times(U, np.swapaxes(g, -1, -2))
                             for free, g in ((free_p, gp), (free_v, gv), (free_a, ga)))
+
+    def _assemble(self, qp, free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp, wv,
+                  gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded, on_radar,
+                  v_max, terminal, v_pred, delta, closing_in, a_max) -> None:
+        """The QP's gradient, speed bounds with the terminal condition, eq. 22's box and the
+        CBF rows, written into the solver's arrays ``qp`` (``dmpc_kernels.assemble``'s
+        numpy form)."""
+        cfg, T = self.cfg, self.horizon
+        qp["g"][:] = 2.0 * (_times(wp[:, None] * (free_p - tgt_p), gp)
+                            + _times(wv[:, None] * (free_v - tgt_v), gv))
+        qp["ubx"][:, 0] = np.where(closing_in, 0.0, a_max)
+        v_hi = np.repeat(v_max[:, None], T, axis=1)
+        v_hi[:, -1] = np.where(terminal, np.minimum(v_hi[:, -1], v_pred[:, -1]
+                                                    + cfg.terminal_speed_margin_mps), v_hi[:, -1])
+        gap_bar = pred_bar - length[:, None] - own_p
+        slope = sf.barrier_slope(gap_bar, margin)
+        hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
+        h_const = (sf.barrier(gap_bar, margin, self.safety.safe_radius_m)
+                   + hp * (free_p - own_p) + hv * (free_v - own_v)
+                   + ha * (free_a - own_a))  # h(k) at U = 0
+        # dh(k)/dU_j, stored as A' is: [f, j, k] (each product the same value as in the
+        # [f, k, j] layout, so no transposed copy of the rows is needed)
+        dh = (hp[:, None, :] * np.swapaxes(gp, -1, -2) + hv[:, None, :] * np.swapaxes(gv, -1, -2)
+              + ha[:, None, :] * np.swapaxes(ga, -1, -2))
+        # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
+        # so a rate on top would only keep the follower from closing a large gap.
+        keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
+        rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
+        rhs = np.where(guarded[:, None], rhs, -np.inf)
+        cbf = qp["a"][:, :, 2 * T:]  # row k: dh(k) - keep dh(k-1)
+        cbf[:, :, 0] = dh[:, :, 0]
+        np.subtract(dh[:, :, 1:], keep[:, :, None] * dh[:, :, :-1], out=cbf[:, :, 1:])
+        qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
+        box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
+        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
+        qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+
+    def _feasible(self, U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
+        if self.kernels is not None:
+            return self.kernels.feasible(U, qp["a"], qp["lba"], qp["uba"], qp["lbx"],
+                                         qp["ubx"], FEASIBILITY_TOL)
+        return _feasible(U, qp)
 
     # -- the barrier's rules (module docstring) ------------------------------------
 

@@ -1,0 +1,216 @@
+"""The DMPC's per-step set-up as numba kernels (``controller.dmpc.compiled``).
+
+Each kernel does what one block of ``DmpcController._solve`` does with numpy, the same
+operations on the same values in the same order, written as loops: elementwise
+arithmetic without fast-math (no reassociation, no fused multiply-add), and the
+matrix products through ``np.dot``, which numba hands to the BLAS that numpy's ``@``
+uses. Importing this module imports numba (and, for ``np.dot``, scipy) and compiles
+the kernels once per machine (``cache=True`` keeps them in ``__pycache__``).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2  # safety's modes
+
+
+@nb.njit(cache=True)
+def held_plans(inbox_t, inbox_plans, receiver, sender, now, dt, length, horizon, a_radar):
+    """(the assumed plans of (receiver, sender), (2nf, T+1, 3); their ages [steps];
+    how far past each predecessor plan's end step k lies [s], (nf, T+1); the
+    predecessor plans continued with the radar's acceleration, (nf, T+1, 3)):
+    ``_assumed``, ``_beyond_plan`` and ``_continue_plans`` of the first nf pairs."""
+    m, last = len(receiver), inbox_plans.shape[2] - 1
+    nf = len(a_radar)
+    steps = np.empty(m, dtype=np.int64)
+    shifted = np.empty((m, length + 1, 3))
+    any_beyond = False
+    for i in range(m):
+        steps[i] = np.int64(np.rint((now - inbox_t[receiver[i], sender[i]]) / dt))
+        for k in range(length + 1):
+            src = min(steps[i] + k, last)
+            if steps[i] + k > last:
+                any_beyond = True
+            for c in range(3):
+                shifted[i, k, c] = inbox_plans[receiver[i], sender[i], src, c]
+    if any_beyond:
+        for i in range(m):
+            v_last = inbox_plans[receiver[i], sender[i], last, 1]
+            for k in range(length + 1):
+                b = max(steps[i] + k - last, 0)
+                shifted[i, k, 0] += b * dt * v_last
+                shifted[i, k, 2] *= 1.0 if b == 0 else 0.0
+    beyond = np.empty((nf, length + 1))
+    pp = np.empty((nf, length + 1, 3))
+    for i in range(nf):
+        for k in range(length + 1):
+            beyond[i, k] = max(k + steps[i] - horizon[i], 0) * dt
+            v_end = shifted[i, k, 1]
+            extra_v = np.maximum(v_end + a_radar[i] * beyond[i, k], 0.0) - v_end
+            pp[i, k, 0] = shifted[i, k, 0] + 0.5 * extra_v * beyond[i, k]
+            pp[i, k, 1] = v_end + extra_v
+            pp[i, k, 2] = a_radar[i] if beyond[i, k] > 0 else shifted[i, k, 2]
+    return shifted, steps, beyond, pp
+
+
+@nb.njit(cache=True)
+def targets(own_p, own_v, pp, length, gap, v_pm, other, s_i, off, trust, m2,
+            fpw, gpw, fsw, gsw):
+    """(w_p, w_v, p target, v target, v_pred) of the cost, from the predecessor's
+    picture ``pp`` re-anchored to the radar (``gap``, ``v_pm``)."""
+    nf, T = own_p.shape
+    wp, wv = np.empty(nf), np.empty(nf)
+    tgt_p, tgt_v, v_pred = np.empty((nf, T)), np.empty((nf, T)), np.empty((nf, T + 1))
+    for i in range(nf):
+        wp[i] = fpw + (trust[i] + m2[i]) * gpw
+        wv[i] = fsw + (trust[i] + m2[i]) * gsw
+        tp, tv, mp, mv = trust[i] * gpw, trust[i] * gsw, m2[i] * gpw, m2[i] * gsw
+        v_pred[i, 0] = np.maximum(v_pm[i] + (pp[i, 0, 1] - pp[i, 0, 1]), 0.0)
+        for k in range(T):
+            p_pred = (length[i] + gap[i]) + (pp[i, k + 1, 0] - pp[i, 0, 0])
+            v_pred[i, k + 1] = np.maximum(v_pm[i] + (pp[i, k + 1, 1] - pp[i, 0, 1]), 0.0)
+            tgt_p[i, k] = (fpw * own_p[i, k] + tp * (p_pred - off[i, 0])
+                           + mp * (other[i, k + 1, 0] - s_i[i] - off[i, 1])) / wp[i]
+            tgt_v[i, k] = (fsw * own_v[i, k] + tv * v_pred[i, k + 1]
+                           + mv * other[i, k + 1, 1]) / wv[i]
+    return wp, wv, tgt_p, tgt_v, v_pred
+
+
+@nb.njit(cache=True)
+def plan_barrier(raw, beyond, b, v_p, gap, length, own_v, v_i, mode, dev_v, dev_p, a_max,
+                 tau1, tau2, tau2sq, tau3, radius):
+    """``_barrier_terms`` when every follower is on rule 2 (the plan): (pred_bar, margin,
+    dm_dv, dm_da, h0), the margins through ``safety.all_following``'s test."""
+    nf, T = own_v.shape
+    pred_bar, v_plan = np.empty((nf, T)), np.empty((nf, T))
+    margin, dm_dv, dm_da = np.zeros((nf, T)), np.zeros((nf, T)), np.zeros((nf, T))
+    h0 = np.empty(nf)
+    finite, finite_closing = True, True  # of v_i - v_p, and of max(v_i - v_p, 0)
+    for i in range(nf):
+        # the plan continued at the braking limit (``_continue_plans`` with -b)
+        extra0 = np.maximum(raw[i, 0, 1] + -b * beyond[i, 0], 0.0) - raw[i, 0, 1]
+        p0, v0 = raw[i, 0, 0] + 0.5 * extra0 * beyond[i, 0], raw[i, 0, 1] + extra0
+        for k in range(T):
+            v_end = raw[i, k + 1, 1]
+            extra = np.maximum(v_end + -b * beyond[i, k + 1], 0.0) - v_end
+            pk = raw[i, k + 1, 0] + 0.5 * extra * beyond[i, k + 1]
+            v_plan[i, k] = np.maximum(v_p[i] + (v_end + extra) - v0 - dev_v[k], 0.0)
+            pred_bar[i, k] = (length[i] + gap[i]) + pk - p0 - dev_p[k]
+            dv = own_v[i, k] - v_plan[i, k]
+            finite = finite and np.isfinite(dv)
+            finite_closing = finite_closing and np.isfinite(np.maximum(dv, 0.0))
+    following = True  # every mode following, every a_max > 0
+    for i in range(nf):
+        following = following and mode[i] == FOLLOWING and a_max[i] > 0
+    if not (following and finite):
+        for i in range(nf):
+            for k in range(T):
+                if not (following and finite_closing):
+                    margin[i, k] = _margin(mode[i], own_v[i, k], v_plan[i, k], a_max[i],
+                                           tau1, tau2, tau2sq, tau3)
+                dv = own_v[i, k] - v_plan[i, k]
+                closing = 1.0 if dv > 0 else 0.0
+                brake = closing * (tau1 + dv / a_max[i])
+                lane = closing * (tau2 + tau3)
+                dm_dv[i, k] = ((1.0 if mode[i] == BRAKING else 0.0) * brake
+                               + (1.0 if mode[i] == LANE_CHANGE else 0.0) * lane)
+    # h(0): eq. 9's value now (``cbf_value``: no margin when every pair is following)
+    now_following = following
+    for i in range(nf):
+        now_following = now_following and np.isfinite(np.maximum(v_i[i] - v_p[i], 0.0))
+    for i in range(nf):
+        m = 0.0 if now_following else _margin(mode[i], v_i[i], v_p[i], a_max[i], tau1, tau2,
+                                              tau2sq, tau3)
+        d = gap[i] - m
+        h0[i] = d * np.abs(d) - (2.0 * radius) ** 2
+    return pred_bar, margin, dm_dv, dm_da, h0
+
+
+@nb.njit(cache=True)
+def _margin(mode, v_i, v_p, a_max, tau1, tau2, tau2sq, tau3):
+    """``safety.clearance_margin`` of one pair by its full formulas."""
+    dv = np.maximum(v_i - v_p, 0.0)
+    braking = dv * tau1 + dv * dv / (2.0 * a_max)
+    d2 = dv * tau2 + 0.5 * a_max * tau2sq
+    x = dv + a_max * tau3
+    d3 = (x * x - dv * dv) / (2.0 * a_max)
+    return ((1.0 if mode == BRAKING else 0.0) * braking
+            + (1.0 if mode == LANE_CHANGE else 0.0) * (d2 + d3))
+
+
+@nb.njit(cache=True)
+def assemble(free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp, wv, gp, gv, ga,
+             pred_bar, margin, dm_dv, dm_da, h0, length, guarded, on_radar, alpha, radius,
+             v_max, terminal, v_pred_end, term_margin, delta, closing_in, a_max,
+             g_out, a_out, lba, uba, ubx):
+    """The QP's gradient, speed bounds with the terminal condition, eq. 22's box and the
+    CBF rows, written into the solver's arrays (``a_out`` holds A')."""
+    nf, T = free_p.shape
+    xp, xv = np.empty((nf, T)), np.empty((nf, T))
+    for i in range(nf):
+        for k in range(T):
+            xp[i, k] = wp[i] * (free_p[i, k] - tgt_p[i, k])
+            xv[i, k] = wv[i] * (free_v[i, k] - tgt_v[i, k])
+    g1, g2 = np.dot(xp, gp), np.dot(xv, gv)
+    r2 = (2.0 * radius) ** 2
+    for i in range(nf):
+        for k in range(T):
+            g_out[i, k] = 2.0 * (g1[i, k] + g2[i, k])
+        ubx[i, 0] = 0.0 if closing_in[i] else a_max[i]
+        keep = 0.0 if on_radar[i] else 1.0 - alpha
+        h_prev = h0[i]
+        for k in range(T):
+            d = pred_bar[i, k] - length[i] - own_p[i, k] - margin[i, k]
+            slope = 2.0 * np.abs(d)
+            hp, hv, ha = -slope, -slope * dm_dv[i, k], -slope * dm_da[i, k]
+            h_const = (d * np.abs(d) - r2 + hp * (free_p[i, k] - own_p[i, k])
+                       + hv * (free_v[i, k] - own_v[i, k]) + ha * (free_a[i, k] - own_a[i, k]))
+            for j in range(T):
+                a_out[i, j, 2 * T + k] = hp * gp[k, j] + hv * gv[k, j] + ha * ga[k, j]
+            rhs = keep * h_prev - h_const
+            lba[i, 2 * T + k] = rhs if guarded[i] else -np.inf
+            uba[i, 2 * T + k] = np.inf
+            h_prev = h_const
+        for k in range(T - 1, 0, -1):  # row k: dh(k) - keep dh(k-1), from the last back
+            for j in range(T):
+                a_out[i, j, 2 * T + k] = (a_out[i, j, 2 * T + k]
+                                          - keep * a_out[i, j, 2 * T + k - 1])
+        for k in range(T):
+            v_hi = v_max[i]
+            if k == T - 1 and terminal[i]:
+                v_hi = np.minimum(v_hi, v_pred_end[i] + term_margin)
+            lba[i, k] = -free_v[i, k]
+            uba[i, k] = v_hi - free_v[i, k]
+            box = own_p[i, k] - free_p[i, k]
+            lba[i, T + k] = box - delta[i]
+            uba[i, T + k] = box + delta[i]
+
+
+@nb.njit(cache=True)
+def feasible(U, a, lba, uba, lbx, ubx, tol):
+    """``_feasible``: per problem, is U finite and within its bounds and rows?"""
+    nf, T = U.shape
+    ok = np.ones(nf, dtype=np.bool_)
+    for i in range(nf):
+        u = U[i].copy()
+        for j in range(T):
+            if not np.isfinite(u[j]):
+                ok[i] = False
+                u[j] = 0.0
+        au = np.dot(u, a[i])
+        for r in range(len(au)):
+            t = tol * (1.0 + np.abs(au[r]))
+            if not (au[r] >= lba[i, r] - t and au[r] <= uba[i, r] + t):
+                ok[i] = False
+        for j in range(T):
+            if not (u[j] >= lbx[i, j] - tol and u[j] <= ubx[i, j] + tol):
+                ok[i] = False
+    return ok
+
+
+@nb.njit(cache=True)
+def trajectories(U, free_p, free_v, free_a, gpt, gvt, gat):
+    """The predicted (p, v, a) of each follower under U: free response + U Gamma'."""
+    return (free_p + np.dot(U, gpt), free_v + np.dot(U, gvt), free_a + np.dot(U, gat))
