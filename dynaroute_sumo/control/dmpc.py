@@ -258,7 +258,8 @@ class DmpcController:
         f = (topology.predecessor != NO_VEHICLE).nonzero()[0]  # (np.flatnonzero's result)
         plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         if len(f):
-            own = _shift_one(self.plans, f, self.dt)
+            own = (self.kernels.shift_one(self.plans, f, self.dt) if self.kernels is not None
+                   else _shift_one(self.plans, f, self.dt))
             fresh = ~self.planned[f]  # no plan of its own yet (first step, new follower)
             if fresh.any():
                 own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
@@ -269,12 +270,17 @@ class DmpcController:
             self.safe_action[f] = ~ok
             u[f] = U[:, 0]
             s_f = states.s[f]
-            mine = np.empty((len(f), T + 1, 3))  # the followers' rows, scattered once
-            mine[:, 0, 0], mine[:, 0, 1], mine[:, 0, 2] = s_f, states.speed[f], states.accel[f]
-            mine[:, 1:, 0] = s_f[:, None] + p
-            mine[:, 1:, 1], mine[:, 1:, 2] = v, a
-            plans[f] = mine
-            self.deviation[f] = np.abs(p - (own[:, 1:, 0] - s_f[:, None])).max(axis=1)
+            if self.kernels is not None:
+                plans[f], self.deviation[f] = self.kernels.plan_rows(
+                    s_f, states.speed[f], states.accel[f], p, v, a, own[:, 1:, 0])
+            else:
+                mine = np.empty((len(f), T + 1, 3))  # the followers' rows, scattered once
+                mine[:, 0, 0], mine[:, 0, 1], mine[:, 0, 2] = (s_f, states.speed[f],
+                                                               states.accel[f])
+                mine[:, 1:, 0] = s_f[:, None] + p
+                mine[:, 1:, 1], mine[:, 1:, 2] = v, a
+                plans[f] = mine
+                self.deviation[f] = np.abs(p - (own[:, 1:, 0] - s_f[:, None])).max(axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
         self.planned = np.zeros(n, dtype=bool)
@@ -326,8 +332,21 @@ class DmpcController:
         raw = both[:nf]
         other = both[nf:]
         previous_rule = self.rule[f].copy()
-        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
-                                   radar.speed_bound[f])
+        fast = False  # rule 2 for all, decided by the kernel, and no rule change
+        if kern is not None:
+            fast, offset = kern.plan_rule(
+                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
+                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
+                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
+        if fast:
+            rule, closing = np.zeros(nf, dtype=np.int64), np.full(nf, np.nan)
+            self.rule[:] = -1
+            self.rule[f] = RULE_PLAN
+            self.rule_steps[RULE_PLAN] += nf
+            self.gap_offset[f] = offset
+        else:
+            rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
+                                       radar.speed_bound[f])
         # Without a fresh plan the follower drives on the radar alone and never assumes
         # that the predecessor speeds up: constant speed, or the braking the radar sees.
         stale = rule != RULE_PLAN
@@ -335,8 +354,9 @@ class DmpcController:
             pp[stale] = _radar_prediction(v_pm[stale], a_radar[stale], T,
                                           self.dt)
         safe = rule == RULE_SAFE
-        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
-                     radar.gap_bound[f])
+        if not fast:
+            self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
+                         radar.gap_bound[f])
         off = off.copy()
         off[:, 0] += self.gap_offset[f]
         off[:, 1] += self.gap_offset[f]

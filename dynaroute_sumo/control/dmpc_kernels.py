@@ -214,3 +214,136 @@ def feasible(U, a, lba, uba, lbx, ubx, tol):
 def trajectories(U, free_p, free_v, free_a, gpt, gvt, gat):
     """The predicted (p, v, a) of each follower under U: free response + U Gamma'."""
     return (free_p + np.dot(U, gpt), free_v + np.dot(U, gvt), free_a + np.dot(U, gat))
+
+
+@nb.njit(cache=True)
+def plan_rule(age, held_v0, v_measured, speed_bound, previous_rule, offset, dev, tolerance,
+              max_age, step):
+    """``_rule`` and ``_govern`` when every predecessor plan is fresh and no follower
+    leaves another rule: (True, the governor's new gap offsets); (False, offset) when
+    some plan is not fresh or a rule changes (the numpy path decides then)."""
+    nf = len(age)
+    for i in range(nf):
+        allowed = dev * age[i] + tolerance
+        kept = v_measured[i] >= held_v0[i] - allowed - speed_bound[i]
+        young = age[i] <= max_age + 1e-9
+        if not (young and kept) or previous_rule[i] > 0:
+            return False, offset
+    out = np.empty(nf)
+    for i in range(nf):
+        out[i] = offset[i] + np.minimum(np.maximum(0.0 - offset[i], -step), step)
+    return True, out
+
+
+@nb.njit(cache=True)
+def plan_rows(s, v, a, p_pred, v_pred, a_pred, own_p):
+    """The followers' new plans (nf, T+1, 3) from their state and predicted trajectory, and
+    eq. 22's largest deviation from the own assumed trajectory [m]."""
+    nf, T = p_pred.shape
+    out = np.empty((nf, T + 1, 3))
+    deviation = np.empty(nf)
+    for i in range(nf):
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = s[i], v[i], a[i]
+        largest = -np.inf
+        for k in range(T):
+            out[i, k + 1, 0] = s[i] + p_pred[i, k]
+            out[i, k + 1, 1], out[i, k + 1, 2] = v_pred[i, k], a_pred[i, k]
+            d = np.abs(p_pred[i, k] - (own_p[i, k] - s[i]))
+            if np.isnan(d) or np.isnan(largest):
+                largest = np.nan
+            elif d > largest:
+                largest = d
+        deviation[i] = largest
+    return out, deviation
+
+
+@nb.njit(cache=True)
+def barrier_diagnostics(predecessor, changing, speed, lane, gap, a_max, inbox_t, inbox_plans,
+                        now, dt, length, brake_mode, tau1, tau2, tau2sq, tau3, radius):
+    """``sim.cosim.barrier_diagnostics``: (active behaviour, h of eq. 9) per vehicle from
+    the true ``gap``, with the lowest acceleration of each held predecessor plan."""
+    n, last = len(speed), inbox_plans.shape[2] - 1
+    mode, h = np.zeros(n, dtype=np.int64), np.full(n, np.nan)
+    following = True  # ``cbf_value``'s test: every pair following with finite terms
+    for i in range(n):
+        p = predecessor[i]
+        if p < 0:
+            continue
+        steps = np.int64(np.rint((now - inbox_t[i, p]) / dt))
+        lowest, nan = np.inf, False
+        for k in range(length + 1):
+            ahead = steps + k
+            a = inbox_plans[i, p, min(ahead, last), 2] * (1.0 if ahead <= last else 0.0)
+            nan = nan or np.isnan(a)
+            lowest = min(lowest, a)
+        braking = not nan and lowest < -brake_mode
+        mode[i] = LANE_CHANGE if changing[i] else (BRAKING if braking else FOLLOWING)
+        following = (following and mode[i] == FOLLOWING
+                     and np.isfinite(np.maximum(speed[i] - speed[p], 0.0)) and a_max[i] > 0)
+    for i in range(n):
+        p = predecessor[i]
+        if p < 0 or not (changing[i] or lane[i] == lane[p]):
+            continue
+        m = 0.0 if following else _margin(mode[i], speed[i], speed[p], a_max[i], tau1, tau2,
+                                          tau2sq, tau3)
+        d = gap[i] - m
+        h[i] = d * np.abs(d) - (2.0 * radius) ** 2
+    return mode, h
+
+
+@nb.njit(cache=True)
+def profile_plan(t, offsets, s_now, v_now, start, end, accel):
+    """``vehicles.profile.planned_trajectory`` (m, H+1, 3) for a profile of fewer than 8
+    rows, whose sums numpy adds in order (from 0.0, row by row)."""
+    H, m, rows = len(offsets) - 1, len(s_now), len(start)
+    position, speed, a = np.empty(H + 1), np.empty(H + 1), np.empty(H + 1)
+    k = np.empty(H + 1)
+    for j in range(H + 1):
+        k[j] = t + offsets[j]
+        gain_sum, speed_sum, accel_sum = 0.0, 0.0, 0.0
+        for r in range(rows):
+            duration = end[r] - start[r]
+            inside = np.minimum(np.maximum(k[j] - start[r], 0.0), duration)
+            after = np.maximum(k[j] - end[r], 0.0)
+            gain_sum += accel[r] * (0.5 * (inside * inside) + duration * after)
+            speed_sum += inside * accel[r]
+            active = k[j] >= start[r] and k[j] < end[r]
+            accel_sum += (1.0 if active else 0.0) * accel[r]
+        position[j], speed[j], a[j] = gain_sum + 0.0, 0.0 + speed_sum, accel_sum
+    out = np.empty((m, H + 1, 3))
+    for i in range(m):
+        base = v_now[i] - speed[0]
+        for j in range(H + 1):
+            out[i, j, 0] = s_now[i] + (position[j] - position[0]) + base * (k[j] - t)
+            out[i, j, 1] = v_now[i] + (speed[j] - speed[0])
+            out[i, j, 2] = a[j]
+    return out
+
+
+@nb.njit(cache=True)
+def extend_into(out, rows, plans, dt):
+    """``sim.cosim._extend`` of ``plans[rows]`` written into ``out[rows]``: each plan (T+1
+    points) continued at its last speed to out's length."""
+    T, length = plans.shape[1] - 1, out.shape[1] - 1
+    for i in rows:
+        for k in range(T + 1):
+            for c in range(3):
+                out[i, k, c] = plans[i, k, c]
+        for j in range(1, length - T + 1):
+            out[i, T + j, 0] = plans[i, T, 0] + j * dt * plans[i, T, 1]
+            out[i, T + j, 1], out[i, T + j, 2] = plans[i, T, 1], 0.0
+
+
+@nb.njit(cache=True)
+def shift_one(plans, rows, dt):
+    """``dmpc._shift_one``: ``plans[rows]`` one step on, the last point held at its speed."""
+    T = plans.shape[1] - 1
+    out = np.empty((len(rows), T + 1, 3))
+    for n in range(len(rows)):
+        i = rows[n]
+        for k in range(T):
+            for c in range(3):
+                out[n, k, c] = plans[i, k + 1, c]
+        out[n, T, 0] = plans[i, T, 0] + dt * plans[i, T, 1]
+        out[n, T, 1], out[n, T, 2] = plans[i, T, 1], 0.0
+    return out

@@ -106,7 +106,12 @@ def broadcast_plans(states: VehicleStates, topology: Topology, controller: Contr
     if own is not None and len(followers):
         # every row is a follower's or a leader's: nothing to extrapolate
         plans = np.empty((len(states.s), length + 1, 3))
-        plans[followers] = _extend(own[followers], length, dt)
+        if config.controller.dmpc.compiled:  # the same values from a numba kernel
+            from dynaroute_sumo.control import dmpc_kernels
+
+            dmpc_kernels.extend_into(plans, followers, own, dt)
+        else:
+            plans[followers] = _extend(own[followers], length, dt)
     else:
         plans = constant_acceleration_plans(states, length, dt)
     led = driven.nonzero()[0]
@@ -138,6 +143,17 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
     vehicle is not changing towards (no conflict possible).
     """
     models = models if models is not None else VehicleModels.from_config(config)
+    if config.controller.dmpc.compiled:  # the same values from a numba kernel
+        from dynaroute_sumo.control import dmpc_kernels
+
+        sc = config.safety
+        if gap is None:
+            gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)
+        return dmpc_kernels.barrier_diagnostics(
+            topology.predecessor, topology.changing_lane, states.speed, states.lane, gap,
+            models.a_max_mps2, inbox.t, inbox.plans, states.t, config.simulation.step_s,
+            config.controller.dmpc.horizon_steps, sc.brake_mode_mps2, sc.tau1_s, sc.tau2_s,
+            sc.tau2_s**2, sc.tau3_s, sc.safe_radius_m)
     n = len(states.s)
     mode, h = np.zeros(n, dtype=np.int64), np.full(n, np.nan)
     f = (topology.predecessor != NO_VEHICLE).nonzero()[0]  # (np.flatnonzero's result)

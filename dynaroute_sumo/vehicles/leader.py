@@ -40,6 +40,8 @@ from dynaroute_sumo.vehicles.profile import (
     leader_acceleration,
     leader_speed,
     planned_trajectory,
+    profile_rows,
+    step_offsets,
 )
 from dynaroute_sumo.vehicles.states import VehicleStates
 
@@ -99,6 +101,13 @@ class ProfileLeader:
         self.depart_speed = depart_speed
         self.dt = config.simulation.step_s
         self.length = leader_plan_length(config)
+        # ``controller.dmpc.compiled``: the plan from a numba kernel, which adds the
+        # profile's rows in numpy's order for fewer than 8 of them
+        self.kernels = None
+        if config.controller.dmpc.compiled and len(profile_rows(self.profile)[0]) < 8:
+            from dynaroute_sumo.control import dmpc_kernels
+
+            self.kernels = dmpc_kernels
 
     def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
         """The acceleration each leader in ``led`` (a mask) executes over this step."""
@@ -108,6 +117,10 @@ class ProfileLeader:
         return leader_speed(states.t + self.dt, self.depart_speed[led], self.profile)
 
     def plans(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
+        if self.kernels is not None:
+            return self.kernels.profile_plan(states.t, step_offsets(self.length, self.dt),
+                                             states.s[led], states.speed[led],
+                                             *profile_rows(self.profile))
         return planned_trajectory(states.t, states.s[led], states.speed[led], self.profile,
                                   self.length, self.dt)
 

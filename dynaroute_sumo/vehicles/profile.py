@@ -23,7 +23,7 @@ def _table(profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _cached_table = functools.lru_cache(maxsize=32)(_table)
 
 
-def _rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def profile_rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_start, t_end, accel) columns, read-only; built once per profile (the loop asks
     several times a step)."""
     try:
@@ -41,7 +41,7 @@ def _clip(x: np.ndarray, upper: np.ndarray) -> np.ndarray:
 def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
     """a_0(t) [m/s^2] at times ``t`` [s]."""
     t = np.asarray(t, dtype=float)
-    start, end, accel = _rows(profile)
+    start, end, accel = profile_rows(profile)
     active = (t[..., None] >= start) & (t[..., None] < end)
     return (active * accel).sum(axis=-1)
 
@@ -49,7 +49,7 @@ def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
 def leader_speed(t: np.ndarray | float, v0: float, profile: Profile) -> np.ndarray:
     """v_0(t) = v0 + integral of a_0 from 0 to t [m/s], exact for the piecewise profile."""
     t = np.asarray(t, dtype=float)
-    start, end, accel = _rows(profile)
+    start, end, accel = profile_rows(profile)
     elapsed = _clip(t[..., None] - start, end - start)
     return v0 + (elapsed * accel).sum(axis=-1)
 
@@ -57,7 +57,7 @@ def leader_speed(t: np.ndarray | float, v0: float, profile: Profile) -> np.ndarr
 def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profile) -> np.ndarray:
     """s_0(t) = s0 + integral of v_0 from 0 to t [m], exact for the piecewise profile."""
     t = np.asarray(t, dtype=float)
-    start, end, accel = _rows(profile)
+    start, end, accel = profile_rows(profile)
     duration = end - start
     inside = _clip(t[..., None] - start, duration)
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
@@ -69,7 +69,7 @@ def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profil
 def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np.ndarray]:
     """(leader_position(t, 0, 0), leader_speed(t, 0)) sharing their common terms: the same
     operations on the same values, so the same bits."""
-    start, end, accel = _rows(profile)
+    start, end, accel = profile_rows(profile)
     duration = end - start
     inside = _clip(t[..., None] - start, duration)  # leader_speed's ``elapsed``
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
@@ -80,7 +80,7 @@ def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np
 
 
 @functools.lru_cache(maxsize=8)
-def _offsets(horizon: int, dt: float) -> np.ndarray:
+def step_offsets(horizon: int, dt: float) -> np.ndarray:
     """j dt for j = 0..horizon [s], read-only: the same every step."""
     steps = np.arange(horizon + 1) * dt
     steps.flags.writeable = False
@@ -95,7 +95,7 @@ def planned_trajectory(t: float, s_now: np.ndarray, v_now: np.ndarray, profile: 
     profile over the next ``horizon`` steps: what a leader broadcasts, since
     it knows its own plan (Algorithm 1 "prearranges" the leader's x and u).
     """
-    k = t + _offsets(horizon, dt)  # k[0] is t itself: the profile at t is row 0
+    k = t + step_offsets(horizon, dt)  # k[0] is t itself: the profile at t is row 0
     position, speed = _position_and_speed(k, profile)
     ds, dv = position - position[0], speed - speed[0]
     s_now, v_now = np.asarray(s_now, dtype=float), np.asarray(v_now, dtype=float)
