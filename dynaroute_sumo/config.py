@@ -305,10 +305,11 @@ class DmpcConfig:
                         check="positive")
     max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
     compiled: bool = _field(
-        False, doc="set up the followers' QPs with numba kernels instead of numpy (the same "
-        "operations in the same order; needs numba, compiles once per machine, adds its "
-        "import to every run's start-up); platoons of one vehicle model only, "
-        "heterogeneous ones keep numpy")
+        False, doc="the control block's set-up (the followers' QPs, the barrier "
+        "diagnostics, the plan broadcast, the profile leader's plan) as numba kernels: the "
+        "same operations in the same order, so the same results bit for bit "
+        "(scripts/bench_compiled.py); numba and scipy load only then, and the kernels "
+        "compile once per machine (cached); heterogeneous platoons keep numpy's QP set-up")
 
 
 @dataclass(frozen=True, kw_only=True)

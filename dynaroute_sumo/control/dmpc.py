@@ -59,8 +59,9 @@ plus ``safety.safe_gap_buffer_m`` and lowered back to d_i when fresh plans retur
 both at ``safety.gap_rate_mps`` (a reference governor, so the opening is smooth).
 The spacing error is still measured against d_i: an opened gap is an error.
 
-Solver: the followers' QPs are set up together with vectorised numpy and
-solved in one call of a CasADi ``map`` over DAQP, an exact dual active-set
+Solver: the followers' QPs are set up together with vectorised numpy (or, with
+``controller.dmpc.compiled``, with the numba kernels of ``dmpc_kernels``: the same
+operations in the same order, so the same bits) and solved in one call of a CasADi ``map`` over DAQP, an exact dual active-set
 solver for small dense QPs, through ``Function.buffer`` (no per-call argument
 conversion). Measured in ``make bench``: several times faster than one
 warm-started OSQP problem per follower, whose KKT factorisation must be redone

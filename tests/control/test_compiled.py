@@ -1,0 +1,177 @@
+"""``controller.dmpc.compiled``: the numba kernels give the bits of the numpy blocks they
+replace, kernel by kernel on constructed cases (stale plans, braking and lane-change modes,
+non-finite entries, signed zeros) and on whole runs in SUMO."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.comm.beacons import Inbox
+from dynaroute_sumo.config import SafetyConfig, load_scenario
+from dynaroute_sumo.control import dmpc
+from dynaroute_sumo.sim import cosim
+from dynaroute_sumo.vehicles import profile as pr
+from dynaroute_sumo.vehicles.platoon import Topology, VehicleModels
+from dynaroute_sumo.vehicles.states import VehicleStates
+
+dk = pytest.importorskip("dynaroute_sumo.control.dmpc_kernels")
+
+ROOT = Path(__file__).resolve().parents[2]
+ROAD = ROOT / "sumo_scenarios" / "straight_road"
+SC = SafetyConfig()
+
+
+def same_bits(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def test_the_profile_plan_is_the_numpy_plan_bit_for_bit():
+    rng = np.random.default_rng(3)
+    profiles = [((3.5, 5.5, 0.5), (6.0, 7.5, 1.0), (8.0, 10.0, 0.5), (14.5, 16.5, -0.5),
+                 (17.0, 18.5, -1.0), (19.0, 21.0, -1.0)),
+                ((0.0, 2.0, -0.5), (1.0, 3.0, -1.5))]  # all negative: -0.0 terms
+    for profile in profiles:
+        for t in [0.0, 2.0, 3.5, 21.0, *rng.uniform(-5.0, 40.0, 300)]:
+            s, v = rng.uniform(0.0, 3000.0, 2), rng.uniform(0.0, 30.0, 2)
+            want = pr.planned_trajectory(t, s, v, profile, 50, 0.1)
+            got = dk.profile_plan(t, pr.step_offsets(50, 0.1), s, v, *pr.profile_rows(profile))
+            assert same_bits(got, want), t
+
+
+def _diagnostics_case(rng, n=8):  # the straight road's 8 vehicles
+    states = VehicleStates(t=3.0, s=np.sort(rng.uniform(0, 200, n))[::-1].copy(),
+                           x=np.zeros(n), y=np.zeros(n), heading=np.zeros(n),
+                           speed=rng.uniform(15, 25, n), accel=rng.uniform(-1, 1, n),
+                           lane=rng.integers(0, 2, n))
+    topology = Topology(np.arange(-1, n - 1), np.where(np.arange(n) == 0, -1, 0),
+                        np.full(n, 10.0), rng.random(n) < 0.3)
+    plans = rng.uniform(-3.0, 1.0, (n, n, 51, 3))
+    inbox = Inbox(3.0 - 0.1 * rng.integers(0, 40, (n, n)), plans)
+    return states, topology, inbox
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_barrier_diagnostics_kernel_is_the_numpy_function(seed):
+    rng = np.random.default_rng(seed)
+    states, topology, inbox = _diagnostics_case(rng)
+    if seed % 3 == 0:  # all following: the margin is skipped
+        topology = topology.with_changing_lane(np.zeros(8, dtype=bool))
+        inbox.plans[..., 2] = np.abs(inbox.plans[..., 2])
+    if seed % 4 == 1:
+        inbox.plans[2, 1, 5, 2] = np.nan
+    config = load_scenario(ROAD)
+    models = VehicleModels.from_config(config)
+    gap = cosim.gap_to_predecessor(states.s, topology.predecessor, models.length_m)
+    want = cosim.barrier_diagnostics(states, topology, inbox, config, models, gap)
+    compiled = load_scenario(ROAD, None, {"controller": {"dmpc": {"compiled": True}}})
+    got = cosim.barrier_diagnostics(states, topology, inbox, compiled, models, gap)
+    assert same_bits(got[0], want[0]) and same_bits(got[1], want[1])
+    assert seed % 3 == 0 or (want[0] > 0).any()  # the margins were exercised
+
+
+def _plan_barrier_case(rng, nf=5, T=20):
+    raw = rng.uniform(0.0, 30.0, (nf, T + 1, 3))
+    raw[:, :, 0] = np.cumsum(raw[:, :, 1], axis=1) * 0.1
+    beyond = np.maximum(np.arange(T + 1)[None, :] - rng.integers(10, 25, nf)[:, None], 0) * 0.1
+    return (raw, beyond, 2.5, rng.uniform(10, 25, nf), rng.uniform(2, 20, nf),
+            np.full(nf, 4.0), rng.uniform(10, 25, (nf, T)), rng.uniform(10, 25, nf))
+
+
+@pytest.mark.parametrize("modes", [(0, 0, 0, 0, 0), (0, 1, 0, 2, 1), (2, 2, 2, 2, 2)])
+def test_rule_two_barrier_terms_are_the_numpy_ones(modes):
+    config = load_scenario(ROAD)
+    c = dmpc.DmpcController(config)
+    rng = np.random.default_rng(sum(modes))
+    raw, beyond, b, v_p, gap, length, own_v, v_i = _plan_barrier_case(rng)
+    nf, T = own_v.shape
+    mode = np.array(modes)
+    f = np.arange(1, nf + 1)
+    c.models = VehicleModels.uniform(config.vehicle, nf + 1)
+    states = VehicleStates(t=0.0, s=np.zeros(nf + 1), x=np.zeros(nf + 1), y=np.zeros(nf + 1),
+                           heading=np.zeros(nf + 1), speed=np.r_[0.0, v_i],
+                           accel=np.zeros(nf + 1), lane=np.zeros(nf + 1, dtype=int))
+    want = c._barrier_terms(np.zeros(nf, dtype=int), mode, raw, beyond, gap, f, states, own_v,
+                            np.zeros((nf, T)), np.zeros(nf), v_p, np.full(nf, np.nan), length)
+    got = dk.plan_barrier(raw, beyond, b, v_p, gap, length, own_v, v_i, mode, *c.plan_bound,
+                          c.models.a_max_mps2[f], SC.tau1_s, SC.tau2_s, SC.tau2_s**2,
+                          SC.tau3_s, SC.safe_radius_m)
+    for g, w in zip(got, want, strict=True):
+        assert same_bits(g, w)
+    assert (np.abs(want[1]).max() > 0) == bool(mode.any())  # margins only off following
+
+
+def test_feasibility_kernel_matches_with_non_finite_and_violating_inputs():
+    rng = np.random.default_rng(5)
+    nf, T = 6, 20
+    qp = {"a": rng.standard_normal((nf, T, 3 * T)), "lba": np.full((nf, 3 * T), -5.0),
+          "uba": np.full((nf, 3 * T), 5.0), "lbx": np.full((nf, T), -3.0),
+          "ubx": np.full((nf, T), 1.5)}
+    U = rng.uniform(-0.2, 0.2, (nf, T))
+    U[1, 3], U[2, 0], U[3, 5] = np.nan, np.inf, 2.0  # non-finite, and a bound violated
+    qp["uba"][4, 7] = -50.0  # a row violated
+    want = dmpc._feasible(U, qp)
+    got = dk.feasible(U, qp["a"], qp["lba"], qp["uba"], qp["lbx"], qp["ubx"],
+                      dmpc.FEASIBILITY_TOL)
+    assert same_bits(got, want) and list(want) == [True, False, False, False, False, True]
+
+
+def test_the_fast_rule_path_hands_stale_plans_and_rule_changes_to_numpy():
+    args = (np.full(3, 0.1), np.full(3, 20.0), np.full(3, 20.0), np.zeros(3),
+            np.zeros(3, dtype=np.int64), np.array([0.5, -0.2, 0.0]), 2.0, 0.5, 0.5, 0.2)
+    fast, offset = dk.plan_rule(*args)
+    assert fast and same_bits(offset, np.array([0.5, -0.2, 0.0])
+                              + np.minimum(np.maximum(-np.array([0.5, -0.2, 0.0]), -0.2), 0.2))
+    stale = (np.array([0.1, 0.9, 0.1]), *args[1:])  # older than plan_max_age_s
+    assert not dk.plan_rule(*stale)[0]
+    slower = (args[0], args[1], np.array([20.0, 10.0, 20.0]), *args[3:])  # radar disagrees
+    assert not dk.plan_rule(*slower)[0]
+    back = (*args[:4], np.array([0, 1, 0]), *args[5:])  # leaves rule 1
+    assert not dk.plan_rule(*back)[0]
+
+
+@pytest.mark.parametrize("override", [None, "stoch_loss100.toml"])
+def test_a_compiled_run_in_sumo_is_the_numpy_run_bit_for_bit(tmp_path, override):
+    """Whole runs: the paper's conditions (rule 2 throughout), and 100% beacon loss with a
+    stochastic leader (rules 1 and safe, the fallbacks to numpy)."""
+    from dynaroute_sumo.sim.runner import execute
+
+    over = None
+    if override:
+        over = tmp_path / override
+        over.write_text('[leader]\nmode = "stochastic"\n[sensors]\nradar_range_m = 150.0\n'
+                        'gap_noise_std_m = 0.1\nspeed_noise_std_mps = 0.1\n'
+                        '[channel]\nloss_model = "markov"\n[channel.markov]\np_gb = 1.0\n'
+                        'p_bg = 0.0\nloss_good = 1.0\nloss_bad = 1.0\n')
+    folders = []
+    for compiled in (False, True):
+        config = load_scenario(ROAD, over, {"simulation": {"duration_s": 6.0},
+                                            "controller": {"dmpc": {"compiled": compiled}}})
+        folders.append(execute(config, tmp_path, f"c{int(compiled)}", plots=False)[1])
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_runs.py"), "--exact",
+                          *map(str, folders)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads((folders[1] / "summary.json").read_text())
+    fallback = summary["steps_barrier_radar"] + summary["steps_barrier_safe"]
+    assert (fallback > 0) == bool(override)  # the lossy run leaves the kernels' fast path
+
+
+def test_numba_is_imported_only_when_compiled_is_asked_for():
+    probe = ("import sys\nfrom pathlib import Path\n"
+             "from dynaroute_sumo.config import load_scenario\n"
+             "from dynaroute_sumo.control.dmpc import DmpcController\n"
+             f"road = Path({str(ROAD)!r})\n"
+             "DmpcController(load_scenario(road))\n"
+             "print('numba' in sys.modules)\n"
+             "DmpcController(load_scenario(road, None, "
+             "{'controller': {'dmpc': {'compiled': True}}}))\n"
+             "print('numba' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True,
+                         text=True, timeout=600, check=True).stdout.split()
+    assert out[-2:] == ["False", "True"]
