@@ -61,19 +61,18 @@ The spacing error is still measured against d_i: an opened gap is an error.
 
 Solver: the followers' QPs are set up together with vectorised numpy (or, with
 ``controller.dmpc.compiled``, with the numba kernels of ``dmpc_kernels``: the same
-operations in the same order, so the same bits) and solved in one call of a CasADi ``map`` over DAQP, an exact dual active-set
-solver for small dense QPs, through ``Function.buffer`` (no per-call argument
-conversion). Measured in ``make bench``: several times faster than one
-warm-started OSQP problem per follower, whose KKT factorisation must be redone
-every step because the CBF rows change (and OSQP's default tolerance gave
-wrong first inputs when the CBF was active). Every solution is checked
-against its own bounds and constraints. Where the check fails, the problem
-is solved again without eq. 22's box (safety comes before compatibility with
-the old plan; counted as ``self_deviation_relaxed``); where it still fails
-(the CBF cannot be met over the horizon, or the solver failed) that follower
-applies the safe action, maximum braking a_min, and the failure is counted
-(``solver_failures``). A failure never crashes the run.
-"""
+operations in the same order, so the same bits) and solved in one call of a CasADi
+``map`` over DAQP, an exact dual active-set solver for small dense QPs, through
+``Function.buffer`` (no per-call argument conversion). Measured in ``make bench``:
+several times faster than one warm-started OSQP problem per follower, whose KKT
+factorisation must be redone every step because the CBF rows change (and OSQP's default
+tolerance gave wrong first inputs when the CBF was active). Every solution is checked
+against its own bounds and constraints. Where the check fails, the problem is solved
+again without eq. 22's box (safety comes before compatibility with the old plan; counted
+as ``self_deviation_relaxed``); where it still fails (the CBF cannot be met over the
+horizon, or the solver failed) that follower applies the safe action, maximum braking
+a_min, and the failure is counted (``solver_failures``). A failure never crashes the
+run."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dynaroute_sumo.comm.beacons import Inbox
-from dynaroute_sumo.config import SafetyConfig, load_scenario
+from dynaroute_sumo.config import ConfigError, SafetyConfig, load_scenario
 from dynaroute_sumo.control import dmpc
 from dynaroute_sumo.sim import cosim
 from dynaroute_sumo.vehicles import profile as pr
@@ -175,3 +175,8 @@ def test_numba_is_imported_only_when_compiled_is_asked_for():
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True,
                          text=True, timeout=600, check=True).stdout.split()
     assert out[-2:] == ["False", "True"]
+
+
+def test_compiled_must_be_true_or_false():
+    with pytest.raises(ConfigError, match="controller.dmpc.compiled.*expected true or false"):
+        load_scenario(ROAD, None, {"controller": {"dmpc": {"compiled": "yes"}}})
