@@ -93,11 +93,14 @@ def main(argv: list[str]) -> int:
     print(f"{scenario.name}, {repeat} runs each way, alternating; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
           f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
-    print(f"{'per step [ms], median (min-max)':34s} {'numpy':>22s} {'compiled':>22s}  ratio")
+    print(f"{'median (min-max)':34s} {'numpy':>22s} {'compiled':>22s}  speed-up")
     for key in ("control", "DMPC step", "comm", "whole step", "real-time factor"):
         a, b = ([r[key] for r in rows[m]] for m in configs)
-        print(f"{key:34s} {spread(a):>22s} {spread(b):>22s}  "
-              f"{statistics.median(a) / statistics.median(b):.2f}")
+        up = statistics.median(a) / statistics.median(b)
+        if key == "real-time factor":  # larger is faster
+            up = 1 / up
+        print(f"{key + (' [ms per step]' if key != 'real-time factor' else ''):34s} "
+              f"{spread(a):>22s} {spread(b):>22s}  {up:.2f}")
     same = all(np.asarray(last["numpy"][k]).tobytes() == np.asarray(last["compiled"][k]).tobytes()
                for k in last["numpy"])
     print(f"recorded columns bit-identical: {same}")
