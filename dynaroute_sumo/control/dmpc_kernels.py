@@ -10,8 +10,16 @@ the kernels once per machine (``cache=True`` keeps them in ``__pycache__``).
 
 from __future__ import annotations
 
+import warnings
+
 import numba as nb
 import numpy as np
+from numba.core.errors import NumbaPerformanceWarning
+
+# Gamma's rows are strided views (of the prediction matrices): numba copies them for
+# np.dot, which costs nothing at this size and changes no value; say nothing about it.
+warnings.filterwarnings("ignore", message=r"np\.dot\(\) is faster on contiguous arrays",
+                        category=NumbaPerformanceWarning)
 
 FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2  # safety's modes
 
