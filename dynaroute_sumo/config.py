@@ -304,6 +304,12 @@ class DmpcConfig:
     eps: float = _field(1e-5, doc="OSQP absolute and relative tolerance [-]",
                         check="positive")
     max_iter: int = _field(4000, doc="OSQP iteration limit [-]", check="positive")
+    compiled: bool = _field(
+        False, doc="the control block's set-up (the followers' QPs, the barrier "
+        "diagnostics, the plan broadcast, the profile leader's plan) as numba kernels: the "
+        "same operations in the same order, so the same results bit for bit "
+        "(scripts/bench_compiled.py); numba and scipy load only then, and the kernels "
+        "compile once per machine (cached); heterogeneous platoons keep numpy's QP set-up")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -59,20 +59,20 @@ plus ``safety.safe_gap_buffer_m`` and lowered back to d_i when fresh plans retur
 both at ``safety.gap_rate_mps`` (a reference governor, so the opening is smooth).
 The spacing error is still measured against d_i: an opened gap is an error.
 
-Solver: the followers' QPs are set up together with vectorised numpy and
-solved in one call of a CasADi ``map`` over DAQP, an exact dual active-set
-solver for small dense QPs, through ``Function.buffer`` (no per-call argument
-conversion). Measured in ``make bench``: several times faster than one
-warm-started OSQP problem per follower, whose KKT factorisation must be redone
-every step because the CBF rows change (and OSQP's default tolerance gave
-wrong first inputs when the CBF was active). Every solution is checked
-against its own bounds and constraints. Where the check fails, the problem
-is solved again without eq. 22's box (safety comes before compatibility with
-the old plan; counted as ``self_deviation_relaxed``); where it still fails
-(the CBF cannot be met over the horizon, or the solver failed) that follower
-applies the safe action, maximum braking a_min, and the failure is counted
-(``solver_failures``). A failure never crashes the run.
-"""
+Solver: the followers' QPs are set up together with vectorised numpy (or, with
+``controller.dmpc.compiled``, with the numba kernels of ``dmpc_kernels``: the same
+operations in the same order, so the same bits) and solved in one call of a CasADi
+``map`` over DAQP, an exact dual active-set solver for small dense QPs, through
+``Function.buffer`` (no per-call argument conversion). Measured in ``make bench``:
+several times faster than one warm-started OSQP problem per follower, whose KKT
+factorisation must be redone every step because the CBF rows change (and OSQP's default
+tolerance gave wrong first inputs when the CBF was active). Every solution is checked
+against its own bounds and constraints. Where the check fails, the problem is solved
+again without eq. 22's box (safety comes before compatibility with the old plan; counted
+as ``self_deviation_relaxed``); where it still fails (the CBF cannot be met over the
+horizon, or the solver failed) that follower applies the safe action, maximum braking
+a_min, and the failure is counted (``solver_failures``). A failure never crashes the
+run."""
 
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans, shift_plans
+from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
 from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
@@ -197,6 +197,13 @@ class DmpcController:
         self._per_vehicle = _prediction_stacks(self.dt, self.models.actuator_lag_s, T) \
             if self.heterogeneous else None
         self._model_cache = None
+        # The set-up as numba kernels (``compiled``), for one vehicle model for all; the
+        # same values as the numpy blocks they replace (dmpc_kernels)
+        self.kernels = None
+        if self.cfg.compiled and not self.heterogeneous:
+            from dynaroute_sumo.control import dmpc_kernels  # numba, only when asked for
+
+            self.kernels = dmpc_kernels
         self.solvers: dict[int, BatchedQP] = {}
         # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
         # emergency-braking bound on the predecessor's speed and position (dev t_k and
@@ -248,10 +255,11 @@ class DmpcController:
             self.gap_offset = np.zeros(n)
             self.rule, self.safe_action = np.full(n, -1), np.zeros(n, dtype=bool)
         u = np.zeros(n)
-        f = np.flatnonzero(topology.predecessor != NO_VEHICLE)
+        f = (topology.predecessor != NO_VEHICLE).nonzero()[0]  # (np.flatnonzero's result)
         plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         if len(f):
-            own = shift_plans(self.plans[f], 1, self.dt)
+            own = (self.kernels.shift_one(self.plans, f, self.dt) if self.kernels is not None
+                   else _shift_one(self.plans, f, self.dt))
             fresh = ~self.planned[f]  # no plan of its own yet (first step, new follower)
             if fresh.any():
                 own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
@@ -262,12 +270,17 @@ class DmpcController:
             self.safe_action[f] = ~ok
             u[f] = U[:, 0]
             s_f = states.s[f]
-            mine = np.empty((len(f), T + 1, 3))  # the followers' rows, scattered once
-            mine[:, 0, 0], mine[:, 0, 1], mine[:, 0, 2] = s_f, states.speed[f], states.accel[f]
-            mine[:, 1:, 0] = s_f[:, None] + p
-            mine[:, 1:, 1], mine[:, 1:, 2] = v, a
-            plans[f] = mine
-            self.deviation[f] = np.abs(p - (own[:, 1:, 0] - s_f[:, None])).max(axis=1)
+            if self.kernels is not None:
+                plans[f], self.deviation[f] = self.kernels.plan_rows(
+                    s_f, states.speed[f], states.accel[f], p, v, a, own[:, 1:, 0])
+            else:
+                mine = np.empty((len(f), T + 1, 3))  # the followers' rows, scattered once
+                mine[:, 0, 0], mine[:, 0, 1], mine[:, 0, 2] = (s_f, states.speed[f],
+                                                               states.accel[f])
+                mine[:, 1:, 0] = s_f[:, None] + p
+                mine[:, 1:, 1], mine[:, 1:, 2] = v, a
+                plans[f] = mine
+                self.deviation[f] = np.abs(p - (own[:, 1:, 0] - s_f[:, None])).max(axis=1)
             self.step_times_ms.append(1e3 * (time.perf_counter() - t0))
         self.plans = plans
         self.planned = np.zeros(n, dtype=bool)
@@ -291,7 +304,8 @@ class DmpcController:
         a_min, a_max = models.a_min_mps2[f], models.a_max_mps2[f]
         phi_all, gp, gv, ga, gp2, gv2 = self._model(f)
         s_i, v_i = states.s[f], states.speed[f]
-        x0 = np.column_stack([np.zeros(nf), v_i, states.accel[f]])
+        x0 = np.zeros((nf, 3))  # [p, v, a] with p from the follower's position now
+        x0[:, 1], x0[:, 2] = v_i, states.accel[f]
         free = _times(x0, phi_all)
         free_p, free_v, free_a = free[:, :T], free[:, T:2 * T], free[:, 2 * T:]
         own_p, own_v = own[:, 1:, 0] - s_i[:, None], own[:, 1:, 1]
@@ -301,20 +315,38 @@ class DmpcController:
         second, has_second, off, pairs, (horizon, length_second) = self._neighbourhood(
             f, topology)
         pred = pairs[1][:nf]
-        both = inbox.assumed(*pairs, states.t, self.dt, T)
-        raw = both[:nf]
-        beyond = self._beyond_plan(f, pred, states, inbox, horizon)
         # The radar's picture of the predecessor: measured for the cost; for the barrier,
         # the gap shorter and the predecessor slower by what the measurement may be off.
         gap, v_pm = radar.gap[f], radar.pred_speed[f]
         gap_c = gap - radar.gap_bound[f]
         v_pc = np.maximum(v_pm - radar.speed_bound[f], 0.0)
         a_radar = self._radar_acceleration(f, pred, v_pm)
-        pp = _continue_plans(raw.copy(), beyond, a_radar)
+        kern = self.kernels
+        if kern is not None:
+            both, _, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
+                                                  self.dt, T, horizon, a_radar)
+        else:
+            both, age_steps = _assumed(inbox, *pairs, states.t, self.dt, T)
+            beyond = self._beyond_plan(age_steps[:nf], horizon)
+            pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
+        raw = both[:nf]
         other = both[nf:]
         previous_rule = self.rule[f].copy()
-        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
-                                   radar.speed_bound[f])
+        fast = False  # rule 2 for all, decided by the kernel, and no rule change
+        if kern is not None:
+            fast, offset = kern.plan_rule(
+                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
+                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
+                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
+        if fast:
+            rule, closing = np.zeros(nf, dtype=np.int64), np.full(nf, np.nan)
+            self.rule[:] = -1
+            self.rule[f] = RULE_PLAN
+            self.rule_steps[RULE_PLAN] += nf
+            self.gap_offset[f] = offset
+        else:
+            rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
+                                       radar.speed_bound[f])
         # Without a fresh plan the follower drives on the radar alone and never assumes
         # that the predecessor speeds up: constant speed, or the braking the radar sees.
         stale = rule != RULE_PLAN
@@ -322,10 +354,9 @@ class DmpcController:
             pp[stale] = _radar_prediction(v_pm[stale], a_radar[stale], T,
                                           self.dt)
         safe = rule == RULE_SAFE
-        p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
-        v_pred = np.maximum(v_pm[:, None] + (pp[:, :, 1] - pp[:, :1, 1]), 0.0)
-        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
-                     radar.gap_bound[f])
+        if not fast:
+            self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
+                         radar.gap_bound[f])
         off = off.copy()
         off[:, 0] += self.gap_offset[f]
         off[:, 1] += self.gap_offset[f]
@@ -345,14 +376,23 @@ class DmpcController:
         covers = age_second <= length_second * self.dt + 1e-9
         second_fresh = age_second <= self.safety.plan_max_age_s + 1e-9
         m2 = (has_second & covers & (~stale | second_fresh)).astype(float)
-        wp = cfg.f_position_weight + (trust + m2) * cfg.g_position_weight
-        wv = cfg.f_speed_weight + (trust + m2) * cfg.g_speed_weight
-        tgt_p = (cfg.f_position_weight * own_p
-                 + trust[:, None] * cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
-                 + m2[:, None] * cfg.g_position_weight
-                 * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
-        tgt_v = (cfg.f_speed_weight * own_v + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
-                 + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
+        if kern is not None:
+            wp, wv, tgt_p, tgt_v, v_pred = kern.targets(
+                own_p, own_v, pp, length, gap, v_pm, other, s_i, off, trust, m2,
+                cfg.f_position_weight, cfg.g_position_weight, cfg.f_speed_weight,
+                cfg.g_speed_weight)
+        else:
+            p_pred = (length + gap)[:, None] + (pp[:, :, 0] - pp[:, :1, 0])
+            v_pred = np.maximum(v_pm[:, None] + (pp[:, :, 1] - pp[:, :1, 1]), 0.0)
+            wp = cfg.f_position_weight + (trust + m2) * cfg.g_position_weight
+            wv = cfg.f_speed_weight + (trust + m2) * cfg.g_speed_weight
+            tgt_p = (cfg.f_position_weight * own_p
+                     + trust[:, None] * cfg.g_position_weight * (p_pred[:, 1:] - off[:, :1])
+                     + m2[:, None] * cfg.g_position_weight
+                     * (other[:, 1:, 0] - s_i[:, None] - off[:, 1:])) / wp[:, None]
+            tgt_v = (cfg.f_speed_weight * own_v
+                     + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
+                     + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
         # The joint optimiser's desired offsets (p*, v*, a*) shift the targets.
         self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
                         "wv": wv}
@@ -378,61 +418,52 @@ class DmpcController:
             qp["a"][:, :, :T] = np.swapaxes(gv, -1, -2)
             qp["a"][:, :, T:2 * T] = np.swapaxes(gp, -1, -2)
             qp["lbx"][:], qp["ubx"][:] = a_min[:, None], a_max[:, None]
-        qp["g"][:] = 2.0 * (_times(wp[:, None] * (free_p - tgt_p), gp)
-                            + _times(wv[:, None] * (free_v - tgt_v), gv))
         # Below the radar-only safe gap, a follower that sees the gap closing does not
         # accelerate towards its predecessor, whatever any plan says.
         closing_in = safe & (v_i > v_pc)
-        qp["ubx"][:, 0] = np.where(closing_in, 0.0, a_max)
-
         # Speed bounds with the terminal condition, eq. 22's box.
         same_lane = states.lane[f] == states.lane[pred]
         guarded = topology.changing_lane[f] | same_lane
-        v_hi = np.repeat(models.max_speed_mps[f][:, None], T, axis=1)
         terminal = guarded & (rule == RULE_PLAN)
-        v_hi[:, -1] = np.where(terminal, np.minimum(v_hi[:, -1], v_pred[:, -1]
-                                                    + cfg.terminal_speed_margin_mps), v_hi[:, -1])
         delta = np.maximum(cfg.self_deviation_floor_m, self.deviation[f] / cfg.gamma)[:, None]
 
         # CBF rows h(k+1) - (1 - alpha) h(k) >= 0, linearised on the own assumed trajectory,
         # for the barrier of each follower's rule.
         own_a = own[:, 1:, 2]
         mode = sf.active_mode(topology.changing_lane[f], pp[:, :, 2].min(axis=1), sc)
-        pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
-            rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc, closing,
-            length)
-        gap_bar = pred_bar - length[:, None] - own_p
-        slope = sf.barrier_slope(gap_bar, margin)
-        hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
-        h_const = (sf.barrier(gap_bar, margin, sc.safe_radius_m) + hp * (free_p - own_p)
-                   + hv * (free_v - own_v) + ha * (free_a - own_a))  # h(k) at U = 0
-        dh = hp[:, :, None] * gp + hv[:, :, None] * gv + ha[:, :, None] * ga  # dh(k)/dU
-        # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
-        # so a rate on top would only keep the follower from closing a large gap.
         on_radar = rule == RULE_RADAR
-        keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
-        cbf = dh.copy()
-        cbf[:, 1:] -= keep[:, :, None] * dh[:, :-1]
-        rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
-        rhs = np.where(guarded[:, None], rhs, -np.inf)
-
-        qp["a"][:, :, 2 * T:] = np.swapaxes(cbf, 1, 2)
-        qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
-        box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
-        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
-        qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+        if kern is not None and not stale.any():  # rule 2 for all: the paper's conditions
+            pred_bar, margin, dm_dv, dm_da, h0 = kern.plan_barrier(
+                raw, beyond, sc.predecessor_max_brake_mps2, v_pc, gap_c, length, own_v, v_i,
+                mode, *self.plan_bound, a_max, sc.tau1_s, sc.tau2_s, sc.tau2_s**2, sc.tau3_s,
+                sc.safe_radius_m)
+        else:
+            pred_bar, margin, dm_dv, dm_da, h0 = self._barrier_terms(
+                rule, mode, raw, beyond, gap_c, f, states, own_v, own_a, a_radar, v_pc,
+                closing, length)
+        if kern is not None:
+            kern.assemble(free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp, wv,
+                          gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded,
+                          on_radar, cfg.cbf_alpha, sc.safe_radius_m, models.max_speed_mps[f],
+                          terminal, v_pred[:, -1], cfg.terminal_speed_margin_mps, delta[:, 0],
+                          closing_in, a_max, qp["g"], qp["a"], qp["lba"], qp["uba"], qp["ubx"])
+        else:
+            self._assemble(qp, free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp,
+                           wv, gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded,
+                           on_radar, models.max_speed_mps[f], terminal, v_pred, delta,
+                           closing_in, a_max)
         if self.recorded is not None:
             self.recorded.append({name: value.copy() for name, value in qp.items()})
         self.last_qp["h"] = qp["h"]
         U = solver.solve()
-        ok = _feasible(U, qp)
+        ok = self._feasible(U, qp)
         if not ok.all():
             # Safety before compatibility: drop eq. 22's box where it made the problem
             # infeasible and solve again.
             qp["lba"][~ok, T:2 * T], qp["uba"][~ok, T:2 * T] = -np.inf, np.inf
             U = np.where(ok[:, None], U, solver.solve())
             self.relaxed += int(np.count_nonzero(~ok))
-            ok = _feasible(U, qp)
+            ok = self._feasible(U, qp)
         later = ~ok & on_radar
         if later.any():
             # Rule 1's rows beyond the first step only shape the plan (h_w holds the whole
@@ -441,7 +472,7 @@ class DmpcController:
             qp["lba"][later, 2 * T + 1:] = -np.inf
             U = np.where(later[:, None], solver.solve(), U)
             self.rows_dropped += int(np.count_nonzero(later))
-            ok = _feasible(U, qp)
+            ok = self._feasible(U, qp)
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
         U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
@@ -449,8 +480,52 @@ class DmpcController:
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
                                                  v_pc[check], states, h0[check])
+        if kern is not None:
+            return U, ok, kern.trajectories(U, free_p, free_v, free_a, gp.T, gv.T, ga.T)
         return U, ok, tuple(free + _times(U, np.swapaxes(g, -1, -2))
                             for free, g in ((free_p, gp), (free_v, gv), (free_a, ga)))
+
+    def _assemble(self, qp, free_p, free_v, free_a, own_p, own_v, own_a, tgt_p, tgt_v, wp, wv,
+                  gp, gv, ga, pred_bar, margin, dm_dv, dm_da, h0, length, guarded, on_radar,
+                  v_max, terminal, v_pred, delta, closing_in, a_max) -> None:
+        """The QP's gradient, speed bounds with the terminal condition, eq. 22's box and the
+        CBF rows, written into the solver's arrays ``qp`` (``dmpc_kernels.assemble``'s
+        numpy form)."""
+        cfg, T = self.cfg, self.horizon
+        qp["g"][:] = 2.0 * (_times(wp[:, None] * (free_p - tgt_p), gp)
+                            + _times(wv[:, None] * (free_v - tgt_v), gv))
+        qp["ubx"][:, 0] = np.where(closing_in, 0.0, a_max)
+        v_hi = np.repeat(v_max[:, None], T, axis=1)
+        v_hi[:, -1] = np.where(terminal, np.minimum(v_hi[:, -1], v_pred[:, -1]
+                                                    + cfg.terminal_speed_margin_mps), v_hi[:, -1])
+        gap_bar = pred_bar - length[:, None] - own_p
+        slope = sf.barrier_slope(gap_bar, margin)
+        hp, hv, ha = -slope, -slope * dm_dv, -slope * dm_da
+        h_const = (sf.barrier(gap_bar, margin, self.safety.safe_radius_m)
+                   + hp * (free_p - own_p) + hv * (free_v - own_v)
+                   + ha * (free_a - own_a))  # h(k) at U = 0
+        # dh(k)/dU_j, stored as A' is: [f, j, k] (each product the same value as in the
+        # [f, k, j] layout, so no transposed copy of the rows is needed)
+        dh = (hp[:, None, :] * np.swapaxes(gp, -1, -2) + hv[:, None, :] * np.swapaxes(gv, -1, -2)
+              + ha[:, None, :] * np.swapaxes(ga, -1, -2))
+        # Rule 1 keeps h_w >= 0 (alpha = 1): h_w already holds the whole worst-case stop,
+        # so a rate on top would only keep the follower from closing a large gap.
+        keep = np.where(on_radar, 0.0, 1.0 - cfg.cbf_alpha)[:, None]
+        rhs = keep * np.concatenate([h0[:, None], h_const[:, :-1]], axis=1) - h_const
+        rhs = np.where(guarded[:, None], rhs, -np.inf)
+        cbf = qp["a"][:, :, 2 * T:]  # row k: dh(k) - keep dh(k-1)
+        cbf[:, :, 0] = dh[:, :, 0]
+        np.subtract(dh[:, :, 1:], keep[:, :, None] * dh[:, :, :-1], out=cbf[:, :, 1:])
+        qp["lba"][:, :T], qp["uba"][:, :T] = -free_v, v_hi - free_v
+        box = own_p - free_p  # eq. 22: |p - p_hat_i| <= delta
+        qp["lba"][:, T:2 * T], qp["uba"][:, T:2 * T] = box - delta, box + delta
+        qp["lba"][:, 2 * T:], qp["uba"][:, 2 * T:] = rhs, np.inf
+
+    def _feasible(self, U: np.ndarray, qp: dict[str, np.ndarray]) -> np.ndarray:
+        if self.kernels is not None:
+            return self.kernels.feasible(U, qp["a"], qp["lba"], qp["uba"], qp["lbx"],
+                                         qp["ubx"], FEASIBILITY_TOL)
+        return _feasible(U, qp)
 
     # -- the barrier's rules (module docstring) ------------------------------------
 
@@ -648,11 +723,11 @@ class DmpcController:
         self.radar_pred[f], self.radar_speed[f] = pred, v_now
         return a_radar
 
-    def _beyond_plan(self, f, pred, states, inbox, horizon) -> np.ndarray:
+    def _beyond_plan(self, age, horizon) -> np.ndarray:
         """How far past the end of each held predecessor plan step k of the horizon lies
         [s], (nf, T+1): a plan runs out when its beacons were lost for longer than its
-        sender's ``horizon`` (T for a follower, the leader plan length for a leader)."""
-        age = np.rint((states.t - inbox.t[f, pred]) / self.dt).astype(np.int64)
+        sender's ``horizon`` (T for a follower, the leader plan length for a leader);
+        ``age``: the held plans' ages [steps]."""
         k = np.arange(self.horizon + 1)
         return np.maximum(k[None, :] + age[:, None] - horizon[:, None], 0) * self.dt
 
@@ -678,6 +753,33 @@ def _prediction_stacks(dt: float, lags: np.ndarray, horizon: int) -> tuple[np.nd
         out.append((np.concatenate([phi[:, 0, :].T, phi[:, 1, :].T, phi[:, 2, :].T], axis=1),
                     gp, gv, ga, gp.T @ gp, gv.T @ gv))
     return tuple(np.stack(parts) for parts in zip(*out, strict=True))
+
+
+def _shift_one(plans: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
+    """``shift_plans(plans[rows], 1, dt)`` (the own plans, one step on), gathered and
+    shifted in one pass: the same values."""
+    out = np.empty((len(rows), *plans.shape[1:]))
+    out[:, :-1] = plans[rows, 1:]
+    last = plans[rows, -1]
+    out[:, -1, 0] = last[:, 0] + dt * last[:, 1]
+    out[:, -1, 1], out[:, -1, 2] = last[:, 1], 0.0
+    return out
+
+
+def _assumed(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
+             length: int) -> tuple[np.ndarray, np.ndarray]:
+    """(``inbox.assumed(receiver, sender, now, dt, length)``, the held plans' ages
+    [steps]): the plans gathered once at their shifted indices, not gathered and then
+    gathered again; the same values."""
+    steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
+    horizon = inbox.plans.shape[2] - 1
+    ahead = steps[:, None] + np.arange(length + 1)
+    shifted = inbox.plans[receiver[:, None], sender[:, None], np.minimum(ahead, horizon)]
+    beyond = np.maximum(ahead - horizon, 0)
+    if beyond.any():
+        shifted[:, :, 0] += beyond * dt * inbox.plans[receiver, sender, horizon, 1][:, None]
+        shifted[:, :, 2] *= beyond == 0
+    return shifted, steps
 
 
 def _rows(mask: np.ndarray):
