@@ -10,6 +10,7 @@ link graph is also timed alone on a synthetic highway of 8 to 400 vehicles.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import statistics
@@ -108,7 +109,6 @@ def dmpc_solvers(config, net: Path, steps: int = 150) -> dict:
     """The DMPC's QPs of a straight-road run, solved by DAQP (batched, as the controller
     does), by OSQP one problem per follower and by OSQP in one block-diagonal problem:
     median time per step for all followers, and the largest |u(0)| difference to DAQP."""
-    import dataclasses
 
     from dynaroute_sumo.control.dmpc import BatchedQP, DmpcController
 
@@ -378,6 +378,16 @@ def overhead_markdown(report: dict) -> str:
           for name, v in lib["per_step_ms"].items()),
         *((("  of control: the DMPC step (set-up + DAQP)", f"{dmpc['median']:.3f} ms"),)
           if dmpc else ()),
+        *(((f"the same with `[controller.dmpc] compiled = true`, alternating with it off "
+            f"({report['repeat']} runs each): real-time factor; control, DMPC step per step",
+            f"{k['compiled']['real_time_factor']['median']:.0f}x against "
+            f"{k['numpy']['real_time_factor']['median']:.0f}x; "
+            f"{k['compiled']['per_step_ms']['control']['median']:.3f} against "
+            f"{k['numpy']['per_step_ms']['control']['median']:.3f} ms, "
+            f"{k['compiled']['dmpc_step_ms']['median']:.3f} against "
+            f"{k['numpy']['dmpc_step_ms']['median']:.3f} ms; records "
+            f"{'bit-identical' if k['bit_identical'] else 'DIFFERENT'}"),)
+          if (k := report.get("compiled")) else ()),
         (f"our loop against a bare libsumo loop (set the {o['vehicles']} speeds, step), "
          "same road, alternately in one process",
          f"{o['ours_loop_s']['median'] * 1e3:.0f} ms against "
@@ -503,6 +513,39 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _loop_stats(runs: list[RunData], simulated_s: float) -> dict:
+    """Loop time, real-time factor, per-block and DMPC-step medians over runs of one road."""
+    loop_s = [float(sum(data.timings_ms.values()).sum()) / 1e3 for data in runs]
+    dmpc_ms = [data.controller_stats["dmpc_solve_ms_median"] for data in runs
+               if data.controller_stats.get("dmpc_solve_ms_median") is not None]
+    return {"loop_wall_s": _stats(loop_s),
+            "real_time_factor": _stats([simulated_s / s for s in loop_s]),
+            "per_step_ms": {name: _stats([float(np.median(data.timings_ms[name]))
+                                          for data in runs]) for name in STEP_BLOCKS},
+            "dmpc_step_ms": _stats(dmpc_ms) if dmpc_ms else None}
+
+
+def compiled_runs(config, net: Path, repeat: int) -> dict:
+    """The road with ``[controller.dmpc] compiled`` off and on, alternately after a warm-up
+    each (the warm-up compiles the kernels or loads them from numba's cache): each way's
+    :func:`_loop_stats`, and whether the last runs' records are bit-identical."""
+    configs = {mode: dataclasses.replace(config, controller=dataclasses.replace(
+        config.controller, dmpc=dataclasses.replace(config.controller.dmpc,
+                                                    compiled=mode == "compiled")))
+        for mode in ("numpy", "compiled")}
+    for c in configs.values():
+        _one_run(c, net, "libsumo")
+    runs: dict[str, list[RunData]] = {mode: [] for mode in configs}
+    for _ in range(repeat):
+        for mode, c in configs.items():
+            runs[mode].append(_one_run(c, net, "libsumo"))
+    simulated = config.steps * config.simulation.step_s
+    a, b = (runs[mode][-1].recorder.columns for mode in configs)
+    same = all(np.asarray(a[k]).tobytes() == np.asarray(b[k]).tobytes() for k in a)
+    return {**{mode: _loop_stats(r, simulated) for mode, r in runs.items()},
+            "bit_identical": same}
+
+
 def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = None) -> dict:
     """Run the benchmark, print a table, write ``out`` (JSON) and, when ``docs`` (a
     folder) is given, docs/bench_overhead.md and docs/bench_scale.md; return the report."""
@@ -511,28 +554,15 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     simulated = config.steps * config.simulation.step_s
     report: dict = {"scenario": config.name, "steps": config.steps, "repeat": repeat,
                     "vehicles": len(Roster.from_config(config).ids), "backends": {}}
+    version = ""
     for backend in BACKENDS:
         _one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
-        loop_s, parts = [], {name: [] for name in STEP_BLOCKS}
-        dmpc_ms = []
-        version = ""
-        for _ in range(repeat):
-            data = _one_run(config, net, backend)
-            version = data.sumo_version
-            total = sum(data.timings_ms.values())
-            loop_s.append(float(total.sum()) / 1e3)
-            for name in parts:
-                parts[name].append(float(np.median(data.timings_ms[name])))
-            if data.controller_stats.get("dmpc_solve_ms_median") is not None:
-                dmpc_ms.append(data.controller_stats["dmpc_solve_ms_median"])
-        report["backends"][backend] = {
-            "loop_wall_s": _stats(loop_s),
-            "real_time_factor": _stats([simulated / s for s in loop_s]),
-            "per_step_ms": {name: _stats(v) for name, v in parts.items()},
-            "dmpc_step_ms": _stats(dmpc_ms) if dmpc_ms else None,
-        }
+        runs = [_one_run(config, net, backend) for _ in range(repeat)]
+        version = runs[-1].sumo_version
+        report["backends"][backend] = _loop_stats(runs, simulated)
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
+    report["compiled"] = compiled_runs(config, net, repeat)
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
@@ -567,6 +597,12 @@ def _print(report: dict, out: Path) -> None:
             print(f"           {name:12s} {s['median']:.4f} ms/step "
                   f"({s['min']:.4f}-{s['max']:.4f})")
     print(f"  traci / libsumo loop time: {report['traci_over_libsumo']:.1f}x")
+    k = report["compiled"]
+    print("  [controller.dmpc] compiled, alternating with numpy: real-time factor "
+          + ", ".join(f"{mode} {k[mode]['real_time_factor']['median']:.0f}x (control "
+                      f"{k[mode]['per_step_ms']['control']['median']:.3f} ms/step)"
+                      for mode in ("numpy", "compiled"))
+          + f"; records bit-identical: {k['bit_identical']}")
     print("link graph (2 lanes, 30 m headway per lane), median (min-max) ms:")
     print("  vehicles   edges   arrays              + networkx view      = total")
     for n, r in report["link_graph"].items():
