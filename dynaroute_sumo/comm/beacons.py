@@ -503,6 +503,9 @@ class RelayLoss:
         self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
                                            m.loss_bad, np.random.default_rng(seeds[1]))
         self._draws: list[list[float]] = []  # drawn ahead from rng, next pair last
+        # read once per hop: plain floats and the rule's name
+        self._rule = channel.loss_model
+        self._loss_good, self._loss_bad = float(m.loss_good), float(m.loss_bad)
 
     def _draw_pair(self) -> list[float]:
         """The rng's next two uniform draws; drawn UNIFORM_BATCH at a time, which is the
@@ -527,9 +530,7 @@ class RelayLoss:
             bad = self.rsu_links.bad[receiver, sender - n_vehicles, 1]
         else:  # control messages travel between platoon vehicles and RSUs only
             return False
-        m = self.channel.markov
         draws = self._draws
         u_markov, u_fading = draws.pop() if draws else self._draw_pair()  # in this order
-        markov_ok = u_markov >= (m.loss_bad if bad else m.loss_good)
-        fading_ok = u_fading < p_fading
-        return bool(reception(self.channel.loss_model, fading_ok, markov_ok))
+        return bool(reception(self._rule, u_fading < p_fading,
+                              u_markov >= (self._loss_bad if bad else self._loss_good)))

@@ -67,8 +67,9 @@ def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.n
     edges = np.flatnonzero(among[links.src] & (links.dst >= nv))
     if len(edges):
         row = np.searchsorted(vehicles, links.src[edges])
-        every = view.link_success(size_bits) if view.link_success is not None else None
-        out[row, links.dst[edges] - nv] = (every[edges] if every is not None else
+        # the step radio's P of just these links (the same values as all of them)
+        every = view.link_success(size_bits, edges) if view.link_success is not None else None
+        out[row, links.dst[edges] - nv] = (every if every is not None else
                                           view.success(size_bits, links.distance_m[edges],
                                                        True))
     return out
@@ -77,15 +78,18 @@ def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.n
 def best_rsus(success: np.ndarray, pairs: list[tuple[int, int]], n_vehicles: int
               ) -> list[int | None]:
     """Per (follower, origin) pair, the RSU (graph index) with the best product of the two
-    hops origin -> RSU -> follower, None when no RSU links both; ``success`` from
-    :func:`rsu_success` over the platoon vehicles."""
+    hops origin -> RSU -> follower (the first of equal ones), None when no RSU links both;
+    ``success`` from :func:`rsu_success` over the platoon vehicles. On plain floats: a
+    platoon's few RSUs make numpy's per-call cost the larger part."""
     if not pairs or not success.shape[1]:
         return [None] * len(pairs)
-    follower, origin = (list(x) for x in zip(*pairs, strict=True))
-    p = success[origin] * success[follower]
-    best = (n_vehicles + np.argmax(p, axis=1)).tolist()
-    return [int(r) if ok else None for r, ok in zip(best, (p.max(axis=1) > 0).tolist(),
-                                                     strict=True)]
+    rows = success.tolist()
+    best: list[int | None] = []
+    for f, origin in pairs:
+        p = [a * b for a, b in zip(rows[origin], rows[f], strict=True)]
+        top = max(p)
+        best.append(n_vehicles + p.index(top) if top > 0 else None)
+    return best
 
 
 def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits: int

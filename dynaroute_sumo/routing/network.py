@@ -179,22 +179,26 @@ class StepRadio:
         self._mcs.update(zip(keys, choice[1].tolist(), strict=True))
         return choice
 
-    def link_success(self, bits: int) -> np.ndarray | None:
+    def link_success(self, bits: int, edges: np.ndarray | None = None) -> np.ndarray | None:
         """Eq. 18's P of a ``bits``-bit packet on every link of the step's graph (edge
-        order) under the SINR rule, as ``metrics.hop_success`` gives it (the links' SINR
-        and MCS found for :meth:`mcs` once serve both); None under another loss model or
-        in a graph of more than ``WHOLE_GRAPH`` links."""
+        order), or on the links ``edges`` alone (the same values), under the SINR rule, as
+        ``metrics.hop_success`` gives it (the links' SINR and MCS found for :meth:`mcs`
+        once serve both); None under another loss model or in a graph of more than
+        ``WHOLE_GRAPH`` links."""
         links = self.links
         if self.channel.loss_model != "sinr" or links is None or \
                 links.n_edges > self.WHOLE_GRAPH:
             return None
-        if bits not in self._success:
-            if (-1, -1, bits) in self._choice_done:
-                choice = self._choice_done[(-1, -1, bits)]
-            else:
-                choice = self._whole_graph(bits)
-            self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0] \
-                if choice is not None else np.zeros(0)
+        if bits in self._success:
+            return self._success[bits] if edges is None else self._success[bits][edges]
+        key = (-1, -1, bits)
+        choice = self._choice_done[key] if key in self._choice_done else self._whole_graph(bits)
+        if choice is None:  # a graph without links
+            return np.zeros(0)
+        if edges is not None:  # P of these links only: elementwise, the same values
+            return ch.chosen_success(choice[0][edges], choice[1][edges], bits,
+                                     self.channel.slot_s)[0]
+        self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0]
         return self._success[bits]
 
     def _whole_graph(self, bits: int):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from typing import Protocol
 
 import numpy as np
@@ -51,9 +51,10 @@ class RoutingView:
     heard_at: float | None = None  # when the heard queues were sent [s]
     first_slot: int = 0  # global index of the step's first slot (schedules use it)
     beacon_access: np.ndarray | None = None  # this step's beacon code per vehicle (schemes)
-    # bits -> eq. 18's P on every link (edge order) under the SINR rule, or None: the
-    # packet network's StepRadio.link_success (the relays' RSU choice reads it)
-    link_success: Callable[[int], np.ndarray | None] | None = None
+    # (bits, edges=None) -> eq. 18's P on every link (edge order), or on ``edges``, under
+    # the SINR rule, or None: the packet network's StepRadio.link_success (the relays'
+    # RSU choice reads it)
+    link_success: Callable[..., np.ndarray | None] | None = None
 
     def __post_init__(self) -> None:
         links = self.links
@@ -61,25 +62,51 @@ class RoutingView:
         self.queue = np.asarray(self.queue, dtype=np.int64).copy()
         heard = self.queue if self.heard_queue is None else self.heard_queue
         self.heard_queue = np.asarray(heard, dtype=np.int64).copy()
+        # What the derived fields below read is frozen here (read-only copies), so finding
+        # them at their first use gives what finding them now would (a relay-only step
+        # reads none of them).
+        self.heard_queue.flags.writeable = False
+        self.relayed, self.received = (np.array(x) for x in (self.relayed, self.received))
+        self.relayed.flags.writeable = self.received.flags.writeable = False
         self.heard_at = self.now if self.heard_at is None else self.heard_at
         self.bounds = np.searchsorted(links.src, np.arange(count + 1))
-        self.speed = np.hypot(*links.nodes.velocity.T)
-        # Eq. 20's vs_j: 1 while j's backlog is below what it can forward in one
-        # step (data.processing_limit); 0 for a relay that can still queue the
-        # packet (room: below its capacity q_max x C) but not forward it this step.
-        self.status = m.vehicle_status(self.heard_queue, self.data.processing_limit)
-        self.has_room = self.heard_queue < self.data.q_max * self.channel.channels
-        self.status[links.nodes.n_vehicles:] = 1  # RSUs always accept
-        self.n_path = m.neighbour_relays(links.src, links.dst, self.status)
-        self.reliability = m.relay_reliability(self.relayed, self.received)
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
-        # Expected contention at each node: its neighbours holding packets, spread
-        # over the channels (N of eq. 17 is the number of same-channel senders).
-        busy = (self.heard_queue[links.src] > 0).astype(float)
-        self.contention = 1.0 + np.bincount(links.dst, weights=busy, minlength=count) \
-            / self.channel.channels
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+
+    @cached_property
+    def speed(self) -> np.ndarray:
+        return np.hypot(*self.links.nodes.velocity.T)
+
+    @cached_property
+    def status(self) -> np.ndarray:
+        """Eq. 20's vs_j: 1 while j's backlog is below what it can forward in one step
+        (data.processing_limit); 0 for a relay that can still queue the packet (room:
+        below its capacity q_max x C) but not forward it this step. RSUs always accept."""
+        status = m.vehicle_status(self.heard_queue, self.data.processing_limit)
+        status[self.links.nodes.n_vehicles:] = 1
+        return status
+
+    @cached_property
+    def has_room(self) -> np.ndarray:
+        return self.heard_queue < self.data.q_max * self.channel.channels
+
+    @cached_property
+    def n_path(self) -> np.ndarray:
+        return m.neighbour_relays(self.links.src, self.links.dst, self.status)
+
+    @cached_property
+    def reliability(self) -> np.ndarray:
+        return m.relay_reliability(self.relayed, self.received)
+
+    @cached_property
+    def contention(self) -> np.ndarray:
+        """Expected contention at each node: its neighbours holding packets, spread over
+        the channels (N of eq. 17 is the number of same-channel senders)."""
+        links = self.links
+        busy = (self.heard_queue[links.src] > 0).astype(float)
+        return 1.0 + np.bincount(links.dst, weights=busy, minlength=len(links.nodes.names)) \
+            / self.channel.channels
 
     def is_neighbour(self, i: int, j: int) -> bool:
         """Whether the link graph has the link i -> j (i's out-neighbours kept as a set)."""
