@@ -57,33 +57,32 @@ def platoon_chain(topology: Topology, origin: int, last: int) -> list[int] | Non
     return chain[::-1]
 
 
-def rsu_success(view: RoutingView, vehicles: np.ndarray, size_bits: int) -> np.ndarray:
-    """(vehicles, RSUs) eq. 18 success of one control message between each vehicle and each
-    RSU (0 where there is no link); up- and downlink share distance and model."""
+def rsu_success(view: RoutingView, n_platoon: int, size_bits: int) -> list[list[float]]:
+    """Eq. 18 success of one control message between each platoon vehicle (the graph's
+    first ``n_platoon`` nodes) and each RSU, 0 where there is no link, as rows of plain
+    floats (vehicle, RSU); up- and downlink share distance and model."""
     links, nv = view.links, view.links.nodes.n_vehicles
-    out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
-    among = np.zeros(len(links.nodes.names), dtype=bool)
-    among[vehicles] = True
-    edges = np.flatnonzero(among[links.src] & (links.dst >= nv))
+    rows = [[0.0] * (len(links.nodes.names) - nv) for _ in range(n_platoon)]
+    edges = np.flatnonzero((links.src < n_platoon) & (links.dst >= nv))
     if len(edges):
-        row = np.searchsorted(vehicles, links.src[edges])
         # the step radio's P of just these links (the same values as all of them)
         every = view.link_success(size_bits, edges) if view.link_success is not None else None
-        out[row, links.dst[edges] - nv] = (every if every is not None else
-                                          view.success(size_bits, links.distance_m[edges],
-                                                       True))
-    return out
+        p = every if every is not None else view.success(size_bits, links.distance_m[edges],
+                                                         True)
+        for v, r, x in zip(links.src[edges].tolist(), (links.dst[edges] - nv).tolist(),
+                           p.tolist(), strict=True):
+            rows[v][r] = x
+    return rows
 
 
-def best_rsus(success: np.ndarray, pairs: list[tuple[int, int]], n_vehicles: int
-              ) -> list[int | None]:
+def best_rsus(success, pairs: list[tuple[int, int]], n_vehicles: int) -> list[int | None]:
     """Per (follower, origin) pair, the RSU (graph index) with the best product of the two
     hops origin -> RSU -> follower (the first of equal ones), None when no RSU links both;
-    ``success`` from :func:`rsu_success` over the platoon vehicles. On plain floats: a
-    platoon's few RSUs make numpy's per-call cost the larger part."""
-    if not pairs or not success.shape[1]:
+    ``success``: :func:`rsu_success`'s rows (or an array of them). On plain floats: with a
+    platoon's few RSUs numpy's per-call cost would be most of the work."""
+    rows = success.tolist() if isinstance(success, np.ndarray) else success
+    if not pairs or not rows or not rows[0]:
         return [None] * len(pairs)
-    rows = success.tolist()
     best: list[int | None] = []
     for f, origin in pairs:
         p = [a * b for a, b in zip(rows[origin], rows[f], strict=True)]
@@ -102,7 +101,7 @@ def control_routes(view: RoutingView, topology: Topology, relay: str, size_bits:
                                      topology.predecessor.dtype.str, topology.leader.dtype.str)
     routes = [(origin, list(chain)) for origin, chain in chains]
     if relay == "platoon+rsu":
-        success = rsu_success(view, np.arange(len(topology.predecessor)), size_bits)
+        success = rsu_success(view, len(topology.predecessor), size_bits)
         for (f, origin), r in zip(pairs, best_rsus(success, pairs, view.links.nodes.n_vehicles),
                                   strict=True):
             if r is not None:
@@ -130,5 +129,11 @@ def _topology_routes(predecessor: bytes, leader: bytes, predecessor_dtype: str,
 
 def control_next_hop(view: RoutingView, i: int, packet) -> int | None:
     """The next node of a control copy held at node ``i``: the one after i on its route
-    if still i's neighbour, else None (the copy waits, then expires)."""
-    return follow_route(view, i, packet.route)
+    if still i's neighbour, else None (the copy waits, then expires). Kept per (node,
+    copy) on the step's view: the route, the names and the links do not change within
+    a step, and a copy is retried from the same node (``RoutingView.route_hops``)."""
+    key = (i, packet)  # the copy itself (kept alive by the key), not its id
+    hops = view.route_hops
+    if key not in hops:
+        hops[key] = follow_route(view, i, packet.route)
+    return hops[key]

@@ -87,6 +87,14 @@ def _mcs_slots(bits: int, mcs: int, slot_s: float) -> tuple[int, str]:
     return int(ch.mcs_slots(bits, rate, slot_s)), f"sinr_attempts_{rate / 1e6:g}mbps"
 
 
+@cache
+def _slots_per_mcs(bits: int, slot_s: float) -> np.ndarray:
+    """K of a ``bits``-bit packet at every MCS (:func:`_mcs_slots`), as one array."""
+    k = np.array([_mcs_slots(bits, mcs, slot_s)[0] for mcs in range(len(ch.MCS_RATES_BPS))])
+    k.flags.writeable = False
+    return k
+
+
 class StepRadio:
     """What the SINR rule needs of one step's geometry, computed once (nodes do not move
     within a step): the mean received power at a receiver from every node, in dBm and mW
@@ -195,9 +203,9 @@ class StepRadio:
         choice = self._choice_done[key] if key in self._choice_done else self._whole_graph(bits)
         if choice is None:  # a graph without links
             return np.zeros(0)
-        if edges is not None:  # P of these links only: elementwise, the same values
-            return ch.chosen_success(choice[0][edges], choice[1][edges], bits,
-                                     self.channel.slot_s)[0]
+        if edges is not None:  # P of these links only: chosen_success's, elementwise
+            mcs = choice[1][edges]
+            return choice[0][edges, mcs] ** _slots_per_mcs(bits, self.channel.slot_s)[mcs]
         self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0]
         return self._success[bits]
 
@@ -583,22 +591,23 @@ class PacketNetwork:
         best = None
         control_age, data_age = self.control_max_age_s, self.cfg.deadline_s
         for c, q in enumerate(queues):
-            if not q:
-                continue
-            while q and now - q[0].created_s > (control_age if q[0].kind == "control"
-                                                else data_age):
+            head = q[0] if q else None
+            while head is not None and now - head.created_s > (
+                    control_age if head.kind == "control" else data_age):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
+                head = q[0] if q else None
+            if head is None:
+                continue
             # a packet the schedule plans (or the joint scheme holds) waits for its slot;
             # control copies queued behind it go on (up to their own deadline)
-            head = q[0] if q else None
-            if head is not None and (head.plan or head.hold_until > now):
+            if head.plan or head.hold_until > now:
                 head = next((p for p in q if p.kind == "control" and not p.plan
                              and now - p.created_s <= control_age), None)
-                if head is not None:
-                    self._stat("control_past_held")
-            if head is not None and head.created_s <= now and (
-                    best is None or head.created_s < best[1].created_s):
+                if head is None:
+                    continue
+                self._stat("control_past_held")
+            if head.created_s <= now and (best is None or head.created_s < best[1].created_s):
                 best = (c, head)
         return best if best is not None else (None, None)
 
@@ -688,24 +697,29 @@ class PacketNetwork:
         indices, origin first; origin's platoon index; plan; plan time) tuples. They take
         the queues, slots and retries of data packets; a full queue refuses them."""
         names, nv = links.nodes.names, links.nodes.n_vehicles
+        bits = self.channel.beacon_bits
         # Copies of one origin through one RSU share the uplink; the RSU sends one
         # downlink per follower.
         uplinks: dict[tuple[int, int], Packet] = {}
+        sent = 0
         for route, origin, plan, plan_time in copies:
-            self._control_count("sent")
-            via_rsu = len(route) == 3 and route[1] >= nv
-            key = (route[0], route[1])
-            if via_rsu and key in uplinks:
-                uplinks[key].fanout.append(names[route[2]])
-                continue
-            hops = route[:2] if via_rsu else route
-            packet = Packet(-1, "control", names[route[0]], names[hops[-1]],
-                            self.channel.beacon_bits, t, route=[names[k] for k in hops],
-                            kind="control", origin=origin, plan_time=plan_time, payload=plan,
-                            fanout=[names[route[2]]] if via_rsu else [])
-            if via_rsu:
-                uplinks[key] = packet
+            sent += 1
+            if len(route) == 3 and route[1] >= nv:  # origin -> RSU -> follower
+                up = uplinks.get((route[0], route[1]))
+                if up is not None:
+                    up.fanout.append(names[route[2]])
+                    continue
+                packet = uplinks[(route[0], route[1])] = Packet(
+                    -1, "control", names[route[0]], names[route[1]], bits, t,
+                    route=[names[route[0]], names[route[1]]], kind="control", origin=origin,
+                    plan_time=plan_time, payload=plan, fanout=[names[route[2]]])
+            else:
+                packet = Packet(-1, "control", names[route[0]], names[route[-1]], bits, t,
+                                route=[names[k] for k in route], kind="control",
+                                origin=origin, plan_time=plan_time, payload=plan)
             self._enqueue(names[route[0]], packet, t)
+        if sent:
+            self.control_counts["sent"] = self.control_counts.get("sent", 0) + sent
 
     def _land_control(self, node: str, packet: Packet, now: float) -> None:
         """A copy reached ``node``: a vehicle keeps it; it goes on unless this is its end."""

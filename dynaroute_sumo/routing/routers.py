@@ -73,6 +73,7 @@ class RoutingView:
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+        self.route_hops: dict[tuple, int | None] = {}  # control copies' (control_next_hop)
 
     @cached_property
     def speed(self) -> np.ndarray:

@@ -217,12 +217,10 @@ def receive_relayed(inbox: Inbox, landed, index: dict[str, int]) -> int:
     """Put the copies that reached platoon vehicles into their inboxes (the freshest copy
     of each sender is kept); return how many made a held plan newer."""
     rows = [(index[node], p.origin, p.plan_time, p.payload) for node, p in landed
-            if node in index and index[node] != p.origin]
+            if index.get(node, p.origin) != p.origin]
     if not rows:
         return 0
-    receiver, sender, plan_time, plans = zip(*rows, strict=True)
-    return inbox.receive_copies(np.array(receiver), np.array(sender), np.array(plan_time),
-                                np.stack(plans))
+    return inbox.receive_copies(*zip(*rows, strict=True))
 
 
 def _front_programs(config: ScenarioConfig, steps: int) -> dict[str, np.ndarray]:

@@ -312,9 +312,9 @@ def test_rsu_success_from_the_step_radio_is_hop_success_of_each_link(straight_ro
     radio = StepRadio(c, links.nodes.position, 3, network.noise_dbm, links)
     args = (links, config.data, c, np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),
             links.nodes.position, 0.0, 1.0, 1.0)
-    with_radio = rsu_success(RoutingView(*args, link_success=radio.link_success),
-                             np.arange(3), 2400)
-    alone = rsu_success(RoutingView(*args), np.arange(3), 2400)
+    with_radio = np.array(rsu_success(RoutingView(*args, link_success=radio.link_success),
+                                      3, 2400))
+    alone = np.array(rsu_success(RoutingView(*args), 3, 2400))
     for v in range(3):
         d = float(np.hypot(*(links.nodes.position[3] - links.nodes.position[v])))
         want = m.hop_success(2400, np.array([d]), True, 1, c, config.data, 1.0, 1.0)[0][0]
