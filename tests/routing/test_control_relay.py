@@ -5,6 +5,7 @@ import functools
 import numpy as np
 import pytest
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.beacons import (
     BeaconExchange,
     Inbox,
@@ -14,7 +15,14 @@ from dynaroute_sumo.comm.beacons import (
 )
 from dynaroute_sumo.comm.linkgraph import Nodes, build_link_graph
 from dynaroute_sumo.config import ConfigError, load_scenario
-from dynaroute_sumo.routing.control_relay import control_routes, platoon_chain, tracked_pairs
+from dynaroute_sumo.routing.control_relay import (
+    best_rsus,
+    control_next_hop,
+    control_routes,
+    platoon_chain,
+    rsu_success,
+    tracked_pairs,
+)
 from dynaroute_sumo.routing.network import PacketNetwork
 from dynaroute_sumo.routing.routers import RoutingView
 from dynaroute_sumo.sim.cosim import receive_relayed, relayed_copies
@@ -330,3 +338,175 @@ def test_rsu_success_from_the_step_radio_is_hop_success_of_each_link(straight_ro
     paper = _config(straight_road, "platoon+rsu", channel={"loss_model": "paper"})
     assert StepRadio(paper.channel, links.nodes.position, 3, network.noise_dbm,
                      links).link_success(2400) is None
+
+
+# -- the relays' fast paths, each against the code it replaced, bit for bit ----------
+
+
+def _receive_copies_one_by_one(inbox, receiver, sender, plan_time, plans):
+    """Inbox.receive_copies as it was: one numpy comparison and write per row."""
+    updated = 0
+    for r, s_, t, plan in zip(receiver, sender, plan_time, plans, strict=True):
+        if t > inbox.t[r, s_] + 1e-9:
+            inbox.t[r, s_] = t
+            inbox.plans[r, s_] = plan
+            updated += 1
+    return updated
+
+
+def test_receive_copies_keeps_the_one_by_one_answer():
+    """Rows with repeated (receiver, sender) pairs, equal and older plan times, in any
+    order: the same held times, plans and update count as writing row by row."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n, rows = 4, int(rng.integers(1, 12))
+        plans = rng.normal(size=(n, 6, 3))
+        start = Inbox.from_plans(plans, 0.0)
+        start.t[:] = rng.choice([0.0, 0.1, 0.2], size=(n, n))
+        receiver = rng.integers(0, n, rows).tolist()
+        sender = rng.integers(0, n, rows).tolist()
+        plan_time = rng.choice([0.0, 0.1, 0.2, 0.3, 0.3 + 5e-10], rows).tolist()
+        payload = [rng.normal(size=(6, 3)) for _ in range(rows)]
+        want = Inbox(start.t.copy(), start.plans.copy())
+        got = Inbox(start.t.copy(), start.plans.copy())
+        assert got.receive_copies(tuple(receiver), tuple(sender), tuple(plan_time),
+                                  tuple(payload)) == _receive_copies_one_by_one(
+            want, np.array(receiver), np.array(sender), np.array(plan_time), np.stack(payload))
+        assert np.array_equal(got.t, want.t) and np.array_equal(got.plans, want.plans)
+
+
+def _best_rsus_on_arrays(success, pairs, n_vehicles):
+    """best_rsus as it was: one numpy product table and argmax over all pairs."""
+    if not pairs or not success.shape[1]:
+        return [None] * len(pairs)
+    follower, origin = (list(x) for x in zip(*pairs, strict=True))
+    p = success[origin] * success[follower]
+    best = (n_vehicles + np.argmax(p, axis=1)).tolist()
+    return [int(r) if ok else None for r, ok in zip(best, (p.max(axis=1) > 0).tolist(),
+                                                     strict=True)]
+
+
+def test_best_rsus_on_plain_floats_is_the_array_answer():
+    """Random tables with ties, zeros (no link) and near-equal products: rows of plain
+    floats and the array give the RSU the numpy argmax gave."""
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        n, r = int(rng.integers(2, 9)), int(rng.integers(1, 4))
+        success = rng.choice([0.0, 0.25, 0.5, 1.0, *rng.random(3).tolist()], size=(n, r))
+        pairs = [(int(f), int(o)) for f, o in rng.integers(0, n, (int(rng.integers(1, 8)), 2))]
+        want = _best_rsus_on_arrays(success, pairs, 10)
+        assert best_rsus(success.tolist(), pairs, 10) == want
+        assert best_rsus(success, pairs, 10) == want
+
+
+def _rsu_success_as_array(view, vehicles, size_bits):
+    """rsu_success as it was: the vehicles' rows of an array, P from every link's."""
+    links, nv = view.links, view.links.nodes.n_vehicles
+    out = np.zeros((len(vehicles), len(links.nodes.names) - nv))
+    among = np.zeros(len(links.nodes.names), dtype=bool)
+    among[vehicles] = True
+    edges = np.flatnonzero(among[links.src] & (links.dst >= nv))
+    if len(edges):
+        row = np.searchsorted(vehicles, links.src[edges])
+        every = view.link_success(size_bits) if view.link_success is not None else None
+        out[row, links.dst[edges] - nv] = (every[edges] if every is not None else
+                                          view.success(size_bits, links.distance_m[edges],
+                                                       True))
+    return out
+
+
+@pytest.mark.parametrize("loss_model", ["sinr", "paper"])
+def test_rsu_rows_and_link_success_of_some_links_are_the_whole_graphs_values(
+        straight_road, loss_model):
+    """Platoons spread over three RSUs: rsu_success's rows (P of the vehicle-RSU links
+    alone) equal the rows the whole graph's P gave, for two sizes and either order of
+    asking; StepRadio.link_success(bits, edges) is link_success(bits)[edges]; the RSU
+    each pair gets is the same."""
+    from dynaroute_sumo.routing.network import StepRadio, _slots_per_mcs
+
+    config = load_scenario(straight_road, extra={"channel": {"loss_model": loss_model}})
+    rng = np.random.default_rng(1)
+    network = PacketNetwork(config, (), 0)
+    for _ in range(20):
+        n, n_rsu = 6, 3
+        pos = np.vstack([np.column_stack([rng.uniform(0, 1500, n), rng.uniform(-5, 0, n)]),
+                         np.column_stack([[300.0, 800.0, 1300.0], np.full(n_rsu, 15.0)])])
+        nodes = Nodes(tuple(f"v{k}" for k in range(n)) + ("rsu0", "rsu1", "rsu2"), pos,
+                      np.zeros((n + n_rsu, 2)), np.zeros(n + n_rsu, int),
+                      np.array(["p0"] * n + [""] * n_rsu), np.zeros(n + n_rsu, int), n)
+        links = build_link_graph(nodes, config.channel, 30.0)
+        for bits in (2400, 8000):
+            whole = StepRadio(config.channel, pos, n, network.noise_dbm, links)
+            part = StepRadio(config.channel, pos, n, network.noise_dbm, links)
+            args = (links, config.data, config.channel, np.zeros(n + n_rsu),
+                    np.zeros(n + n_rsu), np.zeros(n + n_rsu), np.zeros(n + n_rsu), pos, 0.0,
+                    network.varpi_v2v, network.varpi_v2i)
+            old = _rsu_success_as_array(RoutingView(*args, link_success=whole.link_success),
+                                        np.arange(4), bits)
+            new = rsu_success(RoutingView(*args, link_success=part.link_success), 4, bits)
+            assert np.array_equal(np.array(new), old) and type(new[0][0]) is float
+            pairs = [(1, 0), (2, 0), (3, 2), (3, 0)]
+            assert best_rsus(new, pairs, n) == _best_rsus_on_arrays(old, pairs, n)
+            if loss_model == "sinr":
+                edges = np.flatnonzero(links.dst >= n)
+                first = part.link_success(bits, edges)  # before the whole graph's P
+                assert np.array_equal(first, whole.link_success(bits)[edges])
+                assert np.array_equal(whole.link_success(bits, edges), first)  # after
+            else:
+                assert part.link_success(bits, np.arange(2)) is None
+    for bits in (100, 2400, 8000, 123457):
+        for slot_s in (0.0005, 0.001, 0.002):
+            k = _slots_per_mcs(bits, slot_s)
+            assert k.dtype == np.int64 and np.array_equal(
+                k, ch.mcs_slots(bits, ch.MCS_RATES_BPS, slot_s))
+
+
+def test_control_next_hop_kept_per_node_and_copy_is_follow_route(straight_road):
+    """The next hop a step's view keeps for (node, copy) is follow_route's, for every node
+    of a route (the last: None); another copy or node is found anew, and a view of a step
+    whose links lost the hop answers None."""
+    from dynaroute_sumo.routing.network import Packet
+    from dynaroute_sumo.routing.routers import follow_route
+
+    config = _config(straight_road, "platoon")
+    links = _links(_states(0.0), config)
+    args = (config.data, config.channel, np.zeros(4), np.zeros(4), np.zeros(4),
+            np.zeros(4), links.nodes.position, 0.0, 1.0, 1.0)
+    view = RoutingView(links, *args)
+    copies = [Packet(-1, "control", "p0.0", "p0.2", 2400, 0.0, route=list(IDS)),
+              Packet(-1, "control", "p0.0", "rsu0", 2400, 0.0, route=["p0.0", "rsu0"])]
+    for copy in copies:
+        for i in range(4):
+            for _ in range(2):  # kept, then read back
+                assert control_next_hop(view, i, copy) == follow_route(view, i, copy.route)
+    assert control_next_hop(view, 0, copies[0]) == 1
+    assert control_next_hop(view, 1, copies[0]) == 2
+    assert control_next_hop(view, 2, copies[0]) is None
+    assert control_next_hop(view, 0, copies[1]) == 3
+    assert len(view.route_hops) == 8
+    far = _states(0.0)
+    far.x[1] += 1000.0  # the second vehicle out of everyone's range
+    apart = RoutingView(_links(far, config), *args)
+    assert control_next_hop(apart, 0, copies[0]) is None is follow_route(apart, 0,
+                                                                         copies[0].route)
+
+
+def test_send_control_counts_every_copy_and_shares_an_rsu_uplink(straight_road):
+    """Three copies of one origin through one RSU and one down the platoon: two packets at
+    the origin (the uplink fans out to both followers), "sent" counts all four, and a round
+    without copies adds no count."""
+    config = _config(straight_road, "platoon+rsu", channel={"loss_model": "sinr"})
+    links = _links(_states(0.0), config)
+    network = PacketNetwork(config, IDS, 0, None)
+    plan = np.zeros((3, 3))
+    network.send_control(0.0, links, [])
+    assert network.control_counts == {}
+    network.send_control(0.0, links, [([0, 1, 2], 0, plan, 0.0), ([0, 3, 1], 0, plan, 0.0),
+                                      ([0, 3, 2], 0, plan, 0.0), ([1, 3, 2], 1, plan, 0.0)])
+    assert network.control_counts == {"sent": 4}
+    held = [p for q in network.queues["p0.0"] for p in q]
+    assert [(p.route, p.destination, p.fanout) for p in held] == [
+        (list(IDS), "p0.2", []), (["p0.0", "rsu0"], "rsu0", ["p0.1", "p0.2"])]
+    assert all(p.kind == "control" and p.origin == 0 and p.payload is plan and
+               p.size_bits == config.channel.beacon_bits for p in held)
+    assert [p.fanout for q in network.queues["p0.1"] for p in q] == [["p0.2"]]

@@ -251,3 +251,42 @@ def test_dynaroute_factor_counts_are_the_choices_without_each_factor(relayed):
         assert router.log.changed[f] == int(other != chosen), f
     if relayed == (0, 30, 0, 0):  # A, the proven relay about to leave: eq. 14 decides
         assert router.log.changed["staying_time"] == 1
+
+
+def test_view_fields_found_at_first_use_are_those_found_at_construction():
+    """RoutingView's derived fields (speed, status, room, N^path, reliability,
+    contention), found when first read, equal what computing them from the constructor's
+    inputs gives, bit for bit, read in any order; what they read is a read-only copy, so
+    nothing can change it in between (a caller's array is not frozen)."""
+    from dynaroute_sumo.routing import metrics as m
+
+    rng = np.random.default_rng(2)
+    for order in (("contention", "n_path", "status"), ("status", "reliability", "speed")):
+        view = _pair_view(relayed=tuple(rng.integers(0, 5, 4)), heard=(3, 0, 12, 1),
+                          data=DataConfig(q_max=6, processing_limit=2))
+        relayed = np.array(view.relayed)
+        for name in order:
+            getattr(view, name)
+        links, data, c = view.links, view.data, view.channel
+        status = m.vehicle_status(view.heard_queue, data.processing_limit)
+        status[links.nodes.n_vehicles:] = 1
+        busy = (view.heard_queue[links.src] > 0).astype(float)
+        want = {"speed": np.hypot(*links.nodes.velocity.T), "status": status,
+                "has_room": view.heard_queue < data.q_max * c.channels,
+                "n_path": m.neighbour_relays(links.src, links.dst, status),
+                "reliability": m.relay_reliability(relayed, relayed),
+                "contention": 1.0 + np.bincount(links.dst, weights=busy, minlength=4)
+                / c.channels}
+        for name, value in want.items():
+            got = getattr(view, name)
+            assert got.dtype == value.dtype and np.array_equal(got, value), name
+        assert view.status.tolist() == [0, 1, 0, 1] and view.has_room.tolist() == [
+            True, True, False, True]
+        for frozen in (view.heard_queue, view.relayed, view.received):
+            with pytest.raises(ValueError, match="read-only"):
+                frozen[0] = 1
+    mine = np.zeros(4)
+    view = RoutingView(view.links, view.data, view.channel, np.zeros(4), mine, mine,
+                       np.zeros(4), view.predicted, 0.0, 1.0, 1.0)
+    mine[0] = 1.0  # the caller's array stays writable; the view kept its own copy
+    assert view.reliability[0] == 0.5 and view.queue.flags.writeable
