@@ -512,9 +512,11 @@ class RelayLoss:
         self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
                                            m.loss_bad, np.random.default_rng(seeds[1]))
         self._draws: list[list[float]] = []  # drawn ahead from rng, next pair last
-        # read once per hop: plain floats and the rule's name
-        self._rule = channel.loss_model
+        # read once per hop: the loss levels as plain floats, and :func:`reception`'s answer
+        # for each (fading passed, link state passed) pair of the configured rule
         self._loss_good, self._loss_bad = float(m.loss_good), float(m.loss_bad)
+        self._rule = {(f, k): bool(reception(channel.loss_model, f, k))
+                      for f in (False, True) for k in (False, True)}
 
     def _draw_pair(self) -> list[float]:
         """The rng's next two uniform draws; drawn UNIFORM_BATCH at a time, which is the
@@ -541,5 +543,5 @@ class RelayLoss:
             return False
         draws = self._draws
         u_markov, u_fading = draws.pop() if draws else self._draw_pair()  # in this order
-        return bool(reception(self._rule, u_fading < p_fading,
-                              u_markov >= (self._loss_bad if bad else self._loss_good)))
+        return self._rule[(u_fading < p_fading,
+                           u_markov >= (self._loss_bad if bad else self._loss_good))]

@@ -510,3 +510,33 @@ def test_send_control_counts_every_copy_and_shares_an_rsu_uplink(straight_road):
     assert all(p.kind == "control" and p.origin == 0 and p.payload is plan and
                p.size_bits == config.channel.beacon_bits for p in held)
     assert [p.fanout for q in network.queues["p0.1"] for p in q] == [["p0.2"]]
+
+
+@pytest.mark.parametrize("rule", ["sinr", "paper", "markov", "perfect"])
+def test_relay_loss_passes_is_reception_of_its_two_draws(straight_road, rule):
+    """Each hop's answer is reception(rule, fading draw < P, Markov draw >= loss level)
+    of the hop's own two uniforms, under every rule and for numpy as well as plain
+    probabilities (the rule's four answers are found once, from reception itself)."""
+    config = _config(straight_road, "platoon", channel={
+        "loss_model": rule, "markov": {"p_gb": 0.3, "p_bg": 0.3, "loss_good": 0.2,
+                                       "loss_bad": 0.7}})
+    exchange = BeaconExchange(config.channel, 3, 0.1, 0)
+    loss = RelayLoss(config.channel, exchange, 1, 11)
+    alone = np.random.default_rng(np.random.SeedSequence([11, 14]).spawn(2)[0])
+    m = config.channel.markov
+    answers = set()
+    for n in range(600):
+        s, r = [(0, 1), (1, 2), (0, 3), (3, 2)][n % 4]
+        p = (n % 5) / 4.0 if n % 2 else np.float64((n % 5) / 4.0)
+        bad = exchange.markov.bad[s, r] if max(s, r) < 3 else loss.rsu_links.bad[
+            min(s, r), max(s, r) - 3, int(s >= 3)]
+        u_markov, u_fading = alone.random(), alone.random()
+        want = reception(rule, bool(u_fading < p), bool(u_markov >= (m.loss_bad if bad
+                                                                    else m.loss_good)))
+        got = loss.passes(s, r, p, 3)
+        assert got is want
+        answers.add(got)
+        if n % 40 == 0:
+            exchange.advance_links()
+            loss.advance()
+    assert answers == ({True} if rule == "perfect" else {True, False})
