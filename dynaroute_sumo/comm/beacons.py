@@ -134,22 +134,14 @@ class Inbox:
     def receive_copies(self, receiver, sender, plan_time, plans) -> int:
         """Store relayed copies (one per row: receiver, sender, plan time [s], plan) that
         are newer than what is held, in row order; return how many were: the freshest copy
-        from any path is kept, with its age. The rows are compared on plain floats and only
-        the last newer copy of each (receiver, sender) is written."""
-        held = self.t[receiver, sender].tolist()
-        latest: dict[tuple[int, int], float] = {}
-        kept: dict[tuple[int, int], int] = {}  # (receiver, sender) -> row of its last update
+        from any path is kept, with its age. Rows as sequences of plain values (or arrays):
+        a round's few copies cost less row by row than gathered into arrays first."""
         updated = 0
-        for k, key in enumerate(zip(receiver, sender, strict=True)):
-            t = plan_time[k]
-            if t > latest.get(key, held[k]) + 1e-9:
-                latest[key] = t
-                kept[key] = k
+        for r, s_, t, plan in zip(receiver, sender, plan_time, plans, strict=True):
+            if t > self.t[r, s_] + 1e-9:
+                self.t[r, s_] = t
+                self.plans[r, s_] = plan
                 updated += 1
-        if kept:
-            r, s_ = (list(x) for x in zip(*kept, strict=True))
-            self.t[r, s_] = [plan_time[k] for k in kept.values()]
-            self.plans[r, s_] = np.stack([plans[k] for k in kept.values()])
         return updated
 
     def age(self, now: float) -> np.ndarray:

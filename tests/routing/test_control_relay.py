@@ -343,35 +343,29 @@ def test_rsu_success_from_the_step_radio_is_hop_success_of_each_link(straight_ro
 # -- the relays' fast paths, each against the code it replaced, bit for bit ----------
 
 
-def _receive_copies_one_by_one(inbox, receiver, sender, plan_time, plans):
-    """Inbox.receive_copies as it was: one numpy comparison and write per row."""
-    updated = 0
-    for r, s_, t, plan in zip(receiver, sender, plan_time, plans, strict=True):
-        if t > inbox.t[r, s_] + 1e-9:
-            inbox.t[r, s_] = t
-            inbox.plans[r, s_] = plan
-            updated += 1
-    return updated
+def test_receive_relayed_on_plain_rows_keeps_the_array_answer():
+    """Copies with repeated (receiver, sender) pairs, equal and older plan times, copies at
+    their own origin and at RSUs, in any order: receive_relayed (plain rows) holds the
+    same times and plans and counts the same updates as the rows gathered into arrays."""
+    from types import SimpleNamespace
 
-
-def test_receive_copies_keeps_the_one_by_one_answer():
-    """Rows with repeated (receiver, sender) pairs, equal and older plan times, in any
-    order: the same held times, plans and update count as writing row by row."""
     rng = np.random.default_rng(3)
+    index = {v: k for k, v in enumerate(IDS)}
     for _ in range(200):
-        n, rows = 4, int(rng.integers(1, 12))
-        plans = rng.normal(size=(n, 6, 3))
+        plans = rng.normal(size=(3, 6, 3))
         start = Inbox.from_plans(plans, 0.0)
-        start.t[:] = rng.choice([0.0, 0.1, 0.2], size=(n, n))
-        receiver = rng.integers(0, n, rows).tolist()
-        sender = rng.integers(0, n, rows).tolist()
-        plan_time = rng.choice([0.0, 0.1, 0.2, 0.3, 0.3 + 5e-10], rows).tolist()
-        payload = [rng.normal(size=(6, 3)) for _ in range(rows)]
+        start.t[:] = rng.choice([0.0, 0.1, 0.2], size=(3, 3))
+        landed = [(str(rng.choice([*IDS, "rsu0"])), SimpleNamespace(
+            origin=int(rng.integers(0, 3)), plan_time=float(rng.choice(
+                [0.0, 0.1, 0.2, 0.3, 0.3 + 5e-10])), payload=rng.normal(size=(6, 3))))
+            for _ in range(int(rng.integers(1, 12)))]
+        rows = [(index[n], p.origin, p.plan_time, p.payload) for n, p in landed
+                if n in index and index[n] != p.origin]
         want = Inbox(start.t.copy(), start.plans.copy())
         got = Inbox(start.t.copy(), start.plans.copy())
-        assert got.receive_copies(tuple(receiver), tuple(sender), tuple(plan_time),
-                                  tuple(payload)) == _receive_copies_one_by_one(
-            want, np.array(receiver), np.array(sender), np.array(plan_time), np.stack(payload))
+        count = want.receive_copies(*(np.array(x) for x in zip(*rows, strict=True))) \
+            if rows else 0
+        assert receive_relayed(got, landed, index) == count
         assert np.array_equal(got.t, want.t) and np.array_equal(got.plans, want.plans)
 
 
