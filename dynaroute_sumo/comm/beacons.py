@@ -131,10 +131,11 @@ class Inbox:
         self.t[rows, cols] = plan_time[cols]
         self.plans[rows, cols] = plans[cols]
 
-    def receive_copies(self, receiver: np.ndarray, sender: np.ndarray, plan_time: np.ndarray,
-                       plans: np.ndarray) -> int:
-        """Store relayed copies (one per row) that are newer than what is held; return how
-        many were: the freshest copy from any path is kept, with its age."""
+    def receive_copies(self, receiver, sender, plan_time, plans) -> int:
+        """Store relayed copies (one per row: receiver, sender, plan time [s], plan) that
+        are newer than what is held, in row order; return how many were: the freshest copy
+        from any path is kept, with its age. Rows as sequences of plain values (or arrays):
+        a round's few copies cost less row by row than gathered into arrays first."""
         updated = 0
         for r, s_, t, plan in zip(receiver, sender, plan_time, plans, strict=True):
             if t > self.t[r, s_] + 1e-9:
@@ -503,6 +504,11 @@ class RelayLoss:
         self.rsu_links = ch.GilbertElliott((exchange.n, n_rsu, 2), m.p_gb, m.p_bg, m.loss_good,
                                            m.loss_bad, np.random.default_rng(seeds[1]))
         self._draws: list[list[float]] = []  # drawn ahead from rng, next pair last
+        # read once per hop: the loss levels as plain floats, and :func:`reception`'s answer
+        # for each (fading passed, link state passed) pair of the configured rule
+        self._loss_good, self._loss_bad = float(m.loss_good), float(m.loss_bad)
+        self._rule = {(f, k): bool(reception(channel.loss_model, f, k))
+                      for f in (False, True) for k in (False, True)}
 
     def _draw_pair(self) -> list[float]:
         """The rng's next two uniform draws; drawn UNIFORM_BATCH at a time, which is the
@@ -527,9 +533,7 @@ class RelayLoss:
             bad = self.rsu_links.bad[receiver, sender - n_vehicles, 1]
         else:  # control messages travel between platoon vehicles and RSUs only
             return False
-        m = self.channel.markov
         draws = self._draws
         u_markov, u_fading = draws.pop() if draws else self._draw_pair()  # in this order
-        markov_ok = u_markov >= (m.loss_bad if bad else m.loss_good)
-        fading_ok = u_fading < p_fading
-        return bool(reception(self.channel.loss_model, fading_ok, markov_ok))
+        return self._rule[(u_fading < p_fading,
+                           u_markov >= (self._loss_bad if bad else self._loss_good))]
