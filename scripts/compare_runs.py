@@ -7,7 +7,8 @@
 
 ``--exact`` compares the SHA-256 of every parquet file in the two folders and every
 summary key except those that measure the machine (wall and loop time, real-time
-factor, per-block step times, solve-time medians and p99s, software versions): what
+factor, per-block step times, solve-time medians and p99s, software versions, the
+scenario folder's path, which differs between two checkouts): what
 a refactoring or a rerun with the same seed must leave unchanged. A parquet file with
 a timing column (``solve_ms`` in scheme.parquet, wall-clock by nature) whose bytes
 differ is compared again without its timing columns, and the line says so. It
@@ -29,9 +30,9 @@ COLUMNS = ("scenario", "controller", "seed", "collisions", "min_gap_m",
            "beacon_delivery_ratio", "router", "scheme", "pdr", "throughput_bps",
            "mean_e2e_delay_s", "p95_e2e_delay_s", "mean_hops", "real_time_factor")
 
-# Summary keys that describe the machine, not the simulation.
+# Summary keys that describe the machine or the checkout, not the simulation.
 TIMING_KEYS = {"wall_time_s", "loop_time_s", "real_time_factor", "median_step_time_ms",
-               "step_time_ms", "versions"}
+               "step_time_ms", "versions", "scenario_dir"}
 TIMING_SUFFIXES = ("_ms_median", "_ms_p99")
 
 

@@ -79,3 +79,24 @@ def test_the_readme_tables_match_their_files():
     spec.loader.exec_module(module)
     readme = (SCRIPT.parents[1] / "README.md").read_text()
     assert module.fill(readme, SCRIPT.parents[1]) == readme
+
+
+def test_the_identity_run_set_overrides_load_and_a_bad_group_is_one_line(tmp_path):
+    """Every override of scripts/identity_runs.sh loads over the scenario it is run on (so
+    the run set does not rot as fields change); an unknown group is one line and exit 2
+    before any run."""
+    import subprocess
+
+    from dynaroute_sumo.config import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    script = (root / "scripts" / "identity_runs.sh").read_text()
+    for toml in sorted((root / "scripts" / "identity").glob("*.toml")):
+        folder = "highway_scale" if toml.stem == "hs200" else "straight_road"
+        assert f"identity/{toml.name}" in script.replace("$V/", "identity/"), toml.name
+        load_scenario(root / "sumo_scenarios" / folder, override=toml)
+    runs = tmp_path / "runs"
+    done = subprocess.run([str(root / "scripts" / "identity_runs.sh"), str(runs), "nope"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+    assert not runs.exists()  # nothing made before the arguments were checked

@@ -151,8 +151,24 @@ class Inbox:
     def assumed(self, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
                 length: int | None = None) -> np.ndarray:
         """What ``receiver`` assumes ``sender`` does from now on: (m, length+1, 3) plans."""
+        return self.assumed_and_age(receiver, sender, now, dt, length)[0]
+
+    def assumed_and_age(self, receiver: np.ndarray, sender: np.ndarray, now: float,
+                        dt: float, length: int | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`assumed`, the held plans' ages [steps]): :func:`shift_plans` of the held
+        plans by their ages, the plans gathered once at their shifted indices (the same
+        values as gathering them and then shifting)."""
         steps = np.rint((now - self.t[receiver, sender]) / dt).astype(np.int64)
-        return shift_plans(self.plans[receiver, sender], steps, dt, length)
+        horizon = self.plans.shape[2] - 1
+        length = horizon if length is None else length
+        ahead = steps[:, None] + np.arange(length + 1)
+        shifted = self.plans[receiver[:, None], sender[:, None], np.minimum(ahead, horizon)]
+        beyond = np.maximum(ahead - horizon, 0)
+        if beyond.any():
+            shifted[:, :, 0] += beyond * dt * self.plans[receiver, sender, horizon, 1][:, None]
+            shifted[:, :, 2] *= beyond == 0
+        return shifted, steps
 
 
 def reception(loss_model: str, fading_ok, markov_ok):

@@ -326,7 +326,7 @@ class DmpcController:
             both, _, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
                                                   self.dt, T, horizon, a_radar)
         else:
-            both, age_steps = _assumed(inbox, *pairs, states.t, self.dt, T)
+            both, age_steps = inbox.assumed_and_age(*pairs, states.t, self.dt, T)
             beyond = self._beyond_plan(age_steps[:nf], horizon)
             pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
         raw = both[:nf]
@@ -764,22 +764,6 @@ def _shift_one(plans: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
     out[:, -1, 0] = last[:, 0] + dt * last[:, 1]
     out[:, -1, 1], out[:, -1, 2] = last[:, 1], 0.0
     return out
-
-
-def _assumed(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
-             length: int) -> tuple[np.ndarray, np.ndarray]:
-    """(``inbox.assumed(receiver, sender, now, dt, length)``, the held plans' ages
-    [steps]): the plans gathered once at their shifted indices, not gathered and then
-    gathered again; the same values."""
-    steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
-    horizon = inbox.plans.shape[2] - 1
-    ahead = steps[:, None] + np.arange(length + 1)
-    shifted = inbox.plans[receiver[:, None], sender[:, None], np.minimum(ahead, horizon)]
-    beyond = np.maximum(ahead - horizon, 0)
-    if beyond.any():
-        shifted[:, :, 0] += beyond * dt * inbox.plans[receiver, sender, horizon, 1][:, None]
-        shifted[:, :, 2] *= beyond == 0
-    return shifted, steps
 
 
 def _rows(mask: np.ndarray):

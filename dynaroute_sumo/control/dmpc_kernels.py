@@ -3,9 +3,16 @@
 Each kernel does what one block of ``DmpcController._solve`` does with numpy, the same
 operations on the same values in the same order, written as loops: elementwise
 arithmetic without fast-math (no reassociation, no fused multiply-add), and the
-matrix products through ``np.dot``, which numba hands to the BLAS that numpy's ``@``
-uses. Importing this module imports numba (and, for ``np.dot``, scipy) and compiles
-the kernels once per machine (``cache=True`` keeps them in ``__pycache__``).
+matrix products through ``np.dot``, which numba hands to scipy's OpenBLAS (numpy's
+``@`` uses numpy's own OpenBLAS build): the two gave the same bits on the CPU the
+tests ran on (tests/control/test_compiled.py, whole runs included), which another CPU
+or build need not repeat. Where the kernels and numpy may part (found by review, no
+reachable case known): ``max``/``min`` of two zeros of opposite sign (numba keeps the
+first, numpy's SIMD loop the second; the sums after them absorb the sign), and
+finiteness tested per element where numpy tests a sum (they differ only when a sum of
+finite speeds overflows, near 1e308 m/s). Importing this module imports numba (and,
+for ``np.dot``, scipy) and compiles the kernels once per machine (``cache=True`` keeps
+them in ``__pycache__``; ``NUMBA_CACHE_DIR`` moves them).
 """
 
 from __future__ import annotations

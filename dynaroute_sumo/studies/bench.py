@@ -488,7 +488,7 @@ def sweep_throughput(scenario_dir: Path, workers: int = 2, seeds: int = 4) -> di
             "runs_per_hour": runs / wall * 3600.0}
 
 
-def startup_times(scenario_dir: Path, repeat: int = 5) -> dict:
+def startup_times(scenario_dir: Path, repeat: int = 5) -> dict | None:
     """Wall time of ``dynaroute --help`` and of a 1 s ``--no-plots`` run of the scenario,
     each a fresh process (what a user waits for before a run starts), ``repeat`` times."""
     import subprocess
@@ -502,7 +502,12 @@ def startup_times(scenario_dir: Path, repeat: int = 5) -> dict:
                               ("run_1s", ["run", str(scenario_dir), "--duration", "1",
                                           "--no-plots", "--out", tmp, "--run-id", f"s{k}"])):
                 t0 = time.perf_counter()
-                subprocess.run(cli + args, check=True, capture_output=True)
+                done = subprocess.run(cli + args, capture_output=True, text=True)
+                if done.returncode != 0:  # reported, not fatal: the rest of the bench stands
+                    print(f"bench: start-up timing skipped: `dynaroute {' '.join(args)}` "
+                          f"exited {done.returncode}: {done.stderr.strip()[-200:]}",
+                          file=sys.stderr)
+                    return None
                 out[key].append(time.perf_counter() - t0)
     return {key: _stats(v) for key, v in out.items()}
 
@@ -562,7 +567,8 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
         report["backends"][backend] = _loop_stats(runs, simulated)
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
-    report["compiled"] = compiled_runs(config, net, repeat)
+    report["compiled"] = compiled_runs(config, net, repeat) \
+        if config.controller.name == "dmpc" else None
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))
@@ -597,12 +603,12 @@ def _print(report: dict, out: Path) -> None:
             print(f"           {name:12s} {s['median']:.4f} ms/step "
                   f"({s['min']:.4f}-{s['max']:.4f})")
     print(f"  traci / libsumo loop time: {report['traci_over_libsumo']:.1f}x")
-    k = report["compiled"]
-    print("  [controller.dmpc] compiled, alternating with numpy: real-time factor "
-          + ", ".join(f"{mode} {k[mode]['real_time_factor']['median']:.0f}x (control "
-                      f"{k[mode]['per_step_ms']['control']['median']:.3f} ms/step)"
-                      for mode in ("numpy", "compiled"))
-          + f"; records bit-identical: {k['bit_identical']}")
+    if (k := report["compiled"]) is not None:
+        print("  [controller.dmpc] compiled, alternating with numpy: real-time factor "
+              + ", ".join(f"{mode} {k[mode]['real_time_factor']['median']:.0f}x (control "
+                          f"{k[mode]['per_step_ms']['control']['median']:.3f} ms/step)"
+                          for mode in ("numpy", "compiled"))
+              + f"; records bit-identical: {k['bit_identical']}")
     print("link graph (2 lanes, 30 m headway per lane), median (min-max) ms:")
     print("  vehicles   edges   arrays              + networkx view      = total")
     for n, r in report["link_graph"].items():
@@ -647,9 +653,9 @@ def _print(report: dict, out: Path) -> None:
     print(f"sweep throughput: {w['runs']} runs of {w['simulated_s_per_run']:g} s on "
           f"{w['workers']} workers in {w['wall_s']:.1f} s = {w['runs_per_hour']:.0f} runs/hour "
           "(process start-up included)")
-    u = report["startup"]
-    print(f"process start-up, median of 5: --help {u['help']['median']:.2f} s, a 1 s "
-          f"--no-plots run {u['run_1s']['median']:.2f} s")
+    if (u := report["startup"]) is not None:
+        print(f"process start-up, median of 5: --help {u['help']['median']:.2f} s, a 1 s "
+              f"--no-plots run {u['run_1s']['median']:.2f} s")
     print(f"highway_scale, medians of {SIZE_REPEAT} runs per row, one process each "
           "(per-step medians, ms):")
     print("  vehicles platoon data  sim s   RTF     step    comm  control  sumo   read  peak MB")

@@ -290,3 +290,21 @@ def test_carrier_sense_places_every_sender_as_its_rule_says_on_random_layouts():
         deferred += sum(g != d for g, d in zip(got, slot.tolist(), strict=True))
         stuck += stuck_here
     assert slots == 4 and deferred > 300 and stuck > 30, (deferred, stuck)
+
+
+def test_assumed_is_shift_plans_of_the_held_plans_bit_for_bit():
+    """The single gather of ``Inbox.assumed_and_age`` against ``shift_plans`` of the held
+    plans by their ages: fresh, a few steps old, past the horizon, with a shorter and a
+    longer length; the ages in steps."""
+    rng = np.random.default_rng(5)
+    n, horizon, dt = 4, 6, 0.1
+    inbox = Inbox(t=np.zeros((n, n)), plans=rng.normal(size=(n, n, horizon + 1, 3)) * 10)
+    inbox.t[:] = -dt * rng.integers(0, 2 * horizon, size=(n, n))
+    receiver, sender = np.array([0, 1, 2, 3, 1, 0]), np.array([1, 0, 3, 2, 2, 3])
+    for length in (None, 3, horizon, 2 * horizon):
+        got, age = inbox.assumed_and_age(receiver, sender, 0.0, dt, length)
+        steps = np.rint(-inbox.t[receiver, sender] / dt).astype(np.int64)
+        want = shift_plans(inbox.plans[receiver, sender], steps, dt, length)
+        assert got.tobytes() == want.tobytes() and (age == steps).all()
+        assert (inbox.assumed(receiver, sender, 0.0, dt, length) == got).all()
+    assert steps.max() > horizon and steps.min() < horizon  # both sides of the horizon

@@ -45,6 +45,27 @@ def test_the_profile_plan_is_the_numpy_plan_bit_for_bit():
             assert same_bits(got, want), t
 
 
+def test_a_profile_of_eight_rows_or_more_keeps_the_numpy_plan():
+    """numpy sums 8 or more rows pairwise, the kernel row by row: such a profile's leader
+    plans in numpy even with the field on, and its plans are numpy's."""
+    from dynaroute_sumo.vehicles.leader import ProfileLeader
+
+    profile = [[2.0 * k, 2.0 * k + 1.5, (-1.0) ** k * 0.5] for k in range(8)]
+    extra = {"controller": {"name": "dmpc", "dmpc": {"compiled": True}},
+             "leader": {"profile": profile}}
+    config = load_scenario(ROAD, extra=extra)
+    leader = ProfileLeader(config, np.array([20.0]))
+    assert leader.kernels is None
+    short = load_scenario(ROAD, extra={**extra, "leader": {"profile": profile[:7]}})
+    assert ProfileLeader(short, np.array([20.0])).kernels is not None
+    states = VehicleStates(t=3.3, s=np.array([100.0]), x=np.zeros(1), y=np.zeros(1),
+                           heading=np.zeros(1), speed=np.array([20.0]), accel=np.zeros(1),
+                           lane=np.zeros(1, dtype=int))
+    want = pr.planned_trajectory(3.3, states.s, states.speed, config.leader.profile,
+                                 leader.length, leader.dt)
+    assert same_bits(leader.plans(states, np.array([True])), want)
+
+
 def _diagnostics_case(rng, n=8):  # the straight road's 8 vehicles
     states = VehicleStates(t=3.0, s=np.sort(rng.uniform(0, 200, n))[::-1].copy(),
                            x=np.zeros(n), y=np.zeros(n), heading=np.zeros(n),

@@ -195,3 +195,12 @@ def test_shifted_plans_with_one_step_count_per_plan_are_the_broadcast_ones():
         assert got.tobytes() == want.tobytes()
     # a scalar count still broadcasts over every plan
     assert shift_plans(plans, np.int64(4), 0.1, 25).shape == (5, 26, 3)
+
+
+def test_shift_one_is_shift_plans_by_one_step_of_the_gathered_rows():
+    from dynaroute_sumo.comm.beacons import shift_plans
+    from dynaroute_sumo.control.dmpc import _shift_one
+
+    plans = np.random.default_rng(2).normal(size=(7, 21, 3)) * 20
+    rows = np.array([6, 0, 3, 3])
+    assert _shift_one(plans, rows, 0.1).tobytes() == shift_plans(plans[rows], 1, 0.1).tobytes()

@@ -56,3 +56,19 @@ def test_a_size_point_keeps_the_medians_of_its_runs_and_the_largest_memory():
     assert point["real_time_factor"] == 20.0 and point["step_ms"] == 4.0
     assert point["per_step_ms"] == {"comm": 2.0, "control": 1.0}
     assert point["peak_rss_mb"] == 280.0
+
+
+def test_the_compiled_comparison_runs_both_ways_and_finds_them_identical(straight_road):
+    """One short run each way after the warm-ups: each way's statistics, the DMPC step from
+    both, and the records bit-identical (the field changes no result)."""
+    import pytest
+
+    pytest.importorskip("numba")
+    from dynaroute_sumo.studies.bench import compiled_runs
+
+    config = load_scenario(straight_road, extra={"simulation": {"duration_s": 1.0}})
+    report = compiled_runs(config, build_network(config.directory, config.network), 1)
+    assert report["bit_identical"] is True
+    for mode in ("numpy", "compiled"):
+        assert report[mode]["dmpc_step_ms"]["median"] > 0
+        assert report[mode]["real_time_factor"]["median"] > 0
