@@ -308,8 +308,9 @@ class DmpcConfig:
         False, doc="the control block's set-up (the followers' QPs, the barrier "
         "diagnostics, the plan broadcast, the profile leader's plan) as numba kernels: the "
         "same operations in the same order, the same results bit for bit on the CPU "
-        "tested (scripts/bench_compiled.py checks it on yours); numba and scipy load only then, and the kernels "
-        "compile once per machine (cached); heterogeneous platoons keep numpy's QP set-up")
+        "tested (scripts/bench_compiled.py checks it on yours); numba and scipy load only "
+        "then, and the kernels compile once per machine (cached); heterogeneous platoons "
+        "keep numpy's QP set-up")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -105,9 +105,9 @@ class ProfileLeader:
         # profile's rows in numpy's order for fewer than 8 of them
         self.kernels = None
         if config.controller.dmpc.compiled and len(profile_rows(self.profile)[0]) < 8:
-            from dynaroute_sumo.control import dmpc_kernels
+            from dynaroute_sumo.vehicles import profile_kernel
 
-            self.kernels = dmpc_kernels
+            self.kernels = profile_kernel
 
     def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
         """The acceleration each leader in ``led`` (a mask) executes over this step."""

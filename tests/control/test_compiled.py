@@ -21,6 +21,7 @@ from dynaroute_sumo.vehicles.platoon import Topology, VehicleModels
 from dynaroute_sumo.vehicles.states import VehicleStates
 
 dk = pytest.importorskip("dynaroute_sumo.control.dmpc_kernels")
+pk = pytest.importorskip("dynaroute_sumo.vehicles.profile_kernel")
 
 ROOT = Path(__file__).resolve().parents[2]
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
@@ -41,7 +42,7 @@ def test_the_profile_plan_is_the_numpy_plan_bit_for_bit():
         for t in [0.0, 2.0, 3.5, 21.0, *rng.uniform(-5.0, 40.0, 300)]:
             s, v = rng.uniform(0.0, 3000.0, 2), rng.uniform(0.0, 30.0, 2)
             want = pr.planned_trajectory(t, s, v, profile, 50, 0.1)
-            got = dk.profile_plan(t, pr.step_offsets(50, 0.1), s, v, *pr.profile_rows(profile))
+            got = pk.profile_plan(t, pr.step_offsets(50, 0.1), s, v, *pr.profile_rows(profile))
             assert same_bits(got, want), t
 
 
