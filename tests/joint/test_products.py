@@ -52,12 +52,16 @@ def test_blas_products_give_the_einsum_model_up_to_rounding():
     j_e, moved_e = follower_response(_instance("einsum"), offsets)
     j_b, moved_b = follower_response(_instance("blas"), offsets)
     assert np.ptp(j_e) > 1.0  # the offsets matter, so agreement is not trivial
+    # blas is another product, not einsum's: its bits differ ...
+    assert not np.array_equal(j_b, j_e) and not np.array_equal(moved_b, moved_e)
+    # ... while it is the same model
     assert j_b == pytest.approx(j_e, rel=1e-12)
     assert np.abs(moved_b - moved_e).max() < 1e-12 * np.abs(moved_e).max()
     assert np.all(moved_b[:, :, 0] == 0.0)
     # and the whole objective vector
     X = offsets.reshape(len(offsets), -1)  # no packets: the offsets are the whole vector
     ev_e, ev_b = evaluate(_instance("einsum"), X), evaluate(_instance("blas"), X)
+    assert not np.array_equal(ev_b["J_track"], ev_e["J_track"])
     assert ev_b["J_track"] == pytest.approx(ev_e["J_track"], rel=1e-12)
     assert ev_b["J_comm"] == pytest.approx(ev_e["J_comm"], rel=1e-12)
 
@@ -83,6 +87,25 @@ def test_products_field_defaults_to_einsum_and_is_checked():
     with pytest.raises(ConfigError) as err:
         load_scenario(SCENARIO, extra={"joint": {"products": "gemm"}})
     assert err.value.field_name == "joint.products"
+
+
+@pytest.mark.parametrize("products", ["einsum", "blas"])
+def test_scheme_instance_takes_products_from_the_config(products):
+    """The scheme's instance multiplies the follower model as ``joint.products`` says."""
+    from types import SimpleNamespace
+
+    from dynaroute_sumo.joint.scheme import SchemeRunner
+    from dynaroute_sumo.vehicles.platoon import Roster
+
+    config = load_scenario(SCENARIO, extra={"joint": {"products": products}})
+    roster = Roster.from_config(config)
+    n = len(roster.ids)
+    nodes = SimpleNamespace(position=np.column_stack([-10.0 * np.arange(n), np.zeros(n)]),
+                            velocity=np.tile([20.0, 0.0], (n, 1)), n_vehicles=n)
+    view = SimpleNamespace(links=SimpleNamespace(nodes=nodes), accel=np.zeros(n),
+                           beacon_access=None)
+    runner = SchemeRunner(config, roster, SimpleNamespace())  # no QP: no followers
+    assert runner.instance(view, []).products == products
 
 
 @pytest.mark.parametrize("args", [["x"], ["1", "1", "nowhere"], ["0"]])
