@@ -303,3 +303,35 @@ def test_the_optimiser_from_a_config_takes_every_joint_field():
     opt = JointOptimizer.from_config(cfg, 7)
     assert (opt.max_packets, opt.generations, opt.population, opt.algorithm, opt.j_budget,
             opt.y_tie, opt.seed) == (3, 2, 20, "nsga2", 0.5, 0.01, 7)
+
+
+def test_stacked_populations_keep_their_own_bits_through_blocks():
+    """evaluate(X, blocks): populations stacked into one call get, row for row, the bits
+    each has when evaluated alone (solve stacks its three points on pymoo's sample). With
+    ten followers J_comm's product over followers rounds a row differently beside other
+    rows, so the blocks are what keeps the bits."""
+    phi, gamma = prediction_matrices(*longitudinal_model(0.1, 0.5), T)
+    gp, gv = gamma[:, 0, :], gamma[:, 1, :]
+    rng = np.random.default_rng(3)
+    followers = []
+    for k in range(10):  # a chain: follower k + 1 behind k, each a little off its targets
+        wp, wv = 20.5 + k, 10.5 - 0.1 * k
+        H = 2.0 * (np.eye(T) + wp * gp.T @ gp + wv * gv.T @ gv)
+        followers.append(FollowerCost(H, np.linalg.inv(H), rng.normal(0, 0.3, T),
+                                      rng.normal(0, 0.2, T), wp, wv, gp, gv, 0, k + 1, k,
+                                      float(rng.uniform(1, 50))))
+    pos = np.column_stack([100.0 - 10.0 * np.arange(11), np.zeros(11)])
+    inst = JointInstance(packets=[], position=pos, velocity=np.tile([20.0, 0.0], (11, 1)),
+                         followers=followers, n_platoons=1,
+                         horizon_t=0.1 * np.arange(1, T + 1), spacing=10.0, safe_gap=3.2,
+                         bounds=np.array([[[-3.0, 3.0], [-6.0, 6.0], [-2.5, 2.5]]]),
+                         success=_flat_success,
+                         beacon_success=lambda d, n: 0.9 ** np.asarray(n) * (1 - d / 1e3))
+    X = np.random.default_rng(1).uniform([-3, -6, -2.5], [3, 6, 2.5], size=(59, 3))
+    alone = [evaluate(inst, X[:3]), evaluate(inst, X[3:])]
+    stacked = evaluate(inst, X, (3,))
+    for key in ("Y", "J_track", "J_comm", "p_fresh", "G"):
+        assert np.array_equal(stacked[key], np.concatenate([e[key] for e in alone])), key
+    # without the blocks the same stack rounds J_comm differently somewhere
+    assert not np.array_equal(evaluate(inst, X)["J_comm"], stacked["J_comm"])
+    assert np.ptp(stacked["J_comm"]) > 0  # the offsets move J_comm: the check is not empty
