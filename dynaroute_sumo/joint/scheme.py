@@ -46,6 +46,7 @@ SCHEMES = ("none", "joint", "sequential", "route-only", "control-only")
 SCHEME_ROUTER = {"joint": "dynaroute", "sequential": "dynaroute", "route-only": "dynaroute",
                  "control-only": "dynaroute"}
 OFFSET_MIN = (0.1, 0.1)  # an executed offset counts from 0.1 m (p*) or 0.1 m/s (v*)
+STALE_CACHE = 1024  # stale costs S_f kept at most (the scheme clears them beyond)
 
 
 def schedule_instance(view: RoutingView, found, config: ScenarioConfig
@@ -139,7 +140,8 @@ class SchemeRunner:
         # per step the followers' QP Hessians are normally those of the step before, and
         # the stale costs repeat: both kept (same inputs, same bits)
         self._h: tuple[bytes, np.ndarray] | None = None
-        self._stale: dict[tuple[float, float, float], float] = {}
+        # S_f by (wp, wv, accel, horizon, dt): everything stale_cost reads
+        self._stale: dict[tuple[float, float, float, int, float], float] = {}
 
     @property
     def active(self) -> bool:
@@ -269,12 +271,14 @@ class SchemeRunner:
             accel = max(abs(float(view.accel[j])) if j >= 0 else 0.0,
                         self.cfg.stale_accel_mps2)
             wp, wv = float(qp["wp"][k]), float(qp["wv"][k])
-            if (wp, wv, accel) not in self._stale:
-                self._stale[wp, wv, accel] = stale_cost(wp, wv, t, accel)
+            key = (wp, wv, accel, horizon, dt)
+            if key not in self._stale:
+                if len(self._stale) >= STALE_CACHE:  # every distinct |a| > stale_accel adds one
+                    self._stale.clear()
+                self._stale[key] = stale_cost(wp, wv, t, accel)
             out.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k], wp, wv,
                                     self.controller.gp, self.controller.gv,
-                                    int(self.member[i]), int(i), j,
-                                    self._stale[wp, wv, accel]))
+                                    int(self.member[i]), int(i), j, self._stale[key]))
         return out
 
     # -- the schemes --------------------------------------------------------------

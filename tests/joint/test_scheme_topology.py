@@ -49,3 +49,35 @@ def test_followers_inverse_and_stale_cost_follow_a_changed_qp(straight_road):
     assert np.allclose(second.h_inv, np.eye(T) / 4.0)
     t = dt * np.arange(1, T + 1)
     assert second.stale_cost == stale_cost(1.0, 1.0, t, 3.0) > first.stale_cost
+
+
+def test_stale_cost_follows_the_horizon_and_step_and_its_store_is_bounded(straight_road):
+    """S_f depends on the horizon's times: a new horizon or step length gives the new S_f,
+    not the one kept for the old times; and the kept values stay bounded in number."""
+    from dynaroute_sumo.joint import scheme
+    from dynaroute_sumo.joint.optimizer import stale_cost
+
+    config = load_scenario(straight_road)
+    roster = Roster.from_config(config)
+    dt = config.simulation.step_s
+
+    def qp(T):
+        return {"f": np.array([1]), "h": np.eye(T)[None] * 2.0, "r_p": np.zeros((1, T)),
+                "r_v": np.zeros((1, T)), "wp": np.ones(1), "wv": np.ones(1)}
+
+    controller = SimpleNamespace(last_qp=qp(20), gp=np.eye(20), gv=np.eye(20))
+    runner = SchemeRunner(config, roster, controller)
+    view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
+    accel = config.joint.stale_accel_mps2
+    assert runner._followers(view, 20, dt)[0].stale_cost \
+        == stale_cost(1.0, 1.0, dt * np.arange(1, 21), accel)
+    controller.last_qp, controller.gp, controller.gv = qp(10), np.eye(10), np.eye(10)
+    short = runner._followers(view, 10, dt)[0].stale_cost
+    assert short == stale_cost(1.0, 1.0, dt * np.arange(1, 11), accel)
+    assert runner._followers(view, 10, 2 * dt)[0].stale_cost \
+        == stale_cost(1.0, 1.0, 2 * dt * np.arange(1, 11), accel) != short
+    for k in range(scheme.STALE_CACHE + 5):  # a new predecessor acceleration every step
+        view.accel[0] = 3.0 + 1e-3 * k
+        assert runner._followers(view, 10, dt)[0].stale_cost \
+            == stale_cost(1.0, 1.0, dt * np.arange(1, 11), view.accel[0])
+        assert len(runner._stale) <= scheme.STALE_CACHE
