@@ -319,11 +319,14 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     """Objectives of a population: Y, J_track, J_comm (n,), per-packet success P (n, G),
     P_fresh (n, followers) and the gap constraint G (n,) (:func:`gap_violation`).
 
-    ``blocks``: row indices where a new population starts. Every objective of a row is
-    computed from that row alone, except that the product of J_comm over 8 or more
-    followers (BLAS) may round a row differently with other rows beside it; each block's
+    ``blocks``: row indices where a new population starts. With the default einsum
+    products every objective of a row is computed from that row alone, except J_comm's
+    product over the followers (a BLAS matrix-vector product), which may round a row
+    differently with other rows beside it (seen with 2 followers and more); each block's
     is taken on its own rows, so stacking populations into one call gives each row the
-    bits it has when its population is evaluated alone."""
+    bits it has when its population is evaluated alone. With ``products = "blas"`` the
+    follower model's matmul also rounds a row by the rows beside it, so there a row's
+    J_track, displacement and what depends on them can change with the stack."""
     choice, hold, code, offsets = decode(inst, X)
     n, G = choice.shape
     shift = offsets_shift(offsets, inst.horizon_t)  # (n, P, T): followers' and the gap's
@@ -743,7 +746,8 @@ class JointOptimizer:
         if array_nsga3:
             # pymoo's initialisation repairs the sample and evaluates it: in one call with
             # the three points above, as two populations (``evaluate``'s blocks), so that
-            # each row gets the bits of a call of its own
+            # with einsum products each row gets the bits of a call of its own (with blas,
+            # not: see ``evaluate``)
             sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
                                      dtype=float))
             F, G_raw = objectives(np.vstack([X, full(sample)]), blocks=(len(X),))
