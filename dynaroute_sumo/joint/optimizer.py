@@ -317,7 +317,7 @@ def decode(inst: JointInstance, X: np.ndarray
 def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
              ) -> dict[str, np.ndarray]:
     """Objectives of a population: Y, J_track, J_comm (n,), per-packet success P (n, G),
-    P_fresh (n, followers) and the gap constraint G (n,) (:func:`gap_violation`).
+    P_fresh (n, followers) and the gap constraint G (n,) (:func:`_gap`).
 
     ``blocks``: row indices where a new population starts. With the default einsum
     products every objective of a row is computed from that row alone, except J_comm's
@@ -578,13 +578,9 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
                               mcs=inst.beacon_mcs)[0]
 
 
-def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
-    """G <= 0: the offsets leave the first follower 2W + margin from its leader."""
-    return _gap(inst, offsets_shift(offsets, inst.horizon_t)[0])
-
-
 def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
-    """:func:`gap_violation` from the platoons' position shifts dp (n, P, T)."""
+    """G (n,) <= 0: the platoons' position shifts dp (n, P, T) leave the first follower
+    2W + margin from its leader."""
     return (inst.safe_gap - (inst.spacing - dp.max(axis=-1))).max(axis=1)
 
 
@@ -638,9 +634,6 @@ def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
     dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
     return ok[first][~dominated]
-
-
-_front = front_of  # the name the tests used
 
 
 @functools.cache
