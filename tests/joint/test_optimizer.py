@@ -335,3 +335,24 @@ def test_stacked_populations_keep_their_own_bits_through_blocks():
     # without the blocks the same stack rounds J_comm differently somewhere
     assert not np.array_equal(evaluate(inst, X)["J_comm"], stacked["J_comm"])
     assert np.ptp(stacked["J_comm"]) > 0  # the offsets move J_comm: the check is not empty
+
+
+def test_front_keeps_one_of_each_distinct_point_and_drops_the_dominated():
+    """front_of by hand: duplicates (exact, or equal to 9 decimals) count once, at their
+    first occurrence; a tie in one objective and worse in the other is dominated;
+    infeasible points are out while any point is feasible."""
+    F = np.array([[1.0, 2.0],          # 0 on the front
+                  [1.0, 2.0],          # 1 a copy of 0
+                  [2.0, 1.0],          # 2 on the front
+                  [1.0 + 1e-12, 2.0],  # 3 0 up to rounding
+                  [2.0, 2.0],          # 4 dominated by 0 and 2
+                  [0.5, 3.0],          # 5 on the front
+                  [3.0, 0.5],          # 6 would be on the front, but infeasible
+                  [2.0, 1.0],          # 7 a copy of 2
+                  [1.0, 3.0]])         # 8 ties 0 in the first objective, worse in the other
+    CV = np.zeros(len(F))
+    CV[6] = 0.1
+    assert front_of(F, CV).tolist() == [0, 2, 5]
+    # none feasible: all points compete, still one of each
+    assert front_of(np.array([[1.0, 1.0], [1.0, 1.0], [0.0, 2.0]]), np.ones(3)).tolist() \
+        == [0, 2]
