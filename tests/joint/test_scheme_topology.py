@@ -1,9 +1,11 @@
-"""The joint scheme models the topology in force: after the lane merge a follower's
-J_comm is about its new predecessor, not the roster's."""
+"""The joint scheme's instance from the step's state: the topology in force (after the
+lane merge a follower's J_comm is about its new predecessor, not the roster's), the stale
+costs S_f and the candidates' values."""
 
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from dynaroute_sumo.config import load_scenario
 from dynaroute_sumo.joint.scheme import SchemeRunner
@@ -81,3 +83,36 @@ def test_stale_cost_follows_the_horizon_and_step_and_its_store_is_bounded(straig
         assert runner._followers(view, 10, dt)[0].stale_cost \
             == stale_cost(1.0, 1.0, dt * np.arange(1, 11), view.accel[0])
         assert len(runner._stale) <= scheme.STALE_CACHE
+
+
+def test_candidates_are_valued_each_with_its_own_kinds_model(straight_road):
+    """_next_hops divides each candidate's path value by the success probability the
+    router valued it with: the V2I model for an RSU, the V2V model with the relay's
+    expected contention for a vehicle, on a list that mixes both."""
+    config = load_scenario(straight_road, extra={"joint": {"candidates": 4}})
+    roster = Roster.from_config(config)
+    runner = SchemeRunner(config, roster, SimpleNamespace())
+    nv = 4  # nodes 0-3 vehicles, 4-5 RSUs
+    hops = np.array([4, 1, 5, 2])  # RSU, vehicle, RSU, vehicle
+    values = np.array([0.9, 0.8, 0.7, 0.6])  # already in the router's order
+    runner.router = SimpleNamespace(scores=lambda view, i, packet: (hops, values, 3))
+
+    def success(bits, d, v2i, n=1):
+        """A V2I model and a V2V one that differ, the latter falling with contention."""
+        d = np.asarray(d, dtype=float)
+        return 0.95 * np.exp(-d / 400.0) if v2i else 0.8 * np.exp(-d / 200.0) / np.asarray(n)
+
+    pos = np.column_stack([[0.0, 40.0, 60.0, 90.0, 70.0, 120.0], np.zeros(6)])
+    view = SimpleNamespace(
+        links=SimpleNamespace(nodes=SimpleNamespace(
+            n_vehicles=nv, position=pos, velocity=np.zeros((6, 2)))),
+        queue=np.zeros(6, int), channel=config.channel, now=0.0, success=success,
+        contention=np.array([1.0, 2.0, 3.0, 1.0, 1.0, 1.0]))
+    packet = SimpleNamespace(size_bits=config.data.packet_bits, created_s=0.0)
+    choices = runner._next_hops(view, 0, packet)
+    assert choices.hops.tolist() == hops.tolist()
+    assert choices.v2i.tolist() == [True, False, True, False]
+    d = pos[hops, 0]  # the sender at x = 0, nobody moves
+    by_hand = [success(0, d[0], True), success(0, d[1], False, 2.0),
+               success(0, d[2], True), success(0, d[3], False, 3.0)]
+    assert choices.base == pytest.approx(values / np.array(by_hand), rel=1e-12)
