@@ -26,6 +26,7 @@ from pathlib import Path
 import joint_condition
 import pandas as pd
 
+from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.joint import scheme as scheme_module
 from dynaroute_sumo.sim.runner import execute
 
@@ -73,10 +74,15 @@ class _BlasProbe:
         scheme_module.SchemeRunner.decide = self.original
 
 
-def _run(condition: str, seed: int, duration: float, products: str, probe: bool) -> dict:
-    config = joint_condition.config(PROG, condition, seed, duration, {
+def _config(condition: str, seed: int, duration: float, products: str) -> ScenarioConfig:
+    """The condition's joint run with ``products``, or exit 2 with one line."""
+    return joint_condition.config(PROG, condition, seed, duration, {
         "joint": {"scheme": "joint", "products": products},
         "data": {"enabled": True, "router": "dynaroute"}})
+
+
+def _run(condition: str, config: ScenarioConfig, probe: bool) -> dict:
+    seed, products = config.simulation.seed, config.joint.products
     with tempfile.TemporaryDirectory() as tmp:
         if probe:
             with _BlasProbe() as p:
@@ -95,6 +101,9 @@ def _run(condition: str, seed: int, duration: float, products: str, probe: bool)
 
 
 def main(argv: list[str]) -> int:
+    if len(argv) > 3:
+        joint_condition._fail(PROG, "expected at most SEEDS DURATION_S CONDITIONS, got "
+                              f"{len(argv)} arguments")
     try:
         seeds = int(argv[0]) if argv else 2
         duration = float(argv[1]) if len(argv) > 1 else 10.0
@@ -104,15 +113,18 @@ def main(argv: list[str]) -> int:
     conditions = argv[2].split(",") if len(argv) > 2 else list(CONDITIONS)
     for c in conditions:
         joint_condition.parse(PROG, [c], c)  # exit 2 on an unknown condition
-    if seeds < 1 or duration <= 0:
+    if seeds < 1 or not duration > 0:
         joint_condition._fail(PROG, "SEEDS must be at least 1 and DURATION_S positive")
+    # every run's config before the first line of the table: bad input leaves no table
+    configs = {(c, s, p): _config(c, s, duration, p) for c in conditions
+               for s in range(seeds) for p in ("einsum", "blas")}
     print("| condition | seed | decisions | differ (same states) | max rel. dY | max rel. dJ "
           "| CPU blas / einsum | PDR einsum | PDR blas | mean Y einsum | mean Y blas |")
     print("|" + " --- |" * 11)
     for c in conditions:
         for s in range(seeds):
-            e = _run(c, s, duration, "einsum", probe=True)
-            b = _run(c, s, duration, "blas", probe=False)
+            e = _run(c, configs[c, s, "einsum"], probe=True)
+            b = _run(c, configs[c, s, "blas"], probe=False)
             print(f"| {c} | {s} | {e['decisions']} | {e['differ']} | {e['dY_max']:.1e} | "
                   f"{e['dJ_max']:.1e} | {e['cpu_ratio']:.2f} | {e['pdr']:.4f} | "
                   f"{b['pdr']:.4f} | {e['Y_mean']:.4f} | {b['Y_mean']:.4f} |", flush=True)

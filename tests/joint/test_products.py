@@ -108,8 +108,13 @@ def test_scheme_instance_takes_products_from_the_config(products):
     assert runner.instance(view, []).products == products
 
 
-@pytest.mark.parametrize("args", [["x"], ["1", "1", "nowhere"], ["0"]])
+@pytest.mark.parametrize("args", [
+    ["x"], ["1", "1", "nowhere"], ["0"],
+    ["1", "nan"], ["1", "inf"], ["1", "0.15"],  # found by the config: before the table
+    ["1", "1", "straight_case1", "extra"]])
 def test_products_script_rejects_bad_arguments_in_one_line(args):
+    """Every argument is checked, and every run's config built, before anything is
+    printed: bad input gives one line on stderr, exit 2 and an empty stdout."""
     import subprocess
     import sys
 
@@ -118,3 +123,4 @@ def test_products_script_rejects_bad_arguments_in_one_line(args):
                           text=True)
     assert proc.returncode == 2
     assert proc.stderr.startswith("joint_products: error:") and proc.stderr.count("\n") == 1
+    assert proc.stdout == ""
