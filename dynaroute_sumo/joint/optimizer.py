@@ -317,13 +317,16 @@ def decode(inst: JointInstance, X: np.ndarray
 def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
              ) -> dict[str, np.ndarray]:
     """Objectives of a population: Y, J_track, J_comm (n,), per-packet success P (n, G),
-    P_fresh (n, followers) and the gap constraint G (n,) (:func:`gap_violation`).
+    P_fresh (n, followers) and the gap constraint G (n,) (:func:`_gap`).
 
-    ``blocks``: row indices where a new population starts. Every objective of a row is
-    computed from that row alone, except that the product of J_comm over 8 or more
-    followers (BLAS) may round a row differently with other rows beside it; each block's
+    ``blocks``: row indices where a new population starts. With the default einsum
+    products every objective of a row is computed from that row alone, except J_comm's
+    product over the followers (a BLAS matrix-vector product), which may round a row
+    differently with other rows beside it (seen with 2 followers and more); each block's
     is taken on its own rows, so stacking populations into one call gives each row the
-    bits it has when its population is evaluated alone."""
+    bits it has when its population is evaluated alone. With ``products = "blas"`` the
+    follower model's matmul also rounds a row by the rows beside it, so there a row's
+    J_track, displacement and what depends on them can change with the stack."""
     choice, hold, code, offsets = decode(inst, X)
     n, G = choice.shape
     shift = offsets_shift(offsets, inst.horizon_t)  # (n, P, T): followers' and the gap's
@@ -575,13 +578,9 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, 
                               mcs=inst.beacon_mcs)[0]
 
 
-def gap_violation(inst: JointInstance, offsets: np.ndarray) -> np.ndarray:
-    """G <= 0: the offsets leave the first follower 2W + margin from its leader."""
-    return _gap(inst, offsets_shift(offsets, inst.horizon_t)[0])
-
-
 def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
-    """:func:`gap_violation` from the platoons' position shifts dp (n, P, T)."""
+    """G (n,) <= 0: the platoons' position shifts dp (n, P, T) leave the first follower
+    2W + margin from its leader."""
     return (inst.safe_gap - (inst.spacing - dp.max(axis=-1))).max(axis=1)
 
 
@@ -635,9 +634,6 @@ def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
     first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
     dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
     return ok[first][~dominated]
-
-
-_front = front_of  # the name the tests used
 
 
 @functools.cache
@@ -743,7 +739,8 @@ class JointOptimizer:
         if array_nsga3:
             # pymoo's initialisation repairs the sample and evaluates it: in one call with
             # the three points above, as two populations (``evaluate``'s blocks), so that
-            # each row gets the bits of a call of its own
+            # with einsum products each row gets the bits of a call of its own (with blas,
+            # not: see ``evaluate``)
             sample = repair(np.array(self._sampling(key, xl, xu, free, x_fixed, plain, 3 * G),
                                      dtype=float))
             F, G_raw = objectives(np.vstack([X, full(sample)]), blocks=(len(X),))
