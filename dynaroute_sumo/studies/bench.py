@@ -301,11 +301,26 @@ SIZE_DURATION_S = {8: 10.0, 100: 10.0, 200: 5.0, 400: 3.0, 1000: 2.0}
 SIZE_REPEAT = 3
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory [MB]: VmHWM of /proc/self/status where there is
+    one (Linux), else ru_maxrss. On Linux ru_maxrss is not the process's own: a child
+    started by fork and exec keeps its parent's resident size at the fork as a floor, so
+    every child of a large parent reported the parent's size."""
+    import resource
+
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float) -> dict:
     """One highway_scale run in this (fresh) process: real-time factor, per-block medians,
     peak memory of the process."""
-    import resource
-
     config = load_scenario(Path(scenario_dir), extra={
         "traffic": {"vehicles": vehicles}, "data": {"enabled": data},
         "simulation": {"duration_s": duration_s}})
@@ -321,7 +336,7 @@ def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float)
             "real_time_factor": duration_s / (float(step.sum()) / 1e3),
             "step_ms": float(np.median(step)),
             "per_step_ms": {name: float(np.median(v)) for name, v in result.timings_ms.items()},
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+            "peak_rss_mb": peak_rss_mb()}
 
 
 def size_scaling(scenario_dir: Path = SCALE_SCENARIO, sizes=SIZES, repeat: int = 1

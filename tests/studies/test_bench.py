@@ -1,5 +1,7 @@
 """The benchmark's parts on short runs."""
 
+from pathlib import Path
+
 from dynaroute_sumo.config import load_scenario
 from dynaroute_sumo.studies.bench import dmpc_solvers
 from dynaroute_sumo.sumo import build_network
@@ -72,3 +74,23 @@ def test_the_compiled_comparison_runs_both_ways_and_finds_them_identical(straigh
     for mode in ("numpy", "compiled"):
         assert report[mode]["dmpc_step_ms"]["median"] > 0
         assert report[mode]["real_time_factor"]["median"] > 0
+
+
+def test_a_childs_peak_memory_is_its_own_not_its_parents():
+    """A child started from a parent holding 300 MB more reports its own peak (VmHWM),
+    not the parent's size at the fork (ru_maxrss on Linux keeps that as a floor)."""
+    import subprocess
+    import sys
+
+    import numpy as np
+    import pytest
+
+    from dynaroute_sumo.studies.bench import peak_rss_mb
+
+    if not Path("/proc/self/status").is_file():
+        pytest.skip("no /proc (not Linux)")
+    ballast = np.ones(300 * 2**20 // 8)  # 300 MB resident in this process
+    child = float(subprocess.run(
+        [sys.executable, "-c", "from dynaroute_sumo.studies.bench import peak_rss_mb; "
+         "print(peak_rss_mb())"], capture_output=True, text=True, check=True).stdout)
+    assert peak_rss_mb() > child + 250 and ballast.sum() > 0
