@@ -202,3 +202,23 @@ def test_numba_is_imported_only_when_compiled_is_asked_for():
 def test_compiled_must_be_true_or_false():
     with pytest.raises(ConfigError, match="controller.dmpc.compiled.*expected true or false"):
         load_scenario(ROAD, None, {"controller": {"dmpc": {"compiled": "yes"}}})
+
+
+def test_the_plan_shift_extension_and_trajectory_kernels_are_the_numpy_blocks():
+    """shift_one, extend_into and trajectories, each against the numpy code it stands for,
+    bit for bit, on random plans (rows repeated and out of order) and inputs."""
+    rng = np.random.default_rng(9)
+    plans = rng.normal(size=(7, 21, 3)) * 20
+    rows = np.array([6, 0, 3, 3])
+    assert same_bits(dk.shift_one(plans, rows, 0.1), dmpc._shift_one(plans, rows, 0.1))
+    out = rng.normal(size=(7, 51, 3))
+    want = out.copy()
+    want[rows[:3]] = cosim._extend(plans[rows[:3]], 50, 0.1)
+    dk.extend_into(out, rows[:3], plans, 0.1)
+    assert same_bits(out, want)
+    U = rng.normal(size=(6, 20))
+    free = [rng.normal(size=(6, 20)) for _ in range(3)]
+    gammas = [np.tril(rng.normal(size=(20, 20))) for _ in range(3)]
+    got = dk.trajectories(U, *free, *(g.T for g in gammas))
+    for mine, f, g in zip(got, free, gammas, strict=True):
+        assert same_bits(mine, f + dmpc._times(U, np.swapaxes(g, -1, -2)))
