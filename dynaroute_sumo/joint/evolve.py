@@ -27,6 +27,7 @@ draws differently, which that test would show).
 from __future__ import annotations
 
 import math
+from functools import cache
 
 import numpy as np
 
@@ -61,11 +62,10 @@ class ArraySurvival:
 
     def __init__(self, ref_dirs: np.ndarray):
         from pymoo.algorithms.moo.nsga3 import HyperplaneNormalization
-        from pymoo.functions import load_function
 
         self.ref_dirs = ref_dirs
         self.norm = HyperplaneNormalization(ref_dirs.shape[1])
-        self.distance = load_function("calc_perpendicular_distance")
+        self.distance = _perpendicular_distance()
 
     def select(self, F: np.ndarray, n_survive: int, random_state) -> np.ndarray:
         """Indices into F (n, M) of the survivors, in the order pymoo's ``_do`` returns
@@ -104,6 +104,15 @@ class ArraySurvival:
         chosen = niching(last, n_remaining, count, niche[last], to_niche[last],
                          random_state=random_state)
         return order[np.concatenate((until, last[chosen].tolist())).astype(int)]
+
+
+@cache
+def _perpendicular_distance():
+    """pymoo's compiled ``calc_perpendicular_distance``, looked up once per process
+    (``load_function`` rebuilds pymoo's whole function table, ~2 ms, at every call)."""
+    from pymoo.functions import load_function
+
+    return load_function("calc_perpendicular_distance")
 
 
 def _cv(G: np.ndarray) -> np.ndarray:
