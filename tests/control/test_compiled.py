@@ -222,3 +222,40 @@ def test_the_plan_shift_extension_and_trajectory_kernels_are_the_numpy_blocks():
     got = dk.trajectories(U, *free, *(g.T for g in gammas))
     for mine, f, g in zip(got, free, gammas, strict=True):
         assert same_bits(mine, f + dmpc._times(U, np.swapaxes(g, -1, -2)))
+
+
+def test_the_held_plans_kernel_is_the_numpy_gather_extension_and_continuation():
+    """held_plans against Inbox.assumed_and_age, DmpcController._beyond_plan and
+    _continue_plans: fresh, old and run-out plans, a leader's longer horizon, braking and
+    accelerating radar estimates (speeds clipped at 0)."""
+    rng = np.random.default_rng(4)
+    ctrl = dmpc.DmpcController(load_scenario(ROAD))
+    T, dt, n = ctrl.horizon, ctrl.dt, 8
+    inbox = Inbox(3.0 - dt * rng.integers(0, 3 * T, (n, n)), rng.uniform(-3.0, 30.0,
+                                                                         (n, n, T + 1, 3)))
+    receiver, sender = np.array([1, 2, 3, 5, 1, 2, 3, 5]), np.array([0, 1, 2, 4, 7, 0, 1, 6])
+    nf = 4
+    horizon = np.array([T, T, 3 * T, T])
+    a_radar = np.array([-6.0, 0.4, -0.5, 2.0])
+    got = dk.held_plans(inbox.t, inbox.plans, receiver, sender, 3.0, dt, T, horizon, a_radar)
+    both, age = inbox.assumed_and_age(receiver, sender, 3.0, dt, T)
+    beyond = ctrl._beyond_plan(age[:nf], horizon)
+    want = (both, age, beyond, dmpc._continue_plans(both[:nf].copy(), beyond, a_radar))
+    for mine, theirs in zip(got, want, strict=True):
+        assert same_bits(mine, theirs)
+    assert (beyond > 0).any() and (beyond == 0).any() and (want[3][:, :, 1] == 0.0).any()
+
+
+def test_the_plan_rows_kernel_is_the_numpy_rows_and_deviation_nan_included():
+    rng = np.random.default_rng(6)
+    nf, T = 5, 20
+    s, v, a = (rng.uniform(0, 100, nf) for _ in range(3))
+    p, vp, ap, own = (rng.normal(size=(nf, T)) * 10 for _ in range(4))
+    own[2, 7] = np.nan  # a follower whose own assumed trajectory is not finite
+    rows, deviation = dk.plan_rows(s, v, a, p, vp, ap, own)
+    want = np.empty((nf, T + 1, 3))
+    want[:, 0, 0], want[:, 0, 1], want[:, 0, 2] = s, v, a
+    want[:, 1:, 0], want[:, 1:, 1], want[:, 1:, 2] = s[:, None] + p, vp, ap
+    assert same_bits(rows, want)
+    assert same_bits(deviation, np.abs(p - (own - s[:, None])).max(axis=1))
+    assert np.isnan(deviation[2]) and np.isfinite(deviation[[0, 1, 3, 4]]).all()
