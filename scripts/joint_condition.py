@@ -27,6 +27,33 @@ def parse(prog: str, argv: list[str], default: str) -> tuple[str, int, float]:
     return condition, seed, duration
 
 
+def seeds_duration_conditions(prog: str, argv: list[str], default_seeds: int,
+                              default_conditions: tuple[str, ...], extra: str = ""
+                              ) -> tuple[int, float, list[str], list[str]]:
+    """(seeds, duration [s], conditions, the rest) of a study script's ``SEEDS DURATION_S
+    [EXTRA] CONDITIONS`` (``extra`` names the one argument some scripts take before
+    CONDITIONS, left in the rest for the script to read), or exit 2 with one line: SEEDS a
+    whole number >= 1, DURATION_S finite and positive, CONDITIONS comma-separated keys of
+    SCHEME_CONDITIONS, nothing after them."""
+    names = ["SEEDS", "DURATION_S", *([extra] if extra else []), "CONDITIONS"]
+    if len(argv) > len(names):
+        _fail(prog, f"expected at most {' '.join(names)}, got {len(argv)} arguments")
+    try:
+        seeds = int(argv[0]) if argv else default_seeds
+        duration = float(argv[1]) if len(argv) > 1 else 10.0
+    except ValueError:
+        _fail(prog, "expected SEEDS (whole number) DURATION_S (seconds), got "
+              f"{' '.join(argv[:2])!r}")
+    if seeds < 1 or not 0 < duration < float("inf"):
+        _fail(prog, f"SEEDS must be at least 1 and DURATION_S positive, got {seeds} and "
+              f"{duration}")
+    at = len(names) - 1
+    conditions = argv[at].split(",") if len(argv) > at else list(default_conditions)
+    for c in conditions:
+        parse(prog, [c], c)  # exit 2 on an unknown condition
+    return seeds, duration, conditions, argv[2:at]
+
+
 def config(prog: str, condition: str, seed: int, duration: float,
            extra: dict) -> ScenarioConfig:
     """The condition's scenario with ``extra`` merged in, or exit 2 with one line."""

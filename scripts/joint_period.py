@@ -108,18 +108,14 @@ def _interval(values: np.ndarray) -> str:
 
 
 def main(argv: list[str]) -> int:
+    seeds, duration, conditions, rest = joint_condition.seeds_duration_conditions(
+        PROG, argv, 5, CONDITIONS, extra="PERIODS")
     try:
-        seeds = int(argv[0]) if argv else 5
-        duration = float(argv[1]) if len(argv) > 1 else 10.0
-        periods = [int(p) for p in argv[2].split(",")] if len(argv) > 2 else [2, 3, 5]
+        periods = [int(p) for p in rest[0].split(",")] if rest else [2, 3, 5]
     except ValueError:
-        joint_condition._fail(PROG, "expected SEEDS (whole number) DURATION_S (seconds) "
-                              f"PERIODS (e.g. 2,3,5), got {' '.join(argv[:3])!r}")
-    conditions = argv[3].split(",") if len(argv) > 3 else list(CONDITIONS)
-    for c in conditions:
-        joint_condition.parse(PROG, [c], c)  # exit 2 on an unknown condition
-    if seeds < 1 or any(p < 1 for p in periods):
-        joint_condition._fail(PROG, "SEEDS and PERIODS must be at least 1")
+        joint_condition._fail(PROG, f"PERIODS: expected whole numbers like 2,3,5, got {rest[0]!r}")
+    if any(p < 1 for p in periods):
+        joint_condition._fail(PROG, "PERIODS must be at least 1")
     periods = sorted(set(periods) - {1})  # period 1 is the reference, run once per seed
     rows = [_run(c, s, duration, p) for c in conditions for s in range(seeds)
             for p in [1, *periods]]

@@ -101,20 +101,8 @@ def _run(condition: str, config: ScenarioConfig, probe: bool) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) > 3:
-        joint_condition._fail(PROG, "expected at most SEEDS DURATION_S CONDITIONS, got "
-                              f"{len(argv)} arguments")
-    try:
-        seeds = int(argv[0]) if argv else 2
-        duration = float(argv[1]) if len(argv) > 1 else 10.0
-    except ValueError:
-        joint_condition._fail(PROG, "expected SEEDS (whole number) DURATION_S (seconds), got "
-                              f"{' '.join(argv[:2])!r}")
-    conditions = argv[2].split(",") if len(argv) > 2 else list(CONDITIONS)
-    for c in conditions:
-        joint_condition.parse(PROG, [c], c)  # exit 2 on an unknown condition
-    if seeds < 1 or not duration > 0:
-        joint_condition._fail(PROG, "SEEDS must be at least 1 and DURATION_S positive")
+    seeds, duration, conditions, _ = joint_condition.seeds_duration_conditions(
+        PROG, argv, 2, CONDITIONS)
     # every run's config before the first line of the table: bad input leaves no table
     configs = {(c, s, p): _config(c, s, duration, p) for c in conditions
                for s in range(seeds) for p in ("einsum", "blas")}

@@ -108,19 +108,25 @@ def test_scheme_instance_takes_products_from_the_config(products):
     assert runner.instance(view, []).products == products
 
 
-@pytest.mark.parametrize("args", [
+BAD_ARGUMENTS = [("joint_products", args) for args in (
     ["x"], ["1", "1", "nowhere"], ["0"],
     ["1", "nan"], ["1", "inf"], ["1", "0.15"],  # found by the config: before the table
-    ["1", "1", "straight_case1", "extra"]])
-def test_products_script_rejects_bad_arguments_in_one_line(args):
-    """Every argument is checked, and every run's config built, before anything is
-    printed: bad input gives one line on stderr, exit 2 and an empty stdout."""
+    ["1", "1", "straight_case1", "extra"])] + [("joint_period", args) for args in (
+    ["x"], ["1", "nan"], ["0"], ["1", "1", "2,x"], ["1", "1", "0"],
+    ["1", "1", "2", "nowhere"], ["1", "1", "2", "multihop", "extra"])]
+
+
+@pytest.mark.parametrize(("script", "args"), BAD_ARGUMENTS)
+def test_the_study_scripts_reject_bad_arguments_in_one_line(script, args):
+    """Every argument is checked (joint_condition.seeds_duration_conditions), and every
+    run's config built, before anything is printed: bad input gives one line on stderr,
+    exit 2 and an empty stdout."""
     import subprocess
     import sys
 
-    script = Path(__file__).resolve().parents[2] / "scripts" / "joint_products.py"
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True,
+    path = Path(__file__).resolve().parents[2] / "scripts" / f"{script}.py"
+    proc = subprocess.run([sys.executable, str(path), *args], capture_output=True,
                           text=True)
     assert proc.returncode == 2
-    assert proc.stderr.startswith("joint_products: error:") and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith(f"{script}: error:") and proc.stderr.count("\n") == 1
     assert proc.stdout == ""
