@@ -75,9 +75,7 @@ def shift_plans(plans: np.ndarray, steps, dt: float, length: int | None = None) 
         return shifted
     flat = plans.reshape(-1, horizon + 1, 3)
     steps = np.asarray(steps, dtype=np.int64)
-    if steps.shape != plans.shape[:-2]:  # one per plan already in the loop (Inbox.assumed)
-        steps = np.broadcast_to(steps, plans.shape[:-2])
-    steps = steps.reshape(-1)
+    steps = np.broadcast_to(steps, plans.shape[:-2]).reshape(-1)
     k = np.arange(length + 1)
     ahead = k[None, :] + steps[:, None]
     src = np.minimum(ahead, horizon)

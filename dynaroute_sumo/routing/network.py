@@ -107,14 +107,6 @@ def _nearest_rsu(pos: np.ndarray, nv: int, vehicles: list[int]) -> dict[int, int
     return dict(zip(v.tolist(), np.argmin(d, axis=1).tolist(), strict=True))
 
 
-@cache
-def _slots_per_mcs(bits: int, slot_s: float) -> np.ndarray:
-    """K of a ``bits``-bit packet at every MCS (:func:`_mcs_slots`), as one array."""
-    k = np.array([_mcs_slots(bits, mcs, slot_s)[0] for mcs in range(len(ch.MCS_RATES_BPS))])
-    k.flags.writeable = False
-    return k
-
-
 class StepRadio:
     """What the SINR rule needs of one step's geometry, computed once (nodes do not move
     within a step): the mean received power at a receiver from every node, in dBm and mW
@@ -132,7 +124,6 @@ class StepRadio:
         self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
-        self._slots: dict[tuple[int, int, int], tuple[int, str]] = {}
         self._choice_done: dict[tuple[int, int, int], tuple | None] = {}
         self._success: dict[int, np.ndarray] = {}  # bits -> every link's P (link_success)
 
@@ -167,12 +158,7 @@ class StepRadio:
     def slots(self, sender: int, receiver: int, bits: int) -> tuple[int, str]:
         """(K, attempt counter's name) of a ``bits``-bit packet from ``sender`` to
         ``receiver`` at the MCS it picks (:meth:`mcs`)."""
-        key = (sender, receiver, bits)
-        got = self._slots.get(key)
-        if got is None:
-            got = self._slots[key] = _mcs_slots(bits, self.mcs(sender, receiver, bits),
-                                                self.channel.slot_s)
-        return got
+        return _mcs_slots(bits, self.mcs(sender, receiver, bits), self.channel.slot_s)
 
     def prefetch(self, keys) -> None:
         """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
@@ -231,8 +217,8 @@ class StepRadio:
         if choice is None:  # a graph without links
             return np.zeros(0)
         if edges is not None:  # P of these links only: chosen_success's, elementwise
-            mcs = choice[1][edges]
-            return choice[0][edges, mcs] ** _slots_per_mcs(bits, self.channel.slot_s)[mcs]
+            return ch.chosen_success(choice[0][edges], choice[1][edges], bits,
+                                     self.channel.slot_s)[0]
         self._success[bits] = ch.chosen_success(*choice, bits, self.channel.slot_s)[0]
         return self._success[bits]
 
@@ -478,20 +464,17 @@ class PacketNetwork:
             radio = self._radio = StepRadio(self.channel, pos, nv, self.noise_dbm)
         return radio
 
-    def _beacon_senders(self, beacon_access: np.ndarray) -> dict[int, list[int]]:
-        """The beacon senders per access code (ascending), once per step."""
+    def _beacon_senders(self, beacon_access: np.ndarray
+                        ) -> tuple[dict[int, list[int]], list[int]]:
+        """(the beacon senders per access code (ascending), ``beacon_access`` as a list),
+        once per step."""
         if self._beacons_at is None or self._beacons_at[0] is not beacon_access:
             by_code: dict[int, list[int]] = {}
             codes = beacon_access.tolist()
             for b, code in enumerate(codes):
                 by_code.setdefault(code, []).append(b)
             self._beacons_at = (beacon_access, by_code, codes)
-        return self._beacons_at[1]
-
-    def _mcs(self, i: int, hop: int, pos: np.ndarray, nv: int, bits: int) -> int:
-        """The MCS i picks for a ``bits``-bit packet on the hop to ``hop``: on the link's
-        interference-free SINR (a control copy is valued at its own size)."""
-        return self._radio_for(pos, nv).mcs(i, hop, bits)
+        return self._beacons_at[1], self._beacons_at[2]
 
     def _slots(self, i: int, hop: int, packet: Packet, pos: np.ndarray, nv: int) -> int:
         """K: slots the attempt occupies; under the SINR rule its MCS's rate sets it."""
@@ -524,11 +507,10 @@ class PacketNetwork:
         Interference is summed in the order the senders started, as one attempt alone."""
         C = self.channel.channels
         radio = self._radio_for(pos, nv)
-        beacons = self._beacon_senders(beacon_access)
+        beacons, access = self._beacon_senders(beacon_access)
         threshold, sensitivity, noise_mw = self._sinr_constants
         out: list[float | None] = []
         sending: dict[int, set[int]] = {}  # slot -> the data senders in it, any channel
-        access = self._beacons_at[2]  # beacon_access as a list
         for i, hop, channel, bits, k in attempts:
             hop_beacon_slot = access[hop] // C if hop < nv else -1
             p = 1.0

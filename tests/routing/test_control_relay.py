@@ -5,7 +5,6 @@ import functools
 import numpy as np
 import pytest
 
-from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.comm.beacons import (
     BeaconExchange,
     Inbox,
@@ -226,11 +225,11 @@ def test_best_rsus_is_each_pairs_best_two_hop_product():
                         [0.2, 0.8, 0.0],
                         [0.0, 0.0, 0.0]])
     # (follower, origin): 1 <- 0: 0.18 vs 0.40 -> RSU 1 (graph index 3 + 1); 2 <- 0: none
-    assert best_rsus(success, [(1, 0), (2, 0), (0, 1)], 3) == [4, None, 4]
-    equal = np.array([[0.5, 0.5], [0.5, 0.5]])
+    assert best_rsus(success.tolist(), [(1, 0), (2, 0), (0, 1)], 3) == [4, None, 4]
+    equal = [[0.5, 0.5], [0.5, 0.5]]
     assert best_rsus(equal, [(1, 0)], 2) == [2]
-    assert best_rsus(np.zeros((2, 0)), [(1, 0)], 2) == [None]
-    assert best_rsus(success, [], 3) == []
+    assert best_rsus([[], []], [(1, 0)], 2) == [None]
+    assert best_rsus(success.tolist(), [], 3) == []
 
 
 def test_each_control_copy_keeps_its_own_slot_count(straight_road, monkeypatch):
@@ -390,7 +389,6 @@ def test_best_rsus_on_plain_floats_is_the_array_answer():
         pairs = [(int(f), int(o)) for f, o in rng.integers(0, n, (int(rng.integers(1, 8)), 2))]
         want = _best_rsus_on_arrays(success, pairs, 10)
         assert best_rsus(success.tolist(), pairs, 10) == want
-        assert best_rsus(success, pairs, 10) == want
 
 
 def _rsu_success_as_array(view, vehicles, size_bits):
@@ -416,7 +414,7 @@ def test_rsu_rows_and_link_success_of_some_links_are_the_whole_graphs_values(
     alone) equal the rows the whole graph's P gave, for two sizes and either order of
     asking; StepRadio.link_success(bits, edges) is link_success(bits)[edges]; the RSU
     each pair gets is the same."""
-    from dynaroute_sumo.routing.network import StepRadio, _slots_per_mcs
+    from dynaroute_sumo.routing.network import StepRadio
 
     config = load_scenario(straight_road, extra={"channel": {"loss_model": loss_model}})
     rng = np.random.default_rng(1)
@@ -448,11 +446,6 @@ def test_rsu_rows_and_link_success_of_some_links_are_the_whole_graphs_values(
                 assert np.array_equal(whole.link_success(bits, edges), first)  # after
             else:
                 assert part.link_success(bits, np.arange(2)) is None
-    for bits in (100, 2400, 8000, 123457):
-        for slot_s in (0.0005, 0.001, 0.002):
-            k = _slots_per_mcs(bits, slot_s)
-            assert k.dtype == np.int64 and np.array_equal(
-                k, ch.mcs_slots(bits, ch.MCS_RATES_BPS, slot_s))
 
 
 def test_control_next_hop_kept_per_node_and_copy_is_follow_route(straight_road):

@@ -228,7 +228,7 @@ def test_an_rsu_downlink_is_valued_as_its_uplink_and_a_copy_at_its_own_size(stra
     up = network._sinr_success(0, 2, 0, 5, 1, pos, 2, quiet, {})
     down = network._sinr_success(2, 0, 0, 5, 1, pos, 2, quiet, {})
     assert 0.05 < up < 1.0 and down == pytest.approx(up)
-    sizes = [network._mcs(0, 2, pos, 2, bits) for bits in (2400, 8000)]
+    sizes = [network._radio_for(pos, 2).mcs(0, 2, bits) for bits in (2400, 8000)]
     assert sizes[0] < sizes[1]  # every rate fits 2400 bit in a slot: the most robust wins
 
 
