@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from dynaroute_sumo.config import ConfigError, load_scenario
-from dynaroute_sumo.studies.bench import compiled_runs
+from dynaroute_sumo.studies.bench import compiled_runs, load_text
 from dynaroute_sumo.sumo import build_network
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,10 +79,9 @@ def main(argv: list[str]) -> int:
     if config.controller.name != "dmpc":
         return _fail(f"{scenario}: controller.name: expected dmpc, got {config.controller.name!r}")
     report = compiled_runs(config, build_network(config.directory, config.network), repeat)
-    load = os.getloadavg()
     print(f"{scenario.name}, {repeat} runs each way, alternating; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
-          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
+          f"{load_text()}")
     print(f"{'median (min-max)':34s} {'numpy':>22s} {'compiled':>22s}  speed-up")
     a, b = report["numpy"], report["compiled"]
     rows = [("control [ms per step]", a["per_step_ms"]["control"], b["per_step_ms"]["control"]),

@@ -13,12 +13,15 @@
 # with relays, lane merge, 10 followers; sequential multi-hop), scale (highway_scale at
 # 200 vehicles). Two runs at a time. --compare runs scripts/compare_runs.py --exact on
 # every run of BEFORE against AFTER's run of the same name (one line each) and exits 1
-# if any differs.
+# if any differs or is missing on either side; making the set exits 1 if a run failed.
 set -u
 root=$(cd "$(dirname "$0")/.." && pwd)
 if [ "${1:-}" = "--compare" ]; then
     [ $# -eq 3 ] || { echo "identity_runs.sh: --compare: expected BEFORE AFTER" >&2; exit 2; }
     bad=0
+    for d in "$3"/*/; do  # a run AFTER has that BEFORE lacks (it failed there) counts too
+        [ -d "$2/$(basename "$d")" ] || { echo "$(basename "$d"): missing in $2"; bad=1; }
+    done
     for d in "$2"/*/; do
         id=$(basename "$d")
         out=$("$root/.venv/bin/python" "$root/scripts/compare_runs.py" --exact "$d" "$3/$id" 2>&1)
@@ -38,12 +41,13 @@ for g in $groups; do
     esac
 done
 out=$(mkdir -p "$dest" && cd "$dest" && pwd)
+rm -f "$out/FAILED"
 cd "$root"
 S=sumo_scenarios; V=scripts/identity
 run() {
     id=$1; shift
     nice .venv/bin/dynaroute run "$@" --out "$out" --run-id "$id" --no-plots > "$out/$id.log" 2>&1 \
-        || echo "FAIL $id (see $out/$id.log)"
+        || { echo "FAIL $id (see $out/$id.log)"; echo "$id" >> "$out/FAILED"; }
 }
 for g in $groups; do case $g in
 comm)
@@ -69,3 +73,4 @@ scale)
   run hs200 $S/highway_scale --override $V/hs200.toml --duration 4 ;;
 esac; done
 echo "runs in $out"
+[ ! -s "$out/FAILED" ] || { echo "failed: $(tr '\n' ' ' < "$out/FAILED")" >&2; exit 1; }

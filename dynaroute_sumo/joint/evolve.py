@@ -83,6 +83,8 @@ class ArraySurvival:
         self.norm.update(F, nds=fronts[0])
         ideal, nadir = self.norm.ideal_point, self.norm.nadir_point
         order = np.concatenate(fronts)
+        if len(order) <= n_survive:  # all survive (the niches below decide nothing)
+            return order
         F = F[order]
         # associate_to_niches
         utopian = ideal - 0.0
@@ -91,8 +93,6 @@ class ArraySurvival:
         dist = self.distance((F - utopian) / denom, self.ref_dirs)
         niche = np.argmin(dist, axis=1)
         to_niche = dist[np.arange(F.shape[0]), niche]
-        if len(order) <= n_survive:
-            return order
         start = len(order) - len(fronts[-1])  # the splitting front, in the new order
         last = np.arange(start, len(order))
         if len(fronts) == 1:
@@ -158,17 +158,17 @@ class ArrayNSGA3:
             F, G = evaluate(X)
         else:  # X0 repaired and evaluated by the caller
             X, (F, G) = X0, evaluated
-        pop = self._survive(problem, survival, X, F, G, len(X), random_state)
+        pop = self._survive(survival, X, F, G, len(X), random_state)
         for _ in range(generations):
             Xo = self._mate(problem, pop[0], _cv(pop[2]), repair, random_state)
             Fo, Go = evaluate(Xo)
             merged = tuple(np.concatenate([a, b]) for a, b in zip(pop, (Xo, Fo, Go),
                                                                   strict=True))
-            pop = self._survive(problem, survival, *merged, self.pop_size, random_state)
+            pop = self._survive(survival, *merged, self.pop_size, random_state)
         return pop
 
     @staticmethod
-    def _survive(problem, survival, X, F, G, n_survive: int, random_state):
+    def _survive(survival, X, F, G, n_survive: int, random_state):
         """``Survival.do`` with NSGA-III's ``_do``: the feasible points by reference-
         direction survival, filled up with the infeasible ones by increasing violation."""
         n_survive = min(n_survive, len(X))

@@ -699,7 +699,7 @@ class JointOptimizer:
         G = inst.n_packets
         plain = greedy_point(inst)
         x_fixed = plain.copy() if fixed is None else fixed.astype(float).copy()
-        n_cand = np.array([len(p.hops) for p in inst.packets], dtype=float)
+        n_cand = _packet_tables(inst)["n_cand"].astype(float)
         xl = np.concatenate([np.zeros(3 * G), inst.bounds[:, :, 0].ravel()])
         xu = np.concatenate([n_cand - 1, np.full(G, inst.hold_steps - 1.0),
                              np.full(G, inst.frames * inst.channels - 1.0),

@@ -70,15 +70,14 @@ class Recorder:
 
     def record(self, states: VehicleStates, u: np.ndarray, topology: Topology,
                length: float, desired_gap: np.ndarray, cbf: tuple[np.ndarray, np.ndarray],
-               controller: Controller, gap: np.ndarray | None = None) -> None:
-        """Row k; ``gap``: ``gap_to_predecessor`` of this step when the loop has it."""
+               controller: Controller, gap: np.ndarray) -> None:
+        """Row k; ``gap``: this step's ``gap_to_predecessor``."""
         k, c = self.k, self.columns
         self.t[k] = states.t
         for name in ("s", "x", "y", "speed", "accel", "lane"):
             c[name][k] = getattr(states, name)
         c["accel_cmd"][k] = u
-        c["gap"][k] = (gap if gap is not None
-                       else gap_to_predecessor(states.s, topology.predecessor, length))
+        c["gap"][k] = gap
         c["lane_gap"][k] = same_lane_gap(states.s, states.lane, length)
         c["desired_gap"][k] = np.where(topology.profile_driven, np.nan, desired_gap)
         c["spacing_error"][k] = c["gap"][k] - c["desired_gap"][k]
@@ -134,22 +133,18 @@ def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
 
 
 def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
-                        config: ScenarioConfig, models: VehicleModels | None = None,
-                        gap: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        config: ScenarioConfig, models: VehicleModels,
+                        gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor
-    (``gap``, computed when not given), with each vehicle's own model (``models``,
-    default from ``config``).
+    (``gap``, ``gap_to_predecessor`` of this step), with each vehicle's own model.
 
     h is NaN for leaders and for a predecessor in another lane that the
     vehicle is not changing towards (no conflict possible).
     """
-    models = models if models is not None else VehicleModels.from_config(config)
     if config.controller.dmpc.compiled:  # the same values from a numba kernel
         from dynaroute_sumo.control import dmpc_kernels
 
         sc = config.safety
-        if gap is None:
-            gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)
         return dmpc_kernels.barrier_diagnostics(
             topology.predecessor, topology.changing_lane, states.speed, states.lane, gap,
             models.a_max_mps2, inbox.t, inbox.plans, states.t, config.simulation.step_s,
@@ -166,8 +161,6 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
                              _min_assumed_accel(inbox, f, p, states.t,
                                                 config.simulation.step_s, T),
                              config.safety)
-    if gap is None:
-        gap = gap_to_predecessor(states.s, topology.predecessor, models.length_m)
     gap = gap[f]
     guarded = topology.changing_lane[f] | (states.lane[f] == states.lane[p])
     value = sf.cbf_value(mode[f], gap, states.speed[f], states.speed[p], config.safety,

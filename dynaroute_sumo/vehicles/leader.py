@@ -104,10 +104,12 @@ class ProfileLeader:
         # ``controller.dmpc.compiled``: the plan from a numba kernel, which adds the
         # profile's rows in numpy's order for fewer than 8 of them
         self.kernels = None
-        if config.controller.dmpc.compiled and len(profile_rows(self.profile)[0]) < 8:
+        rows = profile_rows(self.profile)
+        if config.controller.dmpc.compiled and len(rows[0]) < 8:
             from dynaroute_sumo.vehicles import profile_kernel
 
             self.kernels = profile_kernel
+            self._kernel_args = (step_offsets(self.length, self.dt), rows)
 
     def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
         """The acceleration each leader in ``led`` (a mask) executes over this step."""
@@ -118,9 +120,9 @@ class ProfileLeader:
 
     def plans(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
         if self.kernels is not None:
-            return self.kernels.profile_plan(states.t, step_offsets(self.length, self.dt),
-                                             states.s[led], states.speed[led],
-                                             *profile_rows(self.profile))
+            offsets, rows = self._kernel_args
+            return self.kernels.profile_plan(states.t, offsets, states.s[led],
+                                             states.speed[led], *rows)
         return planned_trajectory(states.t, states.s[led], states.speed[led], self.profile,
                                   self.length, self.dt)
 
