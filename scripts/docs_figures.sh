@@ -106,9 +106,14 @@ channel() {
     copy validate_channel_paper/bin_errors.md validate_channel_paper.md
 }
 
-bench() {  # results/bench.json, docs/bench_overhead.md, docs/bench_scale.md and the printout
+bench() {  # results/bench.json, docs/bench_overhead.md, docs/bench_scale.md, the printout,
+           # docs/profile_*.md
     make -s bench > "$tmp/bench_report.txt"
     cp "$tmp/bench_report.txt" docs/bench_report.txt
+    # where a step's time goes in the set-ups of the missed targets (cProfile)
+    for setup in straight compiled full-stack multihop; do
+        .venv/bin/python scripts/profile_step.py "$setup" --out "docs/profile_$setup.md"
+    done
 }
 
 parts=("$@")
