@@ -123,8 +123,8 @@ def markdown(setup: str, top: int, duration_s: float | None = None) -> str:
 
     head = ["| own time per step [ms] | share | calls per step |", "| --- | --- | --- | --- |"]
     return "\n".join([
-        f"Profile of {title}: {steps} steps, load average {load_text()}. Unprofiled, the same set-up's "
-        f"median step is {step_ms:.2f} ms (block medians: "
+        f"Profile of {title}: {steps} steps, load average {load_text()}. Unprofiled, "
+        f"the same set-up's median step is {step_ms:.2f} ms (block medians: "
         + ", ".join(f"{name} {value:.2f}" for name, value in blocks.items())
         + f"); under the profiler the steps' own times sum to {total * per_step:.2f} ms "
         "per step.", "",
