@@ -111,9 +111,7 @@ bench() {  # results/bench.json, docs/bench_overhead.md, docs/bench_scale.md, th
     make -s bench > "$tmp/bench_report.txt"
     cp "$tmp/bench_report.txt" docs/bench_report.txt
     # where a step's time goes in the set-ups of the missed targets (cProfile)
-    for setup in straight compiled full-stack multihop; do
-        .venv/bin/python scripts/profile_step.py "$setup" --out "docs/profile_$setup.md"
-    done
+    .venv/bin/python scripts/profile_step.py straight compiled full-stack multihop --out-dir docs
 }
 
 parts=("$@")

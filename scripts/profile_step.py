@@ -9,8 +9,10 @@ row) or ``multihop`` (the joint scheme in experiment 1's multi-hop set-up: issue
 row). A first run of the same set-up warms up imports and compiled kernels; the second is
 profiled from its second step to its last (the run's set-up, its first step and its
 results are left out). The table gives each module's and each function's own time per
-step under the profiler (which inflates Python-heavy code more than C calls: the first
-row says by how much, against the same run's unprofiled step time).
+step under the profiler (which inflates Python-heavy code more than C calls: the head
+says by how much, against the same run's unprofiled step time); a summary table puts the
+set-ups side by side by area (our control, comm, routing, joint and loop code, numpy,
+pymoo, SUMO, Python's own).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import pstats
 import sys
 import tempfile
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +96,44 @@ def profiled_run(config, net: Path) -> tuple[pstats.Stats, dict[str, float], flo
     return pstats.Stats(profile), blocks, step_ms, steps - 1
 
 
-def markdown(setup: str, top: int, duration_s: float | None = None) -> str:
+AREAS = (  # (area, the modules of ``where`` it sums)
+    ("our control code (control/, vehicles/)", ("control/", "vehicles/")),
+    ("our channel and beacons (comm/)", ("comm/",)),
+    ("our routing and packet network (routing/)", ("routing/",)),
+    ("our joint scheme (joint/)", ("joint/",)),
+    ("our loop and SUMO interface (sim/, sumo/)", ("sim/", "sumo/")),
+    ("numpy", ("numpy",)),
+    ("pymoo, moocore", ("pymoo", "moocore")),
+    ("SUMO (libsumo)", ("libsumo",)),
+    ("Python built-ins and standard library", ("Python",)),
+)
+
+
+def area_of(module: str) -> str:
+    return next((area for area, prefixes in AREAS if module.startswith(prefixes)), "other")
+
+
+@dataclass
+class Profile:
+    """One set-up's profile: own time [s] and calls per module and per function, summed
+    over ``steps`` profiled steps, and the unprofiled run's medians [ms]."""
+
+    title: str
+    steps: int
+    step_ms: float
+    blocks: dict[str, float]
+    modules: dict[str, list[float]]
+    functions: dict[str, list[float]]
+
+    @property
+    def total_s(self) -> float:
+        return sum(own for own, _ in self.modules.values())
+
+    def per_step_ms(self, seconds: float) -> float:
+        return 1e3 * seconds / self.steps
+
+
+def profile(setup: str, duration_s: float | None = None) -> Profile:
     title, extra = SETUPS[setup]
     if duration_s is not None:
         extra = deep_merge(extra, {"simulation": {"duration_s": duration_s}})
@@ -108,53 +148,94 @@ def markdown(setup: str, top: int, duration_s: float | None = None) -> str:
         for table, name in ((modules, module), (functions, function)):
             table[name][0] += own
             table[name][1] += calls
-    total = sum(own for own, _ in modules.values())
-    per_step = 1e3 / steps
+    return Profile(title, steps, step_ms, blocks, dict(modules), dict(functions))
+
+
+HEAD = ["| own time per step [ms] | share | calls per step |", "| --- | --- | --- | --- |"]
+
+
+def detail_markdown(p: Profile, top: int) -> str:
+    """The set-up's prose head, then its modules' and its functions' rows (``top`` each)."""
 
     def rows(table: dict[str, list[float]], quote: str) -> list[str]:
         ranked = sorted(table.items(), key=lambda kv: -kv[1][0])
-        out = [f"| {quote}{name}{quote} | {own * per_step:.3f} | {own / total:.1%} | "
-               f"{calls / steps:.1f} |" for name, (own, calls) in ranked[:top]]
+        out = [f"| {quote}{name}{quote} | {p.per_step_ms(own):.3f} | {own / p.total_s:.1%} | "
+               f"{calls / p.steps:.1f} |" for name, (own, calls) in ranked[:top]]
         if len(ranked) > top:
             rest = sum(own for _, (own, _) in ranked[top:])
-            out.append(f"| {len(ranked) - top} more | {rest * per_step:.3f} | "
-                       f"{rest / total:.1%} | |")
+            out.append(f"| {len(ranked) - top} more | {p.per_step_ms(rest):.3f} | "
+                       f"{rest / p.total_s:.1%} | |")
         return out
 
-    head = ["| own time per step [ms] | share | calls per step |", "| --- | --- | --- | --- |"]
     return "\n".join([
-        f"Profile of {title}: {steps} steps, load average {load_text()}. Unprofiled, "
-        f"the same set-up's median step is {step_ms:.2f} ms (block medians: "
-        + ", ".join(f"{name} {value:.2f}" for name, value in blocks.items())
-        + f"); under the profiler the steps' own times sum to {total * per_step:.2f} ms "
-        "per step.", "",
-        "| module " + head[0], head[1], *rows(modules, ""), "",
-        "| function " + head[0], head[1], *rows(functions, "`"), ""])
+        f"Profile of {p.title}: {p.steps} steps, load average {load_text()}. Unprofiled, "
+        f"the same set-up's median step is {p.step_ms:.2f} ms (block medians: "
+        + ", ".join(f"{name} {value:.2f}" for name, value in p.blocks.items())
+        + f"); under the profiler the steps' own times sum to "
+        f"{p.per_step_ms(p.total_s):.2f} ms per step.", "",
+        "| module " + HEAD[0], HEAD[1], *rows(p.modules, ""), "",
+        "| function " + HEAD[0], HEAD[1], *rows(p.functions, "`"), ""])
+
+
+def summary_markdown(profiles: dict[str, Profile]) -> str:
+    """One table: per area, each set-up's own time per step [ms] under the profiler (and
+    its share), below the unprofiled median step and the profiled sum."""
+    names = list(profiles)
+    lines = [f"Own time per step under cProfile by area, load average {load_text()} "
+             "(scripts/profile_step.py; DAQP's C solve counts in control/dmpc.py, the "
+             "function that calls it).", "",
+             "| area | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names),
+             "| median step, unprofiled [ms] | "
+             + " | ".join(f"{profiles[n].step_ms:.2f}" for n in names) + " |",
+             "| own times summed, profiled [ms] | "
+             + " | ".join(f"{profiles[n].per_step_ms(profiles[n].total_s):.2f}" for n in names)
+             + " |"]
+    for area in [a for a, _ in AREAS] + ["other"]:
+        cells = []
+        for n in names:
+            p = profiles[n]
+            own = sum(o for m, (o, _) in p.modules.items() if area_of(m) == area)
+            cells.append(f"{p.per_step_ms(own):.3f} ({own / p.total_s:.0%})")
+        lines.append(f"| {area} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _write(path: Path, text: str) -> None:
+    partial = path.with_suffix(path.suffix + ".partial")
+    partial.write_text(text)
+    partial.replace(path)  # nothing half-written left at the path
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="profile_step.py", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    parser.add_argument("setup", choices=sorted(SETUPS), help="what to profile")
+    parser.add_argument("setups", nargs="+", metavar="SETUP",
+                        help="what to profile: " + ", ".join(SETUPS))
     parser.add_argument("--top", type=int, default=12,
                         help="rows per table (default 12), the rest summed in one row")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="simulated seconds instead of the set-up's own")
-    parser.add_argument("--out", type=Path, help="write the markdown here (default: print it)")
+                        help="simulated seconds instead of the set-ups' own")
+    parser.add_argument("--out-dir", type=Path, metavar="DIR",
+                        help="write DIR/profile_SETUP.md per set-up and DIR/profile_summary.md "
+                        "(default: print them)")
     args = parser.parse_args(argv)
+    unknown = [s for s in args.setups if s not in SETUPS]
+    if unknown:
+        parser.error(f"SETUP: expected one of {', '.join(SETUPS)}, got {unknown[0]!r}")
     if args.top < 1:
         parser.error(f"--top: expected a positive number of rows, got {args.top}")
     if args.duration is not None and not args.duration >= 0.3:
         parser.error(f"--duration: expected at least 0.3 s (three steps), got {args.duration}")
-    text = markdown(args.setup, args.top, args.duration)
-    if args.out is None:
-        print(text, end="")
+    profiles = {s: profile(s, args.duration) for s in dict.fromkeys(args.setups)}
+    texts = {f"profile_{s}.md": detail_markdown(p, args.top) for s, p in profiles.items()}
+    texts["profile_summary.md"] = summary_markdown(profiles)
+    if args.out_dir is None:
+        print("\n".join(texts.values()), end="")
         return 0
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    partial = args.out.with_suffix(args.out.suffix + ".partial")
-    partial.write_text(text)
-    partial.replace(args.out)  # nothing half-written left at OUT
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    for name, text in texts.items():
+        _write(args.out_dir / name, text)
     return 0
 
 

@@ -11,25 +11,34 @@ def _profile(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
+def _rows(text: str, first_column: str) -> list[list[str]]:
+    table = text.split(f"| {first_column} |")[1].split("\n\n")[0]
+    return [[cell.strip() for cell in line.split("|")[1:-1]]
+            for line in table.splitlines()[2:] if line.startswith("| ")]
+
+
 def test_a_short_run_names_the_dmpc_and_sums_the_rest(tmp_path):
-    out = tmp_path / "docs" / "profile.md"
-    done = _profile("straight", "--duration", "0.5", "--top", "3", "--out", str(out))
+    done = _profile("straight", "--duration", "0.5", "--top", "3", "--out-dir", str(tmp_path))
     assert done.returncode == 0, done.stderr
-    text = out.read_text()
-    assert "4 steps" in text  # steps 1..4 of 5: not the first, not the record-only last
-    module_table = text.split("| module |")[1].split("| function |")[0]
-    rows = [line for line in module_table.splitlines() if line.startswith("| ")][1:]
-    assert len(rows) == 4 and rows[-1].split("|")[1].strip().endswith("more")
-    assert "control/dmpc.py" in module_table  # the DMPC's Python is in every step
-    shares = [float(row.split("|")[3].strip().rstrip("%")) for row in rows]
-    assert abs(sum(shares) - 100.0) < 0.5  # the rows account for the whole profiled step
-    assert not list(out.parent.glob("*.partial"))
+    detail = (tmp_path / "profile_straight.md").read_text()
+    assert "4 steps" in detail  # steps 1..4 of 5: not the first, not the record-only last
+    modules = _rows(detail, "module")
+    assert len(modules) == 4 and modules[-1][0].endswith("more")
+    assert "control/dmpc.py" in [row[0] for row in modules]  # the DMPC's Python, every step
+    assert abs(sum(float(row[2].rstrip("%")) for row in modules) - 100.0) < 0.5
+    # the summary's areas add up to the profiled sum, and our control code is in it
+    summary = _rows((tmp_path / "profile_summary.md").read_text(), "area")
+    profiled = float(summary[1][1])
+    areas = {row[0]: float(row[1].split()[0]) for row in summary[2:]}
+    assert abs(sum(areas.values()) - profiled) < 0.01 * profiled + 0.005
+    assert areas["our control code (control/, vehicles/)"] > 0.1 * profiled
+    assert not list(tmp_path.glob("*.partial"))
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path):
-    for args, field in ((("nope",), "setup"), (("straight", "--top", "0"), "--top"),
+    for args, field in ((("nope",), "SETUP"), (("straight", "--top", "0"), "--top"),
                         (("straight", "--duration", "0.1"), "--duration")):
-        done = _profile(*args, "--out", str(tmp_path / "p.md"))
+        done = _profile(*args, "--out-dir", str(tmp_path / "out"))
         assert done.returncode == 2
         assert field in done.stderr.strip().splitlines()[-1]
-    assert not (tmp_path / "p.md").exists()
+    assert not (tmp_path / "out").exists()
