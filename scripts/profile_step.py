@@ -23,6 +23,7 @@ import sys
 import tempfile
 from collections import defaultdict
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +125,7 @@ class Profile:
     blocks: dict[str, float]
     modules: dict[str, list[float]]
     functions: dict[str, list[float]]
+    when: str  # "2026-12-17 23:10 UTC, load 1.0": when the profiled run ended
 
     @property
     def total_s(self) -> float:
@@ -148,7 +150,9 @@ def profile(setup: str, duration_s: float | None = None) -> Profile:
         for table, name in ((modules, module), (functions, function)):
             table[name][0] += own
             table[name][1] += calls
-    return Profile(title, steps, step_ms, blocks, dict(modules), dict(functions))
+    when = (f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC, load "
+            f"{load_text()}")
+    return Profile(title, steps, step_ms, blocks, dict(modules), dict(functions), when)
 
 
 HEAD = ["| own time per step [ms] | share | calls per step |", "| --- | --- | --- | --- |"]
@@ -168,7 +172,7 @@ def detail_markdown(p: Profile, top: int) -> str:
         return out
 
     return "\n".join([
-        f"Profile of {p.title}: {p.steps} steps, load average {load_text()}. Unprofiled, "
+        f"Profile of {p.title}: {p.steps} steps, {p.when}. Unprofiled, "
         f"the same set-up's median step is {p.step_ms:.2f} ms (block medians: "
         + ", ".join(f"{name} {value:.2f}" for name, value in p.blocks.items())
         + f"); under the profiler the steps' own times sum to "
@@ -181,10 +185,11 @@ def summary_markdown(profiles: dict[str, Profile]) -> str:
     """One table: per area, each set-up's own time per step [ms] under the profiler (and
     its share), below the unprofiled median step and the profiled sum."""
     names = list(profiles)
-    lines = [f"Own time per step under cProfile by area, load average {load_text()} "
-             "(scripts/profile_step.py; DAQP's C solve counts in control/dmpc.py, the "
-             "function that calls it).", "",
+    lines = ["Own time per step under cProfile by area (scripts/profile_step.py; DAQP's C "
+             "solve and the numba kernels count in the function that calls them).", "",
              "| area | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names),
+             "| when, load average (1, 5, 15 min) | "
+             + " | ".join(profiles[n].when.replace(", load ", "; ") for n in names) + " |",
              "| median step, unprofiled [ms] | "
              + " | ".join(f"{profiles[n].step_ms:.2f}" for n in names) + " |",
              "| own times summed, profiled [ms] | "

@@ -28,8 +28,9 @@ def test_a_short_run_names_the_dmpc_and_sums_the_rest(tmp_path):
     assert abs(sum(float(row[2].rstrip("%")) for row in modules) - 100.0) < 0.5
     # the summary's areas add up to the profiled sum, and our control code is in it
     summary = _rows((tmp_path / "profile_summary.md").read_text(), "area")
-    profiled = float(summary[1][1])
-    areas = {row[0]: float(row[1].split()[0]) for row in summary[2:]}
+    assert summary[0][0].startswith("when") and "UTC" in summary[0][1]
+    profiled = float(summary[2][1])
+    areas = {row[0]: float(row[1].split()[0]) for row in summary[3:]}
     assert abs(sum(areas.values()) - profiled) < 0.01 * profiled + 0.005
     assert areas["our control code (control/, vehicles/)"] > 0.1 * profiled
     assert not list(tmp_path.glob("*.partial"))
