@@ -453,8 +453,9 @@ class PacketNetwork:
 
     # -- eq. 24's schedule, executed ---------------------------------------------
 
-    @property
+    @cached_property
     def _k(self) -> int:
+        """Nominal K of a data packet (fixed by the configuration)."""
         return int(m.nominal_slots(self.cfg.packet_bits, self.channel, self.cfg))
 
     def _radio_for(self, pos: np.ndarray, nv: int) -> StepRadio:
@@ -622,13 +623,31 @@ class PacketNetwork:
         return best if best is not None else (None, None)
 
     def _note_wake(self, node: str, queues, now: float) -> None:
-        """After ``_head`` found nothing at ``now``: when every queue head is made later
-        (and none is planned or held), nothing happens at the node before the first is
-        made, so the slot loop skips it until then (_wake; a new packet clears it)."""
-        heads = [q[0] for q in queues if q]
-        if heads and all(h.created_s > now and not h.plan and h.hold_until <= now
-                         for h in heads):
-            self._wake[node] = min(h.created_s for h in heads)
+        """After ``_head`` found nothing at ``now``: every queue head is made later or held
+        by the joint scheme (``hold_until``), so nothing happens at the node before the
+        first head is made or released, or expires (``_head`` drops it), and the slot loop
+        skips the node until then (_wake; a new packet clears it). Not when a head is
+        planned (the schedule sends it) or a held queue has a control copy (``_head``
+        sends those past a held head)."""
+        wake = np.inf
+        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s
+        for q in queues:
+            if not q:
+                continue
+            head = q[0]
+            if head.plan:
+                return
+            if head.hold_until > now:
+                if any(p.kind == "control" for p in q):
+                    return
+                wake = min(wake, head.hold_until)
+            if head.created_s > now:
+                wake = min(wake, head.created_s)
+            # (a margin below the deadline: a visit early does what the loop does today)
+            wake = min(wake, head.created_s + (
+                control_age if head.kind == "control" else data_age) - 1e-6)
+        if wake < np.inf:
+            self._wake[node] = wake
 
     def _transmit(self, i, hop, channel, packet, queue, slot, g, now, links, pos, speed,
                   beacon_access, active, names, k, p_sinr) -> None:

@@ -405,10 +405,32 @@ def test_a_node_whose_packets_are_made_later_is_skipped_until_then(straight_road
     early = Packet(1, "s0->rsu0", "s0", "rsu0", 8000, 0.0)
     network._enqueue("s0", early, 0.0)
     assert "s0" not in network._wake
+    # a head held by the joint scheme: left alone until it is made, released or expires
     held = Packet(2, "s1->rsu0", "s1", "rsu0", 8000, 0.05, hold_until=0.5)
     network._enqueue("s1", held, 0.0)
     network._note_wake("s1", network.queues["s1"], 0.0)
-    assert "s1" not in network._wake  # a held head: visited every slot, as before
+    assert network._wake["s1"] == 0.05  # made later: made first
+    network._wake.clear()
+    network._note_wake("s1", network.queues["s1"], 0.06)
+    assert network._wake["s1"] == 0.5  # released
+    held.hold_until = 5.0
+    network._note_wake("s1", network.queues["s1"], 0.06)
+    deadline = 0.05 + config.data.deadline_s
+    assert deadline - 1e-5 < network._wake["s1"] < deadline  # expires (_head drops it)
+    assert network._head("s1", network.queues["s1"], deadline + slot) == (None, None)
+    assert held.outcome == "dropped" and held.reason == "deadline"
+    # a planned head (the schedule sends it), or a control copy behind a held head
+    # (_head sends it past the head): visited every slot
+    for other in ({"plan": [("s2", "rsu0", 0, 7)]}, {"hold_until": 0.5}):
+        network._wake.clear()
+        head = Packet(3, "s2->rsu0", "s2", "rsu0", 8000, 0.0, **other)
+        network._enqueue("s2", head, 0.0)
+        if "hold_until" in other:
+            copy = Packet(-1, "control", "s2", "s3", 400, -5.0, kind="control")
+            network.queues["s2"][0].append(copy)  # behind the head (too old to send)
+        network._note_wake("s2", network.queues["s2"], 0.01)
+        assert "s2" not in network._wake
+        network.queues.pop("s2")
 
 
 def test_step_radio_slots_are_the_mcs_rates_slot_count(straight_road):
