@@ -33,6 +33,7 @@ kept as packet records.
 
 from __future__ import annotations
 
+from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass, field
 from functools import cache, cached_property
@@ -124,7 +125,10 @@ class StepRadio:
         self.links = links  # the step's link graph (its links' MCS are found at once)
         self._power: dict[int, tuple[list[float], list[float]]] = {}
         self._mcs: dict[tuple[int, int, int], int] = {}
-        self._choice_done: dict[tuple[int, int, int], tuple | None] = {}
+        # bits -> every link's (per-MCS success, MCS) (None: a graph without links), for
+        # the sizes whose whole graph is done (_whole_graph)
+        self._whole: dict[int, tuple | None] = {}
+        self._into_rsu: set[int] = set()  # sizes whose links into RSUs are done (prefetch)
         self._success: dict[int, np.ndarray] = {}  # bits -> every link's P (link_success)
 
     def power(self, receiver: int) -> tuple[list[float], list[float]]:
@@ -160,12 +164,14 @@ class StepRadio:
         ``receiver`` at the MCS it picks (:meth:`mcs`)."""
         return _mcs_slots(bits, self.mcs(sender, receiver, bits), self.channel.slot_s)
 
-    def prefetch(self, keys) -> None:
+    def prefetch(self, keys, queue: np.ndarray | None = None) -> None:
         """Find the MCS of every (sender, receiver, bits) of ``keys`` not known yet, on one
         array per size (the slot loop asks for a slot's attempts at once). In a small
         graph (up to ``WHOLE_GRAPH`` links) every link's is found at the first call; in a
         larger one every link into an RSU (``LinkGraph.into_rsu``) at the first attempt
-        to an RSU (data goes to RSUs)."""
+        to an RSU (data goes to RSUs): from the vehicles holding packets then when
+        ``queue`` (the packets each node holds, graph order) is given, else from every
+        vehicle (one that gets packets later in the step asks for its own links)."""
         missing: dict[int, list[tuple[int, int]]] = {}
         for sender, receiver, bits in keys:
             if (sender, receiver, bits) not in self._mcs:
@@ -173,14 +179,18 @@ class StepRadio:
         links, nv = self.links, self.nv
         for bits, pairs in missing.items():
             if links is not None and links.n_edges <= self.WHOLE_GRAPH and \
-                    (-1, -1, bits) not in self._mcs:
+                    bits not in self._whole:
                 self._whole_graph(bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]  # not links
-            elif links is not None and (-2, -2, bits) not in self._mcs and \
+            elif links is not None and bits not in self._into_rsu and \
                     any(sender < nv <= receiver for sender, receiver in pairs):
                 # a large graph: every link into an RSU at the first attempt to one
-                self._mcs[(-2, -2, bits)] = -1
-                self._links_mcs(*links.into_rsu[:2], bits)
+                self._into_rsu.add(bits)
+                vehicle, rsu = links.into_rsu[:2]
+                if queue is not None:
+                    holds = queue[vehicle] > 0
+                    vehicle, rsu = vehicle[holds], rsu[holds]
+                self._links_mcs(vehicle, rsu, bits)
                 pairs = [p for p in pairs if (*p, bits) not in self._mcs]
             if pairs:
                 src, dst = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
@@ -212,8 +222,7 @@ class StepRadio:
             return None
         if bits in self._success:
             return self._success[bits] if edges is None else self._success[bits][edges]
-        key = (-1, -1, bits)
-        choice = self._choice_done[key] if key in self._choice_done else self._whole_graph(bits)
+        choice = self._whole[bits] if bits in self._whole else self._whole_graph(bits)
         if choice is None:  # a graph without links
             return np.zeros(0)
         if edges is not None:  # P of these links only: chosen_success's, elementwise
@@ -224,9 +233,7 @@ class StepRadio:
 
     def _whole_graph(self, bits: int):
         """Every link's MCS (and the per-MCS success it was chosen on) for ``bits``."""
-        self._mcs[(-1, -1, bits)] = -1  # the whole graph is done
-        choice = self._links_mcs(self.links.src, self.links.dst, bits)
-        self._choice_done[(-1, -1, bits)] = choice
+        choice = self._whole[bits] = self._links_mcs(self.links.src, self.links.dst, bits)
         return choice
 
 
@@ -278,10 +285,12 @@ class PacketNetwork:
         self._radio: StepRadio | None = None  # this step's (StepRadio)
         # The slot loop visits only nodes that may hold packets (_holding: every node a
         # packet was queued at, dropped once found empty), in the order of ``queues``
-        # (_rank: when its entry was made); _wake: a node whose queue heads are all made
-        # later in the step is not visited before the first of them (its _head would
-        # find nothing to send and nothing to drop).
+        # (_rank: when its entry was made; _order: _holding in that order, kept sorted
+        # as nodes come and go rather than sorted every slot); _wake: a node whose queue
+        # heads are all made later in the step or held is not visited before the first
+        # of them is made or released (its _head would find nothing to send or drop).
         self._holding: set[str] = set()
+        self._order: list[str] = []
         self._rank: dict[str, int] = {}
         self._ranks = count()
         self._wake: dict[str, float] = {}
@@ -312,10 +321,19 @@ class PacketNetwork:
             return False
         packet.path.append(node)
         q.append(packet)
-        self._holding.add(node)
+        if node not in self._holding:
+            self._holding.add(node)
+            insort(self._order, node, key=self._rank.__getitem__)
         self._wake.pop(node, None)
         self._count(node, 1)
         return True
+
+    def _let_go(self, node: str) -> None:
+        """The slot loop stops visiting ``node`` (until a packet is queued at it)."""
+        if node in self._holding:
+            self._holding.discard(node)
+            del self._order[bisect_left(self._order, self._rank[node],
+                                        key=self._rank.__getitem__)]
 
     def _count(self, node: str, change: int) -> None:
         """Keep the view's own-queue entry live: a node knows its queues exactly."""
@@ -354,7 +372,7 @@ class PacketNetwork:
         # Packets held by vehicles that left the road are lost.
         self._wake = {}
         for node in [n for n in self.queues if n not in index]:
-            self._holding.discard(node)
+            self._let_go(node)
             for q in self.queues.pop(node):
                 for packet in q:
                     self._drop(packet, "no_route", t)
@@ -390,12 +408,12 @@ class PacketNetwork:
             self._land(g, now)
             attempts = self._scheduled(g, index) if self.planned else []
             scheduled = {names[a[0]] for a in attempts}
-            for node in sorted(self._holding, key=self._rank.__getitem__):
+            for node in list(self._order):
                 if wake.get(node, never) > now:
                     continue  # (a node waiting for its packets holds some)
                 queues = self.queues[node]
                 if not any(queues):
-                    self._holding.discard(node)
+                    self._let_go(node)
                     continue
                 if self.busy_until.get(node, -1) > g or node in scheduled:
                     continue
@@ -429,7 +447,7 @@ class PacketNetwork:
             if self.channel.loss_model == "sinr" and links.n_edges > self._radio.WHOLE_GRAPH:
                 # (a small graph's links all get their MCS at the first ask)
                 self._radio.prefetch([(i, hop, packet.size_bits)
-                                      for i, hop, _, packet, _ in attempts])
+                                      for i, hop, _, packet, _ in attempts], view.queue)
             for i, hop, channel, packet, _ in attempts:
                 k = self._slots(i, hop, packet, pos, nv)
                 slots_of.append(k)

@@ -376,13 +376,20 @@ def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_
             # what was asked and, at the first attempt to an RSU, every link into one
             into = {(v, z, 8000) for v, z in zip(*(a.tolist() for a in links.into_rsu[:2]),
                                                  strict=True)}
-            assert set(radio._mcs) == set(asked) | into | {(-2, -2, 8000)}
-            assert len(into) == 3
+            assert set(radio._mcs) == set(asked) | into
+            assert len(into) == 3 and radio._into_rsu == {8000}
+            # with the nodes' queues given: the links into RSUs of those holding packets
+            held = StepRadio(c, pos, 4, network.noise_dbm, links)
+            held.WHOLE_GRAPH = 0
+            held.prefetch([(1, 4, 2400)], queue=np.array([0, 0, 2, 1, 0]))
+            assert set(held._mcs) == {(1, 4, 2400), (2, 4, 2400)}
+            assert held.mcs(2, 4, 2400) == alone(2, 4, 2400)
         for bits in (2400, 8000):
             for s, r in pairs:
                 assert radio.mcs(s, r, bits) == alone(s, r, bits)
         if whole:  # the graph's links in one go, the non-link on its own
-            assert len(radio._mcs) == 2 * (links.n_edges + 2)
+            assert len(radio._mcs) == 2 * (links.n_edges + 1)
+            assert set(radio._whole) == {2400, 8000}
     assert len({alone(s, r, 8000) for s, r in pairs}) > 1  # the links' MCS differ
 
 
