@@ -398,6 +398,9 @@ class PacketNetwork:
         active: dict[int, list[int]] = {}  # access code -> senders busy on it this slot
         C = self.channel.channels
         wake, never = self._wake, -np.inf
+        # the per-node tests of the slot loop on plain locals
+        queues_of, busy_until, reserved = self.queues, self.busy_until, self.reserved
+        rsu_sends = self.relay == "platoon+rsu"
         for slot in range(self.slots):
             now = t + slot * self.channel.slot_s
             g = base + slot
@@ -411,17 +414,17 @@ class PacketNetwork:
             for node in list(self._order):
                 if wake.get(node, never) > now:
                     continue  # (a node waiting for its packets holds some)
-                queues = self.queues[node]
+                queues = queues_of[node]
                 if not any(queues):
                     self._let_go(node)
                     continue
-                if self.busy_until.get(node, -1) > g or node in scheduled:
+                if busy_until.get(node, -1) > g or node in scheduled:
                     continue
-                held_for = self.reserved.get(node)
+                held_for = reserved.get(node)
                 if held_for and any(g <= s < g + self._k for s in held_for):
                     continue  # its radio is booked by the schedule: no MAC attempt now
                 i = index.get(node)
-                if i is None or (i >= nv and self.relay != "platoon+rsu"):
+                if i is None or (i >= nv and not rsu_sends):
                     continue  # an RSU sends only relayed control messages (I2V)
                 channel, packet = self._head(node, queues, now)
                 if packet is None:
@@ -451,7 +454,7 @@ class PacketNetwork:
             for i, hop, channel, packet, _ in attempts:
                 k = self._slots(i, hop, packet, pos, nv)
                 slots_of.append(k)
-                self.busy_until[names[i]] = g + k
+                busy_until[names[i]] = g + k
                 for s in range(k):
                     if slot + s < self.slots:
                         code = (slot + s) * C + channel
@@ -545,9 +548,10 @@ class PacketNetwork:
                 if s == 0:
                     dbm, mw = radio.power(hop)
                     mcs = radio.mcs(i, hop, bits)
-                others = [n for n in active.get(code, ()) if n != i]
-                others += [b for b in beacons.get(code, ()) if b != i]
-                p *= ch.slot_success(dbm[i], float(sum(mw[n] for n in others)), noise_mw,
+                # the interference in the order the senders started: data, then beacons
+                others = [mw[n] for n in active.get(code, ()) if n != i]
+                others += [mw[b] for b in beacons.get(code, ()) if b != i]
+                p *= ch.slot_success(dbm[i], float(sum(others)), noise_mw,
                                      threshold[mcs], sensitivity[mcs])
             out.append(p)
         return out
