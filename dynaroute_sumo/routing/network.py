@@ -813,9 +813,10 @@ class PacketNetwork:
                 continue
             if cfg.arrival == "poisson":
                 count = int(self.rng.poisson(cfg.load_pps * self.dt))
+                if not count:  # (drawing no uniforms leaves the generator as it is)
+                    continue
                 times = t + self.rng.uniform(0, self.dt, count)
-                if count > 1:
-                    times = np.sort(times)
+                times = (np.sort(times) if count > 1 else times).tolist()
             else:
                 if source not in self.next_periodic:  # a random phase per source
                     self.next_periodic[source] = t + float(self.rng.uniform(0, cfg.interval_s))
