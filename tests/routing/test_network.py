@@ -488,3 +488,43 @@ def test_nearest_rsu_on_one_array_is_each_sources_own_argmin():
     got = _nearest_rsu(pos, 60, list(range(60)))
     assert got == {i: int(np.argmin(np.hypot(*(pos[60:] - pos[i]).T))) for i in range(60)}
     assert got[5] == 0 and len(set(got.values())) == 3
+
+
+def test_skipping_nodes_with_held_or_later_heads_is_visiting_them_every_slot(straight_road):
+    """The slot loop's waits (_note_wake: heads made later, held by the joint scheme until
+    a time inside or past the step, or expiring while held) give the packets, their
+    outcomes and times, and the random stream that visiting every node every slot
+    gives."""
+    config = load_scenario(straight_road, extra={
+        "data": {"enabled": True, "load_pps": 150.0, "deadline_s": 0.15},
+        "rsu": {"positions_m": [[400.0, 15.0]]}, "channel": {"channels": 2}})
+
+    def hold(view, heads):  # some heads held into the step, some past their deadline
+        for _, packet in heads:
+            if packet.id % 3:
+                packet.hold_until = view.now + (packet.id % 7) * 0.03
+
+    def run(visit_every_slot):
+        network = PacketNetwork(config, SOURCES, 3)
+        if visit_every_slot:
+            network._note_wake = lambda *args: None
+        names = SOURCES + ("r0", "r1", "rsu0")
+        for k in range(12):
+            t = 0.1 * k
+            x = np.array([0.0, -60.0, -120.0, 60.0, 120.0]) + 20.0 * t
+            pos = np.vstack([np.column_stack([x, np.zeros(5)]), [[400.0, 15.0]]])
+            vel = np.vstack([np.tile([20.0, 0.0], (5, 1)), [[0.0, 0.0]]])
+            nodes = Nodes(names, pos, vel, np.zeros(6, int), np.full(6, ""),
+                          np.zeros(6, int), 5)
+            links = build_link_graph(nodes, config.channel, 30.0)
+            access = np.random.default_rng(k).integers(0, 200, size=5)
+            network.step(t, links, access, np.zeros(6), pos, assign=hold)
+        return network
+
+    skipping, every = run(False), run(True)
+    rows = [[(p.id, p.outcome, p.reason, p.finished_s, tuple(p.path), p.retries)
+             for p in n.packets] for n in (skipping, every)]
+    assert rows[0] == rows[1]
+    assert skipping.rng.random() == every.rng.random()
+    reasons = Counter(r[2] for r in rows[0])
+    assert reasons["deadline"] > 0 and Counter(r[1] for r in rows[0])["delivered"] > 0
