@@ -376,13 +376,20 @@ def test_step_radio_mcs_of_a_whole_graph_and_of_a_slots_attempts_equal_one_link_
             # what was asked and, at the first attempt to an RSU, every link into one
             into = {(v, z, 8000) for v, z in zip(*(a.tolist() for a in links.into_rsu[:2]),
                                                  strict=True)}
-            assert set(radio._mcs) == set(asked) | into | {(-2, -2, 8000)}
-            assert len(into) == 3
+            assert set(radio._mcs) == set(asked) | into
+            assert len(into) == 3 and radio._into_rsu == {8000}
+            # with the nodes' queues given: the links into RSUs of those holding packets
+            held = StepRadio(c, pos, 4, network.noise_dbm, links)
+            held.WHOLE_GRAPH = 0
+            held.prefetch([(1, 4, 2400)], queue=np.array([0, 0, 2, 1, 0]))
+            assert set(held._mcs) == {(1, 4, 2400), (2, 4, 2400)}
+            assert held.mcs(2, 4, 2400) == alone(2, 4, 2400)
         for bits in (2400, 8000):
             for s, r in pairs:
                 assert radio.mcs(s, r, bits) == alone(s, r, bits)
         if whole:  # the graph's links in one go, the non-link on its own
-            assert len(radio._mcs) == 2 * (links.n_edges + 2)
+            assert len(radio._mcs) == 2 * (links.n_edges + 1)
+            assert set(radio._whole) == {2400, 8000}
     assert len({alone(s, r, 8000) for s, r in pairs}) > 1  # the links' MCS differ
 
 
@@ -405,10 +412,32 @@ def test_a_node_whose_packets_are_made_later_is_skipped_until_then(straight_road
     early = Packet(1, "s0->rsu0", "s0", "rsu0", 8000, 0.0)
     network._enqueue("s0", early, 0.0)
     assert "s0" not in network._wake
+    # a head held by the joint scheme: left alone until it is made, released or expires
     held = Packet(2, "s1->rsu0", "s1", "rsu0", 8000, 0.05, hold_until=0.5)
     network._enqueue("s1", held, 0.0)
     network._note_wake("s1", network.queues["s1"], 0.0)
-    assert "s1" not in network._wake  # a held head: visited every slot, as before
+    assert network._wake["s1"] == 0.05  # made later: made first
+    network._wake.clear()
+    network._note_wake("s1", network.queues["s1"], 0.06)
+    assert network._wake["s1"] == 0.5  # released
+    held.hold_until = 5.0
+    network._note_wake("s1", network.queues["s1"], 0.06)
+    deadline = 0.05 + config.data.deadline_s
+    assert deadline - 1e-5 < network._wake["s1"] < deadline  # expires (_head drops it)
+    assert network._head("s1", network.queues["s1"], deadline + slot) == (None, None)
+    assert held.outcome == "dropped" and held.reason == "deadline"
+    # a planned head (the schedule sends it), or a control copy behind a held head
+    # (_head sends it past the head): visited every slot
+    for other in ({"plan": [("s2", "rsu0", 0, 7)]}, {"hold_until": 0.5}):
+        network._wake.clear()
+        head = Packet(3, "s2->rsu0", "s2", "rsu0", 8000, 0.0, **other)
+        network._enqueue("s2", head, 0.0)
+        if "hold_until" in other:
+            copy = Packet(-1, "control", "s2", "s3", 400, -5.0, kind="control")
+            network.queues["s2"][0].append(copy)  # behind the head (too old to send)
+        network._note_wake("s2", network.queues["s2"], 0.01)
+        assert "s2" not in network._wake
+        network.queues.pop("s2")
 
 
 def test_step_radio_slots_are_the_mcs_rates_slot_count(straight_road):
@@ -459,3 +488,43 @@ def test_nearest_rsu_on_one_array_is_each_sources_own_argmin():
     got = _nearest_rsu(pos, 60, list(range(60)))
     assert got == {i: int(np.argmin(np.hypot(*(pos[60:] - pos[i]).T))) for i in range(60)}
     assert got[5] == 0 and len(set(got.values())) == 3
+
+
+def test_skipping_nodes_with_held_or_later_heads_is_visiting_them_every_slot(straight_road):
+    """The slot loop's waits (_note_wake: heads made later, held by the joint scheme until
+    a time inside or past the step, or expiring while held) give the packets, their
+    outcomes and times, and the random stream that visiting every node every slot
+    gives."""
+    config = load_scenario(straight_road, extra={
+        "data": {"enabled": True, "load_pps": 150.0, "deadline_s": 0.15},
+        "rsu": {"positions_m": [[400.0, 15.0]]}, "channel": {"channels": 2}})
+
+    def hold(view, heads):  # some heads held into the step, some past their deadline
+        for _, packet in heads:
+            if packet.id % 3:
+                packet.hold_until = view.now + (packet.id % 7) * 0.03
+
+    def run(visit_every_slot):
+        network = PacketNetwork(config, SOURCES, 3)
+        if visit_every_slot:
+            network._note_wake = lambda *args: None
+        names = SOURCES + ("r0", "r1", "rsu0")
+        for k in range(12):
+            t = 0.1 * k
+            x = np.array([0.0, -60.0, -120.0, 60.0, 120.0]) + 20.0 * t
+            pos = np.vstack([np.column_stack([x, np.zeros(5)]), [[400.0, 15.0]]])
+            vel = np.vstack([np.tile([20.0, 0.0], (5, 1)), [[0.0, 0.0]]])
+            nodes = Nodes(names, pos, vel, np.zeros(6, int), np.full(6, ""),
+                          np.zeros(6, int), 5)
+            links = build_link_graph(nodes, config.channel, 30.0)
+            access = np.random.default_rng(k).integers(0, 200, size=5)
+            network.step(t, links, access, np.zeros(6), pos, assign=hold)
+        return network
+
+    skipping, every = run(False), run(True)
+    rows = [[(p.id, p.outcome, p.reason, p.finished_s, tuple(p.path), p.retries)
+             for p in n.packets] for n in (skipping, every)]
+    assert rows[0] == rows[1]
+    assert skipping.rng.random() == every.rng.random()
+    reasons = Counter(r[2] for r in rows[0])
+    assert reasons["deadline"] > 0 and Counter(r[1] for r in rows[0])["delivered"] > 0
