@@ -30,6 +30,7 @@ import time
 t0 = time.perf_counter()
 from pathlib import Path
 from dynaroute_sumo.config import load_scenario
+from dynaroute_sumo.control import compiled_kernels
 from dynaroute_sumo.control.dmpc import DmpcController
 from dynaroute_sumo.comm.beacons import Inbox
 from dynaroute_sumo.vehicles.platoon import Roster
@@ -41,7 +42,8 @@ n = len(roster.ids)
 states = VehicleStates(t=0.0, s=roster.depart_pos, x=roster.depart_pos, y=np.zeros(n),
                        speed=roster.depart_speed, accel=np.zeros(n), heading=np.zeros(n),
                        lane=roster.depart_lane)
-DmpcController(config).step(states, roster.topology, Inbox.from_states(states, 50))
+kernels = compiled_kernels(config)
+DmpcController(config, kernels).step(states, roster.topology, Inbox.from_states(states, 50))
 print(time.perf_counter() - t0)
 """
 

@@ -32,23 +32,47 @@ CONTROLLERS: dict[str, Callable[[ScenarioConfig], Controller]] = {
 }
 
 
-def make_controller(config: ScenarioConfig, source: str = "config") -> Controller:
+def compiled_kernels(config: ScenarioConfig, source: str = "config"):
+    """The numba kernels of ``controller.dmpc.compiled`` (the module ``dmpc_kernels``, the
+    profile leader's kernel included), or None when the field is off: a run resolves them
+    once in its set-up and passes them to the DMPC, the leader and the loop's blocks. A
+    ConfigError naming the field when numba (the optional extra ``compiled``) is missing."""
+    if not config.controller.dmpc.compiled:
+        return None
+    try:
+        import numba  # noqa: F401  (pip install -e '.[compiled]')
+    except ImportError as exc:
+        raise ConfigError(source, "controller.dmpc.compiled",
+                          f"true needs numba, which did not import ({exc}): install it with "
+                          "pip install -e '.[compiled]', or set the field false") from None
+    from dynaroute_sumo.control import dmpc_kernels
+
+    return dmpc_kernels
+
+
+def make_controller(config: ScenarioConfig, source: str = "config",
+                    kernels=None) -> Controller:
     """The controller named by ``controller.name``, or a ConfigError naming the choices;
-    when platoons name their own (``[platoons.<id>] controller``), a MixedController."""
+    when platoons name their own (``[platoons.<id>] controller``), a MixedController.
+    ``kernels``: :func:`compiled_kernels`' result for the DMPC (None: numpy)."""
     name = config.controller.name
     if name not in CONTROLLERS:
         raise ConfigError(source, "controller.name",
                           f"expected one of {', '.join(CONTROLLERS)}, got {name!r}")
+
+    def build(n: str) -> Controller:
+        return DmpcController(config, kernels) if n == "dmpc" else CONTROLLERS[n](config)
+
     by_platoon = platoon_controllers(config)
     if len(set(by_platoon.values())) == 1 and name in by_platoon.values():
-        return CONTROLLERS[name](config)
+        return build(name)
     from dynaroute_sumo.control.mixed import MixedController
     from dynaroute_sumo.vehicles.platoon import Roster
 
     roster = Roster.from_config(config)
     owner = np.array([by_platoon[p] for p in roster.platoon])
     names = dict.fromkeys(by_platoon.values())
-    return MixedController({n: CONTROLLERS[n](config) for n in names}, owner,
+    return MixedController({n: build(n) for n in names}, owner,
                            config.simulation.step_s)
 
 
@@ -57,4 +81,5 @@ def platoon_controllers(config: ScenarioConfig) -> dict[str, str]:
     return {pid: p.controller or config.controller.name for pid, p in config.platoons.items()}
 
 
-__all__ = ["CONTROLLERS", "Controller", "make_controller", "platoon_controllers"]
+__all__ = ["CONTROLLERS", "Controller", "compiled_kernels", "make_controller",
+           "platoon_controllers"]

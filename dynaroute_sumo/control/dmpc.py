@@ -178,7 +178,9 @@ class DmpcController:
 
     name = "dmpc"
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, kernels=None):
+        """``kernels``: ``control.compiled_kernels(config)`` (the numba kernels of
+        ``controller.dmpc.compiled``), None for numpy."""
         self.cfg = config.controller.dmpc
         self.safety = config.safety
         self.vehicle = config.vehicle
@@ -199,11 +201,7 @@ class DmpcController:
         self._model_cache = None
         # The set-up as numba kernels (``compiled``), for one vehicle model for all; the
         # same values as the numpy blocks they replace (dmpc_kernels)
-        self.kernels = None
-        if self.cfg.compiled and not self.heterogeneous:
-            from dynaroute_sumo.control import dmpc_kernels  # numba, only when asked for
-
-            self.kernels = dmpc_kernels
+        self.kernels = None if self.heterogeneous else kernels
         self.solvers: dict[int, BatchedQP] = {}
         # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
         # emergency-braking bound on the predecessor's speed and position (dev t_k and

@@ -23,6 +23,9 @@ import numba as nb
 import numpy as np
 from numba.core.errors import NumbaPerformanceWarning
 
+# The profile leader's kernel (in vehicles/, below control/), handed down with these
+from dynaroute_sumo.vehicles.profile_kernel import profile_plan  # noqa: F401
+
 # Gamma's rows are strided views (of the prediction matrices): numba copies them for
 # np.dot, which costs nothing at this size and changes no value; say nothing about it.
 warnings.filterwarnings("ignore", message=r"np\.dot\(\) is faster on contiguous arrays",

@@ -18,7 +18,7 @@ from dynaroute_sumo.comm.linkgraph import LinkGraph, Nodes, build_link_graph
 from dynaroute_sumo.comm.linkgraph import prepare as prepare_link_graph
 from dynaroute_sumo.comm.ns3_backend import make_beacon_exchange
 from dynaroute_sumo.config import ScenarioConfig
-from dynaroute_sumo.control import Controller, make_controller
+from dynaroute_sumo.control import Controller, compiled_kernels, make_controller
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.control.maneuver import LaneMerge
 from dynaroute_sumo.joint.scheme import SchemeRunner
@@ -90,12 +90,13 @@ class Recorder:
 
 
 def broadcast_plans(states: VehicleStates, topology: Topology, controller: Controller,
-                    config: ScenarioConfig, leader=None) -> np.ndarray:
+                    config: ScenarioConfig, leader=None, kernels=None) -> np.ndarray:
     """What every vehicle broadcasts: leaders their plan (``leader``'s, by default the
     profile's) over ``leader_plan_length`` (``leader_plan_steps`` for the prearranged
     profile, the horizon T for a leader that cannot know its future), followers the
     controller's predicted trajectory over its horizon when it has one (else constant
-    acceleration), continued at constant speed to the same length."""
+    acceleration), continued at constant speed to the same length. ``kernels``: those
+    of ``controller.dmpc.compiled`` (``compiled_kernels``), None for numpy."""
     dt = config.simulation.step_s
     length = leader_plan_length(config)
     if leader is None:
@@ -106,10 +107,8 @@ def broadcast_plans(states: VehicleStates, topology: Topology, controller: Contr
     if own is not None and len(followers):
         # every row is a follower's or a leader's: nothing to extrapolate
         plans = np.empty((len(states.s), length + 1, 3))
-        if config.controller.dmpc.compiled:  # the same values from a numba kernel
-            from dynaroute_sumo.control import dmpc_kernels
-
-            dmpc_kernels.extend_into(plans, followers, own, dt)
+        if kernels is not None:  # the same values from a numba kernel
+            kernels.extend_into(plans, followers, own, dt)
         else:
             plans[followers] = _extend(own[followers], length, dt)
     else:
@@ -134,18 +133,17 @@ def _extend(plans: np.ndarray, length: int, dt: float) -> np.ndarray:
 
 def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
                         config: ScenarioConfig, models: VehicleModels,
-                        gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                        gap: np.ndarray, kernels=None) -> tuple[np.ndarray, np.ndarray]:
     """(active behaviour, h of eq. 9) per vehicle from the true gap to its predecessor
-    (``gap``, ``gap_to_predecessor`` of this step), with each vehicle's own model.
+    (``gap``, ``gap_to_predecessor`` of this step), with each vehicle's own model;
+    ``kernels``: those of ``controller.dmpc.compiled``, None for numpy.
 
     h is NaN for leaders and for a predecessor in another lane that the
     vehicle is not changing towards (no conflict possible).
     """
-    if config.controller.dmpc.compiled:  # the same values from a numba kernel
-        from dynaroute_sumo.control import dmpc_kernels
-
+    if kernels is not None:  # the same values from a numba kernel
         sc = config.safety
-        return dmpc_kernels.barrier_diagnostics(
+        return kernels.barrier_diagnostics(
             topology.predecessor, topology.changing_lane, states.speed, states.lane, gap,
             models.a_max_mps2, inbox.t, inbox.plans, states.t, config.simulation.step_s,
             config.controller.dmpc.horizon_steps, sc.brake_mode_mps2, sc.tau1_s, sc.tau2_s,
@@ -284,11 +282,14 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     models = VehicleModels.from_config(config)  # each vehicle's own (heterogeneous platoons)
     length, lag = models.length_m, models.actuator_lag_s
     roster = Roster.from_config(config)
-    leader = make_leader(config, roster.depart_speed)
+    # ``controller.dmpc.compiled``: the numba kernels (or None), resolved once for the run
+    kernels = compiled_kernels(config, str(Path(config.directory) / "scenario.toml"))
+    leader = make_leader(config, roster.depart_speed, kernels)
     radar = Radar(config.sensors, len(roster.ids), dt, config.simulation.seed, length,
                   config.safety.predecessor_max_brake_mps2)
     front = _front_programs(config, steps)
-    controller = controller if controller is not None else make_controller(config)
+    controller = (controller if controller is not None
+                  else make_controller(config, kernels=kernels))
     merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
@@ -313,7 +314,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     wall_start = time.perf_counter()
     with SumoSession(config, roster, net, routes, backend=backend, gui=gui, log=log) as sumo:
         states, background = sumo.read_states(), sumo.read_background()
-        plans = broadcast_plans(states, roster.topology, controller, config, leader)
+        plans = broadcast_plans(states, roster.topology, controller, config, leader, kernels)
         plan_time = np.full(len(roster.ids), states.t)
         inbox = Inbox.from_plans(plans, states.t)
         desired_gap = getattr(controller, "desired_gap", None)
@@ -358,13 +359,14 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
             u = controller.step(states, topology, inbox, radar.measure(states, topology))
             led = topology.profile_driven
             u[led] = leader.acceleration(states, led)
-            plans = broadcast_plans(states, topology, controller, config, leader)
+            plans = broadcast_plans(states, topology, controller, config, leader, kernels)
             plan_time[:] = states.t
             gap_policy = (desired_gap(states, topology) if desired_gap is not None
                           else topology.spacing)
             gap = gap_to_predecessor(states.s, topology.predecessor, length)  # once, for both
             recorder.record(states, u, topology, length, gap_policy,
-                            barrier_diagnostics(states, topology, inbox, config, models, gap),
+                            barrier_diagnostics(states, topology, inbox, config, models, gap,
+                                                kernels),
                             controller, gap)
             if k == steps:
                 break

@@ -96,19 +96,19 @@ class ProfileLeader:
 
     driven_by_sumo = False
 
-    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+        """``kernels``: the numba kernels of ``controller.dmpc.compiled`` (they hold
+        ``profile_kernel.profile_plan``), None for numpy."""
         self.profile = config.leader.profile
         self.depart_speed = depart_speed
         self.dt = config.simulation.step_s
         self.length = leader_plan_length(config)
-        # ``controller.dmpc.compiled``: the plan from a numba kernel, which adds the
-        # profile's rows in numpy's order for fewer than 8 of them
+        # The plan from the numba kernel, which adds the profile's rows in numpy's order
+        # for fewer than 8 of them
         self.kernels = None
         rows = profile_rows(self.profile)
-        if config.controller.dmpc.compiled and len(rows[0]) < 8:
-            from dynaroute_sumo.vehicles import profile_kernel
-
-            self.kernels = profile_kernel
+        if kernels is not None and len(rows[0]) < 8:
+            self.kernels = kernels
             self._kernel_args = (step_offsets(self.length, self.dt), rows)
 
     def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
@@ -248,8 +248,11 @@ LEADERS = {"profile": ProfileLeader, "stochastic": StochasticLeader, "traffic": 
            "sinusoid": SinusoidLeader}
 
 
-def make_leader(config: ScenarioConfig, depart_speed: np.ndarray):
-    """The leader model of ``leader.mode`` for the roster's vehicles."""
+def make_leader(config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+    """The leader model of ``leader.mode`` for the roster's vehicles; ``kernels``: those of
+    ``controller.dmpc.compiled`` (the profile leader's plan), None for numpy."""
+    if config.leader.mode == "profile":
+        return ProfileLeader(config, depart_speed, kernels)
     return LEADERS[config.leader.mode](config, depart_speed)
 
 

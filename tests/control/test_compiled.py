@@ -55,10 +55,10 @@ def test_a_profile_of_eight_rows_or_more_keeps_the_numpy_plan():
     extra = {"controller": {"name": "dmpc", "dmpc": {"compiled": True}},
              "leader": {"profile": profile}}
     config = load_scenario(ROAD, extra=extra)
-    leader = ProfileLeader(config, np.array([20.0]))
+    leader = ProfileLeader(config, np.array([20.0]), dk)
     assert leader.kernels is None
     short = load_scenario(ROAD, extra={**extra, "leader": {"profile": profile[:7]}})
-    assert ProfileLeader(short, np.array([20.0])).kernels is not None
+    assert ProfileLeader(short, np.array([20.0]), dk).kernels is not None
     states = VehicleStates(t=3.3, s=np.array([100.0]), x=np.zeros(1), y=np.zeros(1),
                            heading=np.zeros(1), speed=np.array([20.0]), accel=np.zeros(1),
                            lane=np.zeros(1, dtype=int))
@@ -92,8 +92,7 @@ def test_the_barrier_diagnostics_kernel_is_the_numpy_function(seed):
     models = VehicleModels.from_config(config)
     gap = cosim.gap_to_predecessor(states.s, topology.predecessor, models.length_m)
     want = cosim.barrier_diagnostics(states, topology, inbox, config, models, gap)
-    compiled = load_scenario(ROAD, None, {"controller": {"dmpc": {"compiled": True}}})
-    got = cosim.barrier_diagnostics(states, topology, inbox, compiled, models, gap)
+    got = cosim.barrier_diagnostics(states, topology, inbox, config, models, gap, dk)
     assert same_bits(got[0], want[0]) and same_bits(got[1], want[1])
     assert seed % 3 == 0 or (want[0] > 0).any()  # the margins were exercised
 
@@ -187,16 +186,18 @@ def test_a_compiled_run_in_sumo_is_the_numpy_run_bit_for_bit(tmp_path, override)
 def test_numba_is_imported_only_when_compiled_is_asked_for():
     probe = ("import sys\nfrom pathlib import Path\n"
              "from dynaroute_sumo.config import load_scenario\n"
-             "from dynaroute_sumo.control.dmpc import DmpcController\n"
+             "from dynaroute_sumo.control import compiled_kernels, make_controller\n"
              f"road = Path({str(ROAD)!r})\n"
-             "DmpcController(load_scenario(road))\n"
+             "off = load_scenario(road)\n"
+             "print(compiled_kernels(off) is None, make_controller(off).kernels is None)\n"
              "print('numba' in sys.modules)\n"
-             "DmpcController(load_scenario(road, None, "
-             "{'controller': {'dmpc': {'compiled': True}}}))\n"
+             "on = load_scenario(road, None, {'controller': {'dmpc': {'compiled': True}}})\n"
+             "kernels = compiled_kernels(on)\n"
+             "print(make_controller(on, kernels=kernels).kernels is kernels)\n"
              "print('numba' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True,
                          text=True, timeout=600, check=True).stdout.split()
-    assert out[-2:] == ["False", "True"]
+    assert out[-5:] == ["True", "True", "False", "True", "True"]
 
 
 def test_compiled_must_be_true_or_false():
