@@ -85,6 +85,7 @@ from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
 from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
+    clip,
     lagged_acceleration,
     longitudinal_model,
     next_speed,
@@ -473,7 +474,7 @@ class DmpcController:
             ok = self._feasible(U, qp)
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
-        U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
+        U = clip(U, a_min[:, None], a_max[:, None])
         check = ok & guarded & on_radar
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
@@ -599,8 +600,7 @@ class DmpcController:
             offset = np.where(leaving, np.clip(excess, np.minimum(offset, target),
                                                np.maximum(offset, target)), offset)
         step = sc.gap_rate_mps * self.dt
-        # (np.clip's two comparisons, without its argument handling)
-        self.gap_offset[f] = offset + np.minimum(np.maximum(target - offset, -step), step)
+        self.gap_offset[f] = offset + clip(target - offset, -step, step)
 
     def _barrier_terms(self, rule, mode, raw, beyond, gap, f, states, own_v, own_a,
                        a_radar, v_p, closing, length):

@@ -48,6 +48,7 @@ import math
 import numpy as np
 
 from dynaroute_sumo.config import SafetyConfig
+from dynaroute_sumo.vehicles.dynamics import clip
 
 FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2
 MODE_NAMES = ("following", "braking", "lane_change")
@@ -194,8 +195,7 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     t_f, t_p = t1 + c / B, v_p / b
     # The closing is piecewise quadratic in t: its largest value is where the two speeds
     # are equal, at a change of phase, or where one of them stops.
-    # i holds c, the predecessor brakes (np.clip's two comparisons, without its overhead)
-    eq1 = np.minimum(np.maximum((v_p - c) / b, 0.0), t1)
+    eq1 = clip((v_p - c) / b, 0.0, t1)  # i holds c, the predecessor brakes
     if np.ndim(B) == 0:
         eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
     else:  # one brake per follower (heterogeneous platoons)
@@ -209,8 +209,8 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     # (all candidates at once: one array operation each instead of one per candidate)
     # (np.maximum is what np.clip does without an upper bound)
     t = np.stack(_same_shape(t1, eq1, np.maximum(eq2, t1), t_f, t_p))
-    tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
-    tp = np.minimum(np.maximum(t, 0.0), stop_p)
+    tt = clip(t - hold, 0.0, stop_i)
+    tp = clip(t, 0.0, stop_p)
     closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
                - (v_p * tp - 0.5 * b * tp * tp))
     best = np.zeros(v_i.shape)

@@ -26,6 +26,13 @@ def lagged_acceleration(a: np.ndarray, u: np.ndarray, dt: float, tau: float) -> 
     return u + (a - u) * np.where(tau > 0.0, decay, 0.0)
 
 
+def clip(x: np.ndarray, lower, upper) -> np.ndarray:
+    """``np.clip(x, lower, upper)`` as the two comparisons np.clip's loop makes (the same
+    values, signed zeros and NaN included) without its argument handling, which costs
+    several times the work on the loop's small arrays."""
+    return np.minimum(np.maximum(x, lower), upper)
+
+
 def next_speed(v: np.ndarray, a_next: np.ndarray, dt: float) -> np.ndarray:
     """Speed after one step at acceleration ``a_next``, never below 0 [m/s]."""
     return np.maximum(np.asarray(v, dtype=float) + np.asarray(a_next, dtype=float) * dt, 0.0)

@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynaroute_sumo.config import LeaderConfig, ScenarioConfig, VehicleConfig
+from dynaroute_sumo.vehicles.dynamics import clip
 from dynaroute_sumo.vehicles.profile import (
     leader_acceleration,
     leader_speed,
@@ -68,10 +69,8 @@ def limited_acceleration(a: np.ndarray, v: np.ndarray, vehicle: VehicleConfig,
 
 
 def _speed_limited(a: np.ndarray, v: np.ndarray, max_speed: float, dt: float) -> np.ndarray:
-    """``a`` clipped so that the speed after dt stays in [0, max_speed]: np.clip with array
-    bounds as the two comparisons its loop makes (the same bits, signed zeros and NaN
-    included, without its argument handling)."""
-    return np.minimum(np.maximum(a, -v / dt), (max_speed - v) / dt)
+    """``a`` clipped so that the speed after dt stays in [0, max_speed]."""
+    return clip(a, -v / dt, (max_speed - v) / dt)
 
 
 def integrate(s0: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:

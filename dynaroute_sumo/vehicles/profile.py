@@ -11,6 +11,8 @@ import functools
 
 import numpy as np
 
+from dynaroute_sumo.vehicles.dynamics import clip
+
 Profile = tuple[tuple[float, float, float], ...]
 
 
@@ -32,12 +34,6 @@ def profile_rows(profile: Profile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _table(profile)
 
 
-def _clip(x: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """np.clip(x, 0.0, upper) as the two comparisons np.clip's loop makes (the same
-    values), without its argument handling: several times faster on these small arrays."""
-    return np.minimum(np.maximum(x, 0.0), upper)
-
-
 def leader_acceleration(t: np.ndarray | float, profile: Profile) -> np.ndarray:
     """a_0(t) [m/s^2] at times ``t`` [s]."""
     t = np.asarray(t, dtype=float)
@@ -50,7 +46,7 @@ def leader_speed(t: np.ndarray | float, v0: float, profile: Profile) -> np.ndarr
     """v_0(t) = v0 + integral of a_0 from 0 to t [m/s], exact for the piecewise profile."""
     t = np.asarray(t, dtype=float)
     start, end, accel = profile_rows(profile)
-    elapsed = _clip(t[..., None] - start, end - start)
+    elapsed = clip(t[..., None] - start, 0.0, end - start)
     return v0 + (elapsed * accel).sum(axis=-1)
 
 
@@ -59,7 +55,7 @@ def leader_position(t: np.ndarray | float, s0: float, v0: float, profile: Profil
     t = np.asarray(t, dtype=float)
     start, end, accel = profile_rows(profile)
     duration = end - start
-    inside = _clip(t[..., None] - start, duration)
+    inside = clip(t[..., None] - start, 0.0, duration)
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     # Each row contributes a ramp while active, then a constant speed gain.
     gain = accel * (0.5 * inside**2 + duration * after)
@@ -71,7 +67,7 @@ def _position_and_speed(t: np.ndarray, profile: Profile) -> tuple[np.ndarray, np
     operations on the same values, so the same bits."""
     start, end, accel = profile_rows(profile)
     duration = end - start
-    inside = _clip(t[..., None] - start, duration)  # leader_speed's ``elapsed``
+    inside = clip(t[..., None] - start, 0.0, duration)  # leader_speed's ``elapsed``
     after = np.maximum(t[..., None] - end, 0.0)  # what np.clip does without an upper bound
     gain = accel * (0.5 * inside**2 + duration * after)
     # leader_position's ``0.0 + 0.0 * t`` is +0.0 for every finite t, and adding +0.0 is

@@ -124,20 +124,29 @@ def test_feasibility_is_the_same_with_and_without_non_finite_entries():
 SPECIAL = [0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 2.0]
 
 
-def test_profile_clip_is_numpys_bits():
+def test_the_clip_helper_is_numpys_bits_with_every_kind_of_bound():
+    """vehicles.dynamics.clip, which the profile, the leaders, the DMPC (u and the gap
+    governor) and the radar-only worst case use: np.clip's bits with a scalar lower and an
+    array upper bound (the profile's), two scalars (the governor's), rows of bounds
+    broadcast over a horizon (u's) and two arrays, on signed zeros, NaN and infinities."""
     import itertools
 
-    from dynaroute_sumo.vehicles.profile import _clip
+    from dynaroute_sumo.vehicles.dynamics import clip
 
     rng = np.random.default_rng(11)
     x = rng.normal(0.0, 10.0, 5000)
     upper = np.abs(rng.normal(0.0, 3.0, x.size))
-    assert _clip(x, upper).tobytes() == np.clip(x, 0.0, upper).tobytes()
-    # signed zeros, NaN and infinities, on either side (an array bound, as the profile's)
+    assert clip(x, 0.0, upper).tobytes() == np.clip(x, 0.0, upper).tobytes()
+    assert clip(x, -0.2, 0.2).tobytes() == np.clip(x, -0.2, 0.2).tobytes()
+    U, lo, hi = rng.normal(0.0, 3.0, (7, 20)), -rng.uniform(1, 4, 7), rng.uniform(0, 3, 7)
+    assert (clip(U, lo[:, None], hi[:, None]).tobytes()
+            == np.clip(U, lo[:, None], hi[:, None]).tobytes())
     pairs = np.array(list(itertools.product(SPECIAL, SPECIAL)))
+    triples = np.array(list(itertools.product(SPECIAL, SPECIAL, SPECIAL)))
     with np.errstate(invalid="ignore"):
-        assert (_clip(pairs[:, 0], pairs[:, 1]).tobytes()
+        assert (clip(pairs[:, 0], 0.0, pairs[:, 1]).tobytes()
                 == np.clip(pairs[:, 0], 0.0, pairs[:, 1]).tobytes())
+        assert (clip(*triples.T).tobytes() == np.clip(*triples.T).tobytes())
 
 
 def test_leader_speed_limit_is_numpys_clip_with_array_bounds():
