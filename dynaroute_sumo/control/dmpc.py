@@ -330,22 +330,8 @@ class DmpcController:
             pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
         raw = both[:nf]
         other = both[nf:]
-        previous_rule = self.rule[f].copy()
-        fast = False  # rule 2 for all, decided by the kernel, and no rule change
-        if kern is not None:
-            fast, offset = kern.plan_rule(
-                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
-                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
-                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
-        if fast:
-            rule, closing = np.zeros(nf, dtype=np.int64), np.full(nf, np.nan)
-            self.rule[:] = -1
-            self.rule[f] = RULE_PLAN
-            self.rule_steps[RULE_PLAN] += nf
-            self.gap_offset[f] = offset
-        else:
-            rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
-                                       radar.speed_bound[f])
+        rule, closing = self._rule_and_govern(f, pred, states, inbox, topology, radar, gap_c,
+                                              raw, v_pc)
         # Without a fresh plan the follower drives on the radar alone and never assumes
         # that the predecessor speeds up: constant speed, or the braking the radar sees.
         stale = rule != RULE_PLAN
@@ -353,9 +339,6 @@ class DmpcController:
             pp[stale] = _radar_prediction(v_pm[stale], a_radar[stale], T,
                                           self.dt)
         safe = rule == RULE_SAFE
-        if not fast:
-            self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
-                         radar.gap_bound[f])
         off = off.copy()
         off[:, 0] += self.gap_offset[f]
         off[:, 1] += self.gap_offset[f]
@@ -534,6 +517,37 @@ class DmpcController:
         return (self.models.actuator_lag_s[f], -self.models.a_min_mps2[f],
                 self.safety.predecessor_max_brake_mps2)
 
+    def _rule_and_govern(self, f, pred, states, inbox, topology, radar, gap_c, raw, v_pc):
+        """This step's barrier rule per follower and rule 1's worst-case closing (NaN
+        where unused), with the governor moved on (:meth:`_rule`, :meth:`_govern`); with
+        the kernels, their fast path decides when every plan is fresh and no rule changes
+        (the same values), else numpy does. ``raw``: the held predecessor plans shifted to
+        now; ``gap_c``, ``v_pc``: the radar's gap and speed lowered by its error bounds."""
+        sc, nf = self.safety, len(f)
+        gap, v_pm = radar.gap[f], radar.pred_speed[f]
+        previous_rule = self.rule[f].copy()
+        if self.kernels is not None:
+            fast, offset = self.kernels.plan_rule(
+                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
+                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
+                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
+            if fast:
+                rule = np.full(nf, RULE_PLAN, dtype=np.int64)
+                self._keep_rule(f, rule)
+                self.gap_offset[f] = offset
+                return rule, np.full(nf, np.nan)
+        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
+                                   radar.speed_bound[f])
+        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
+                     radar.gap_bound[f])
+        return rule, closing
+
+    def _keep_rule(self, f, rule) -> None:
+        """Remember each follower's rule (-1 for the others) and count the steps per rule."""
+        self.rule[:] = -1
+        self.rule[f] = rule
+        self.rule_steps += np.bincount(rule, minlength=len(BARRIER_RULES))
+
     def _rule(self, f, pred, states, inbox, gap, held, v_measured, v_p, speed_bound):
         """Each follower's barrier rule this step; ``held``: the predecessor plans it holds,
         shifted to now (row 0 is what the plan said about now); ``gap`` and ``v_p``: the
@@ -570,9 +584,7 @@ class DmpcController:
                                sc.safe_radius_m) >= 0.0
             radar[stale] = np.where(self.rule[fs] == RULE_SAFE, clear, inside)
         rule = np.where(fresh, RULE_PLAN, np.where(radar, RULE_RADAR, RULE_SAFE))
-        self.rule[:] = -1
-        self.rule[f] = rule
-        self.rule_steps += np.bincount(rule, minlength=len(BARRIER_RULES))
+        self._keep_rule(f, rule)
         return rule, closing
 
     def _govern(self, f, rule, previous_rule, gap, v_pred, spacing, bound) -> None:

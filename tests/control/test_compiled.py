@@ -144,11 +144,11 @@ def test_feasibility_kernel_matches_with_non_finite_and_violating_inputs():
 
 
 def test_the_fast_rule_path_hands_stale_plans_and_rule_changes_to_numpy():
+    """Each reason to leave the fast path alone (its values against numpy's ``_rule`` and
+    ``_govern``: the side-by-side test below)."""
     args = (np.full(3, 0.1), np.full(3, 20.0), np.full(3, 20.0), np.zeros(3),
             np.zeros(3, dtype=np.int64), np.array([0.5, -0.2, 0.0]), 2.0, 0.5, 0.5, 0.2)
-    fast, offset = dk.plan_rule(*args)
-    assert fast and same_bits(offset, np.array([0.5, -0.2, 0.0])
-                              + np.minimum(np.maximum(-np.array([0.5, -0.2, 0.0]), -0.2), 0.2))
+    assert dk.plan_rule(*args)[0]
     stale = (np.array([0.1, 0.9, 0.1]), *args[1:])  # older than plan_max_age_s
     assert not dk.plan_rule(*stale)[0]
     slower = (args[0], args[1], np.array([20.0, 10.0, 20.0]), *args[3:])  # radar disagrees
@@ -260,3 +260,73 @@ def test_the_plan_rows_kernel_is_the_numpy_rows_and_deviation_nan_included():
     assert same_bits(rows, want)
     assert same_bits(deviation, np.abs(p - (own - s[:, None])).max(axis=1))
     assert np.isnan(deviation[2]) and np.isfinite(deviation[[0, 1, 3, 4]]).all()
+
+
+def test_the_fast_rule_path_keeps_the_numpy_rules_governor_and_counts_step_by_step():
+    """A DMPC with the kernels and one without, stepped side by side on the same states
+    (the loop's own model): each step's rules, governor offsets, rule counts, inputs and
+    plans are the numpy ones (``_rule`` + ``_govern``), bit for bit, while rule 2 holds
+    for all (the kernel's fast path decides), while a follower without fresh plans is on
+    rule 1 (a large gap) or in safe mode (a small one), when fresh plans return, and when
+    the radar contradicts a young plan (the leader brakes harder than it announced)."""
+    from types import SimpleNamespace
+
+    from dynaroute_sumo.comm.beacons import constant_acceleration_plans
+    from dynaroute_sumo.vehicles.dynamics import lagged_acceleration, next_speed
+
+    from .conftest import make_states
+
+    config = load_scenario(ROAD, extra={"controller": {"name": "dmpc"},
+                                        "safety": {"plan_max_age_s": 0.3}})
+    fast_steps = []
+
+    def plan_rule(*args):
+        fast, offset = dk.plan_rule(*args)
+        fast_steps.append(fast)
+        return fast, offset
+
+    kernels = SimpleNamespace(**{k: getattr(dk, k) for k in dir(dk) if not k.startswith("_")})
+    kernels.plan_rule = plan_rule
+    numpy_ctrl, kernel_ctrl = dmpc.DmpcController(config), dmpc.DmpcController(config, kernels)
+    dt, length, lag, T = (config.simulation.step_s, config.vehicle.length_m,
+                          config.vehicle.actuator_lag_s, 20)
+    n = 5
+    topology = Topology(np.array([-1, 0, 1, 2, 3]), np.array([-1, 0, 0, 0, 0]),
+                        np.full(n, 10.0))
+    s = 500.0 - np.cumsum(np.r_[0.0, length + np.array([10.0, 30.0, 8.0, 10.0])])  # gaps
+    v, a = np.full(n, 20.0), np.zeros(n)
+    states = make_states(0.0, s, v, a)
+    inboxes = [Inbox.from_plans(constant_acceleration_plans(states, T, dt), 0.0)
+               for _ in range(2)]
+    sent, rules = None, []
+    for k in range(40):
+        states = make_states(k * dt, s, v, a)
+        # followers 2 and 3 hear nothing from step 1 until steps 16 and 24
+        heard = np.array([True, True, k >= 16, k >= 24, True])
+        if sent is not None:
+            for inbox in inboxes:
+                inbox.receive(heard[:, None] & ~np.eye(n, dtype=bool), sent,
+                              np.full(n, (k - 1) * dt))
+        before = len(fast_steps)
+        u = numpy_ctrl.step(states, topology, inboxes[0])
+        u_k = kernel_ctrl.step(states, topology, inboxes[1])
+        assert len(fast_steps) == before + 1
+        for name in ("rule", "gap_offset", "rule_steps", "plans", "deviation"):
+            assert same_bits(getattr(kernel_ctrl, name), getattr(numpy_ctrl, name)), (k, name)
+        assert same_bits(u_k, u) and kernel_ctrl.plans_contradicted == \
+            numpy_ctrl.plans_contradicted
+        rules.append(numpy_ctrl.rule[1:].copy())
+        assert not fast_steps[-1] or (numpy_ctrl.rule[1:] == dmpc.RULE_PLAN).all()
+        sent = constant_acceleration_plans(states, T, dt)
+        sent[1:] = numpy_ctrl.plans[1:]
+        a_next = lagged_acceleration(a, u, dt, lag)
+        a_next[0] = -6.0 if 30 <= k < 33 else 0.0
+        v_next = next_speed(v, a_next, dt)
+        s, a, v = s + 0.5 * dt * (v + v_next), a_next, v_next
+    rules = np.array(rules)
+    assert {dmpc.RULE_RADAR, dmpc.RULE_SAFE} <= set(rules[:, 1:3].ravel())
+    assert (rules[-1] == dmpc.RULE_PLAN).all()  # fresh plans returned to both
+    fast = np.array(fast_steps)
+    assert fast[:3].all() and not fast[5:16].any() and fast[-1]  # both ways taken
+    assert np.abs(numpy_ctrl.gap_offset).max() > 0  # the governor moved
+    assert numpy_ctrl.plans_contradicted > 0 and not fast[31]
