@@ -330,3 +330,27 @@ def test_the_fast_rule_path_keeps_the_numpy_rules_governor_and_counts_step_by_st
     assert fast[:3].all() and not fast[5:16].any() and fast[-1]  # both ways taken
     assert np.abs(numpy_ctrl.gap_offset).max() > 0  # the governor moved
     assert numpy_ctrl.plans_contradicted > 0 and not fast[31]
+
+
+def test_a_compiled_heterogeneous_run_is_the_numpy_run_bit_for_bit(tmp_path):
+    """Platoon p1 of heavier vehicles (its own length, lag and limits): the DMPC keeps
+    numpy's QP set-up, while the plan broadcast, the barrier diagnostics (each vehicle's
+    own a_max in the margins, which the braking mode exercises from 15 s on) and the
+    profile leader's plan are kernels. The two runs pass ``compare_runs.py --exact``."""
+    import pandas as pd
+
+    from dynaroute_sumo.sim.runner import execute
+
+    preset = ROOT / "sumo_scenarios" / "presets" / "heterogeneous_p1.toml"
+    folders = []
+    for compiled in (False, True):
+        config = load_scenario(ROAD, preset, {"simulation": {"duration_s": 18.0},
+                                              "controller": {"name": "dmpc",
+                                                             "dmpc": {"compiled": compiled}}})
+        folders.append(execute(config, tmp_path, f"h{int(compiled)}", plots=False)[1])
+    assert len(set(VehicleModels.from_config(config).a_max_mps2)) == 2
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_runs.py"), "--exact",
+                          *map(str, folders)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    modes = pd.read_parquet(folders[1] / "timeseries.parquet", columns=["cbf_mode"])
+    assert (modes["cbf_mode"] == "braking").any()
