@@ -322,7 +322,7 @@ class DmpcController:
         a_radar = self._radar_acceleration(f, pred, v_pm)
         kern = self.kernels
         if kern is not None:
-            both, _, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
+            both, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
                                                   self.dt, T, horizon, a_radar)
         else:
             both, age_steps = inbox.assumed_and_age(*pairs, states.t, self.dt, T)
@@ -637,12 +637,14 @@ class DmpcController:
             v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev_v, 0.0)
             pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - dev_p
             # Every pair in following mode with finite terms: both are 0 everywhere, which
-            # the arrays already hold (the two functions would check this each).
-            if not sf.all_following(mode[r, None], own_v[r] - v_plan, a_max[r, None]):
+            # the arrays already hold. Else the gradient's formulas (this is its test);
+            # the margin makes its own, on the closing speed max(dv, 0), which can pass
+            # where this one does not (a -inf term), and then gives 0.
+            dv = own_v[r] - v_plan
+            if not sf.all_following(mode[r, None], dv, a_max[r, None]):
                 margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
                                                 a_max[r, None])
-                dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
-                                                    a_max[r, None])
+                dm_dv[r] = sf.margin_gradient_terms(mode[r, None], dv, sc, a_max[r, None])
             h0[r] = sf.cbf_value(mode[r], gap[r], v_i[r], v_p[r], sc, a_max[r])
         r = rule == RULE_RADAR
         if r.any():

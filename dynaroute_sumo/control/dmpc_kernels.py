@@ -36,10 +36,10 @@ FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2  # safety's modes
 
 @nb.njit(cache=True)
 def held_plans(inbox_t, inbox_plans, receiver, sender, now, dt, length, horizon, a_radar):
-    """(the assumed plans of (receiver, sender), (2nf, T+1, 3); their ages [steps];
-    how far past each predecessor plan's end step k lies [s], (nf, T+1); the
-    predecessor plans continued with the radar's acceleration, (nf, T+1, 3)):
-    ``_assumed``, ``_beyond_plan`` and ``_continue_plans`` of the first nf pairs."""
+    """(the assumed plans of (receiver, sender), (2nf, T+1, 3); how far past each
+    predecessor plan's end step k lies [s], (nf, T+1); the predecessor plans continued
+    with the radar's acceleration, (nf, T+1, 3)): ``Inbox.assumed_and_age``'s plans,
+    ``_beyond_plan`` and ``_continue_plans`` of the first nf pairs."""
     m, last = len(receiver), inbox_plans.shape[2] - 1
     nf = len(a_radar)
     steps = np.empty(m, dtype=np.int64)
@@ -70,7 +70,7 @@ def held_plans(inbox_t, inbox_plans, receiver, sender, now, dt, length, horizon,
             pp[i, k, 0] = shifted[i, k, 0] + 0.5 * extra_v * beyond[i, k]
             pp[i, k, 1] = v_end + extra_v
             pp[i, k, 2] = a_radar[i] if beyond[i, k] > 0 else shifted[i, k, 2]
-    return shifted, steps, beyond, pp
+    return shifted, beyond, pp
 
 
 @nb.njit(cache=True)

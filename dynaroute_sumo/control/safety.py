@@ -115,6 +115,12 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
     if all_following(mode, dv, a_max):
         return np.zeros(np.broadcast(mode, dv, a_max).shape)
+    return margin_gradient_terms(mode, dv, safety, a_max)
+
+
+def margin_gradient_terms(mode: np.ndarray, dv: np.ndarray, safety: SafetyConfig, a_max):
+    """:func:`margin_speed_gradient` by its full formulas, from ``dv = v_i - v_p`` [m/s],
+    for a caller that has made ``all_following``'s test on the same values itself."""
     closing = dv > 0
     braking = closing * (safety.tau1_s + dv / a_max)
     lane = closing * (safety.tau2_s + safety.tau3_s)

@@ -293,11 +293,11 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
     merge = (LaneMerge(config.merge, roster, config.vehicle, config.safety)
              if config.merge.merging_platoon else None)
     recorder = Recorder(steps, len(roster.ids))
+    departures = len(background_departures(config, roster))  # background vehicles at t = 0
     exchange = make_beacon_exchange(config.channel, len(roster.ids), dt,
-                                    config.simulation.seed, len(roster.ids) + len(
-                                        background_departures(config, roster)) + 32)
+                                    config.simulation.seed, len(roster.ids) + departures + 32)
     rsus = np.asarray(config.rsu.positions_m, dtype=float).reshape(-1, 2)
-    prepare_link_graph(len(roster.ids) + len(background_departures(config, roster)) + len(rsus))
+    prepare_link_graph(len(roster.ids) + departures + len(rsus))
     # Relayed control messages travel as packets of the network (beacons.relay).
     relay_loss = (RelayLoss(config.channel, exchange, len(rsus), config.simulation.seed)
                   if config.beacons.relay != "none" else None)
@@ -389,7 +389,7 @@ def run(config: ScenarioConfig, net: Path, routes: Path, backend: str = "libsumo
                 progress(k + 1)
         exchange.close()
         version = sumo.version()
-        not_inserted = len(background_departures(config, roster)) - sumo.background_inserted
+        not_inserted = departures - sumo.background_inserted
     wall = time.perf_counter() - wall_start
     beacon_columns = {key: np.concatenate([b[key] for b in beacon_log]) for key in beacon_log[0]}
     stats = controller.stats() if hasattr(controller, "stats") else {}

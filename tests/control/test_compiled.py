@@ -241,10 +241,10 @@ def test_the_held_plans_kernel_is_the_numpy_gather_extension_and_continuation():
     got = dk.held_plans(inbox.t, inbox.plans, receiver, sender, 3.0, dt, T, horizon, a_radar)
     both, age = inbox.assumed_and_age(receiver, sender, 3.0, dt, T)
     beyond = ctrl._beyond_plan(age[:nf], horizon)
-    want = (both, age, beyond, dmpc._continue_plans(both[:nf].copy(), beyond, a_radar))
+    want = (both, beyond, dmpc._continue_plans(both[:nf].copy(), beyond, a_radar))
     for mine, theirs in zip(got, want, strict=True):
         assert same_bits(mine, theirs)
-    assert (beyond > 0).any() and (beyond == 0).any() and (want[3][:, :, 1] == 0.0).any()
+    assert (beyond > 0).any() and (beyond == 0).any() and (want[2][:, :, 1] == 0.0).any()
 
 
 def test_the_plan_rows_kernel_is_the_numpy_rows_and_deviation_nan_included():
