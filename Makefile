@@ -15,7 +15,7 @@ help:  ## list the targets, one line each
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,compiled]'
 	touch $(STAMP)
 
 .venv: $(STAMP)

@@ -310,7 +310,7 @@ class DmpcConfig:
         "same operations in the same order, the same results bit for bit on the CPU "
         "tested (scripts/bench_compiled.py checks it on yours); numba and scipy load only "
         "then, and the kernels compile once per machine (cached); heterogeneous platoons "
-        "keep numpy's QP set-up")
+        "keep numpy's QP set-up; needs the optional extra: pip install -e '.[compiled]'")
 
 
 @dataclass(frozen=True, kw_only=True)
