@@ -85,6 +85,7 @@ from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
 from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
+    clip,
     lagged_acceleration,
     longitudinal_model,
     next_speed,
@@ -178,7 +179,9 @@ class DmpcController:
 
     name = "dmpc"
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, kernels=None):
+        """``kernels``: ``control.compiled_kernels(config)`` (the numba kernels of
+        ``controller.dmpc.compiled``), None for numpy."""
         self.cfg = config.controller.dmpc
         self.safety = config.safety
         self.vehicle = config.vehicle
@@ -199,11 +202,7 @@ class DmpcController:
         self._model_cache = None
         # The set-up as numba kernels (``compiled``), for one vehicle model for all; the
         # same values as the numpy blocks they replace (dmpc_kernels)
-        self.kernels = None
-        if self.cfg.compiled and not self.heterogeneous:
-            from dynaroute_sumo.control import dmpc_kernels  # numba, only when asked for
-
-            self.kernels = dmpc_kernels
+        self.kernels = None if self.heterogeneous else kernels
         self.solvers: dict[int, BatchedQP] = {}
         # The horizon's times t_k = k dt, k = 1..T [s], their squares, R I, and rule 2's
         # emergency-braking bound on the predecessor's speed and position (dev t_k and
@@ -323,7 +322,7 @@ class DmpcController:
         a_radar = self._radar_acceleration(f, pred, v_pm)
         kern = self.kernels
         if kern is not None:
-            both, _, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
+            both, beyond, pp = kern.held_plans(inbox.t, inbox.plans, *pairs, states.t,
                                                   self.dt, T, horizon, a_radar)
         else:
             both, age_steps = inbox.assumed_and_age(*pairs, states.t, self.dt, T)
@@ -331,22 +330,8 @@ class DmpcController:
             pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
         raw = both[:nf]
         other = both[nf:]
-        previous_rule = self.rule[f].copy()
-        fast = False  # rule 2 for all, decided by the kernel, and no rule change
-        if kern is not None:
-            fast, offset = kern.plan_rule(
-                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
-                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
-                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
-        if fast:
-            rule, closing = np.zeros(nf, dtype=np.int64), np.full(nf, np.nan)
-            self.rule[:] = -1
-            self.rule[f] = RULE_PLAN
-            self.rule_steps[RULE_PLAN] += nf
-            self.gap_offset[f] = offset
-        else:
-            rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
-                                       radar.speed_bound[f])
+        rule, closing = self._rule_and_govern(f, pred, states, inbox, topology, radar, gap_c,
+                                              raw, v_pc)
         # Without a fresh plan the follower drives on the radar alone and never assumes
         # that the predecessor speeds up: constant speed, or the braking the radar sees.
         stale = rule != RULE_PLAN
@@ -354,9 +339,6 @@ class DmpcController:
             pp[stale] = _radar_prediction(v_pm[stale], a_radar[stale], T,
                                           self.dt)
         safe = rule == RULE_SAFE
-        if not fast:
-            self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
-                         radar.gap_bound[f])
         off = off.copy()
         off[:, 0] += self.gap_offset[f]
         off[:, 1] += self.gap_offset[f]
@@ -475,7 +457,7 @@ class DmpcController:
             ok = self._feasible(U, qp)
         if not ok.all():
             U[~ok] = np.repeat(a_min[~ok, None], T, axis=1)  # the safe action: maximum braking
-        U = np.minimum(np.maximum(U, a_min[:, None]), a_max[:, None])
+        U = clip(U, a_min[:, None], a_max[:, None])
         check = ok & guarded & on_radar
         if check.any():
             U[check, 0] = self._exact_first_step(U[check, 0], gap_c[check], f[check],
@@ -535,6 +517,37 @@ class DmpcController:
         return (self.models.actuator_lag_s[f], -self.models.a_min_mps2[f],
                 self.safety.predecessor_max_brake_mps2)
 
+    def _rule_and_govern(self, f, pred, states, inbox, topology, radar, gap_c, raw, v_pc):
+        """This step's barrier rule per follower and rule 1's worst-case closing (NaN
+        where unused), with the governor moved on (:meth:`_rule`, :meth:`_govern`); with
+        the kernels, their fast path decides when every plan is fresh and no rule changes
+        (the same values), else numpy does. ``raw``: the held predecessor plans shifted to
+        now; ``gap_c``, ``v_pc``: the radar's gap and speed lowered by its error bounds."""
+        sc, nf = self.safety, len(f)
+        gap, v_pm = radar.gap[f], radar.pred_speed[f]
+        previous_rule = self.rule[f].copy()
+        if self.kernels is not None:
+            fast, offset = self.kernels.plan_rule(
+                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
+                previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
+                sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
+            if fast:
+                rule = np.full(nf, RULE_PLAN, dtype=np.int64)
+                self._keep_rule(f, rule)
+                self.gap_offset[f] = offset
+                return rule, np.full(nf, np.nan)
+        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
+                                   radar.speed_bound[f])
+        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
+                     radar.gap_bound[f])
+        return rule, closing
+
+    def _keep_rule(self, f, rule) -> None:
+        """Remember each follower's rule (-1 for the others) and count the steps per rule."""
+        self.rule[:] = -1
+        self.rule[f] = rule
+        self.rule_steps += np.bincount(rule, minlength=len(BARRIER_RULES))
+
     def _rule(self, f, pred, states, inbox, gap, held, v_measured, v_p, speed_bound):
         """Each follower's barrier rule this step; ``held``: the predecessor plans it holds,
         shifted to now (row 0 is what the plan said about now); ``gap`` and ``v_p``: the
@@ -571,9 +584,7 @@ class DmpcController:
                                sc.safe_radius_m) >= 0.0
             radar[stale] = np.where(self.rule[fs] == RULE_SAFE, clear, inside)
         rule = np.where(fresh, RULE_PLAN, np.where(radar, RULE_RADAR, RULE_SAFE))
-        self.rule[:] = -1
-        self.rule[f] = rule
-        self.rule_steps += np.bincount(rule, minlength=len(BARRIER_RULES))
+        self._keep_rule(f, rule)
         return rule, closing
 
     def _govern(self, f, rule, previous_rule, gap, v_pred, spacing, bound) -> None:
@@ -601,8 +612,7 @@ class DmpcController:
             offset = np.where(leaving, np.clip(excess, np.minimum(offset, target),
                                                np.maximum(offset, target)), offset)
         step = sc.gap_rate_mps * self.dt
-        # (np.clip's two comparisons, without its argument handling)
-        self.gap_offset[f] = offset + np.minimum(np.maximum(target - offset, -step), step)
+        self.gap_offset[f] = offset + clip(target - offset, -step, step)
 
     def _barrier_terms(self, rule, mode, raw, beyond, gap, f, states, own_v, own_a,
                        a_radar, v_p, closing, length):
@@ -627,12 +637,14 @@ class DmpcController:
             v_plan = np.maximum(v_p[r, None] + plan[:, 1:, 1] - plan[:, :1, 1] - dev_v, 0.0)
             pred_bar[r] = front[r] + plan[:, 1:, 0] - plan[:, :1, 0] - dev_p
             # Every pair in following mode with finite terms: both are 0 everywhere, which
-            # the arrays already hold (the two functions would check this each).
-            if not sf.all_following(mode[r, None], own_v[r] - v_plan, a_max[r, None]):
+            # the arrays already hold. Else the gradient's formulas (this is its test);
+            # the margin makes its own, on the closing speed max(dv, 0), which can pass
+            # where this one does not (a -inf term), and then gives 0.
+            dv = own_v[r] - v_plan
+            if not sf.all_following(mode[r, None], dv, a_max[r, None]):
                 margin[r] = sf.clearance_margin(mode[r, None], own_v[r], v_plan, sc,
                                                 a_max[r, None])
-                dm_dv[r] = sf.margin_speed_gradient(mode[r, None], own_v[r], v_plan, sc,
-                                                    a_max[r, None])
+                dm_dv[r] = sf.margin_gradient_terms(mode[r, None], dv, sc, a_max[r, None])
             h0[r] = sf.cbf_value(mode[r], gap[r], v_i[r], v_p[r], sc, a_max[r])
         r = rule == RULE_RADAR
         if r.any():

@@ -23,6 +23,9 @@ import numba as nb
 import numpy as np
 from numba.core.errors import NumbaPerformanceWarning
 
+# The profile leader's kernel (in vehicles/, below control/), handed down with these
+from dynaroute_sumo.vehicles.profile_kernel import profile_plan  # noqa: F401
+
 # Gamma's rows are strided views (of the prediction matrices): numba copies them for
 # np.dot, which costs nothing at this size and changes no value; say nothing about it.
 warnings.filterwarnings("ignore", message=r"np\.dot\(\) is faster on contiguous arrays",
@@ -33,10 +36,10 @@ FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2  # safety's modes
 
 @nb.njit(cache=True)
 def held_plans(inbox_t, inbox_plans, receiver, sender, now, dt, length, horizon, a_radar):
-    """(the assumed plans of (receiver, sender), (2nf, T+1, 3); their ages [steps];
-    how far past each predecessor plan's end step k lies [s], (nf, T+1); the
-    predecessor plans continued with the radar's acceleration, (nf, T+1, 3)):
-    ``_assumed``, ``_beyond_plan`` and ``_continue_plans`` of the first nf pairs."""
+    """(the assumed plans of (receiver, sender), (2nf, T+1, 3); how far past each
+    predecessor plan's end step k lies [s], (nf, T+1); the predecessor plans continued
+    with the radar's acceleration, (nf, T+1, 3)): ``Inbox.assumed_and_age``'s plans,
+    ``_beyond_plan`` and ``_continue_plans`` of the first nf pairs."""
     m, last = len(receiver), inbox_plans.shape[2] - 1
     nf = len(a_radar)
     steps = np.empty(m, dtype=np.int64)
@@ -67,7 +70,7 @@ def held_plans(inbox_t, inbox_plans, receiver, sender, now, dt, length, horizon,
             pp[i, k, 0] = shifted[i, k, 0] + 0.5 * extra_v * beyond[i, k]
             pp[i, k, 1] = v_end + extra_v
             pp[i, k, 2] = a_radar[i] if beyond[i, k] > 0 else shifted[i, k, 2]
-    return shifted, steps, beyond, pp
+    return shifted, beyond, pp
 
 
 @nb.njit(cache=True)

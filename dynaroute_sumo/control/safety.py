@@ -48,6 +48,7 @@ import math
 import numpy as np
 
 from dynaroute_sumo.config import SafetyConfig
+from dynaroute_sumo.vehicles.dynamics import clip
 
 FOLLOWING, BRAKING, LANE_CHANGE = 0, 1, 2
 MODE_NAMES = ("following", "braking", "lane_change")
@@ -114,6 +115,12 @@ def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
     if all_following(mode, dv, a_max):
         return np.zeros(np.broadcast(mode, dv, a_max).shape)
+    return margin_gradient_terms(mode, dv, safety, a_max)
+
+
+def margin_gradient_terms(mode: np.ndarray, dv: np.ndarray, safety: SafetyConfig, a_max):
+    """:func:`margin_speed_gradient` by its full formulas, from ``dv = v_i - v_p`` [m/s],
+    for a caller that has made ``all_following``'s test on the same values itself."""
     closing = dv > 0
     braking = closing * (safety.tau1_s + dv / a_max)
     lane = closing * (safety.tau2_s + safety.tau3_s)
@@ -194,8 +201,7 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     t_f, t_p = t1 + c / B, v_p / b
     # The closing is piecewise quadratic in t: its largest value is where the two speeds
     # are equal, at a change of phase, or where one of them stops.
-    # i holds c, the predecessor brakes (np.clip's two comparisons, without its overhead)
-    eq1 = np.minimum(np.maximum((v_p - c) / b, 0.0), t1)
+    eq1 = clip((v_p - c) / b, 0.0, t1)  # i holds c, the predecessor brakes
     if np.ndim(B) == 0:
         eq2 = ((v_p - c - B * t1) / (b - B) if b != B else t1)  # both braking
     else:  # one brake per follower (heterogeneous platoons)
@@ -209,8 +215,8 @@ def worst_case_closing(v_i, a_i, v_p, lag_s: float, follower_brake: float,
     # (all candidates at once: one array operation each instead of one per candidate)
     # (np.maximum is what np.clip does without an upper bound)
     t = np.stack(_same_shape(t1, eq1, np.maximum(eq2, t1), t_f, t_p))
-    tt = np.minimum(np.maximum(t - hold, 0.0), stop_i)
-    tp = np.minimum(np.maximum(t, 0.0), stop_p)
+    tt = clip(t - hold, 0.0, stop_i)
+    tp = clip(t, 0.0, stop_p)
     closing = ((c * np.minimum(t, hold) + (c * tt - 0.5 * B * tt * tt))
                - (v_p * tp - 0.5 * b * tp * tp))
     best = np.zeros(v_i.shape)

@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynaroute_sumo.config import LeaderConfig, ScenarioConfig, VehicleConfig
+from dynaroute_sumo.vehicles.dynamics import clip
 from dynaroute_sumo.vehicles.profile import (
     leader_acceleration,
     leader_speed,
@@ -68,10 +69,8 @@ def limited_acceleration(a: np.ndarray, v: np.ndarray, vehicle: VehicleConfig,
 
 
 def _speed_limited(a: np.ndarray, v: np.ndarray, max_speed: float, dt: float) -> np.ndarray:
-    """``a`` clipped so that the speed after dt stays in [0, max_speed]: np.clip with array
-    bounds as the two comparisons its loop makes (the same bits, signed zeros and NaN
-    included, without its argument handling)."""
-    return np.minimum(np.maximum(a, -v / dt), (max_speed - v) / dt)
+    """``a`` clipped so that the speed after dt stays in [0, max_speed]."""
+    return clip(a, -v / dt, (max_speed - v) / dt)
 
 
 def integrate(s0: np.ndarray, v0: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
@@ -96,19 +95,19 @@ class ProfileLeader:
 
     driven_by_sumo = False
 
-    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+        """``kernels``: the numba kernels of ``controller.dmpc.compiled`` (they hold
+        ``profile_kernel.profile_plan``), None for numpy."""
         self.profile = config.leader.profile
         self.depart_speed = depart_speed
         self.dt = config.simulation.step_s
         self.length = leader_plan_length(config)
-        # ``controller.dmpc.compiled``: the plan from a numba kernel, which adds the
-        # profile's rows in numpy's order for fewer than 8 of them
+        # The plan from the numba kernel, which adds the profile's rows in numpy's order
+        # for fewer than 8 of them
         self.kernels = None
         rows = profile_rows(self.profile)
-        if config.controller.dmpc.compiled and len(rows[0]) < 8:
-            from dynaroute_sumo.vehicles import profile_kernel
-
-            self.kernels = profile_kernel
+        if kernels is not None and len(rows[0]) < 8:
+            self.kernels = kernels
             self._kernel_args = (step_offsets(self.length, self.dt), rows)
 
     def acceleration(self, states: VehicleStates, led: np.ndarray) -> np.ndarray:
@@ -248,8 +247,11 @@ LEADERS = {"profile": ProfileLeader, "stochastic": StochasticLeader, "traffic": 
            "sinusoid": SinusoidLeader}
 
 
-def make_leader(config: ScenarioConfig, depart_speed: np.ndarray):
-    """The leader model of ``leader.mode`` for the roster's vehicles."""
+def make_leader(config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+    """The leader model of ``leader.mode`` for the roster's vehicles; ``kernels``: those of
+    ``controller.dmpc.compiled`` (the profile leader's plan), None for numpy."""
+    if config.leader.mode == "profile":
+        return ProfileLeader(config, depart_speed, kernels)
     return LEADERS[config.leader.mode](config, depart_speed)
 
 

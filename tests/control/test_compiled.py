@@ -55,10 +55,10 @@ def test_a_profile_of_eight_rows_or_more_keeps_the_numpy_plan():
     extra = {"controller": {"name": "dmpc", "dmpc": {"compiled": True}},
              "leader": {"profile": profile}}
     config = load_scenario(ROAD, extra=extra)
-    leader = ProfileLeader(config, np.array([20.0]))
+    leader = ProfileLeader(config, np.array([20.0]), dk)
     assert leader.kernels is None
     short = load_scenario(ROAD, extra={**extra, "leader": {"profile": profile[:7]}})
-    assert ProfileLeader(short, np.array([20.0])).kernels is not None
+    assert ProfileLeader(short, np.array([20.0]), dk).kernels is not None
     states = VehicleStates(t=3.3, s=np.array([100.0]), x=np.zeros(1), y=np.zeros(1),
                            heading=np.zeros(1), speed=np.array([20.0]), accel=np.zeros(1),
                            lane=np.zeros(1, dtype=int))
@@ -92,8 +92,7 @@ def test_the_barrier_diagnostics_kernel_is_the_numpy_function(seed):
     models = VehicleModels.from_config(config)
     gap = cosim.gap_to_predecessor(states.s, topology.predecessor, models.length_m)
     want = cosim.barrier_diagnostics(states, topology, inbox, config, models, gap)
-    compiled = load_scenario(ROAD, None, {"controller": {"dmpc": {"compiled": True}}})
-    got = cosim.barrier_diagnostics(states, topology, inbox, compiled, models, gap)
+    got = cosim.barrier_diagnostics(states, topology, inbox, config, models, gap, dk)
     assert same_bits(got[0], want[0]) and same_bits(got[1], want[1])
     assert seed % 3 == 0 or (want[0] > 0).any()  # the margins were exercised
 
@@ -145,11 +144,11 @@ def test_feasibility_kernel_matches_with_non_finite_and_violating_inputs():
 
 
 def test_the_fast_rule_path_hands_stale_plans_and_rule_changes_to_numpy():
+    """Each reason to leave the fast path alone (its values against numpy's ``_rule`` and
+    ``_govern``: the side-by-side test below)."""
     args = (np.full(3, 0.1), np.full(3, 20.0), np.full(3, 20.0), np.zeros(3),
             np.zeros(3, dtype=np.int64), np.array([0.5, -0.2, 0.0]), 2.0, 0.5, 0.5, 0.2)
-    fast, offset = dk.plan_rule(*args)
-    assert fast and same_bits(offset, np.array([0.5, -0.2, 0.0])
-                              + np.minimum(np.maximum(-np.array([0.5, -0.2, 0.0]), -0.2), 0.2))
+    assert dk.plan_rule(*args)[0]
     stale = (np.array([0.1, 0.9, 0.1]), *args[1:])  # older than plan_max_age_s
     assert not dk.plan_rule(*stale)[0]
     slower = (args[0], args[1], np.array([20.0, 10.0, 20.0]), *args[3:])  # radar disagrees
@@ -187,16 +186,18 @@ def test_a_compiled_run_in_sumo_is_the_numpy_run_bit_for_bit(tmp_path, override)
 def test_numba_is_imported_only_when_compiled_is_asked_for():
     probe = ("import sys\nfrom pathlib import Path\n"
              "from dynaroute_sumo.config import load_scenario\n"
-             "from dynaroute_sumo.control.dmpc import DmpcController\n"
+             "from dynaroute_sumo.control import compiled_kernels, make_controller\n"
              f"road = Path({str(ROAD)!r})\n"
-             "DmpcController(load_scenario(road))\n"
+             "off = load_scenario(road)\n"
+             "print(compiled_kernels(off) is None, make_controller(off).kernels is None)\n"
              "print('numba' in sys.modules)\n"
-             "DmpcController(load_scenario(road, None, "
-             "{'controller': {'dmpc': {'compiled': True}}}))\n"
+             "on = load_scenario(road, None, {'controller': {'dmpc': {'compiled': True}}})\n"
+             "kernels = compiled_kernels(on)\n"
+             "print(make_controller(on, kernels=kernels).kernels is kernels)\n"
              "print('numba' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True,
                          text=True, timeout=600, check=True).stdout.split()
-    assert out[-2:] == ["False", "True"]
+    assert out[-5:] == ["True", "True", "False", "True", "True"]
 
 
 def test_compiled_must_be_true_or_false():
@@ -240,10 +241,10 @@ def test_the_held_plans_kernel_is_the_numpy_gather_extension_and_continuation():
     got = dk.held_plans(inbox.t, inbox.plans, receiver, sender, 3.0, dt, T, horizon, a_radar)
     both, age = inbox.assumed_and_age(receiver, sender, 3.0, dt, T)
     beyond = ctrl._beyond_plan(age[:nf], horizon)
-    want = (both, age, beyond, dmpc._continue_plans(both[:nf].copy(), beyond, a_radar))
+    want = (both, beyond, dmpc._continue_plans(both[:nf].copy(), beyond, a_radar))
     for mine, theirs in zip(got, want, strict=True):
         assert same_bits(mine, theirs)
-    assert (beyond > 0).any() and (beyond == 0).any() and (want[3][:, :, 1] == 0.0).any()
+    assert (beyond > 0).any() and (beyond == 0).any() and (want[2][:, :, 1] == 0.0).any()
 
 
 def test_the_plan_rows_kernel_is_the_numpy_rows_and_deviation_nan_included():
@@ -259,3 +260,97 @@ def test_the_plan_rows_kernel_is_the_numpy_rows_and_deviation_nan_included():
     assert same_bits(rows, want)
     assert same_bits(deviation, np.abs(p - (own - s[:, None])).max(axis=1))
     assert np.isnan(deviation[2]) and np.isfinite(deviation[[0, 1, 3, 4]]).all()
+
+
+def test_the_fast_rule_path_keeps_the_numpy_rules_governor_and_counts_step_by_step():
+    """A DMPC with the kernels and one without, stepped side by side on the same states
+    (the loop's own model): each step's rules, governor offsets, rule counts, inputs and
+    plans are the numpy ones (``_rule`` + ``_govern``), bit for bit, while rule 2 holds
+    for all (the kernel's fast path decides), while a follower without fresh plans is on
+    rule 1 (a large gap) or in safe mode (a small one), when fresh plans return, and when
+    the radar contradicts a young plan (the leader brakes harder than it announced)."""
+    from types import SimpleNamespace
+
+    from dynaroute_sumo.comm.beacons import constant_acceleration_plans
+    from dynaroute_sumo.vehicles.dynamics import lagged_acceleration, next_speed
+
+    from .conftest import make_states
+
+    config = load_scenario(ROAD, extra={"controller": {"name": "dmpc"},
+                                        "safety": {"plan_max_age_s": 0.3}})
+    fast_steps = []
+
+    def plan_rule(*args):
+        fast, offset = dk.plan_rule(*args)
+        fast_steps.append(fast)
+        return fast, offset
+
+    kernels = SimpleNamespace(**{k: getattr(dk, k) for k in dir(dk) if not k.startswith("_")})
+    kernels.plan_rule = plan_rule
+    numpy_ctrl, kernel_ctrl = dmpc.DmpcController(config), dmpc.DmpcController(config, kernels)
+    dt, length, lag, T = (config.simulation.step_s, config.vehicle.length_m,
+                          config.vehicle.actuator_lag_s, 20)
+    n = 5
+    topology = Topology(np.array([-1, 0, 1, 2, 3]), np.array([-1, 0, 0, 0, 0]),
+                        np.full(n, 10.0))
+    s = 500.0 - np.cumsum(np.r_[0.0, length + np.array([10.0, 30.0, 8.0, 10.0])])  # gaps
+    v, a = np.full(n, 20.0), np.zeros(n)
+    states = make_states(0.0, s, v, a)
+    inboxes = [Inbox.from_plans(constant_acceleration_plans(states, T, dt), 0.0)
+               for _ in range(2)]
+    sent, rules = None, []
+    for k in range(40):
+        states = make_states(k * dt, s, v, a)
+        # followers 2 and 3 hear nothing from step 1 until steps 16 and 24
+        heard = np.array([True, True, k >= 16, k >= 24, True])
+        if sent is not None:
+            for inbox in inboxes:
+                inbox.receive(heard[:, None] & ~np.eye(n, dtype=bool), sent,
+                              np.full(n, (k - 1) * dt))
+        before = len(fast_steps)
+        u = numpy_ctrl.step(states, topology, inboxes[0])
+        u_k = kernel_ctrl.step(states, topology, inboxes[1])
+        assert len(fast_steps) == before + 1
+        for name in ("rule", "gap_offset", "rule_steps", "plans", "deviation"):
+            assert same_bits(getattr(kernel_ctrl, name), getattr(numpy_ctrl, name)), (k, name)
+        assert same_bits(u_k, u) and kernel_ctrl.plans_contradicted == \
+            numpy_ctrl.plans_contradicted
+        rules.append(numpy_ctrl.rule[1:].copy())
+        assert not fast_steps[-1] or (numpy_ctrl.rule[1:] == dmpc.RULE_PLAN).all()
+        sent = constant_acceleration_plans(states, T, dt)
+        sent[1:] = numpy_ctrl.plans[1:]
+        a_next = lagged_acceleration(a, u, dt, lag)
+        a_next[0] = -6.0 if 30 <= k < 33 else 0.0
+        v_next = next_speed(v, a_next, dt)
+        s, a, v = s + 0.5 * dt * (v + v_next), a_next, v_next
+    rules = np.array(rules)
+    assert {dmpc.RULE_RADAR, dmpc.RULE_SAFE} <= set(rules[:, 1:3].ravel())
+    assert (rules[-1] == dmpc.RULE_PLAN).all()  # fresh plans returned to both
+    fast = np.array(fast_steps)
+    assert fast[:3].all() and not fast[5:16].any() and fast[-1]  # both ways taken
+    assert np.abs(numpy_ctrl.gap_offset).max() > 0  # the governor moved
+    assert numpy_ctrl.plans_contradicted > 0 and not fast[31]
+
+
+def test_a_compiled_heterogeneous_run_is_the_numpy_run_bit_for_bit(tmp_path):
+    """Platoon p1 of heavier vehicles (its own length, lag and limits): the DMPC keeps
+    numpy's QP set-up, while the plan broadcast, the barrier diagnostics (each vehicle's
+    own a_max in the margins, which the braking mode exercises from 15 s on) and the
+    profile leader's plan are kernels. The two runs pass ``compare_runs.py --exact``."""
+    import pandas as pd
+
+    from dynaroute_sumo.sim.runner import execute
+
+    preset = ROOT / "sumo_scenarios" / "presets" / "heterogeneous_p1.toml"
+    folders = []
+    for compiled in (False, True):
+        config = load_scenario(ROAD, preset, {"simulation": {"duration_s": 18.0},
+                                              "controller": {"name": "dmpc",
+                                                             "dmpc": {"compiled": compiled}}})
+        folders.append(execute(config, tmp_path, f"h{int(compiled)}", plots=False)[1])
+    assert len(set(VehicleModels.from_config(config).a_max_mps2)) == 2
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_runs.py"), "--exact",
+                          *map(str, folders)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    modes = pd.read_parquet(folders[1] / "timeseries.parquet", columns=["cbf_mode"])
+    assert (modes["cbf_mode"] == "braking").any()
