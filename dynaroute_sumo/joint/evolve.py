@@ -115,6 +115,16 @@ def _perpendicular_distance():
     return load_function("calc_perpendicular_distance")
 
 
+def prepare() -> None:
+    """Import what :class:`ArraySurvival` and :class:`ArrayNSGA3` import at their first
+    call, and look up the compiled distance (``JointOptimizer.prepare``)."""
+    from moocore import pareto_rank  # noqa: F401
+    from pymoo.algorithms.moo.nsga3 import calc_niche_count, niching  # noqa: F401
+    from pymoo.core.variable import get  # noqa: F401
+
+    _perpendicular_distance()
+
+
 def _cv(G: np.ndarray) -> np.ndarray:
     """pymoo's constraint violation of one inequality constraint per row
     (``calc_cv`` with the default config: max(0, g - 0) summed, plus the empty equality

@@ -688,6 +688,20 @@ class JointOptimizer:
                    population=j.population, algorithm=j.algorithm, j_budget=j.j_budget,
                    y_tie=j.y_tie)
 
+    def prepare(self) -> None:
+        """Import and build what a first solve would (pymoo's algorithm modules and compiled
+        functions, the reference directions: about half a second), so that a run pays for
+        it at its set-up, not inside its first step's timing. Changes no result."""
+        from pymoo.core.problem import Problem  # noqa: F401
+
+        if self.algorithm == "nsga2":
+            from pymoo.algorithms.moo.nsga2 import NSGA2  # noqa: F401
+        else:
+            from dynaroute_sumo.joint.evolve import prepare
+
+            self._nsga3()
+            prepare()
+
     def solve(self, inst: JointInstance, free_routing: bool = True, free_offsets: bool = True,
               fixed: np.ndarray | None = None) -> Decision:
         """The executed decision; variables not free keep their value in ``fixed``

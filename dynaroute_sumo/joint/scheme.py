@@ -123,6 +123,8 @@ class SchemeRunner:
         self.topology = roster.topology
         self.controller = controller
         self.optimizer = JointOptimizer.from_config(config, config.simulation.seed)
+        if self.active:  # the optimiser's imports at the run's set-up, not in its first step
+            self.optimizer.prepare()
         self.platoons = list(dict.fromkeys(roster.platoon))
         self.member = np.array([self.platoons.index(p) for p in roster.platoon], dtype=int)
         self.router = DynaRouteRouter()
