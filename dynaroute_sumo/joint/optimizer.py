@@ -185,6 +185,10 @@ def _stacked(inst: JointInstance) -> dict:
         st["c0"] = (st["wp"][:, 0] * np.sum(st["r_p"] ** 2, axis=1)
                     + st["wv"][:, 0] * np.sum(st["r_v"] ** 2, axis=1))
         st["u0"] = np.einsum("ft,fts->fs", st["g0"], st["h_inv"])  # -U*(0)
+        # one Gamma_p and Gamma_v for all followers (the controller's): the products with
+        # them take the faster layout of _by_shared (same bits)
+        st["shared"] = all(f.gp.tobytes() == fs[0].gp.tobytes()
+                           and f.gv.tobytes() == fs[0].gv.tobytes() for f in fs)
         inst.__dict__["_stacked"] = cached
     return cached
 
@@ -208,18 +212,42 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     st = _stacked(inst)
     if shift is None:
         shift = offsets_shift(offsets, inst.horizon_t)
-    dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
-    rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
-    if inst.products == "blas":
-        return _follower_response_blas(st, rp, rv, moved)
-    g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
-               + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+    if inst.products != "blas" and st["shared"]:
+        # the same values as below, in the layout (T, n, F): see _by_shared
+        idx = (slice(None), slice(None), st["platoon"])
+        rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
+        rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
+        gp, gv = st["gp"][0], st["gv"][0]
+        g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
+        g = np.ascontiguousarray(g.transpose(1, 2, 0))  # (n, F, T), as below
+    else:
+        dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
+        rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+        if inst.products == "blas":
+            return _follower_response_blas(st, rp, rv, moved)
+        g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
+                   + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
              + st["c0"]).sum(axis=1)
-    moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
+    if st["shared"]:  # = einsum("nft,fst->nfs", ..., gp) with every gp the same
+        T = U.shape[2]
+        moved[:, :, 1:] = np.einsum("mt,st->ms", (U + st["u0"]).reshape(-1, T),
+                                    st["gp"][0]).reshape(U.shape)
+    else:
+        moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
+
+
+def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """einsum("nft,fts->nfs") with one gamma (T, T) for every follower, for a in the
+    layout (T, n, F) and the result in (T, n, F): the sum over t is taken term by term in
+    t's order with the n F products of a term in numpy's inner loop (einsum's loop in the
+    (n, F, T) layout takes the same terms in the same order, 20 at a time, so the bits
+    are the same, ``tests/joint/test_optimizer.py`` checks it), about three times faster."""
+    T = a.shape[0]
+    return np.einsum("tm,ts->sm", a.reshape(T, -1), gamma).reshape(a.shape)
 
 
 def _follower_response_blas(st: dict, rp: np.ndarray, rv: np.ndarray, moved: np.ndarray

@@ -9,6 +9,7 @@ from dynaroute_sumo.config import ConfigError, load_scenario
 from dynaroute_sumo.joint.optimizer import (
     FollowerCost,
     JointInstance,
+    _stacked,
     evaluate,
     follower_response,
     offsets_shift,
@@ -45,6 +46,22 @@ def _instance(products: str) -> JointInstance:
 def _offsets(n=9):
     rng = np.random.default_rng(5)
     return rng.uniform([-3.0, -6.0, -2.5], [3.0, 6.0, 2.5], size=(n, 2, 3))
+
+
+def test_one_gamma_for_all_followers_keeps_the_general_products_bits():
+    """The controller's Gamma_p, Gamma_v are every follower's: the products take the
+    (T, n F) layout, which must give the bits of the per-follower einsums."""
+    offsets = _offsets(40)
+    fast, general = _instance("einsum"), _instance("einsum")
+    assert _stacked(fast)["shared"]
+    _stacked(general)["shared"] = False  # the per-follower einsums
+    j_f, moved_f = follower_response(fast, offsets)
+    j_g, moved_g = follower_response(general, offsets)
+    assert np.ptp(j_f) > 1.0
+    assert j_f.tobytes() == j_g.tobytes() and moved_f.tobytes() == moved_g.tobytes()
+    other = _instance("einsum")
+    other.followers[2].gp = other.followers[2].gp * (1.0 + 1e-9)
+    assert not _stacked(other)["shared"]
 
 
 def test_blas_products_give_the_einsum_model_up_to_rounding():
