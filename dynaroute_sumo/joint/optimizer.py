@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.routing import metrics as m
 
@@ -288,23 +289,39 @@ def stale_cost(wp: float, wv: float, t: np.ndarray, accel: float) -> float:
 
 def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.ndarray
               ) -> np.ndarray:
-    """Positions (n, ..., 2) of ``nodes`` (n, ...) at times t (n, ...) after the step's
-    start: constant velocity plus, for followers, the offsets' displacement."""
+    """Positions (n, k, 2) of ``nodes`` (n, k) at times t (n, k) after the step's start:
+    constant velocity plus, for followers, the offsets' displacement."""
+    return _moved(moved, *_anchor(inst, nodes, t))
+
+
+def _anchor(inst: JointInstance, nodes: np.ndarray, t: np.ndarray) -> tuple:
+    """:func:`_displace`'s part that does not read the displacement, for ``nodes`` and t
+    of shape (n, k) or, the same for every individual, (k,): the constant-velocity
+    positions and, when a follower is among the nodes, where its displacement is read
+    (row and horizon step of ``moved``, flat within an individual) and the weights of the
+    linear interpolation between that step and the next."""
     pos = inst.position[nodes] + inst.velocity[nodes] * t[..., None]
     row = inst.row[nodes]
     is_f = row >= 0
     if not is_f.any():
-        return pos
-    n, rows, width = moved.shape
+        return pos, None
+    width = len(inst.horizon_t) + 1  # moved's last axis
     u = np.minimum(np.maximum(t / inst.step_s, 0.0), width - 1 - 1e-9)
     lo = np.floor(u).astype(int)
     w = u - lo
-    # moved[individual, row, lo] by flat index (moved is C-contiguous)
-    at = (np.arange(n).reshape((-1,) + (1,) * (nodes.ndim - 1)) * rows
-          + np.where(is_f, row, 0)) * width + lo
+    return pos, (is_f, np.where(is_f, row, 0) * width + lo, 1 - w, w, inst.heading[nodes])
+
+
+def _moved(moved: np.ndarray, pos: np.ndarray, anchor: tuple | None) -> np.ndarray:
+    """The positions (n, k, 2) of an :func:`_anchor` under the displacement ``moved``."""
+    n, rows, width = moved.shape
+    if anchor is None:
+        return np.broadcast_to(pos, (n,) + pos.shape[-2:])
+    is_f, at, w_lo, w_hi, heading = anchor
+    at = np.arange(n)[:, None] * (rows * width) + at  # moved[individual, row, lo], flat
     flat = moved.reshape(-1)
-    shift = flat.take(at) * (1 - w) + flat.take(at + 1) * w
-    return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
+    shift = flat.take(at) * w_lo + flat.take(at + 1) * w_hi
+    return pos + np.where(is_f, shift, 0.0)[..., None] * heading
 
 
 def _packet_tables(inst: JointInstance) -> dict:
@@ -481,8 +498,44 @@ def _sinr_data_success(inst: JointInstance, hold, frame, channel, choice, v2i, d
                                 np.minimum(code, codes - 1)]
         interference = interference + np.where(now & (code < codes), beacons, 0.0)
         blocked = (tab["rx_slot"][g_idx[None, :], choice][..., None] == slot) & now
-    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interference,
-                              blocked)[0]
+    return _sinr_success(inst, inst.packet_bits, d, v2i, interference, blocked)
+
+
+def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked, mcs=None
+                  ) -> np.ndarray:
+    """P of :func:`metrics.sinr_hop_success` (its operations in its order, so its bits)
+    without its repeated work: every MCS's per-slot success once, for the sender's MCS
+    and the interference-free slots past the S given; at a fixed ``mcs`` (beacons) whose
+    K slots are all among the S given, none of it (those slots' factor is x ** 0 = 1)."""
+    c = inst.channel
+    if mcs is not None and ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s) \
+            > interference.shape[-1]:
+        return m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)[0]
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sinr0 = m.link_sinr_db(d, v2i, c)
+    signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
+    sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference, dtype=float))
+    if mcs is not None:  # K <= S: the product of the first K slots, none beyond
+        per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
+                                signal, ch.MCS_SENSITIVITY_DBM[mcs])
+        k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+        if blocked is not None:
+            per = np.where(blocked, 0.0, per)
+        if per.shape[-1] == 1:  # K = S = 1: the one slot
+            return per[..., 0]
+        return np.prod(np.where(np.arange(per.shape[-1]) < k, per, 1.0), axis=-1)
+    success, mcs = ch.mcs_choice(sinr0, bits, c.slot_s, noise, c.implementation_margin_db)
+    k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+    clear_slot = np.take_along_axis(success, mcs[..., None], axis=-1)[..., 0]
+    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
+                                   + c.implementation_margin_db)[..., None], signal,
+                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
+    if blocked is not None:
+        per = np.where(blocked, 0.0, per)
+    n_slots = per.shape[-1]
+    counts = np.arange(n_slots) < k[..., None]
+    beyond = np.maximum(k - n_slots, 0)
+    return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
@@ -508,17 +561,17 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, ch
     probability K / S (half-duplex, one radio).
     """
     n = moved.shape[0]
-    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    fresh = _fresh_rows(inst)
+    rows = fresh["rows"]
     out = np.ones((n, len(inst.followers)))
     if not rows:
         return out
-    me = np.array([inst.followers[r].node for r in rows])
-    pred = np.array([inst.followers[r].predecessor for r in rows])
+    me, pred = fresh["me"], fresh["pred"]
     now = hold == 0
     pos = inst.position
     activations = ((snd, now), (hop, now & ~v2i))  # the relay forwards in the step
     if inst.rule == "sinr":
-        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, me, pred)
+        direct = _sinr_beacon(inst, moved, hold, frame, channel, ok)
     else:
         direct = _paper_beacon(inst, moved, rows, me, pred, activations)
     if inst.control_paths:
@@ -576,34 +629,56 @@ def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np
     return p1 * clear + p2 * (1.0 - clear)
 
 
-def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, pred
-                 ) -> np.ndarray:
-    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`)."""
-    n, F = moved.shape[0], len(me)
-    access = inst.beacon_access
-    t = np.zeros((n, F))
-    if access is not None and len(access):
-        slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
-        t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
-    ends = _displace(inst, moved, np.broadcast_to(np.concatenate([me, pred]), (n, 2 * F)),
-                     np.concatenate([t, t], axis=1))  # (n, 2F, 2)
+def _fresh_rows(inst: JointInstance) -> dict:
+    """The followers whose predecessor's message :func:`fresh_probability` values (their
+    rows, nodes and predecessors' nodes) and, with ``beacon_access``, their beacons' slot
+    and channel, what of it does not depend on the individual (:func:`_sinr_beacon`),
+    once per instance."""
+    cached = inst.__dict__.get("_fresh")
+    if cached is not None:
+        return cached
+    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    cached = {"rows": rows}
+    if rows:
+        me = np.array([inst.followers[r].node for r in rows])
+        pred = np.array([inst.followers[r].predecessor for r in rows])
+        t = np.zeros(len(me))
+        access = inst.beacon_access
+        if access is not None and len(access):
+            slot = access[pred] // inst.channels
+            t = slot * inst.channel.slot_s
+            sender = _packet_tables(inst)["sender"]
+            cached.update(slot=slot[None, :, None], channel=(access[pred] % inst.channels)[
+                None, :, None], blocked=access[me] // inst.channels == slot,
+                sends=sender[None, :] == me[:, None], other=sender[None, :] != pred[:, None])
+        # the beacon's ends (the follower, its predecessor) at its slot
+        cached.update(me=me, pred=pred, ends=_anchor(inst, np.concatenate([me, pred]),
+                                                     np.concatenate([t, t])))
+    inst.__dict__["_fresh"] = cached
+    return cached
+
+
+def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, ok) -> np.ndarray:
+    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`;
+    the first hops' senders are the packets' senders)."""
+    geo = _fresh_rows(inst)
+    n, F = moved.shape[0], len(geo["me"])
+    ends = _moved(moved, *geo["ends"])  # (n, 2F, 2)
     d = np.hypot(*(ends[:, :F] - ends[:, F:]).transpose(2, 0, 1))
-    if access is None or not len(access):  # no slot known: the interference-free beacon
+    if "slot" not in geo:  # no slot known: the interference-free beacon
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
-    tab, K = _sinr_tables(inst), inst.frame_slots
+    tab, K, slot = _sinr_tables(inst), inst.frame_slots, geo["slot"]
     interference = np.broadcast_to(tab["beacon_f"], (n, F))
-    blocked = np.broadcast_to(access[me] // inst.channels == slot, (n, F))
+    blocked = np.broadcast_to(geo["blocked"], (n, F))
     if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
-        on = ((hold == 0) & ok)[:, None, :] & (frame[:, None, :] * K <= slot[None, :, None]) \
-            & (slot[None, :, None] < frame[:, None, :] * K + K)  # (n, F, G)
-        blocked = blocked | np.any(on & (snd[:, None, :] == me[None, :, None]), axis=2)
-        on &= (channel[:, None, :] == ch_b[None, :, None]) \
-            & (snd[:, None, :] != pred[None, :, None])
+        start = frame[:, None, :] * K
+        on = ((hold == 0) & ok)[:, None, :] & (start <= slot) & (slot < start + K)  # (n, F, G)
+        blocked = blocked | np.any(on & geo["sends"], axis=2)
+        on &= (channel[:, None, :] == geo["channel"]) & geo["other"]
         interference = interference + np.sum(on * tab["data_f"][None], axis=2)
-    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
-                              interference[..., None], blocked[..., None],
-                              mcs=inst.beacon_mcs)[0]
+    return _sinr_success(inst, inst.beacon_bits, d, False, interference[..., None],
+                         blocked[..., None], mcs=inst.beacon_mcs)
 
 
 def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
