@@ -631,9 +631,9 @@ def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np
 
 def _fresh_rows(inst: JointInstance) -> dict:
     """The followers whose predecessor's message :func:`fresh_probability` values (their
-    rows, nodes and predecessors' nodes) and, with ``beacon_access``, their beacons' slot
-    and channel, what of it does not depend on the individual (:func:`_sinr_beacon`),
-    once per instance."""
+    rows, nodes and predecessors' nodes) and, under the SINR rule, what of their beacons
+    does not depend on the individual (:func:`_sinr_beacon`: the ends at the beacons'
+    slot; with ``beacon_access`` the slot and channel), once per instance."""
     cached = inst.__dict__.get("_fresh")
     if cached is not None:
         return cached
@@ -642,6 +642,8 @@ def _fresh_rows(inst: JointInstance) -> dict:
     if rows:
         me = np.array([inst.followers[r].node for r in rows])
         pred = np.array([inst.followers[r].predecessor for r in rows])
+        cached.update(me=me, pred=pred)
+    if rows and inst.rule == "sinr":
         t = np.zeros(len(me))
         access = inst.beacon_access
         if access is not None and len(access):
@@ -652,8 +654,7 @@ def _fresh_rows(inst: JointInstance) -> dict:
                 None, :, None], blocked=access[me] // inst.channels == slot,
                 sends=sender[None, :] == me[:, None], other=sender[None, :] != pred[:, None])
         # the beacon's ends (the follower, its predecessor) at its slot
-        cached.update(me=me, pred=pred, ends=_anchor(inst, np.concatenate([me, pred]),
-                                                     np.concatenate([t, t])))
+        cached["ends"] = _anchor(inst, np.concatenate([me, pred]), np.concatenate([t, t]))
     inst.__dict__["_fresh"] = cached
     return cached
 
