@@ -89,6 +89,41 @@ def test_the_array_loop_is_pymoos_nsga3_to_the_bit(seed, generations, pop_size, 
     assert not np.array_equal(np.sort(X, axis=0), np.sort(repair(X0.copy()), axis=0))
 
 
+@pytest.mark.parametrize("seed", [0, 7])
+@pytest.mark.parametrize("generations,share", [(1, 0.2), (3, 0.5)])
+def test_a_population_the_caller_evaluated_gives_pymoos_nsga3_to_the_bit(seed, generations,
+                                                                        share):
+    """``run(evaluated=(F, G))``, the joint solve's path: X0 repaired and evaluated by the
+    caller, not by ``run``; the result is still pymoo's, which repairs and evaluates the
+    sample itself."""
+    rng = np.random.default_rng(seed + 200)
+    xl = np.array([0.0, 0.0, -1.0, -1.0, -2.0, -1.0])
+    xu = np.array([2.0, 3.0, 1.0, 1.0, 2.0, 1.0])
+    integer = np.arange(len(xl)) < 2
+    X0 = xl + rng.random((56, len(xl))) * (xu - xl)
+    want_X, want_F, want_G, problem = _pymoo(xl, xu, X0.copy(), integer, generations, seed,
+                                             56, share)
+    evaluated = []
+
+    def repair(X):
+        X[:, integer] = np.rint(X[:, integer])
+        return X
+
+    def evaluate(X):
+        evaluated.append(len(X))
+        F, g = _objectives(X, share)
+        return F, g[:, None]
+
+    X0 = repair(X0)
+    F0, G0 = _objectives(X0, share)
+    X, F, G = ArrayNSGA3(REF, 56).run(problem, X0, evaluate, repair, generations, seed,
+                                      evaluated=(F0, G0[:, None]))
+    assert evaluated == [56] * generations  # the offspring only
+    assert X.tobytes() == want_X.tobytes()
+    assert F.tobytes() == want_F.tobytes()
+    assert G.tobytes() == want_G.tobytes()
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_the_tournament_on_arrays_draws_as_pymoos_comparator(seed):
     from types import SimpleNamespace

@@ -11,6 +11,7 @@ from dynaroute_sumo.joint.optimizer import (
     JointInstance,
     JointOptimizer,
     PacketChoices,
+    _gap,
     dmpc_cost,
     evaluate,
     expected_cost,
@@ -73,6 +74,24 @@ def test_offset_shifts_by_hand():
     dp, dv = offsets_shift(np.array([[1.0, 2.0, 0.5]]), np.array([1.0, 2.0]))
     assert dp[0] == pytest.approx([1 + 2 + 0.25, 1 + 4 + 1.0])
     assert dv[0] == pytest.approx([2.5, 3.0])
+
+
+def test_gap_constraint_by_hand():
+    """G = max over platoons and the horizon of 2W + margin - (d - dp): the first follower
+    moved ahead by dp must keep safe_gap (3.2 m) of the spacing d (10 m) to its leader."""
+    inst = _edge_case()
+    offsets = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [2.0, 2.0, 0.0], [3.0, 2.0, 1.0],
+                        [0.0, 2.0, -2.5]])
+    G = evaluate(inst, np.vstack([_x(inst, [0], [0], [0], o) for o in offsets]))["G"]
+    # dp's largest over t = 0.1 .. 2.0 s: 0, 3, 2 + 2 * 2, 3 + 2 * 2 + 1 * 2^2 / 2, and
+    # 2 t - 1.25 t^2 at t = 0.8 s (inside the horizon, not at its end): 0.8
+    assert G == pytest.approx([3.2 - 10.0, 3.2 - 7.0, 3.2 - 4.0, 3.2 - 1.0, 3.2 - 9.2])
+    assert G[3] > 0 and np.all(G[[0, 1, 2, 4]] < 0)  # only the fourth is infeasible
+    # two platoons: the tighter one sets G
+    dp = np.zeros((1, 2, 3))
+    dp[0, 0] = [0.5, 1.0, -2.0]
+    dp[0, 1] = [8.0, 2.0, 0.0]
+    assert _gap(inst, dp) == pytest.approx([3.2 - 2.0])
 
 
 def test_dmpc_surrogate_is_exact_for_the_unconstrained_qp():
