@@ -213,14 +213,22 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     st = _stacked(inst)
     if shift is None:
         shift = offsets_shift(offsets, inst.horizon_t)
-    if inst.products != "blas" and st["shared"]:
+    # The einsums' result g comes in a memory layout of einsum's choosing, and the sums
+    # below (over followers: pairwise from 8 terms when contiguous, in order when not)
+    # round by it; the fast path lays g out as the einsums did for the same inputs' shapes
+    # and strides, learnt from the first such call.
+    key = (shift[0].shape, shift[0].strides, shift[1].strides, st["r_p"].strides,
+           st["r_v"].strides, st["gp"].strides, st["gv"].strides, st["platoon"].tobytes())
+    order = _G_LAYOUT.get(key) if inst.products != "blas" and st["shared"] else None
+    if order is not None:
         # the same values as below, in the layout (T, n, F): see _by_shared
         idx = (slice(None), slice(None), st["platoon"])
         rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
         rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
         gp, gv = st["gp"][0], st["gv"][0]
         g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
-        g = np.ascontiguousarray(g.transpose(1, 2, 0))  # (n, F, T), as below
+        g = np.ascontiguousarray(g.transpose(1, 2, 0).transpose(order)).transpose(
+            np.argsort(order))  # (n, F, T) in the einsums' layout
     else:
         dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
         rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
@@ -228,6 +236,11 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
             return _follower_response_blas(st, rp, rv, moved)
         g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                    + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+        order = tuple(int(a) for a in np.argsort(g.strides)[::-1])  # outermost first
+        dense = np.ascontiguousarray(g.transpose(order)).strides == \
+            tuple(g.strides[a] for a in order)
+        if st["shared"] and dense and len(_G_LAYOUT) < 64:
+            _G_LAYOUT[key] = order
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
@@ -239,6 +252,10 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     else:
         moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
+
+
+# follower_response's einsum layout of g by its inputs' shapes and strides
+_G_LAYOUT: dict[tuple, tuple[int, ...]] = {}
 
 
 def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:

@@ -20,21 +20,26 @@ T = 20
 SCENARIO = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "straight_road"
 
 
-def _instance(products: str) -> JointInstance:
-    """Two platoons: a leader and two followers each; the followers a little off their
-    targets, each differently, so that every follower's QP pieces differ."""
+def _instance(products: str, per_platoon: int = 2) -> JointInstance:
+    """Two platoons: a leader and ``per_platoon`` followers each; the followers a little
+    off their targets, each differently, so that every follower's QP pieces differ."""
     phi, gamma = prediction_matrices(*longitudinal_model(0.1, 0.5), T)
     gp, gv = gamma[:, 0, :], gamma[:, 1, :]
     rng = np.random.default_rng(3)
     followers = []
-    for k, (node, pred) in enumerate(((1, 0), (2, 1), (4, 3), (5, 4))):
-        wp, wv = 20.5 + k, 10.5 - k
+    size = per_platoon + 1
+    pairs = [(p * size + i, p * size + i - 1) for p in range(2) for i in range(1, size)]
+    for k, (node, pred) in enumerate(pairs):
+        wp, wv = 20.5 + k, 10.5 - k / per_platoon
         H = 2.0 * (np.eye(T) + wp * gp.T @ gp + wv * gv.T @ gv)
         followers.append(FollowerCost(H, np.linalg.inv(H), rng.normal(0, 0.3, T),
-                                      rng.normal(0, 0.2, T), wp, wv, gp, gv, k // 2, node,
-                                      pred))
-    pos = np.column_stack([np.array([100.0, 90.0, 80.0, 60.0, 50.0, 40.0]), np.zeros(6)])
-    return JointInstance(packets=[], position=pos, velocity=np.tile([20.0, 0.0], (6, 1)),
+                                      rng.normal(0, 0.2, T), wp, wv, gp, gv,
+                                      k // per_platoon, node, pred))
+    pos = np.column_stack([100.0 - 10.0 * np.arange(2 * size) - 10.0 * (np.arange(2 * size)
+                                                                         >= size),
+                           np.zeros(2 * size)])
+    return JointInstance(packets=[], position=pos,
+                         velocity=np.tile([20.0, 0.0], (2 * size, 1)),
                          followers=followers, n_platoons=2,
                          horizon_t=0.1 * np.arange(1, T + 1), spacing=10.0, safe_gap=3.2,
                          bounds=np.tile([[-3.0, 3.0], [-6.0, 6.0], [-2.5, 2.5]], (2, 1, 1)),
@@ -48,14 +53,27 @@ def _offsets(n=9):
     return rng.uniform([-3.0, -6.0, -2.5], [3.0, 6.0, 2.5], size=(n, 2, 3))
 
 
-def test_one_gamma_for_all_followers_keeps_the_general_products_bits():
+@pytest.mark.parametrize("per_platoon", [2, 5])  # 10 followers: J's sum over them is pairwise
+def test_one_gamma_for_all_followers_keeps_the_general_products_bits(per_platoon,
+                                                                     monkeypatch):
     """The controller's Gamma_p, Gamma_v are every follower's: the products take the
-    (T, n F) layout, which must give the bits of the per-follower einsums."""
+    (T, n F) layout, which must give the bits of the per-follower einsums, the einsums'
+    memory layout included (J sums over the followers by it)."""
+    import dynaroute_sumo.joint.optimizer as optimizer
+
+    fast_calls = []
+    by_shared = optimizer._by_shared
+    monkeypatch.setattr(optimizer, "_by_shared", lambda *a: fast_calls.append(1)
+                        or by_shared(*a))
+    monkeypatch.setattr(optimizer, "_G_LAYOUT", {})
     offsets = _offsets(40)
-    fast, general = _instance("einsum"), _instance("einsum")
+    fast, general = _instance("einsum", per_platoon), _instance("einsum", per_platoon)
     assert _stacked(fast)["shared"]
     _stacked(general)["shared"] = False  # the per-follower einsums
+    follower_response(fast, offsets)  # learns the einsums' layout
+    assert not fast_calls
     j_f, moved_f = follower_response(fast, offsets)
+    assert fast_calls  # the fast path
     j_g, moved_g = follower_response(general, offsets)
     assert np.ptp(j_f) > 1.0
     assert j_f.tobytes() == j_g.tobytes() and moved_f.tobytes() == moved_g.tobytes()
