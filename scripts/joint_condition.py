@@ -20,10 +20,10 @@ def parse(prog: str, argv: list[str], default: str) -> tuple[str, int, float]:
         seed = int(argv[1]) if len(argv) > 1 else 0
         duration = float(argv[2]) if len(argv) > 2 else 10.0
     except ValueError:
-        _fail(prog, "SEED: expected a whole number, DURATION_S: a number of seconds, got "
+        fail(prog, "SEED: expected a whole number, DURATION_S: a number of seconds, got "
               f"{' '.join(argv[1:3])!r}")
     if condition not in SCHEME_CONDITIONS:
-        _fail(prog, f"expected one of {', '.join(SCHEME_CONDITIONS)}, got {condition!r}")
+        fail(prog, f"expected one of {', '.join(SCHEME_CONDITIONS)}, got {condition!r}")
     return condition, seed, duration
 
 
@@ -37,15 +37,15 @@ def seeds_duration_conditions(prog: str, argv: list[str], default_seeds: int,
     SCHEME_CONDITIONS, nothing after them."""
     names = ["SEEDS", "DURATION_S", *([extra] if extra else []), "CONDITIONS"]
     if len(argv) > len(names):
-        _fail(prog, f"expected at most {' '.join(names)}, got {len(argv)} arguments")
+        fail(prog, f"expected at most {' '.join(names)}, got {len(argv)} arguments")
     try:
         seeds = int(argv[0]) if argv else default_seeds
         duration = float(argv[1]) if len(argv) > 1 else 10.0
     except ValueError:
-        _fail(prog, "expected SEEDS (whole number) DURATION_S (seconds), got "
+        fail(prog, "expected SEEDS (whole number) DURATION_S (seconds), got "
               f"{' '.join(argv[:2])!r}")
     if seeds < 1 or not 0 < duration < float("inf"):
-        _fail(prog, f"SEEDS must be at least 1 and DURATION_S positive, got {seeds} and "
+        fail(prog, f"SEEDS must be at least 1 and DURATION_S positive, got {seeds} and "
               f"{duration}")
     at = len(names) - 1
     conditions = argv[at].split(",") if len(argv) > at else list(default_conditions)
@@ -63,9 +63,10 @@ def config(prog: str, condition: str, seed: int, duration: float,
             fragment, deep_merge(extra, {"simulation": {"duration_s": duration,
                                                          "seed": seed}})))
     except ConfigError as err:
-        _fail(prog, str(err))
+        fail(prog, str(err))
 
 
-def _fail(prog: str, message: str) -> NoReturn:
+def fail(prog: str, message: str) -> NoReturn:
+    """One line on stderr, ``PROG: error: MESSAGE``, and exit 2 (the scripts' bad input)."""
     print(f"{prog}: error: {message}", file=sys.stderr)
     sys.exit(2)

@@ -113,9 +113,9 @@ def main(argv: list[str]) -> int:
     try:
         periods = [int(p) for p in rest[0].split(",")] if rest else [2, 3, 5]
     except ValueError:
-        joint_condition._fail(PROG, f"PERIODS: expected whole numbers like 2,3,5, got {rest[0]!r}")
+        joint_condition.fail(PROG, f"PERIODS: expected whole numbers like 2,3,5, got {rest[0]!r}")
     if any(p < 1 for p in periods):
-        joint_condition._fail(PROG, "PERIODS must be at least 1")
+        joint_condition.fail(PROG, "PERIODS must be at least 1")
     periods = sorted(set(periods) - {1})  # period 1 is the reference, run once per seed
     rows = [_run(c, s, duration, p) for c in conditions for s in range(seeds)
             for p in [1, *periods]]
