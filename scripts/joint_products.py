@@ -47,14 +47,16 @@ class _BlasProbe:
 
         def decide(runner, inst):
             twin = copy.deepcopy(runner.optimizer)
+            # copied before the einsum solve fills the instance's caches (its tables), so
+            # that the blas solve builds its own and the CPU ratio compares like with like
+            fast = copy.copy(inst)
+            fast.products = "blas"
             start = time.process_time()
             d = original(runner, inst)
             cpu = time.process_time() - start
             if d is None:
                 return d
             keep, runner.optimizer = runner.optimizer, twin
-            fast = copy.copy(inst)
-            fast.products = "blas"
             try:
                 start = time.process_time()
                 b = original(runner, fast)
