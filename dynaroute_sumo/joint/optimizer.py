@@ -449,14 +449,11 @@ def _sinr_tables(inst: JointInstance) -> dict:
     if cached is not None:
         return cached
     c, pos = inst.channel, inst.position
-    G = inst.n_packets
-    width = max((len(p.hops) for p in inst.packets), default=1)
-    hops = np.zeros((G, width), int)
-    v2i = np.zeros((G, width), bool)
-    for g, p in enumerate(inst.packets):
-        hops[g, :len(p.hops)], v2i[g, :len(p.hops)] = p.hops, p.v2i
-        hops[g, len(p.hops):] = p.hops[-1]
-    snd = np.array([p.sender for p in inst.packets], dtype=int)
+    # the candidates' receivers as _packet_tables pads them, with each packet's last
+    # candidate: the padded columns are never read (decode clips a choice to the packet's
+    # candidates)
+    tab = _packet_tables(inst)
+    hops, v2i, snd = tab["hops"], tab["v2i"], tab["sender"]
 
     def power(src, rx, rx_v2i):
         d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
