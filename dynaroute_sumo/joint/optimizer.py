@@ -784,12 +784,21 @@ class JointOptimizer:
     """NSGA-III (or NSGA-II) over routing, slots, holds and offsets, ask-and-tell,
     warm-started each step. ``free``: which parts of the decision it may change."""
 
-    def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
-                 generations: int = 1, population: int = 56, algorithm: str = "nsga3",
-                 j_budget: float = 0.1, y_tie: float = 1e-3):
-        self.max_packets, self.generations, self.population = max_packets, generations, \
-            population
-        self.algorithm, self.j_budget, self.y_tie = algorithm, j_budget, y_tie
+    # the [joint] fields the optimiser reads
+    FIELDS = ("max_packets", "generations", "population", "algorithm", "j_budget", "y_tie")
+
+    def __init__(self, config: ScenarioConfig, seed: int, **fields):
+        """The optimiser as ``config.joint`` sets it up; ``fields``: any of :attr:`FIELDS`
+        in place of its value there (studies and tests)."""
+        unknown = sorted(set(fields) - set(self.FIELDS))
+        if unknown:
+            raise TypeError(f"JointOptimizer: unknown fields {unknown}, expected some of "
+                            f"{', '.join(self.FIELDS)}")
+        j = {k: getattr(config.joint, k) for k in self.FIELDS} | fields
+        self.max_packets, self.generations, self.population = (j["max_packets"],
+                                                               j["generations"],
+                                                               j["population"])
+        self.algorithm, self.j_budget, self.y_tie = j["algorithm"], j["j_budget"], j["y_tie"]
         self.seed = seed
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
@@ -797,14 +806,10 @@ class JointOptimizer:
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
-
     @classmethod
     def from_config(cls, config: ScenarioConfig, seed: int) -> JointOptimizer:
         """The optimiser as ``[joint]`` configures it (the scheme's, and the scripts')."""
-        j = config.joint
-        return cls(config, seed, max_packets=j.max_packets, generations=j.generations,
-                   population=j.population, algorithm=j.algorithm, j_budget=j.j_budget,
-                   y_tie=j.y_tie)
+        return cls(config, seed)
 
     def prepare(self) -> None:
         """Import and build what a first solve would (pymoo's algorithm modules and compiled

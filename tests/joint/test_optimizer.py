@@ -322,6 +322,11 @@ def test_the_optimiser_from_a_config_takes_every_joint_field():
     opt = JointOptimizer.from_config(cfg, 7)
     assert (opt.max_packets, opt.generations, opt.population, opt.algorithm, opt.j_budget,
             opt.y_tie, opt.seed) == (3, 2, 20, "nsga2", 0.5, 0.01, 7)
+    # a field given takes the config's place, the others stay the config's
+    opt = JointOptimizer(cfg, 7, generations=4)
+    assert (opt.max_packets, opt.generations, opt.algorithm) == (3, 4, "nsga2")
+    with pytest.raises(TypeError, match="unknown fields \\['hold_steps'\\]"):
+        JointOptimizer(cfg, 7, hold_steps=2)
 
 
 def test_stacked_populations_keep_their_own_bits_through_blocks():
