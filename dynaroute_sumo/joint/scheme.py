@@ -139,6 +139,8 @@ class SchemeRunner:
         self.varpi_beacon = ch.varpi_linear(ch_cfg.varpi_dbm, ch_cfg.tx_power_dbm,
                                             ch_cfg.carrier_hz, ch_cfg.eta_los_db)
         self.beacon_mcs = int(ch.mcs_index(ch_cfg.beacon_rate_mbps * 1e6))
+        # the V2V reach and interference reach (the channel's, fixed for the run)
+        self.reach_v2v = sinr_limited_range(ch_cfg, 0.0)
         # per step the followers' QP Hessians are normally those of the step before, and
         # the stale costs repeat: both kept (same inputs, same bits)
         self._h: tuple[bytes, np.ndarray] | None = None
@@ -232,8 +234,8 @@ class SchemeRunner:
             n_platoons=len(self.platoons), horizon_t=dt * np.arange(1, horizon + 1),
             spacing=spacing, safe_gap=2 * config.safety.safe_radius_m + cfg.gap_margin_m,
             bounds=np.stack([lo, hi], axis=-1), success=success, beacon_success=beacon,
-            reach_v2v=sinr_limited_range(c, 0.0), reach_v2i=c.rsu_range_m,
-            interference_m=sinr_limited_range(c, 0.0), frames=max(1, _window(config) // self.k),
+            reach_v2v=self.reach_v2v, reach_v2i=c.rsu_range_m,
+            interference_m=self.reach_v2v, frames=max(1, _window(config) // self.k),
             channels=c.channels, frame_s=self.k * c.slot_s, step_s=dt,
             hold_steps=cfg.hold_steps, discount=cfg.hold_discount,
             collide=min(1.0, self.k / (slots * c.channels)),
