@@ -239,7 +239,8 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
         order = tuple(int(a) for a in np.argsort(g.strides)[::-1])  # outermost first
         dense = np.ascontiguousarray(g.transpose(order)).strides == \
             tuple(g.strides[a] for a in order)
-        if st["shared"] and dense and len(_G_LAYOUT) < 64:
+        # (an axis of length 1 has no stride of its own to copy: such shapes stay here)
+        if st["shared"] and dense and min(g.shape) > 1 and len(_G_LAYOUT) < 64:
             _G_LAYOUT[key] = order
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
