@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dynaroute_sumo.comm import channel as ch
 from dynaroute_sumo.config import ScenarioConfig
 from dynaroute_sumo.routing import metrics as m
 
@@ -185,6 +186,10 @@ def _stacked(inst: JointInstance) -> dict:
         st["c0"] = (st["wp"][:, 0] * np.sum(st["r_p"] ** 2, axis=1)
                     + st["wv"][:, 0] * np.sum(st["r_v"] ** 2, axis=1))
         st["u0"] = np.einsum("ft,fts->fs", st["g0"], st["h_inv"])  # -U*(0)
+        # one Gamma_p and Gamma_v for all followers (the controller's): the products with
+        # them take the faster layout of _by_shared (same bits)
+        st["shared"] = all(f.gp.tobytes() == fs[0].gp.tobytes()
+                           and f.gv.tobytes() == fs[0].gv.tobytes() for f in fs)
         inst.__dict__["_stacked"] = cached
     return cached
 
@@ -208,18 +213,60 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     st = _stacked(inst)
     if shift is None:
         shift = offsets_shift(offsets, inst.horizon_t)
-    dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
-    rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
-    if inst.products == "blas":
-        return _follower_response_blas(st, rp, rv, moved)
-    g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
-               + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+    # The einsums' result g comes in a memory layout of einsum's choosing, and the sums
+    # below (over followers: pairwise from 8 terms when contiguous, in order when not)
+    # round by it; the fast path lays g out as the einsums did for the same inputs' shapes
+    # and strides, learnt from the first such call.
+    key = (shift[0].shape, shift[0].strides, shift[1].strides, st["r_p"].strides,
+           st["r_v"].strides, st["gp"].strides, st["gv"].strides, st["platoon"].tobytes())
+    order = _G_LAYOUT.get(key) if inst.products != "blas" and st["shared"] else None
+    if order is not None:
+        # the same values as below, in the layout (T, n, F): see _by_shared
+        idx = (slice(None), slice(None), st["platoon"])
+        rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
+        rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
+        gp, gv = st["gp"][0], st["gv"][0]
+        g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
+        g = np.ascontiguousarray(g.transpose(1, 2, 0).transpose(order)).transpose(
+            np.argsort(order))  # (n, F, T) in the einsums' layout
+    else:
+        dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
+        rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
+        if inst.products == "blas":
+            return _follower_response_blas(st, rp, rv, moved)
+        g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
+                   + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
+        order = tuple(int(a) for a in np.argsort(g.strides)[::-1])  # outermost first
+        dense = np.ascontiguousarray(g.transpose(order)).strides == \
+            tuple(g.strides[a] for a in order)
+        # (an axis of length 1 has no stride of its own to copy: such shapes stay here)
+        if st["shared"] and dense and min(g.shape) > 1 and len(_G_LAYOUT) < 64:
+            _G_LAYOUT[key] = order
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
              + st["c0"]).sum(axis=1)
-    moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
+    if st["shared"]:  # = einsum("nft,fst->nfs", ..., gp) with every gp the same
+        T = U.shape[2]
+        moved[:, :, 1:] = np.einsum("mt,st->ms", (U + st["u0"]).reshape(-1, T),
+                                    st["gp"][0]).reshape(U.shape)
+    else:
+        moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
+
+
+# follower_response's einsum layout of g by its inputs' shapes and strides
+_G_LAYOUT: dict[tuple, tuple[int, ...]] = {}
+
+
+def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """einsum("nft,fts->nfs") with one gamma (T, T) for every follower, for a in the
+    layout (T, n, F) and the result in (T, n, F): the sum over t is taken term by term in
+    t's order with the n F products of a term in numpy's inner loop (einsum's loop in the
+    (n, F, T) layout takes the same terms in the same order, 20 at a time, so the bits
+    are the same, ``tests/joint/test_optimizer.py`` checks it), about three times faster."""
+    T = a.shape[0]
+    return np.einsum("tm,ts->sm", a.reshape(T, -1), gamma).reshape(a.shape)
 
 
 def _follower_response_blas(st: dict, rp: np.ndarray, rv: np.ndarray, moved: np.ndarray
@@ -260,23 +307,39 @@ def stale_cost(wp: float, wv: float, t: np.ndarray, accel: float) -> float:
 
 def _displace(inst: JointInstance, moved: np.ndarray, nodes: np.ndarray, t: np.ndarray
               ) -> np.ndarray:
-    """Positions (n, ..., 2) of ``nodes`` (n, ...) at times t (n, ...) after the step's
-    start: constant velocity plus, for followers, the offsets' displacement."""
+    """Positions (n, k, 2) of ``nodes`` (n, k) at times t (n, k) after the step's start:
+    constant velocity plus, for followers, the offsets' displacement."""
+    return _moved(moved, *_anchor(inst, nodes, t))
+
+
+def _anchor(inst: JointInstance, nodes: np.ndarray, t: np.ndarray) -> tuple:
+    """:func:`_displace`'s part that does not read the displacement, for ``nodes`` and t
+    of shape (n, k) or, the same for every individual, (k,): the constant-velocity
+    positions and, when a follower is among the nodes, where its displacement is read
+    (row and horizon step of ``moved``, flat within an individual) and the weights of the
+    linear interpolation between that step and the next."""
     pos = inst.position[nodes] + inst.velocity[nodes] * t[..., None]
     row = inst.row[nodes]
     is_f = row >= 0
     if not is_f.any():
-        return pos
-    n, rows, width = moved.shape
+        return pos, None
+    width = len(inst.horizon_t) + 1  # moved's last axis
     u = np.minimum(np.maximum(t / inst.step_s, 0.0), width - 1 - 1e-9)
     lo = np.floor(u).astype(int)
     w = u - lo
-    # moved[individual, row, lo] by flat index (moved is C-contiguous)
-    at = (np.arange(n).reshape((-1,) + (1,) * (nodes.ndim - 1)) * rows
-          + np.where(is_f, row, 0)) * width + lo
+    return pos, (is_f, np.where(is_f, row, 0) * width + lo, 1 - w, w, inst.heading[nodes])
+
+
+def _moved(moved: np.ndarray, pos: np.ndarray, anchor: tuple | None) -> np.ndarray:
+    """The positions (n, k, 2) of an :func:`_anchor` under the displacement ``moved``."""
+    n, rows, width = moved.shape
+    if anchor is None:
+        return np.broadcast_to(pos, (n,) + pos.shape[-2:])
+    is_f, at, w_lo, w_hi, heading = anchor
+    at = np.arange(n)[:, None] * (rows * width) + at  # moved[individual, row, lo], flat
     flat = moved.reshape(-1)
-    shift = flat.take(at) * (1 - w) + flat.take(at + 1) * w
-    return pos + np.where(is_f, shift, 0.0)[..., None] * inst.heading[nodes]
+    shift = flat.take(at) * w_lo + flat.take(at + 1) * w_hi
+    return pos + np.where(is_f, shift, 0.0)[..., None] * heading
 
 
 def _packet_tables(inst: JointInstance) -> dict:
@@ -387,14 +450,11 @@ def _sinr_tables(inst: JointInstance) -> dict:
     if cached is not None:
         return cached
     c, pos = inst.channel, inst.position
-    G = inst.n_packets
-    width = max((len(p.hops) for p in inst.packets), default=1)
-    hops = np.zeros((G, width), int)
-    v2i = np.zeros((G, width), bool)
-    for g, p in enumerate(inst.packets):
-        hops[g, :len(p.hops)], v2i[g, :len(p.hops)] = p.hops, p.v2i
-        hops[g, len(p.hops):] = p.hops[-1]
-    snd = np.array([p.sender for p in inst.packets], dtype=int)
+    # the candidates' receivers as _packet_tables pads them, with each packet's last
+    # candidate: the padded columns are never read (decode clips a choice to the packet's
+    # candidates)
+    tab = _packet_tables(inst)
+    hops, v2i, snd = tab["hops"], tab["v2i"], tab["sender"]
 
     def power(src, rx, rx_v2i):
         d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
@@ -453,8 +513,44 @@ def _sinr_data_success(inst: JointInstance, hold, frame, channel, choice, v2i, d
                                 np.minimum(code, codes - 1)]
         interference = interference + np.where(now & (code < codes), beacons, 0.0)
         blocked = (tab["rx_slot"][g_idx[None, :], choice][..., None] == slot) & now
-    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interference,
-                              blocked)[0]
+    return _sinr_success(inst, inst.packet_bits, d, v2i, interference, blocked)
+
+
+def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked, mcs=None
+                  ) -> np.ndarray:
+    """P of :func:`metrics.sinr_hop_success` (its operations in its order, so its bits)
+    without its repeated work: every MCS's per-slot success once, for the sender's MCS
+    and the interference-free slots past the S given; at a fixed ``mcs`` (beacons) whose
+    K slots are all among the S given, none of it (those slots' factor is x ** 0 = 1)."""
+    c = inst.channel
+    if mcs is not None and ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s) \
+            > interference.shape[-1]:
+        return m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)[0]
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sinr0 = m.link_sinr_db(d, v2i, c)
+    signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
+    sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference, dtype=float))
+    if mcs is not None:  # K <= S: the product of the first K slots, none beyond
+        per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
+                                signal, ch.MCS_SENSITIVITY_DBM[mcs])
+        k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+        if blocked is not None:
+            per = np.where(blocked, 0.0, per)
+        if per.shape[-1] == 1:  # K = S = 1: the one slot
+            return per[..., 0]
+        return np.prod(np.where(np.arange(per.shape[-1]) < k, per, 1.0), axis=-1)
+    success, mcs = ch.mcs_choice(sinr0, bits, c.slot_s, noise, c.implementation_margin_db)
+    k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+    clear_slot = np.take_along_axis(success, mcs[..., None], axis=-1)[..., 0]
+    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
+                                   + c.implementation_margin_db)[..., None], signal,
+                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
+    if blocked is not None:
+        per = np.where(blocked, 0.0, per)
+    n_slots = per.shape[-1]
+    counts = np.arange(n_slots) < k[..., None]
+    beyond = np.maximum(k - n_slots, 0)
+    return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
@@ -480,17 +576,17 @@ def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, ch
     probability K / S (half-duplex, one radio).
     """
     n = moved.shape[0]
-    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    fresh = _fresh_rows(inst)
+    rows = fresh["rows"]
     out = np.ones((n, len(inst.followers)))
     if not rows:
         return out
-    me = np.array([inst.followers[r].node for r in rows])
-    pred = np.array([inst.followers[r].predecessor for r in rows])
+    me, pred = fresh["me"], fresh["pred"]
     now = hold == 0
     pos = inst.position
     activations = ((snd, now), (hop, now & ~v2i))  # the relay forwards in the step
     if inst.rule == "sinr":
-        direct = _sinr_beacon(inst, moved, hold, frame, channel, snd, ok, me, pred)
+        direct = _sinr_beacon(inst, moved, hold, frame, channel, ok)
     else:
         direct = _paper_beacon(inst, moved, rows, me, pred, activations)
     if inst.control_paths:
@@ -548,34 +644,57 @@ def _paper_beacon(inst: JointInstance, moved, rows, me, pred, activations) -> np
     return p1 * clear + p2 * (1.0 - clear)
 
 
-def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, snd, ok, me, pred
-                 ) -> np.ndarray:
-    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`)."""
-    n, F = moved.shape[0], len(me)
-    access = inst.beacon_access
-    t = np.zeros((n, F))
-    if access is not None and len(access):
-        slot, ch_b = access[pred] // inst.channels, access[pred] % inst.channels
-        t = np.broadcast_to(slot * inst.channel.slot_s, (n, F))
-    ends = _displace(inst, moved, np.broadcast_to(np.concatenate([me, pred]), (n, 2 * F)),
-                     np.concatenate([t, t], axis=1))  # (n, 2F, 2)
+def _fresh_rows(inst: JointInstance) -> dict:
+    """The followers whose predecessor's message :func:`fresh_probability` values (their
+    rows, nodes and predecessors' nodes) and, under the SINR rule, what of their beacons
+    does not depend on the individual (:func:`_sinr_beacon`: the ends at the beacons'
+    slot; with ``beacon_access`` the slot and channel), once per instance."""
+    cached = inst.__dict__.get("_fresh")
+    if cached is not None:
+        return cached
+    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
+    cached = {"rows": rows}
+    if rows:
+        me = np.array([inst.followers[r].node for r in rows])
+        pred = np.array([inst.followers[r].predecessor for r in rows])
+        cached.update(me=me, pred=pred)
+    if rows and inst.rule == "sinr":
+        t = np.zeros(len(me))
+        access = inst.beacon_access
+        if access is not None and len(access):
+            slot = access[pred] // inst.channels
+            t = slot * inst.channel.slot_s
+            sender = _packet_tables(inst)["sender"]
+            cached.update(slot=slot[None, :, None], channel=(access[pred] % inst.channels)[
+                None, :, None], blocked=access[me] // inst.channels == slot,
+                sends=sender[None, :] == me[:, None], other=sender[None, :] != pred[:, None])
+        # the beacon's ends (the follower, its predecessor) at its slot
+        cached["ends"] = _anchor(inst, np.concatenate([me, pred]), np.concatenate([t, t]))
+    inst.__dict__["_fresh"] = cached
+    return cached
+
+
+def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, ok) -> np.ndarray:
+    """This step's beacon pred -> me (n, F) by the SINR rule (see :func:`fresh_probability`;
+    the first hops' senders are the packets' senders)."""
+    geo = _fresh_rows(inst)
+    n, F = moved.shape[0], len(geo["me"])
+    ends = _moved(moved, *geo["ends"])  # (n, 2F, 2)
     d = np.hypot(*(ends[:, :F] - ends[:, F:]).transpose(2, 0, 1))
-    if access is None or not len(access):  # no slot known: the interference-free beacon
+    if "slot" not in geo:  # no slot known: the interference-free beacon
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
-    tab, K = _sinr_tables(inst), inst.frame_slots
+    tab, K, slot = _sinr_tables(inst), inst.frame_slots, geo["slot"]
     interference = np.broadcast_to(tab["beacon_f"], (n, F))
-    blocked = np.broadcast_to(access[me] // inst.channels == slot, (n, F))
+    blocked = np.broadcast_to(geo["blocked"], (n, F))
     if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
-        on = ((hold == 0) & ok)[:, None, :] & (frame[:, None, :] * K <= slot[None, :, None]) \
-            & (slot[None, :, None] < frame[:, None, :] * K + K)  # (n, F, G)
-        blocked = blocked | np.any(on & (snd[:, None, :] == me[None, :, None]), axis=2)
-        on &= (channel[:, None, :] == ch_b[None, :, None]) \
-            & (snd[:, None, :] != pred[None, :, None])
+        start = frame[:, None, :] * K
+        on = ((hold == 0) & ok)[:, None, :] & (start <= slot) & (slot < start + K)  # (n, F, G)
+        blocked = blocked | np.any(on & geo["sends"], axis=2)
+        on &= (channel[:, None, :] == geo["channel"]) & geo["other"]
         interference = interference + np.sum(on * tab["data_f"][None], axis=2)
-    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
-                              interference[..., None], blocked[..., None],
-                              mcs=inst.beacon_mcs)[0]
+    return _sinr_success(inst, inst.beacon_bits, d, False, interference[..., None],
+                         blocked[..., None], mcs=inst.beacon_mcs)
 
 
 def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:
@@ -666,12 +785,21 @@ class JointOptimizer:
     """NSGA-III (or NSGA-II) over routing, slots, holds and offsets, ask-and-tell,
     warm-started each step. ``free``: which parts of the decision it may change."""
 
-    def __init__(self, config: ScenarioConfig, seed: int, max_packets: int = 8,
-                 generations: int = 1, population: int = 56, algorithm: str = "nsga3",
-                 j_budget: float = 0.1, y_tie: float = 1e-3):
-        self.max_packets, self.generations, self.population = max_packets, generations, \
-            population
-        self.algorithm, self.j_budget, self.y_tie = algorithm, j_budget, y_tie
+    # the [joint] fields the optimiser reads
+    FIELDS = ("max_packets", "generations", "population", "algorithm", "j_budget", "y_tie")
+
+    def __init__(self, config: ScenarioConfig, seed: int, **fields):
+        """The optimiser as ``config.joint`` sets it up; ``fields``: any of :attr:`FIELDS`
+        in place of its value there (studies and tests)."""
+        unknown = sorted(set(fields) - set(self.FIELDS))
+        if unknown:
+            raise TypeError(f"JointOptimizer: unknown fields {unknown}, expected some of "
+                            f"{', '.join(self.FIELDS)}")
+        j = {k: getattr(config.joint, k) for k in self.FIELDS} | fields
+        self.max_packets, self.generations, self.population = (j["max_packets"],
+                                                               j["generations"],
+                                                               j["population"])
+        self.algorithm, self.j_budget, self.y_tie = j["algorithm"], j["j_budget"], j["y_tie"]
         self.seed = seed
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
@@ -679,14 +807,24 @@ class JointOptimizer:
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
-
     @classmethod
     def from_config(cls, config: ScenarioConfig, seed: int) -> JointOptimizer:
         """The optimiser as ``[joint]`` configures it (the scheme's, and the scripts')."""
-        j = config.joint
-        return cls(config, seed, max_packets=j.max_packets, generations=j.generations,
-                   population=j.population, algorithm=j.algorithm, j_budget=j.j_budget,
-                   y_tie=j.y_tie)
+        return cls(config, seed)
+
+    def prepare(self) -> None:
+        """Import and build what a first solve would (pymoo's algorithm modules and compiled
+        functions, the reference directions: about half a second), so that a run pays for
+        it at its set-up, not inside its first step's timing. Changes no result."""
+        from pymoo.core.problem import Problem  # noqa: F401
+
+        if self.algorithm == "nsga2":
+            from pymoo.algorithms.moo.nsga2 import NSGA2  # noqa: F401
+        else:
+            from dynaroute_sumo.joint.evolve import prepare
+
+            self._nsga3()
+            prepare()
 
     def solve(self, inst: JointInstance, free_routing: bool = True, free_offsets: bool = True,
               fixed: np.ndarray | None = None) -> Decision:
