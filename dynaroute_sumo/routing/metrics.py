@@ -68,9 +68,15 @@ def direction_ratio(p_candidate, p_source, p_destination):
 
 
 def velocity_std(speeds, axis: int = -1) -> np.ndarray:
-    """sigma_v, eq. 16 with the square restored: sqrt(mean((v - v_bar)^2)) [m/s]."""
+    """sigma_v, eq. 16 with the square restored: sqrt(mean((v - v_bar)^2)) [m/s].
+
+    The means are ``np.mean``'s own operations (``np.add.reduce``, then a division by
+    the count) without its Python-level checks: a router calls this per packet on a few
+    speeds, where those checks were most of the time."""
     v = np.asarray(speeds, dtype=float)
-    return np.sqrt(np.mean((v - v.mean(axis=axis, keepdims=True)) ** 2, axis=axis))
+    n = v.shape[axis]
+    mean = np.add.reduce(v, axis=axis, keepdims=True) / n
+    return np.sqrt(np.add.reduce(np.square(v - mean), axis=axis) / n)
 
 
 def slots_needed(size_bits, bits_per_slot: float) -> np.ndarray:

@@ -72,6 +72,7 @@ class RoutingView:
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+        self.relays: dict[int, _Relays] = {}  # DynaRoute's, per step (_relays)
         self.route_hops: dict[tuple, int | None] = {}  # control copies' (control_next_hop)
         self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
         self._into_rsu: dict[int, float] | None = None  # edge -> staying time
@@ -478,8 +479,9 @@ class DynaRouteRouter:
         When DynaRoute would send straight to the destination (eq. 18 at least
         ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
         destination as the relay (direction ratio 1) and ``self.direct`` is set;
-        candidates without progress have value -inf. ``log``: count the decision
-        in ``self.log`` (hop-by-hop choices only, not the beam search's probes).
+        candidates without progress (direction ratio <= 0: they would be worth -inf)
+        are left out. ``log``: count the decision in ``self.log`` (hop-by-hop choices
+        only, not the beam search's probes).
         """
         self.direct = False
         z = view.index.get(packet.destination)
@@ -503,17 +505,16 @@ class DynaRouteRouter:
                 if name in data.path_factors:
                     value = value * f
             return np.array([z]), np.array([value]), z
-        speeds = np.array(packet.speeds + [float(view.speed[i])])
-        keep = _not_visited(view, terms.j, packet.path)
+        keep = _unvisited(view, terms, packet.path)
         j = terms.j if keep is None else terms.j[keep]
         if not len(j):
             return (np.array([z]), np.array([0.0]), z) if direct is not None else \
                 (np.zeros(0, int), np.zeros(0), z)
         sel = slice(None) if keep is None else keep
-        direction = terms.direction[sel]
-        along = np.empty((len(j), len(speeds) + 1))  # per candidate: the path's speeds, j's
-        along[:, :-1] = speeds
-        along[:, -1] = view.speed[j]
+        along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
+        along[:, :-2] = packet.speeds  # speeds, i's and j's
+        along[:, -2] = view.speed[i]
+        along[:, -1] = terms.speed[sel]
         sigma = m.velocity_std(along)
         # A link that outlives the packet's deadline is worth no more than one that
         # lasts exactly that long.
@@ -521,54 +522,62 @@ class DynaRouteRouter:
         factors = {
             "staying_time": staying,
             "node_weight": terms.node_weight[sel],
-            "direction_ratio": direction,
+            "direction_ratio": terms.direction[sel],
             "velocity_variance": 1.0 / np.maximum(sigma, data.sigma_floor_mps),
             "success_probability": terms.success[sel],
         }
-        value = np.where(direction > 0.0, _product(factors, data), -np.inf)
+        value = _product(factors, data, len(j))
         if data.queue_aware:
             value = value / (1.0 + view.heard_queue[j])
         if log:
-            self._log(view, j, factors, value, staying < remaining, data)
-        if direct is not None and not np.any(np.isfinite(value)):
+            self._log(view, j, terms.status[sel], factors, value, staying < remaining, data)
+        if direct is not None and not np.isfinite(value).any():
             return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
 
-    def _log(self, view, j, factors, value, below_clamp, data) -> None:
+    def _log(self, view, j, status, factors, value, below_clamp, data) -> None:
         """Count the decision and, per factor, whether removing it changes the relay."""
         ok = np.isfinite(value)
-        if ok.sum() < 2:
+        n_ok = np.count_nonzero(ok)
+        if n_ok < 2:
             return
         log = self.log
         log.decisions += 1
-        log.staying_below_clamp += bool(below_clamp[ok].any())
-        log.status_zero += bool((view.status[j][ok] == 0).any())
+        if n_ok == len(ok):
+            log.staying_below_clamp += bool(below_clamp.any())
+            log.status_zero += not status.all()
+        else:
+            log.staying_below_clamp += bool(below_clamp[ok].any())
+            log.status_zero += not status[ok].all()
         chosen = int(np.argmax(value))
-        extra = 1.0 / (1.0 + view.heard_queue[j]) if data.queue_aware else 1.0
         names = tuple(f for f in PATH_FACTORS if f in data.path_factors)
         # Row r: the product without factor names[r], as _product would form it (in the
-        # factors' order; the removed factor multiplies by 1.0, which changes no bit).
-        without = np.ones((len(names), len(value)))
-        for f, v in factors.items():
-            if f in data.path_factors:
-                without = without * np.where(_removed(names, f), 1.0, v)
-        without = np.where(ok, without * extra, -np.inf)
+        # factors' order, left to right: numpy multiplies along an axis one by one; the
+        # removed factor multiplies by 1.0, which changes no bit).
+        kept = np.empty((len(names), len(value)))
+        for row, name in enumerate(names):
+            kept[row] = factors[name]
+        without = np.multiply.reduce(np.where(_removed(len(names)), 1.0, kept), axis=1)
+        if data.queue_aware:
+            without = without * (1.0 / (1.0 + view.heard_queue[j]))
+        if n_ok < len(ok):
+            without = np.where(ok, without, -np.inf)
         for name, k in zip(names, np.argmax(without, axis=1).tolist(), strict=True):
             log.changed[name] += k != chosen
 
 
 @cache
-def _removed(names: tuple[str, ...], factor: str) -> np.ndarray:
-    """(len(names), 1) mask of the rows of DecisionLog's counts that leave ``factor`` out
-    (row r leaves out names[r]); read-only."""
-    mask = np.array([n == factor for n in names])[:, None]
+def _removed(n: int) -> np.ndarray:
+    """(n, n, 1) mask of the factors each row of DecisionLog's counts leaves out (row r
+    leaves out factor r); read-only."""
+    mask = np.eye(n, dtype=bool)[:, :, None]
     mask.flags.writeable = False
     return mask
 
 
-def _product(factors: dict, data: DataConfig):
-    """Eq. 19's product over the factors ``data.path_factors`` keeps."""
-    value = 1.0
+def _product(factors: dict, data: DataConfig, n: int) -> np.ndarray:
+    """Eq. 19's product over the factors ``data.path_factors`` keeps, of n candidates."""
+    value = np.ones(n)
     for name, f in factors.items():
         if name in data.path_factors:
             value = value * np.asarray(f, dtype=float)
@@ -583,13 +592,45 @@ class _HopTerms:
 
     direct: int | None  # edge i -> z, if any
     p_direct: float | None  # eq. 18 straight to z (None: z not a neighbour)
-    # the vehicles with room among i's neighbours (visited ones included); None when the
-    # packet goes straight to z (they are not valued)
+    # the vehicles with room among i's neighbours with progress towards z (direction
+    # ratio > 0; visited ones included); None when the packet goes straight to z (they
+    # are not valued)
     j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
     node_weight: np.ndarray | None = None  # eq. 20
     direction: np.ndarray | None = None  # eq. 15
     success: np.ndarray | None = None  # eq. 18 (SINR rule: at the link's MCS)
+    status: np.ndarray | None = None  # eq. 20's vs_j
+    speed: np.ndarray | None = None  # [m/s]
+    members: frozenset[int] = frozenset()  # j as a set
+
+
+@dataclass(frozen=True)
+class _Relays:
+    """The vehicles with room among node i's neighbours and what DynaRoute reads of them
+    that depends neither on the destination, the packet nor i's queue (kept per step)."""
+
+    edges: np.ndarray  # i -> j
+    j: np.ndarray
+    staying: np.ndarray  # eq. 14's staying time, unclamped
+    node_weight: np.ndarray  # eq. 20
+    status: np.ndarray
+    speed: np.ndarray
+
+
+def _relays(view: RoutingView, i: int) -> _Relays:
+    got = view.relays.get(i)
+    if got is None:
+        links, data = view.links, view.data
+        edges = view.out_edges(i)
+        dst = links.dst[edges]
+        edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
+        j = links.dst[edges]
+        got = view.relays[i] = _Relays(
+            edges, j, links.staying_of(edges),
+            m.node_weight(view.status[j], view.n_path[j], view.reliability[j], data.kappa1,
+                          data.kappa2, data.kappa3), view.status[j], view.speed[j])
+    return got
 
 
 def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
@@ -617,19 +658,23 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         got = cache[key] = _HopTerms(direct, p_direct, None)
         return got  # sent straight to z: the relays are not valued
     p_i = pos[i] + vel[i] * wait_i
-    edges = view.out_edges(i)
-    dst = links.dst[edges]
-    edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
-    got = cache[key] = _HopTerms(direct, p_direct, links.dst[edges])
-    j = got.j
-    p_j = pos[j] + vel[j] * wait_i
-    got.staying = links.staying_of(edges)
-    got.node_weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
-                                    data.kappa1, data.kappa2, data.kappa3)
-    got.direction = m.direction_ratio(p_j, p_i, pos[z])
-    got.success = view.success(size_bits, np.hypot(*(p_j - p_i).T), False,
-                               view.contention[j])
+    relays = _relays(view, i)
+    p_j = pos[relays.j] + vel[relays.j] * wait_i
+    direction = m.direction_ratio(p_j, p_i, pos[z])
+    ahead = direction > 0.0  # the others are worth -inf (no progress)
+    j = relays.j[ahead]
+    got = cache[key] = _HopTerms(
+        direct, p_direct, j, relays.staying[ahead], relays.node_weight[ahead],
+        direction[ahead], view.success(size_bits, np.hypot(*(p_j[ahead] - p_i).T), False,
+                                       view.contention[j]),
+        relays.status[ahead], relays.speed[ahead], frozenset(j.tolist()))
     return got
+
+
+def _unvisited(view: RoutingView, terms: _HopTerms, path: list[str]) -> np.ndarray | None:
+    """Mask of ``terms.j`` not on ``path`` (loop freedom); None when none of them is."""
+    visited = [k for name in path if (k := view.index.get(name)) in terms.members]
+    return None if not visited else _not_visited(view, terms.j, path)
 
 
 def _not_visited(view: RoutingView, j: np.ndarray, path: list[str]) -> np.ndarray | None:
