@@ -273,19 +273,17 @@ def sinr_link_choice(size_bits: int, distance, v2i, channel: ChannelConfig
 def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig,
                       as_single: bool = False):
     """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
-    kind (``v2i``), from :func:`sinr_link_choice` as ``channel.chosen_success`` makes it.
+    kind (``v2i``): ``channel.chosen_success`` on :func:`sinr_link_choice`'s choice.
     ``as_single``: each element of an array of distances as a call with that distance
     alone gives it (numpy's ``**`` squares a 0-d array for K = 2, where the C library's
-    pow, which arrays use, rounds otherwise now and then)."""
+    pow, which arrays use, rounds otherwise now and then), which ``chosen_success`` on
+    an array does not."""
     success, best = sinr_link_choice(size_bits, distance, v2i, channel)
-    slots = _sinr_hop(channel, size_bits).slots
-    if np.ndim(best) == 0:
-        return success[..., best] ** slots[best]
+    if not as_single or np.ndim(best) == 0:
+        return ch.chosen_success(success, best, size_bits, channel.slot_s)[0]
     per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
-    k = slots[best]
-    if as_single:
-        return np.where(k == 2, np.square(per_slot), per_slot ** k)
-    return per_slot ** k
+    k = _sinr_hop(channel, size_bits).slots[best]
+    return np.where(k == 2, np.square(per_slot), per_slot ** k)
 
 
 class Packet(Protocol):
@@ -499,7 +497,7 @@ class DynaRouteRouter:
                        "node_weight": 1.0, "direction_ratio": 1.0,
                        "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
                        "success_probability": terms.p_direct}
-            # Python floats: the same IEEE products as _product's 0-d arrays
+            # Python floats: the same IEEE products as the relays' rows give
             value = 1.0
             for name, f in factors.items():
                 if name in data.path_factors:
@@ -516,27 +514,34 @@ class DynaRouteRouter:
         along[:, -2] = view.speed[i]
         along[:, -1] = terms.speed[sel]
         sigma = m.velocity_std(along)
-        # A link that outlives the packet's deadline is worth no more than one that
-        # lasts exactly that long.
-        staying = np.minimum(terms.staying[sel], remaining)
-        factors = {
-            "staying_time": staying,
-            "node_weight": terms.node_weight[sel],
-            "direction_ratio": terms.direction[sel],
-            "velocity_variance": 1.0 / np.maximum(sigma, data.sigma_floor_mps),
-            "success_probability": terms.success[sel],
-        }
-        value = _product(factors, data, len(j))
+        # Eq. 19's factors, a row each in PATH_FACTORS' order. A link that outlives the
+        # packet's deadline is worth no more than one that lasts exactly that long.
+        factors = terms.factors.copy() if keep is None else terms.factors[:, keep]
+        staying = np.minimum(terms.staying[sel], remaining, out=factors[_ROW["staying_time"]])
+        np.divide(1.0, np.maximum(sigma, data.sigma_floor_mps),
+                  out=factors[_ROW["velocity_variance"]])
+        rows = _kept_rows(data.path_factors)
+        kept = factors if len(rows) == len(PATH_FACTORS) else factors[list(rows)]
+        # The product of the kept rows from 1.0, left to right (numpy multiplies along an
+        # axis one by one): with ``log``, also without each of them (DecisionLog's counts;
+        # a factor left out multiplies by 1.0, which changes no bit).
+        if log:
+            products = np.multiply.reduce(np.where(_left_out(len(rows)), 1.0, kept), axis=1)
+            value = products[0]
+        else:
+            value = np.multiply.reduce(kept, axis=0)
         if data.queue_aware:
             value = value / (1.0 + view.heard_queue[j])
         if log:
-            self._log(view, j, terms.status[sel], factors, value, staying < remaining, data)
+            self._log(view, j, terms.status[sel], value, products[1:], staying < remaining,
+                      data)
         if direct is not None and not np.isfinite(value).any():
             return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
 
-    def _log(self, view, j, status, factors, value, below_clamp, data) -> None:
-        """Count the decision and, per factor, whether removing it changes the relay."""
+    def _log(self, view, j, status, value, without, below_clamp, data) -> None:
+        """Count the decision and, per factor, whether removing it (``without``: the
+        products without each kept factor) changes the relay."""
         ok = np.isfinite(value)
         n_ok = np.count_nonzero(ok)
         if n_ok < 2:
@@ -549,39 +554,31 @@ class DynaRouteRouter:
         else:
             log.staying_below_clamp += bool(below_clamp[ok].any())
             log.status_zero += not status[ok].all()
-        chosen = int(np.argmax(value))
-        names = tuple(f for f in PATH_FACTORS if f in data.path_factors)
-        # Row r: the product without factor names[r], as _product would form it (in the
-        # factors' order, left to right: numpy multiplies along an axis one by one; the
-        # removed factor multiplies by 1.0, which changes no bit).
-        kept = np.empty((len(names), len(value)))
-        for row, name in enumerate(names):
-            kept[row] = factors[name]
-        without = np.multiply.reduce(np.where(_removed(len(names)), 1.0, kept), axis=1)
+            without = np.where(ok, without, -np.inf)
         if data.queue_aware:
             without = without * (1.0 / (1.0 + view.heard_queue[j]))
-        if n_ok < len(ok):
-            without = np.where(ok, without, -np.inf)
-        for name, k in zip(names, np.argmax(without, axis=1).tolist(), strict=True):
-            log.changed[name] += k != chosen
+        chosen = int(value.argmax())
+        for row, k in zip(_kept_rows(data.path_factors), without.argmax(axis=1).tolist(),
+                          strict=True):
+            log.changed[PATH_FACTORS[row]] += k != chosen
+
+
+_ROW = {f: k for k, f in enumerate(PATH_FACTORS)}  # eq. 19's factors' rows
 
 
 @cache
-def _removed(n: int) -> np.ndarray:
-    """(n, n, 1) mask of the factors each row of DecisionLog's counts leaves out (row r
-    leaves out factor r); read-only."""
-    mask = np.eye(n, dtype=bool)[:, :, None]
+def _kept_rows(path_factors: tuple[str, ...]) -> tuple[int, ...]:
+    """The rows of the factors ``data.path_factors`` keeps, in PATH_FACTORS' order."""
+    return tuple(k for k, f in enumerate(PATH_FACTORS) if f in path_factors)
+
+
+@cache
+def _left_out(n: int) -> np.ndarray:
+    """(n + 1, n, 1) mask of the factors each product leaves out: none in row 0, factor r
+    in row 1 + r; read-only."""
+    mask = np.vstack([np.zeros((1, n), dtype=bool), np.eye(n, dtype=bool)])[:, :, None]
     mask.flags.writeable = False
     return mask
-
-
-def _product(factors: dict, data: DataConfig, n: int) -> np.ndarray:
-    """Eq. 19's product over the factors ``data.path_factors`` keeps, of n candidates."""
-    value = np.ones(n)
-    for name, f in factors.items():
-        if name in data.path_factors:
-            value = value * np.asarray(f, dtype=float)
-    return value
 
 
 @dataclass
@@ -603,6 +600,9 @@ class _HopTerms:
     status: np.ndarray | None = None  # eq. 20's vs_j
     speed: np.ndarray | None = None  # [m/s]
     members: frozenset[int] = frozenset()  # j as a set
+    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled, the
+    # packet's (staying time clamped to its lifetime, velocity variance) to fill
+    factors: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -667,7 +667,11 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         direct, p_direct, j, relays.staying[ahead], relays.node_weight[ahead],
         direction[ahead], view.success(size_bits, np.hypot(*(p_j[ahead] - p_i).T), False,
                                        view.contention[j]),
-        relays.status[ahead], relays.speed[ahead], frozenset(j.tolist()))
+        relays.status[ahead], relays.speed[ahead], frozenset(j.tolist()),
+        np.empty((len(PATH_FACTORS), len(j))))
+    got.factors[_ROW["node_weight"]] = got.node_weight
+    got.factors[_ROW["direction_ratio"]] = got.direction
+    got.factors[_ROW["success_probability"]] = got.success
     return got
 
 

@@ -39,6 +39,21 @@ def test_velocity_std_by_hand():
     assert m.velocity_std([[20, 20, 20], [18, 20, 22]]) == pytest.approx([0.0, np.sqrt(8 / 3)])
 
 
+def test_velocity_std_is_np_means_form_bit_for_bit():
+    """velocity_std (np.add.reduce, divided by the count) gives the bits of
+    sqrt(np.mean((v - v.mean()) ** 2)) on rows of 1 to 40 speeds (numpy's pairwise
+    summation from 8), on 1-D and 2-D arrays and lists, and its type (a numpy float for
+    one row)."""
+    rng = np.random.default_rng(8)
+    for n in range(1, 41):
+        v = rng.uniform(0.0, 40.0, (int(rng.integers(1, 70)), n)) * rng.choice([1e-3, 1.0, 1e3])
+        for speeds in (v, v[0], v[0].tolist()):
+            a = np.asarray(speeds)
+            expected = np.sqrt(np.mean((a - a.mean(axis=-1, keepdims=True)) ** 2, axis=-1))
+            got = m.velocity_std(speeds)
+            assert type(got) is type(expected) and got.tobytes() == expected.tobytes()
+
+
 def test_slots_and_multi_slot_success_by_hand():
     assert m.slots_needed(8000, 4000) == 2 and m.slots_needed(8001, 4000) == 3
     # theta = 4000 bit per slot: gamma = 2^(4000 / (1e7 * 1e-3)) - 1 = 2^0.4 - 1

@@ -427,3 +427,131 @@ def test_view_fields_found_at_first_use_are_those_found_at_construction():
                        np.zeros(4), view.predicted, 0.0, 1.0, 1.0)
     mine[0] = 1.0  # the caller's array stays writable; the view kept its own copy
     assert view.reliability[0] == 0.5 and view.queue.flags.writeable
+
+
+def _road_view(rng, data=None, loss_model="sinr", n=60):
+    """n vehicles on 1.2 km of a two-lane road at random speeds and queues (some full:
+    no room; some at the processing limit: status 0) with random relay records, and an
+    RSU at 1,500 m, beyond every vehicle's reach but the last few's."""
+    from dynaroute_sumo.comm import channel as ch
+
+    pos = np.vstack([np.column_stack([rng.uniform(0, 1200, n), rng.choice([0.0, 3.2], n)]),
+                     [[1500.0, 15.0]]])
+    vel = np.vstack([np.column_stack([rng.uniform(15, 35, n), np.zeros(n)]), [[0.0, 0.0]]])
+    names = tuple(f"v{k}" for k in range(n)) + ("rsu0",)
+    nodes = Nodes(names, pos, vel, np.zeros(n + 1, int), np.full(n + 1, ""),
+                  np.zeros(n + 1, int), n)
+    channel = table1_channel(loss_model=loss_model, rsu_range_m=400.0)
+    data = data or DataConfig()
+    queue = rng.choice([0, 1, 3, data.processing_limit, data.q_max * channel.channels], n + 1,
+                       p=[0.5, 0.2, 0.1, 0.1, 0.1])
+    queue[n:] = 0
+    received = rng.integers(0, 20, n + 1)
+    varpi = ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0)
+    return RoutingView(build_link_graph(nodes, channel, 30.0), data, channel, queue,
+                       rng.integers(0, 1 + received), received, rng.normal(0, 1, n + 1),
+                       pos, 0.3, varpi, ch.varpi_linear(-96.0, 20.0, 5.9e9, 24.0, 10.0))
+
+
+def _road_packets(rng, view, count=40):
+    """Packets at random vehicles, some sourced there, some relayed over one or two
+    vehicles (a visited neighbour among them now and then), of random ages."""
+    names, nv = view.links.nodes.names, view.links.nodes.n_vehicles
+    out = []
+    for k in range(count):
+        i = int(rng.integers(0, nv))
+        hops = int(rng.integers(0, 3))
+        near = view.links.dst[view.out_edges(i)]
+        near = near[near < nv]
+        path = [names[int(x)] for x in rng.choice(near, min(hops, len(near)), replace=False)]
+        packet = Packet(k, "f", path[0] if path else names[i], "rsu0", 8000,
+                        float(rng.uniform(-0.9, 0.3)), path=path + [names[i]],
+                        speeds=rng.uniform(15, 35, len(path)).tolist())
+        out.append((i, packet))
+    return out
+
+
+@pytest.mark.parametrize("loss_model", ["sinr", "paper"])
+def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model):
+    """On a busy road, every packet's candidates are the unvisited neighbours with room and
+    progress (direction ratio > 0: the others would be worth -inf), and their values are
+    eq. 19's product (factors in the paper's order) of each term computed over all of i's
+    neighbours on a fresh view, bit for bit, with the decision logged or not; the terms
+    kept per node and step (one node's queue growing between packets) give the same."""
+    from dynaroute_sumo.routing import metrics as m
+
+    rng = np.random.default_rng(11)
+    view = _road_view(rng, loss_model=loss_model)
+    router = ROUTERS["dynaroute"]()
+    checked = 0
+    for k, (i, packet) in enumerate(_road_packets(rng, view, 60)):
+        view.queue[i] += int(rng.integers(0, 2))  # the node's own queue, live
+        hops, values, z = router.scores(view, i, packet, log=k % 2 == 0)
+        if router.direct:
+            continue
+        fresh = RoutingView(view.links, view.data, view.channel, view.queue, view.relayed,
+                            view.received, view.accel, view.predicted, view.now,
+                            view.varpi_v2v, view.varpi_v2i, heard_queue=view.heard_queue)
+        pos, vel = fresh.links.nodes.position, fresh.links.nodes.velocity
+        edges = fresh.out_edges(i)
+        edges = edges[(fresh.links.dst[edges] < fresh.links.nodes.n_vehicles)
+                      & fresh.has_room[fresh.links.dst[edges]]]
+        j = fresh.links.dst[edges]
+        wait = (fresh.queue[i] + 1) * fresh.nominal_slots(8000) * fresh.channel.slot_s
+        p_i, p_j = pos[i] + vel[i] * wait, pos[j] + vel[j] * wait
+        direction = m.direction_ratio(p_j, p_i, pos[z])
+        success = fresh.success(8000, np.hypot(*(p_j - p_i).T), False, fresh.contention[j])
+        weight = m.node_weight(fresh.status[j], fresh.n_path[j], fresh.reliability[j],
+                               fresh.data.kappa1, fresh.data.kappa2, fresh.data.kappa3)
+        along = np.array([packet.speeds + [float(fresh.speed[i]), float(s)]
+                          for s in fresh.speed[j]])
+        sigma = m.velocity_std(along)
+        remaining = max(fresh.data.deadline_s - (fresh.now - packet.created_s),
+                        fresh.data.min_link_s)
+        value = (np.minimum(fresh.links.staying_time_s[edges], remaining) * weight * direction
+                 * (1.0 / np.maximum(sigma, fresh.data.sigma_floor_mps)) * success)
+        visited = [fresh.index[name] for name in packet.path]
+        keep = (direction > 0) & ~np.isin(j, visited)
+        if not keep.any():
+            continue
+        assert hops.tolist() == j[keep].tolist()
+        assert values.tobytes() == value[keep].tobytes()
+        checked += 1
+    assert checked >= 20
+
+
+def test_dynaroute_factor_counts_on_a_busy_road_are_the_ablated_routers_choices():
+    """On a busy road, DecisionLog.changed[f] counts exactly the decisions where a router
+    without factor f (data.path_factors) picks another relay, and staying_below_clamp and
+    status_zero the decisions with a candidate below the clamp or of status 0."""
+    from dataclasses import replace
+
+    from dynaroute_sumo.config import PATH_FACTORS
+
+    rng = np.random.default_rng(12)
+    view = _road_view(rng)
+    router = ROUTERS["dynaroute"]()
+    ablated = {f: (ROUTERS["dynaroute"](), replace(view, data=replace(
+        view.data, path_factors=tuple(g for g in PATH_FACTORS if g != f))))
+        for f in PATH_FACTORS}
+    changed = dict.fromkeys(PATH_FACTORS, 0)
+    decisions = below = status_zero = 0
+    for i, packet in _road_packets(rng, view, 80):
+        before = router.log.decisions
+        chosen = router.next_hop(view, i, packet)
+        if router.log.decisions == before:
+            continue
+        decisions += 1
+        for f, (other, other_view) in ablated.items():
+            changed[f] += other.next_hop(other_view, i, packet) != chosen
+        hops, values, _ = ROUTERS["dynaroute"]().scores(view, i, packet)
+        hops = hops[np.isfinite(values)]
+        remaining = max(view.data.deadline_s - (view.now - packet.created_s),
+                        view.data.min_link_s)
+        below += any(view.links.staying_time_s[view.edge(i, int(h))] < remaining
+                     for h in hops)
+        status_zero += bool((view.status[hops] == 0).any())
+    assert decisions >= 20 and router.log.decisions == decisions
+    assert router.log.changed == changed and sum(changed.values()) > 0
+    assert (router.log.staying_below_clamp, router.log.status_zero) == (below, status_zero)
+    assert 0 < status_zero < decisions and 0 < below
