@@ -13,7 +13,7 @@ vehicles whose queues are full.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache, cached_property, lru_cache
 from typing import Protocol
 
@@ -503,23 +503,15 @@ class DynaRouteRouter:
                 if name in data.path_factors:
                     value = value * f
             return np.array([z]), np.array([value]), z
-        keep = _unvisited(view, terms, packet.path)
-        j = terms.j if keep is None else terms.j[keep]
+        path = _path_terms(view, i, terms, packet)
+        j = path.j
         if not len(j):
             return (np.array([z]), np.array([0.0]), z) if direct is not None else \
                 (np.zeros(0, int), np.zeros(0), z)
-        sel = slice(None) if keep is None else keep
-        along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
-        along[:, :-2] = packet.speeds  # speeds, i's and j's
-        along[:, -2] = view.speed[i]
-        along[:, -1] = terms.speed[sel]
-        sigma = m.velocity_std(along)
         # Eq. 19's factors, a row each in PATH_FACTORS' order. A link that outlives the
         # packet's deadline is worth no more than one that lasts exactly that long.
-        factors = terms.factors.copy() if keep is None else terms.factors[:, keep]
-        staying = np.minimum(terms.staying[sel], remaining, out=factors[_ROW["staying_time"]])
-        np.divide(1.0, np.maximum(sigma, data.sigma_floor_mps),
-                  out=factors[_ROW["velocity_variance"]])
+        factors = path.factors.copy()
+        staying = np.minimum(path.staying, remaining, out=factors[_ROW["staying_time"]])
         rows = _kept_rows(data.path_factors)
         kept = factors if len(rows) == len(PATH_FACTORS) else factors[list(rows)]
         # The product of the kept rows from 1.0, left to right (numpy multiplies along an
@@ -533,8 +525,7 @@ class DynaRouteRouter:
         if data.queue_aware:
             value = value / (1.0 + view.heard_queue[j])
         if log:
-            self._log(view, j, terms.status[sel], value, products[1:], staying < remaining,
-                      data)
+            self._log(view, j, path.status, value, products[1:], staying < remaining, data)
         if direct is not None and not np.isfinite(value).any():
             return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
@@ -603,6 +594,7 @@ class _HopTerms:
     # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled, the
     # packet's (staying time clamped to its lifetime, velocity variance) to fill
     factors: np.ndarray | None = None
+    paths: dict[tuple, _PathTerms] = field(default_factory=dict)  # per path (_path_terms)
 
 
 @dataclass(frozen=True)
@@ -675,10 +667,37 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     return got
 
 
-def _unvisited(view: RoutingView, terms: _HopTerms, path: list[str]) -> np.ndarray | None:
-    """Mask of ``terms.j`` not on ``path`` (loop freedom); None when none of them is."""
-    visited = [k for name in path if (k := view.index.get(name)) in terms.members]
-    return None if not visited else _not_visited(view, terms.j, path)
+@dataclass(frozen=True)
+class _PathTerms:
+    """A packet's candidates among :class:`_HopTerms`' (those it has not visited) and
+    what their values read that is fixed for packets with the same speeds along their
+    path so far: kept per hop terms (several packets of a step share a path)."""
+
+    j: np.ndarray
+    staying: np.ndarray  # eq. 14's, unclamped
+    status: np.ndarray
+    # _HopTerms.factors of j with the velocity variance (eq. 16) filled
+    factors: np.ndarray
+
+
+def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTerms:
+    visited = tuple(k for name in packet.path if (k := view.index.get(name)) in terms.members)
+    key = (tuple(packet.speeds), visited)
+    got = terms.paths.get(key)
+    if got is not None:
+        return got
+    keep = _not_visited(view, terms.j, packet.path) if visited else None  # loop freedom
+    sel = slice(None) if keep is None else keep
+    j = terms.j[sel]
+    along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
+    along[:, :-2] = packet.speeds  # speeds, i's and j's
+    along[:, -2] = view.speed[i]
+    along[:, -1] = terms.speed[sel]
+    factors = terms.factors.copy() if keep is None else terms.factors[:, keep]
+    np.divide(1.0, np.maximum(m.velocity_std(along), view.data.sigma_floor_mps),
+              out=factors[_ROW["velocity_variance"]])
+    got = terms.paths[key] = _PathTerms(j, terms.staying[sel], terms.status[sel], factors)
+    return got
 
 
 def _not_visited(view: RoutingView, j: np.ndarray, path: list[str]) -> np.ndarray | None:

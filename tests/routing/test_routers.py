@@ -477,15 +477,22 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
     progress (direction ratio > 0: the others would be worth -inf), and their values are
     eq. 19's product (factors in the paper's order) of each term computed over all of i's
     neighbours on a fresh view, bit for bit, with the decision logged or not; the terms
-    kept per node and step (one node's queue growing between packets) give the same."""
+    kept per node and step (one node's queue growing between packets) and per path give
+    the same."""
+    from dataclasses import replace
+
     from dynaroute_sumo.routing import metrics as m
 
     rng = np.random.default_rng(11)
     view = _road_view(rng, loss_model=loss_model)
     router = ROUTERS["dynaroute"]()
     checked = 0
-    for k, (i, packet) in enumerate(_road_packets(rng, view, 60)):
-        view.queue[i] += int(rng.integers(0, 2))  # the node's own queue, live
+    packets = _road_packets(rng, view, 60)
+    # the same paths again, older (values kept per path, each packet's lifetime its own)
+    packets += [(i, replace(p, created_s=p.created_s - 0.3)) for i, p in packets]
+    for k, (i, packet) in enumerate(packets):
+        if k < 60:
+            view.queue[i] += int(rng.integers(0, 2))  # the node's own queue, live
         hops, values, z = router.scores(view, i, packet, log=k % 2 == 0)
         if router.direct:
             continue
@@ -517,7 +524,7 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
         assert hops.tolist() == j[keep].tolist()
         assert values.tobytes() == value[keep].tobytes()
         checked += 1
-    assert checked >= 20
+    assert checked >= 40
 
 
 def test_dynaroute_factor_counts_on_a_busy_road_are_the_ablated_routers_choices():
