@@ -63,8 +63,12 @@ def direction_ratio(p_candidate, p_source, p_destination):
     """
     pj, ps, pz = (np.atleast_2d(np.asarray(p, dtype=float)) for p in
                   (p_candidate, p_source, p_destination))
-    source_to_z = np.maximum(np.hypot(*(ps - pz).T), 1e-9)
-    return 1.0 - np.hypot(*(pj - pz).T) / source_to_z
+    # positions on the last axis; leading axes broadcast (a router values the candidates
+    # (r, n, 2) of r sources (r, 1, 2) at once)
+    to_z = ps - pz
+    source_to_z = np.maximum(np.hypot(to_z[..., 0], to_z[..., 1]), 1e-9)
+    to_z = pj - pz
+    return 1.0 - np.hypot(to_z[..., 0], to_z[..., 1]) / source_to_z
 
 
 def velocity_std(speeds, axis: int = -1) -> np.ndarray:

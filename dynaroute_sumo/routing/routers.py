@@ -639,32 +639,48 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     pos, vel = links.nodes.position, links.nodes.velocity
     direct = view.edge(i, z)
     k = view.nominal_slots(size_bits)
-    wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
     p_direct = None
     if direct is not None:
         p_direct = view.direct_success(i, z, size_bits)  # the same value, kept
         if p_direct is None:
+            wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
             p_i = pos[i] + vel[i] * wait_i
             p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
     if p_direct is not None and p_direct >= data.direct_min_prob:
         got = cache[key] = _HopTerms(direct, p_direct, None)
         return got  # sent straight to z: the relays are not valued
-    p_i = pos[i] + vel[i] * wait_i
+    # The relays' terms at i's queue now and, when z is not a neighbour (no direct hop to
+    # weigh), at the shorter ones not kept yet (i's queue shrinks as it sends), on one
+    # array: row r at queue queues[r], each element computed as alone.
+    queues = [int(view.queue[i])]
+    if direct is None:
+        queues += [q for q in range(queues[0] - 1, max(queues[0] - _QUEUE_ROWS, 0), -1)
+                   if (i, z, size_bits, q) not in cache]
+    wait = (np.array(queues, dtype=np.int64) + 1) * k * view.channel.slot_s
+    p_i = pos[i] + vel[i] * wait[:, None]
     relays = _relays(view, i)
-    p_j = pos[relays.j] + vel[relays.j] * wait_i
-    direction = m.direction_ratio(p_j, p_i, pos[z])
+    p_j = pos[relays.j] + vel[relays.j] * wait[:, None, None]
+    direction = m.direction_ratio(p_j, p_i[:, None], pos[z])
     ahead = direction > 0.0  # the others are worth -inf (no progress)
-    j = relays.j[ahead]
-    got = cache[key] = _HopTerms(
-        direct, p_direct, j, relays.staying[ahead], relays.node_weight[ahead],
-        direction[ahead], view.success(size_bits, np.hypot(*(p_j[ahead] - p_i).T), False,
-                                       view.contention[j]),
-        relays.status[ahead], relays.speed[ahead], frozenset(j.tolist()),
-        np.empty((len(PATH_FACTORS), len(j))))
-    got.factors[_ROW["node_weight"]] = got.node_weight
-    got.factors[_ROW["direction_ratio"]] = got.direction
-    got.factors[_ROW["success_probability"]] = got.success
-    return got
+    some = ahead.any(axis=0)  # ahead at some queue length
+    gap = p_j[:, some] - p_i[:, None]
+    success = view.success(size_bits, np.hypot(gap[..., 0], gap[..., 1]), False,
+                           view.contention[relays.j[some]])
+    for row, q in enumerate(queues):
+        a = ahead[row]
+        j = relays.j[a]
+        terms = cache[(i, z, size_bits, q)] = _HopTerms(
+            direct, p_direct, j, relays.staying[a], relays.node_weight[a], direction[row, a],
+            success[row, a[some]], relays.status[a], relays.speed[a], frozenset(j.tolist()),
+            np.empty((len(PATH_FACTORS), len(j))))
+        terms.factors[_ROW["node_weight"]] = terms.node_weight
+        terms.factors[_ROW["direction_ratio"]] = terms.direction
+        terms.factors[_ROW["success_probability"]] = terms.success
+    return cache[key]
+
+
+# queue lengths a node's relay terms are found for at once, its own and shorter ones
+_QUEUE_ROWS = 8
 
 
 @dataclass(frozen=True)

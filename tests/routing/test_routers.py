@@ -211,7 +211,8 @@ def test_a_braking_neighbour_lowers_erps_score():
 def test_dynaroute_cached_hop_terms_give_a_fresh_views_values():
     """The hop terms DynaRoute keeps per step (node, destination, size, own queue) give
     the values a fresh view computes: for a packet that visited a candidate (a subset of
-    the kept terms), and after the node's own queue grew (new terms: a longer wait)."""
+    the kept terms), after the node's own queue grew (new terms: a longer wait) and as it
+    shrinks again (the terms found with the longer queue's)."""
     router = ROUTERS["dynaroute"]()
     view = _view()
     first = router.scores(view, 0, _packet())
@@ -230,7 +231,14 @@ def test_dynaroute_cached_hop_terms_give_a_fresh_views_values():
     again.queue[0] = 30
     fresh = ROUTERS["dynaroute"]().scores(again, 0, _packet())
     assert longer[1].tolist() == fresh[1].tolist() != first[1].tolist()
-    assert len(view.hop_terms) == 2
+    # found with it, on one array: the terms at the 7 shorter queues (RSU not in reach)
+    assert sorted(key[3] for key in view.hop_terms) == [0] + list(range(23, 31))
+    for q in (29, 23):
+        view.queue[0] = again.queue[0] = q
+        kept = router.scores(view, 0, _packet())
+        fresh = ROUTERS["dynaroute"]().scores(again, 0, _packet())
+        assert kept[1].tobytes() == fresh[1].tobytes() != longer[1].tobytes()
+    assert len(view.hop_terms) == 9
 
 
 @pytest.mark.parametrize("relayed", [(0, 0, 0, 0), (0, 30, 0, 0), (0, 0, 30, 0)])
@@ -477,7 +485,7 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
     progress (direction ratio > 0: the others would be worth -inf), and their values are
     eq. 19's product (factors in the paper's order) of each term computed over all of i's
     neighbours on a fresh view, bit for bit, with the decision logged or not; the terms
-    kept per node and step (one node's queue growing between packets) and per path give
+    kept per node and step (one node's queue changing between packets) and per path give
     the same."""
     from dataclasses import replace
 
@@ -491,8 +499,8 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
     # the same paths again, older (values kept per path, each packet's lifetime its own)
     packets += [(i, replace(p, created_s=p.created_s - 0.3)) for i, p in packets]
     for k, (i, packet) in enumerate(packets):
-        if k < 60:
-            view.queue[i] += int(rng.integers(0, 2))  # the node's own queue, live
+        if k < 60:  # the node's own queue, live: growing or shrinking
+            view.queue[i] = max(0, view.queue[i] + int(rng.integers(-1, 2)))
         hops, values, z = router.scores(view, i, packet, log=k % 2 == 0)
         if router.direct:
             continue
