@@ -570,3 +570,37 @@ def test_dynaroute_factor_counts_on_a_busy_road_are_the_ablated_routers_choices(
     assert router.log.changed == changed and sum(changed.values()) > 0
     assert (router.log.staying_below_clamp, router.log.status_zero) == (below, status_zero)
     assert 0 < status_zero < decisions and 0 < below
+
+
+def test_sinr_link_choice_follows_every_channel_field():
+    """sinr_link_choice keeps its own copy of the channel model's constants: with every
+    numeric ChannelConfig field changed in turn (a field the model starts to read, or
+    reads differently, shows up here), it still gives channel.mcs_choice on
+    metrics.link_sinr_db bit for bit, on links of both kinds (distances from 0 m, under
+    the distance floor, to 2 km) and three packet sizes."""
+    from dataclasses import fields, replace
+
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.routing import metrics as m
+    from dynaroute_sumo.routing.routers import sinr_link_choice
+
+    rng = np.random.default_rng(9)
+    d = np.concatenate([[0.0, 0.3, 1.0], rng.uniform(0.0, 2000.0, 800)])
+    v2i = rng.random(len(d)) < 0.4
+    base = table1_channel(loss_model="sinr")
+    changed = []
+    for f in fields(base):
+        value = getattr(base, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        changed.append(f.name)
+        c = replace(base, **{f.name: type(value)(value * 1.3 if value else 2)})
+        noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+        for size in (2400, 8000, 30000):
+            success, mcs = ch.mcs_choice(m.link_sinr_db(d, v2i, c), size, c.slot_s, noise,
+                                         c.implementation_margin_db)
+            got = sinr_link_choice(size, d, v2i, c)
+            assert got[0].tobytes() == success.tobytes(), f.name
+            assert got[1].tolist() == mcs.tolist(), f.name
+    assert {"carrier_hz", "eta_los_db", "min_distance_m", "l0_v2i_m", "noise_figure_db",
+            "implementation_margin_db", "slot_s"} <= set(changed)
