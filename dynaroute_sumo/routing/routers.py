@@ -461,11 +461,13 @@ class DynaRouteRouter:
             if hop is not None:
                 return hop
             packet.route = []  # the chosen path broke: back to hop-by-hop choice
+        z = view.index.get(packet.destination)
+        if z is not None and _hop_terms(view, i, z, packet.size_bits).j is None:
+            self.direct = True  # straight to the destination: its value is not needed
+            return z
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
-        if self.direct:
-            return z
         if np.isfinite(values.max()):
             return int(hops[int(np.argmax(values))])
         return z if z in hops else None
@@ -489,7 +491,7 @@ class DynaRouteRouter:
         terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         direct = terms.direct
-        if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
+        if terms.j is None:  # eq. 18 at least direct_min_prob straight to z
             self.direct = True
             sigma = float(m.velocity_std(np.array(packet.speeds + [float(view.speed[i])]))) \
                 if packet.speeds else 0.0

@@ -1,0 +1,99 @@
+"""DynaRoute's per-hop cost before and after a change: experiment 1's multi-hop set-up
+(``SCHEME_CONDITIONS["multihop"]``, 10 s, data flows routed by DynaRoute; ``make bench``'s
+"multihop" joint row) without and with ``--scheme joint``, each run a fresh process, run
+alternately by another checkout's Python (before) and this one's (after), so both see the
+same load.
+
+    .venv/bin/python scripts/bench_router_ab.py BEFORE_PYTHON [REPEAT]
+
+BEFORE_PYTHON: the interpreter of the other checkout (e.g. /work/main/.venv/bin/python);
+REPEAT: runs per scheme and side (default 3). Prints per scheme the medians of the step
+(wall clock, the bench's figure) and of the CPU time spent in
+``DynaRouteRouter.next_hop`` per step (process time: less moved by other processes than
+the wall clock), before and after, and the load average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from bench_scale_ab import _point
+
+from dynaroute_sumo.studies.bench import load_text
+
+ROOT = Path(__file__).resolve().parent.parent
+ROAD = ROOT / "sumo_scenarios" / "straight_road"
+
+# Both sides run the same code string; only names both checkouts have.
+_RUN = """import json, time, numpy as np
+from pathlib import Path
+from dynaroute_sumo.config import deep_merge, load_scenario
+from dynaroute_sumo.routing.routers import DynaRouteRouter
+from dynaroute_sumo.studies.bench import _one_run
+from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
+from dynaroute_sumo.sumo import build_network
+spent = [0.0]
+hop = DynaRouteRouter.next_hop
+def timed(self, *args):
+    start = time.process_time()
+    try:
+        return hop(self, *args)
+    finally:
+        spent[0] += time.process_time() - start
+DynaRouteRouter.next_hop = timed
+extra = {{"simulation": {{"duration_s": 10.0}}, "data": {{"enabled": True,
+         "router": "dynaroute"}}}}
+if {joint!r}:
+    extra["joint"] = {{"scheme": "joint"}}
+config = load_scenario(Path({road!r}), extra=deep_merge(SCHEME_CONDITIONS["multihop"][1],
+                                                        extra))
+result = _one_run(config, build_network(config.directory, config.network), "libsumo")
+step = sum(result.timings_ms.values())
+print(json.dumps({{"step_ms": float(np.median(step)),
+                  "next_hop_cpu_ms": spent[0] * 1e3 / len(step)}}))
+"""
+
+
+def _repeat(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return int(text)
+
+
+def _python(text: str) -> str:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"no such file {text!r}")
+    return text
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="bench_router_ab.py", description=__doc__.strip(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("before", metavar="BEFORE_PYTHON", type=_python)
+    parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=3)
+    args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
+    before, repeat = args.before, args.repeat
+    start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    print("multi-hop, 10 s      step ms before -> after     next_hop CPU ms/step before -> after")
+    for scheme, joint in (("no scheme", False), ("--scheme joint", True)):
+        code = _RUN.format(road=str(ROAD), joint=joint)
+        runs: dict[str, list[dict]] = {"before": [], "after": []}
+        for _ in range(repeat):
+            runs["before"].append(_point(before, code))
+            runs["after"].append(_point(sys.executable, code))
+        step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
+                     for key in ("step_ms", "next_hop_cpu_ms"))
+        print(f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
+              f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
+              f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)", flush=True)
+    print(f"medians of {repeat} per side, alternating; {start} to "
+          f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load_text()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
