@@ -468,8 +468,9 @@ class DynaRouteRouter:
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
-        if np.isfinite(values.max()):
-            return int(hops[int(np.argmax(values))])
+        best = int(values.argmax())  # the first NaN if there is one, as values.max() gives
+        if np.isfinite(values[best]):
+            return int(hops[best])
         return z if z in hops else None
 
     def scores(self, view, i, packet, log: bool = False
