@@ -605,15 +605,15 @@ class _Relays:
     """The vehicles with room among node i's neighbours and what DynaRoute reads of them
     that depends neither on the destination, the packet nor i's queue (kept per step)."""
 
-    edges: np.ndarray  # i -> j
     j: np.ndarray
-    staying: np.ndarray  # eq. 14's staying time, unclamped
+    staying: np.ndarray  # eq. 14's staying time of i -> j, unclamped
     node_weight: np.ndarray  # eq. 20
     status: np.ndarray
     speed: np.ndarray
 
 
 def _relays(view: RoutingView, i: int) -> _Relays:
+    """Node i's :class:`_Relays`, found at the first ask of the step (kept on the view)."""
     got = view.relays.get(i)
     if got is None:
         links, data = view.links, view.data
@@ -622,7 +622,7 @@ def _relays(view: RoutingView, i: int) -> _Relays:
         edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
         j = links.dst[edges]
         got = view.relays[i] = _Relays(
-            edges, j, links.staying_of(edges),
+            j, links.staying_of(edges),
             m.node_weight(view.status[j], view.n_path[j], view.reliability[j], data.kappa1,
                           data.kappa2, data.kappa3), view.status[j], view.speed[j])
     return got
