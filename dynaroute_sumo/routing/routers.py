@@ -613,19 +613,40 @@ class _Relays:
 
 
 def _relays(view: RoutingView, i: int) -> _Relays:
-    """Node i's :class:`_Relays`, found at the first ask of the step (kept on the view)."""
+    """Node i's :class:`_Relays`, kept on the view: at the first ask of the step those of
+    i and of every vehicle then holding packets with no link into an RSU (they need
+    relays) on one array (``staying_of`` costs about the same for one edge or a hundred),
+    later ones alone."""
     got = view.relays.get(i)
     if got is None:
-        links, data = view.links, view.data
-        edges = view.out_edges(i)
-        dst = links.dst[edges]
-        edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
-        j = links.dst[edges]
-        got = view.relays[i] = _Relays(
-            j, links.staying_of(edges),
-            m.node_weight(view.status[j], view.n_path[j], view.reliability[j], data.kappa1,
-                          data.kappa2, data.kappa3), view.status[j], view.speed[j])
+        nodes = [i]
+        if not view.relays:
+            held = view.queue[:view.links.nodes.n_vehicles] > 0
+            held[view.links.into_rsu[0]] = False
+            nodes += [k for k in np.flatnonzero(held).tolist() if k != i]
+        _find_relays(view, nodes)
+        got = view.relays[i]
     return got
+
+
+def _find_relays(view: RoutingView, nodes: list[int]) -> None:
+    """The :class:`_Relays` of ``nodes`` onto ``view.relays``, each element computed as
+    for its node alone."""
+    links, data = view.links, view.data
+    per = []
+    for k in nodes:
+        edges = view.out_edges(k)
+        dst = links.dst[edges]
+        per.append(edges[~view.is_rsu(dst) & view.has_room[dst]])
+    edges = np.concatenate(per)
+    j = links.dst[edges]
+    staying = links.staying_of(edges)
+    weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j], data.kappa1,
+                           data.kappa2, data.kappa3)
+    status, speed = view.status[j], view.speed[j]
+    end = np.cumsum([len(e) for e in per]).tolist()
+    for k, a, b in zip(nodes, [0] + end[:-1], end, strict=True):
+        view.relays[k] = _Relays(j[a:b], staying[a:b], weight[a:b], status[a:b], speed[a:b])
 
 
 def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:

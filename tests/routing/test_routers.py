@@ -484,7 +484,8 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
     """On a busy road, every packet's candidates are the unvisited neighbours with room and
     progress (direction ratio > 0: the others would be worth -inf), and their values are
     eq. 19's product (factors in the paper's order) of each term computed over all of i's
-    neighbours on a fresh view, bit for bit, with the decision logged or not; the terms
+    neighbours on a fresh view (its own graph, whose staying times are read whole where the
+    router's are found edge by edge), bit for bit, with the decision logged or not; the terms
     kept per node and step (one node's queue changing between packets) and per path give
     the same."""
     from dataclasses import replace
@@ -492,7 +493,10 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
     from dynaroute_sumo.routing import metrics as m
 
     rng = np.random.default_rng(11)
-    view = _road_view(rng, loss_model=loss_model)
+    view = _road_view(rng, loss_model=loss_model, n=150)
+    assert view.links.n_edges > view.links.STAYING_WHOLE  # staying times edge by edge
+    # the fresh views' graph: the same links, its own arrays (read whole)
+    links = build_link_graph(view.links.nodes, view.channel, 30.0)
     router = ROUTERS["dynaroute"]()
     checked = 0
     packets = _road_packets(rng, view, 60)
@@ -504,7 +508,7 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
         hops, values, z = router.scores(view, i, packet, log=k % 2 == 0)
         if router.direct:
             continue
-        fresh = RoutingView(view.links, view.data, view.channel, view.queue, view.relayed,
+        fresh = RoutingView(links, view.data, view.channel, view.queue, view.relayed,
                             view.received, view.accel, view.predicted, view.now,
                             view.varpi_v2v, view.varpi_v2i, heard_queue=view.heard_queue)
         pos, vel = fresh.links.nodes.position, fresh.links.nodes.velocity
@@ -532,7 +536,7 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
         assert hops.tolist() == j[keep].tolist()
         assert values.tobytes() == value[keep].tobytes()
         checked += 1
-    assert checked >= 40
+    assert checked >= 40 and "staying_time_s" not in vars(view.links)
 
 
 def test_dynaroute_factor_counts_on_a_busy_road_are_the_ablated_routers_choices():
