@@ -63,14 +63,24 @@ def direction_ratio(p_candidate, p_source, p_destination):
     """
     pj, ps, pz = (np.atleast_2d(np.asarray(p, dtype=float)) for p in
                   (p_candidate, p_source, p_destination))
-    source_to_z = np.maximum(np.hypot(*(ps - pz).T), 1e-9)
-    return 1.0 - np.hypot(*(pj - pz).T) / source_to_z
+    # positions on the last axis; leading axes broadcast (a router values the candidates
+    # (r, n, 2) of r sources (r, 1, 2) at once)
+    to_z = ps - pz
+    source_to_z = np.maximum(np.hypot(to_z[..., 0], to_z[..., 1]), 1e-9)
+    to_z = pj - pz
+    return 1.0 - np.hypot(to_z[..., 0], to_z[..., 1]) / source_to_z
 
 
 def velocity_std(speeds, axis: int = -1) -> np.ndarray:
-    """sigma_v, eq. 16 with the square restored: sqrt(mean((v - v_bar)^2)) [m/s]."""
+    """sigma_v, eq. 16 with the square restored: sqrt(mean((v - v_bar)^2)) [m/s].
+
+    The means are ``np.mean``'s own operations (``np.add.reduce``, then a division by
+    the count) without its Python-level checks: a router calls this per packet on a few
+    speeds, where those checks were most of the time."""
     v = np.asarray(speeds, dtype=float)
-    return np.sqrt(np.mean((v - v.mean(axis=axis, keepdims=True)) ** 2, axis=axis))
+    n = v.shape[axis]
+    mean = np.add.reduce(v, axis=axis, keepdims=True) / n
+    return np.sqrt(np.add.reduce(np.square(v - mean), axis=axis) / n)
 
 
 def slots_needed(size_bits, bits_per_slot: float) -> np.ndarray:

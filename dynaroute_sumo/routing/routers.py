@@ -13,7 +13,7 @@ vehicles whose queues are full.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache, cached_property, lru_cache
 from typing import Protocol
 
@@ -72,6 +72,7 @@ class RoutingView:
         self.index = {name: k for k, name in enumerate(links.nodes.names)}
         self._neighbours: dict[int, frozenset[int]] = {}
         self.hop_terms: dict[tuple, _HopTerms] = {}  # DynaRoute's, per step (_hop_terms)
+        self.relays: dict[int, _Relays] = {}  # DynaRoute's, per step (_relays)
         self.route_hops: dict[tuple, int | None] = {}  # control copies' (control_next_hop)
         self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
         self._into_rsu: dict[int, float] | None = None  # edge -> staying time
@@ -272,19 +273,17 @@ def sinr_link_choice(size_bits: int, distance, v2i, channel: ChannelConfig
 def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfig,
                       as_single: bool = False):
     """``metrics.hop_success(...)[0]`` under ``loss_model = "sinr"`` for links all of one
-    kind (``v2i``), from :func:`sinr_link_choice` as ``channel.chosen_success`` makes it.
+    kind (``v2i``): ``channel.chosen_success`` on :func:`sinr_link_choice`'s choice.
     ``as_single``: each element of an array of distances as a call with that distance
     alone gives it (numpy's ``**`` squares a 0-d array for K = 2, where the C library's
-    pow, which arrays use, rounds otherwise now and then)."""
+    pow, which arrays use, rounds otherwise now and then), which ``chosen_success`` on
+    an array does not."""
     success, best = sinr_link_choice(size_bits, distance, v2i, channel)
-    slots = _sinr_hop(channel, size_bits).slots
-    if np.ndim(best) == 0:
-        return success[..., best] ** slots[best]
+    if not as_single or np.ndim(best) == 0:
+        return ch.chosen_success(success, best, size_bits, channel.slot_s)[0]
     per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
-    k = slots[best]
-    if as_single:
-        return np.where(k == 2, np.square(per_slot), per_slot ** k)
-    return per_slot ** k
+    k = _sinr_hop(channel, size_bits).slots[best]
+    return np.where(k == 2, np.square(per_slot), per_slot ** k)
 
 
 class Packet(Protocol):
@@ -462,13 +461,16 @@ class DynaRouteRouter:
             if hop is not None:
                 return hop
             packet.route = []  # the chosen path broke: back to hop-by-hop choice
+        z = view.index.get(packet.destination)
+        if z is not None and _hop_terms(view, i, z, packet.size_bits).j is None:
+            self.direct = True  # straight to the destination: its value is not needed
+            return z
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
-        if self.direct:
-            return z
-        if np.isfinite(values.max()):
-            return int(hops[int(np.argmax(values))])
+        best = int(values.argmax())  # the first NaN if there is one, as values.max() gives
+        if np.isfinite(values[best]):
+            return int(hops[best])
         return z if z in hops else None
 
     def scores(self, view, i, packet, log: bool = False
@@ -478,8 +480,9 @@ class DynaRouteRouter:
         When DynaRoute would send straight to the destination (eq. 18 at least
         ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
         destination as the relay (direction ratio 1) and ``self.direct`` is set;
-        candidates without progress have value -inf. ``log``: count the decision
-        in ``self.log`` (hop-by-hop choices only, not the beam search's probes).
+        candidates without progress (direction ratio <= 0: they would be worth -inf)
+        are left out. ``log``: count the decision in ``self.log`` (hop-by-hop choices
+        only, not the beam search's probes).
         """
         self.direct = False
         z = view.index.get(packet.destination)
@@ -489,7 +492,7 @@ class DynaRouteRouter:
         terms = _hop_terms(view, i, z, packet.size_bits)
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         direct = terms.direct
-        if terms.p_direct is not None and terms.p_direct >= data.direct_min_prob:
+        if terms.j is None:  # eq. 18 at least direct_min_prob straight to z
             self.direct = True
             sigma = float(m.velocity_std(np.array(packet.speeds + [float(view.speed[i])]))) \
                 if packet.speeds else 0.0
@@ -497,82 +500,79 @@ class DynaRouteRouter:
                        "node_weight": 1.0, "direction_ratio": 1.0,
                        "velocity_variance": 1.0 / max(sigma, data.sigma_floor_mps),
                        "success_probability": terms.p_direct}
-            # Python floats: the same IEEE products as _product's 0-d arrays
+            # Python floats: the same IEEE products as the relays' rows give
             value = 1.0
             for name, f in factors.items():
                 if name in data.path_factors:
                     value = value * f
             return np.array([z]), np.array([value]), z
-        speeds = np.array(packet.speeds + [float(view.speed[i])])
-        keep = _not_visited(view, terms.j, packet.path)
-        j = terms.j if keep is None else terms.j[keep]
+        path = _path_terms(view, i, terms, packet)
+        j = path.j
         if not len(j):
             return (np.array([z]), np.array([0.0]), z) if direct is not None else \
                 (np.zeros(0, int), np.zeros(0), z)
-        sel = slice(None) if keep is None else keep
-        direction = terms.direction[sel]
-        along = np.empty((len(j), len(speeds) + 1))  # per candidate: the path's speeds, j's
-        along[:, :-1] = speeds
-        along[:, -1] = view.speed[j]
-        sigma = m.velocity_std(along)
-        # A link that outlives the packet's deadline is worth no more than one that
-        # lasts exactly that long.
-        staying = np.minimum(terms.staying[sel], remaining)
-        factors = {
-            "staying_time": staying,
-            "node_weight": terms.node_weight[sel],
-            "direction_ratio": direction,
-            "velocity_variance": 1.0 / np.maximum(sigma, data.sigma_floor_mps),
-            "success_probability": terms.success[sel],
-        }
-        value = np.where(direction > 0.0, _product(factors, data), -np.inf)
+        # Eq. 19's factors, a row each in PATH_FACTORS' order. A link that outlives the
+        # packet's deadline is worth no more than one that lasts exactly that long.
+        factors = path.factors.copy()
+        staying = np.minimum(path.staying, remaining, out=factors[_ROW["staying_time"]])
+        rows = _kept_rows(data.path_factors)
+        kept = factors if len(rows) == len(PATH_FACTORS) else factors[list(rows)]
+        # The product of the kept rows from 1.0, left to right (numpy multiplies along an
+        # axis one by one): with ``log``, also without each of them (DecisionLog's counts;
+        # a factor left out multiplies by 1.0, which changes no bit).
+        if log:
+            products = np.multiply.reduce(np.where(_left_out(len(rows)), 1.0, kept), axis=1)
+            value = products[0]
+        else:
+            value = np.multiply.reduce(kept, axis=0)
         if data.queue_aware:
             value = value / (1.0 + view.heard_queue[j])
         if log:
-            self._log(view, j, factors, value, staying < remaining, data)
-        if direct is not None and not np.any(np.isfinite(value)):
+            self._log(view, j, path.status, value, products[1:], staying < remaining, data)
+        if direct is not None and not np.isfinite(value).any():
             return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
 
-    def _log(self, view, j, factors, value, below_clamp, data) -> None:
-        """Count the decision and, per factor, whether removing it changes the relay."""
+    def _log(self, view, j, status, value, without, below_clamp, data) -> None:
+        """Count the decision and, per factor, whether removing it (``without``: the
+        products without each kept factor) changes the relay."""
         ok = np.isfinite(value)
-        if ok.sum() < 2:
+        n_ok = np.count_nonzero(ok)
+        if n_ok < 2:
             return
         log = self.log
         log.decisions += 1
-        log.staying_below_clamp += bool(below_clamp[ok].any())
-        log.status_zero += bool((view.status[j][ok] == 0).any())
-        chosen = int(np.argmax(value))
-        extra = 1.0 / (1.0 + view.heard_queue[j]) if data.queue_aware else 1.0
-        names = tuple(f for f in PATH_FACTORS if f in data.path_factors)
-        # Row r: the product without factor names[r], as _product would form it (in the
-        # factors' order; the removed factor multiplies by 1.0, which changes no bit).
-        without = np.ones((len(names), len(value)))
-        for f, v in factors.items():
-            if f in data.path_factors:
-                without = without * np.where(_removed(names, f), 1.0, v)
-        without = np.where(ok, without * extra, -np.inf)
-        for name, k in zip(names, np.argmax(without, axis=1).tolist(), strict=True):
-            log.changed[name] += k != chosen
+        if n_ok == len(ok):
+            log.staying_below_clamp += bool(below_clamp.any())
+            log.status_zero += not status.all()
+        else:
+            log.staying_below_clamp += bool(below_clamp[ok].any())
+            log.status_zero += not status[ok].all()
+            without = np.where(ok, without, -np.inf)
+        if data.queue_aware:
+            without = without * (1.0 / (1.0 + view.heard_queue[j]))
+        chosen = int(value.argmax())
+        for row, k in zip(_kept_rows(data.path_factors), without.argmax(axis=1).tolist(),
+                          strict=True):
+            log.changed[PATH_FACTORS[row]] += k != chosen
+
+
+_ROW = {f: k for k, f in enumerate(PATH_FACTORS)}  # eq. 19's factors' rows
 
 
 @cache
-def _removed(names: tuple[str, ...], factor: str) -> np.ndarray:
-    """(len(names), 1) mask of the rows of DecisionLog's counts that leave ``factor`` out
-    (row r leaves out names[r]); read-only."""
-    mask = np.array([n == factor for n in names])[:, None]
+def _kept_rows(path_factors: tuple[str, ...]) -> tuple[int, ...]:
+    """The rows of the factors ``data.path_factors`` keeps, in PATH_FACTORS' order."""
+    return tuple(k for k, f in enumerate(PATH_FACTORS) if f in path_factors)
+
+
+@cache
+def _left_out(n: int) -> np.ndarray:
+    """(n + 1, n, 1) mask of the factors each product leaves out: none in row 0, factor r
+    in row 1 + r; read-only."""
+    mask = np.vstack([np.zeros((1, n), dtype=bool), np.eye(n, dtype=bool)])[:, :, None]
     mask.flags.writeable = False
     return mask
-
-
-def _product(factors: dict, data: DataConfig):
-    """Eq. 19's product over the factors ``data.path_factors`` keeps."""
-    value = 1.0
-    for name, f in factors.items():
-        if name in data.path_factors:
-            value = value * np.asarray(f, dtype=float)
-    return value
 
 
 @dataclass
@@ -583,13 +583,70 @@ class _HopTerms:
 
     direct: int | None  # edge i -> z, if any
     p_direct: float | None  # eq. 18 straight to z (None: z not a neighbour)
-    # the vehicles with room among i's neighbours (visited ones included); None when the
-    # packet goes straight to z (they are not valued)
+    # the vehicles with room among i's neighbours with progress towards z (direction
+    # ratio > 0; visited ones included); None when the packet goes straight to z (they
+    # are not valued)
     j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
     node_weight: np.ndarray | None = None  # eq. 20
     direction: np.ndarray | None = None  # eq. 15
     success: np.ndarray | None = None  # eq. 18 (SINR rule: at the link's MCS)
+    status: np.ndarray | None = None  # eq. 20's vs_j
+    speed: np.ndarray | None = None  # [m/s]
+    members: frozenset[int] = frozenset()  # j as a set
+    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled, the
+    # packet's (staying time clamped to its lifetime, velocity variance) to fill
+    factors: np.ndarray | None = None
+    paths: dict[tuple, _PathTerms] = field(default_factory=dict)  # per path (_path_terms)
+
+
+@dataclass(frozen=True)
+class _Relays:
+    """The vehicles with room among node i's neighbours and what DynaRoute reads of them
+    that depends neither on the destination, the packet nor i's queue (kept per step)."""
+
+    j: np.ndarray
+    staying: np.ndarray  # eq. 14's staying time of i -> j, unclamped
+    node_weight: np.ndarray  # eq. 20
+    status: np.ndarray
+    speed: np.ndarray
+
+
+def _relays(view: RoutingView, i: int) -> _Relays:
+    """Node i's :class:`_Relays`, kept on the view: at the first ask of the step those of
+    i and of every vehicle then holding packets with no link into an RSU (they need
+    relays) on one array (``staying_of`` costs about the same for one edge or a hundred),
+    later ones alone."""
+    got = view.relays.get(i)
+    if got is None:
+        nodes = [i]
+        if not view.relays:
+            held = view.queue[:view.links.nodes.n_vehicles] > 0
+            held[view.links.into_rsu[0]] = False
+            nodes += [k for k in np.flatnonzero(held).tolist() if k != i]
+        _find_relays(view, nodes)
+        got = view.relays[i]
+    return got
+
+
+def _find_relays(view: RoutingView, nodes: list[int]) -> None:
+    """The :class:`_Relays` of ``nodes`` onto ``view.relays``, each element computed as
+    for its node alone."""
+    links, data = view.links, view.data
+    per = []
+    for k in nodes:
+        edges = view.out_edges(k)
+        dst = links.dst[edges]
+        per.append(edges[~view.is_rsu(dst) & view.has_room[dst]])
+    edges = np.concatenate(per)
+    j = links.dst[edges]
+    staying = links.staying_of(edges)
+    weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j], data.kappa1,
+                           data.kappa2, data.kappa3)
+    status, speed = view.status[j], view.speed[j]
+    end = np.cumsum([len(e) for e in per]).tolist()
+    for k, a, b in zip(nodes, [0] + end[:-1], end, strict=True):
+        view.relays[k] = _Relays(j[a:b], staying[a:b], weight[a:b], status[a:b], speed[a:b])
 
 
 def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
@@ -606,29 +663,80 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     pos, vel = links.nodes.position, links.nodes.velocity
     direct = view.edge(i, z)
     k = view.nominal_slots(size_bits)
-    wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
     p_direct = None
     if direct is not None:
         p_direct = view.direct_success(i, z, size_bits)  # the same value, kept
         if p_direct is None:
+            wait_i = (view.queue[i] + 1) * k * view.channel.slot_s  # own queue: live
             p_i = pos[i] + vel[i] * wait_i
             p_direct = float(view.success(size_bits, np.hypot(*(p_i - pos[z])), True))
     if p_direct is not None and p_direct >= data.direct_min_prob:
         got = cache[key] = _HopTerms(direct, p_direct, None)
         return got  # sent straight to z: the relays are not valued
-    p_i = pos[i] + vel[i] * wait_i
-    edges = view.out_edges(i)
-    dst = links.dst[edges]
-    edges = edges[~view.is_rsu(dst) & view.has_room[dst]]
-    got = cache[key] = _HopTerms(direct, p_direct, links.dst[edges])
-    j = got.j
-    p_j = pos[j] + vel[j] * wait_i
-    got.staying = links.staying_of(edges)
-    got.node_weight = m.node_weight(view.status[j], view.n_path[j], view.reliability[j],
-                                    data.kappa1, data.kappa2, data.kappa3)
-    got.direction = m.direction_ratio(p_j, p_i, pos[z])
-    got.success = view.success(size_bits, np.hypot(*(p_j - p_i).T), False,
-                               view.contention[j])
+    # The relays' terms at i's queue now and, when z is not a neighbour (no direct hop to
+    # weigh), at the shorter ones not kept yet (i's queue shrinks as it sends), on one
+    # array: row r at queue queues[r], each element computed as alone.
+    queues = [int(view.queue[i])]
+    if direct is None:
+        queues += [q for q in range(queues[0] - 1, max(queues[0] - _QUEUE_ROWS, 0), -1)
+                   if (i, z, size_bits, q) not in cache]
+    wait = (np.array(queues, dtype=np.int64) + 1) * k * view.channel.slot_s
+    p_i = pos[i] + vel[i] * wait[:, None]
+    relays = _relays(view, i)
+    p_j = pos[relays.j] + vel[relays.j] * wait[:, None, None]
+    direction = m.direction_ratio(p_j, p_i[:, None], pos[z])
+    ahead = direction > 0.0  # the others are worth -inf (no progress)
+    some = ahead.any(axis=0)  # ahead at some queue length
+    gap = p_j[:, some] - p_i[:, None]
+    success = view.success(size_bits, np.hypot(gap[..., 0], gap[..., 1]), False,
+                           view.contention[relays.j[some]])
+    for row, q in enumerate(queues):
+        a = ahead[row]
+        j = relays.j[a]
+        terms = cache[(i, z, size_bits, q)] = _HopTerms(
+            direct, p_direct, j, relays.staying[a], relays.node_weight[a], direction[row, a],
+            success[row, a[some]], relays.status[a], relays.speed[a], frozenset(j.tolist()),
+            np.empty((len(PATH_FACTORS), len(j))))
+        terms.factors[_ROW["node_weight"]] = terms.node_weight
+        terms.factors[_ROW["direction_ratio"]] = terms.direction
+        terms.factors[_ROW["success_probability"]] = terms.success
+    return cache[key]
+
+
+# queue lengths a node's relay terms are found for at once, its own and shorter ones
+_QUEUE_ROWS = 8
+
+
+@dataclass(frozen=True)
+class _PathTerms:
+    """A packet's candidates among :class:`_HopTerms`' (those it has not visited) and
+    what their values read that is fixed for packets with the same speeds along their
+    path so far: kept per hop terms (several packets of a step share a path)."""
+
+    j: np.ndarray
+    staying: np.ndarray  # eq. 14's, unclamped
+    status: np.ndarray
+    # _HopTerms.factors of j with the velocity variance (eq. 16) filled
+    factors: np.ndarray
+
+
+def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTerms:
+    visited = tuple(k for name in packet.path if (k := view.index.get(name)) in terms.members)
+    key = (tuple(packet.speeds), visited)
+    got = terms.paths.get(key)
+    if got is not None:
+        return got
+    keep = _not_visited(view, terms.j, packet.path) if visited else None  # loop freedom
+    sel = slice(None) if keep is None else keep
+    j = terms.j[sel]
+    along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
+    along[:, :-2] = packet.speeds  # speeds, i's and j's
+    along[:, -2] = view.speed[i]
+    along[:, -1] = terms.speed[sel]
+    factors = terms.factors.copy() if keep is None else terms.factors[:, keep]
+    np.divide(1.0, np.maximum(m.velocity_std(along), view.data.sigma_floor_mps),
+              out=factors[_ROW["velocity_variance"]])
+    got = terms.paths[key] = _PathTerms(j, terms.staying[sel], terms.status[sel], factors)
     return got
 
 
