@@ -222,29 +222,14 @@ class LinkGraph:
     # Graphs up to this many edges compute every staying time at the first ask of
     # :meth:`staying_of` (its per-call cost would exceed the whole array's).
     STAYING_WHOLE = 4096
-    # What one :meth:`staying_of` ask of a few edges costs, in edges of the whole array
-    # (0.09 ms against 0.19 ms for 4,700 edges): a larger graph computes the whole array
-    # at the ask by which the asks so far cost as much (a step of experiment 1's
-    # multi-hop set-up asks about 18 times, for ~100 of ~4,700 edges each).
-    STAYING_EDGES_PER_ASK = 2048
-
-    @cached_property
-    def _staying_asks(self) -> list[int]:
-        """[how many times :meth:`staying_of` computed edges alone] (mutable: the graph is
-        frozen)."""
-        return [0]
 
     def staying_of(self, edges) -> np.ndarray:
         """``staying_time_s[edges]``, computed for those edges alone in a large graph whose
-        full array is not read yet (a router valuing one hop reads one edge of ~10^5), until
-        those asks have cost about what the full array does (``STAYING_EDGES_PER_ASK``);
-        each value is computed as the full array computes it, so the bits are the same."""
+        full array is not read yet (a router valuing one hop reads one edge of ~10^5); each
+        value is computed as the full array computes it, so the bits are the same."""
         edges = np.asarray(edges, dtype=np.int64)
-        asks = self._staying_asks
-        if "staying_time_s" in vars(self) or self.n_edges <= max(
-                self.STAYING_WHOLE, asks[0] * self.STAYING_EDGES_PER_ASK):
+        if "staying_time_s" in vars(self) or self.n_edges <= self.STAYING_WHOLE:
             return self.staying_time_s[edges]
-        asks[0] += 1
         n_pairs = len(self.pair_i)
         if self._order is None:
             pair, forward = edges, np.ones(len(edges), dtype=bool)

@@ -179,14 +179,6 @@ def test_staying_of_some_edges_is_the_full_arrays_entries_bit_for_bit(dense):
     assert links.staying_of(edges[:1]).tobytes() == full[edges[:1]].tobytes()
     assert links.staying_time_s.tobytes() == full.tobytes()  # read: then indexed
     assert links.staying_of(edges).tobytes() == full[edges].tobytes()
-    # asked often, a large graph computes the full array once the asks cost as much
-    links = make()
-    asks = -(-links.n_edges // links.STAYING_EDGES_PER_ASK)
-    for k in range(asks):
-        assert links.staying_of(edges[k:k + 3]).tobytes() == full[edges[k:k + 3]].tobytes()
-    assert "staying_time_s" not in vars(links)
-    assert links.staying_of(edges).tobytes() == full[edges].tobytes()
-    assert vars(links)["staying_time_s"].tobytes() == full.tobytes()
 
 
 @pytest.mark.parametrize("dense", [True, False])
