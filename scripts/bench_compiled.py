@@ -13,6 +13,7 @@ numba cache (the first run on a machine, which compiles) and with the cache just
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -21,6 +22,7 @@ import time
 from pathlib import Path
 
 from dynaroute_sumo.config import ConfigError, load_scenario
+from dynaroute_sumo.control import compiled_kernels
 from dynaroute_sumo.studies.bench import compiled_runs, load_text
 from dynaroute_sumo.sumo import build_network
 
@@ -80,6 +82,12 @@ def main(argv: list[str]) -> int:
         return _fail(str(exc))
     if config.controller.name != "dmpc":
         return _fail(f"{scenario}: controller.name: expected dmpc, got {config.controller.name!r}")
+    try:  # numba is the optional extra 'compiled': without it, one line, before any run
+        compiled_kernels(dataclasses.replace(config, controller=dataclasses.replace(
+            config.controller, dmpc=dataclasses.replace(config.controller.dmpc,
+                                                        compiled=True))), str(scenario))
+    except ConfigError as exc:
+        return _fail(str(exc))
     report = compiled_runs(config, build_network(config.directory, config.network), repeat)
     print(f"{scenario.name}, {repeat} runs each way, alternating; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "

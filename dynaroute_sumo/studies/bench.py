@@ -11,6 +11,7 @@ link graph is also timed alone on a synthetic highway of 8 to 400 vehicles.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import os
 import statistics
@@ -582,8 +583,9 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
         report["backends"][backend] = _loop_stats(runs, simulated)
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
     report["traci_over_libsumo"] = tra / lib
+    # (without the optional extra numba there is no compiled row)
     report["compiled"] = compiled_runs(config, net, repeat) \
-        if config.controller.name == "dmpc" else None
+        if config.controller.name == "dmpc" and importlib.util.find_spec("numba") else None
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))

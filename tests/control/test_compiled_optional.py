@@ -49,3 +49,14 @@ def test_numba_is_the_optional_extra_that_make_installs():
     assert {req.split("==")[0] for req in project["optional-dependencies"]["compiled"]} == {
         "numba", "llvmlite"}
     assert "-e '.[dev,compiled]'" in (ROOT / "Makefile").read_text()
+
+
+def test_bench_compiled_without_numba_is_one_line_before_any_run():
+    script = ROOT / "scripts" / "bench_compiled.py"
+    done = subprocess.run(
+        [sys.executable, "-c", "import runpy, sys\nsys.modules['numba'] = None\n"
+         f"sys.argv = [{str(script)!r}, '1']\nrunpy.run_path(sys.argv[0], run_name='__main__')"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert "controller.dmpc.compiled" in lines[0] and not done.stdout  # no run was timed
