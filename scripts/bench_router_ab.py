@@ -33,7 +33,7 @@ _RUN = """import json, time, numpy as np
 from pathlib import Path
 from dynaroute_sumo.config import deep_merge, load_scenario
 from dynaroute_sumo.routing.routers import DynaRouteRouter
-from dynaroute_sumo.studies.bench import _one_run
+from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 from dynaroute_sumo.sumo import build_network
 spent = [0.0]
@@ -51,7 +51,7 @@ if {joint!r}:
     extra["joint"] = {{"scheme": "joint"}}
 config = load_scenario(Path({road!r}), extra=deep_merge(SCHEME_CONDITIONS["multihop"][1],
                                                         extra))
-result = _one_run(config, build_network(config.directory, config.network), "libsumo")
+result = one_run(config, build_network(config.directory, config.network), "libsumo")
 step = sum(result.timings_ms.values())
 print(json.dumps({{"step_ms": float(np.median(step)),
                   "next_hop_cpu_ms": spent[0] * 1e3 / len(step)}}))

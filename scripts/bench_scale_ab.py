@@ -30,10 +30,10 @@ ROAD = ROOT / "sumo_scenarios" / "straight_road"
 _ROAD = """import json, numpy as np
 from pathlib import Path
 from dynaroute_sumo.config import load_scenario
-from dynaroute_sumo.studies.bench import _one_run
+from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.sumo import build_network
 config = load_scenario(Path({road!r}))
-result = _one_run(config, build_network(config.directory, config.network), "libsumo")
+result = one_run(config, build_network(config.directory, config.network), "libsumo")
 step = sum(result.timings_ms.values())
 rtf = config.simulation.duration_s / (float(step.sum()) / 1e3)
 medians = {{k: float(np.median(v)) for k, v in result.timings_ms.items()}}

@@ -24,7 +24,7 @@ import numpy as np
 
 from dynaroute_sumo.joint import scheme
 from dynaroute_sumo.joint.optimizer import JointOptimizer
-from dynaroute_sumo.studies.bench import _one_run, build_network
+from dynaroute_sumo.studies.bench import build_network, one_run
 
 VARIANTS = {"as built again": {}, "paper rule": {"rule": "paper"},
             "no relay paths": {"control_paths": []}}
@@ -44,7 +44,7 @@ def main(argv: list[str]) -> int:
 
     scheme.SchemeRunner.decide = keep
     try:
-        _one_run(config, build_network(config.directory, config.network), "libsumo")
+        one_run(config, build_network(config.directory, config.network), "libsumo")
     finally:
         scheme.SchemeRunner.decide = decide
     with_packets = [inst for inst in instances if inst.packets]

@@ -1,8 +1,8 @@
 """Where a step's time goes: cProfile over the step loop of one run, as markdown.
 
-    scripts/profile_step.py SETUP [--top N] [--out FILE]
+    scripts/profile_step.py SETUP... [--top N] [--duration S] [--out-dir DIR]
 
-SETUP is one of ``straight`` (the 30 s straight road, DMPC and the channel: issue 16's
+Each SETUP is one of ``straight`` (the 30 s straight road, DMPC and the channel: issue 16's
 200x row), ``compiled`` (the same with ``[controller.dmpc] compiled``), ``full-stack``
 (10 s of the straight road with data flows, DynaRoute and the joint scheme: issue 16's 30x
 row) or ``multihop`` (the joint scheme in experiment 1's multi-hop set-up: issue 15's 30 ms
@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import math
 import pstats
 import sys
-import tempfile
 from collections import defaultdict
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -32,12 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dynaroute_sumo.config import deep_merge, load_scenario  # noqa: E402
-from dynaroute_sumo.sim.cosim import run  # noqa: E402
-from dynaroute_sumo.studies.bench import load_text  # noqa: E402
+from dynaroute_sumo.studies.bench import load_text, one_run, write_atomic  # noqa: E402
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS  # noqa: E402
 from dynaroute_sumo.sumo import build_network  # noqa: E402
-from dynaroute_sumo.sumo.routes import write_routes  # noqa: E402
-from dynaroute_sumo.vehicles.platoon import Roster  # noqa: E402
 
 SETUPS = {
     "straight": ("the 30 s straight road, DMPC and the channel", {}),
@@ -78,7 +75,6 @@ def where(key: tuple[str, int, str]) -> tuple[str, str]:
 def profiled_run(config, net: Path) -> tuple[pstats.Stats, dict[str, float], float, int]:
     """Steps 1..N-1 of one run under cProfile (the profile, the unprofiled warm-up's block
     medians and median step [ms] over the same steps, the number of steps profiled)."""
-    roster = Roster.from_config(config)
     profile = cProfile.Profile()
     steps = config.steps
 
@@ -88,10 +84,8 @@ def profiled_run(config, net: Path) -> tuple[pstats.Stats, dict[str, float], flo
         elif done == steps:
             profile.disable()
 
-    with tempfile.TemporaryDirectory(prefix="dynaroute-profile-") as tmp:
-        routes = write_routes(Path(tmp) / "routes.rou.xml", config, roster)
-        plain = run(config, net, routes)
-        run(config, net, routes, progress=progress)
+    plain = one_run(config, net)
+    one_run(config, net, progress=progress)
     blocks = {name: float(np.median(v[1:steps])) for name, v in plain.timings_ms.items()}
     step_ms = float(np.median(sum(plain.timings_ms.values())[1:steps]))
     return pstats.Stats(profile), blocks, step_ms, steps - 1
@@ -205,12 +199,6 @@ def summary_markdown(profiles: dict[str, Profile]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write(path: Path, text: str) -> None:
-    partial = path.with_suffix(path.suffix + ".partial")
-    partial.write_text(text)
-    partial.replace(path)  # nothing half-written left at the path
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="profile_step.py", description=__doc__.split("\n\n")[0],
@@ -230,17 +218,22 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"SETUP: expected one of {', '.join(SETUPS)}, got {unknown[0]!r}")
     if args.top < 1:
         parser.error(f"--top: expected a positive number of rows, got {args.top}")
-    if args.duration is not None and not args.duration >= 0.3:
-        parser.error(f"--duration: expected at least 0.3 s (three steps), got {args.duration}")
+    if args.duration is not None and not 0.3 <= args.duration < math.inf:
+        parser.error(f"--duration: expected a finite time of at least 0.3 s (three steps), "
+                     f"got {args.duration}")
+    if args.out_dir is not None:  # before the runs: a folder that cannot be made fails now
+        try:
+            args.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            parser.error(f"--out-dir: cannot make the folder {args.out_dir}: {exc.strerror}")
     profiles = {s: profile(s, args.duration) for s in dict.fromkeys(args.setups)}
     texts = {f"profile_{s}.md": detail_markdown(p, args.top) for s, p in profiles.items()}
     texts["profile_summary.md"] = summary_markdown(profiles)
     if args.out_dir is None:
         print("\n".join(texts.values()), end="")
         return 0
-    args.out_dir.mkdir(parents=True, exist_ok=True)
     for name, text in texts.items():
-        _write(args.out_dir / name, text)
+        write_atomic(args.out_dir / name, text)
     return 0
 
 

@@ -37,10 +37,12 @@ def _stats(values: list[float]) -> dict[str, float]:
     return {"median": statistics.median(values), "min": min(values), "max": max(values)}
 
 
-def _one_run(config, net: Path, backend: str) -> RunData:
+def one_run(config, net: Path, backend: str = "libsumo", progress=None) -> RunData:
+    """One run of ``config`` on ``net`` with its routes in a temporary folder (``progress``:
+    :func:`~dynaroute_sumo.sim.cosim.run`'s, called with the steps done)."""
     with tempfile.TemporaryDirectory(prefix="dynaroute-bench-") as tmp:
         routes = write_routes(Path(tmp) / "routes.rou.xml", config, Roster.from_config(config))
-        return run(config, net, routes, backend=backend)
+        return run(config, net, routes, backend=backend, progress=progress)
 
 
 GRAPH_SIZES = (8, 50, 100, 200, 400)
@@ -193,7 +195,7 @@ def data_flow_runs(scenario_dir: Path, repeat: int) -> dict:
         simulated = config.steps * config.simulation.step_s
         rtf, comm = [], []
         for _ in range(repeat):
-            data = _one_run(config, net, "libsumo")
+            data = one_run(config, net, "libsumo")
             loop = float(sum(data.timings_ms.values()).sum()) / 1e3
             rtf.append(simulated / loop)
             comm.append(float(np.median(data.timings_ms["comm"])))
@@ -217,10 +219,10 @@ def relay_runs(scenario_dir: Path, repeat: int) -> dict:
     rtf = {r: [] for r in RELAY_BENCH}
     comm = {r: [] for r in RELAY_BENCH}
     sent = {}
-    _one_run(configs["platoon+rsu"], net, "libsumo")  # warm-up
+    one_run(configs["platoon+rsu"], net, "libsumo")  # warm-up
     for _ in range(repeat):
         for relay, config in configs.items():
-            data = _one_run(config, net, "libsumo")
+            data = one_run(config, net, "libsumo")
             rtf[relay].append(simulated / (float(sum(data.timings_ms.values()).sum()) / 1e3))
             comm[relay].append(float(np.median(data.timings_ms["comm"])))
             control = data.routing_stats.get("control", {})
@@ -277,7 +279,7 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
             "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
             "joint": {"scheme": "joint", **setting}}))
         net = build_network(config.directory, config.network)
-        data = _one_run(config, net, "libsumo")
+        data = one_run(config, net, "libsumo")
         records = pd.DataFrame(data.scheme_records)
         step = sum(data.timings_ms.values())
         out[key] = {
@@ -326,7 +328,7 @@ def _size_point(scenario_dir: str, vehicles: int, data: bool, duration_s: float)
         "traffic": {"vehicles": vehicles}, "data": {"enabled": data},
         "simulation": {"duration_s": duration_s}})
     net = build_network(config.directory, config.network)
-    result = _one_run(config, net, "libsumo")
+    result = one_run(config, net, "libsumo")
     step = sum(result.timings_ms.values())
     roster = Roster.from_config(config)
     return {"vehicles": vehicles, "data_flows": data, "duration_s": duration_s,
@@ -455,7 +457,7 @@ def bare_loop_overhead(config, net: Path, repeat: int) -> dict:
 
     ours, bare = [], []
     for _ in range(repeat + 1):  # the first pair is a warm-up
-        result = _one_run(config, net, "libsumo")
+        result = one_run(config, net, "libsumo")
         ours.append(float(sum(result.timings_ms.values()).sum()) / 1e3)
         speeds = result.recorder.columns["speed"][1:]  # what SUMO reached each step
         ids = result.roster.ids
@@ -528,7 +530,8 @@ def startup_times(scenario_dir: Path, repeat: int = 5) -> dict | None:
     return {key: _stats(v) for key, v in out.items()}
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
+    """``text`` at ``path`` whole or not at all (a temporary file, then a rename)."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     tmp.write_text(text)
     os.replace(tmp, path)
@@ -555,11 +558,11 @@ def compiled_runs(config, net: Path, repeat: int) -> dict:
                                                     compiled=mode == "compiled")))
         for mode in ("numpy", "compiled")}
     for c in configs.values():
-        _one_run(c, net, "libsumo")
+        one_run(c, net, "libsumo")
     runs: dict[str, list[RunData]] = {mode: [] for mode in configs}
     for _ in range(repeat):
         for mode, c in configs.items():
-            runs[mode].append(_one_run(c, net, "libsumo"))
+            runs[mode].append(one_run(c, net, "libsumo"))
     simulated = config.steps * config.simulation.step_s
     a, b = (runs[mode][-1].recorder.columns for mode in configs)
     same = all(np.asarray(a[k]).tobytes() == np.asarray(b[k]).tobytes() for k in a)
@@ -577,8 +580,8 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
                     "vehicles": len(Roster.from_config(config).ids), "backends": {}}
     version = ""
     for backend in BACKENDS:
-        _one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
-        runs = [_one_run(config, net, backend) for _ in range(repeat)]
+        one_run(config, net, backend)  # warm-up: imports, caches, first SUMO start
+        runs = [one_run(config, net, backend) for _ in range(repeat)]
         version = runs[-1].sumo_version
         report["backends"][backend] = _loop_stats(runs, simulated)
     lib, tra = (report["backends"][b]["loop_wall_s"]["median"] for b in BACKENDS)
@@ -602,8 +605,8 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     tmp.write_text(json.dumps(report, indent=2) + "\n")
     os.replace(tmp, out)
     if docs is not None:
-        _write_atomic(docs / "bench_overhead.md", overhead_markdown(report))
-        _write_atomic(docs / "bench_scale.md", size_table_markdown(report["sizes"]))
+        write_atomic(docs / "bench_overhead.md", overhead_markdown(report))
+        write_atomic(docs / "bench_scale.md", size_table_markdown(report["sizes"]))
     _print(report, out)
     return report
 

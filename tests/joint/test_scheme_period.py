@@ -8,7 +8,7 @@ import pytest
 
 from dynaroute_sumo.config import deep_merge, load_scenario
 from dynaroute_sumo.joint.scheme import SchemeRunner
-from dynaroute_sumo.studies.bench import _one_run
+from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 from dynaroute_sumo.sumo import build_network
 
@@ -38,7 +38,7 @@ def test_offsets_and_holds_decided_on_one_step_run_on_the_next(multihop_period_2
                                                for p, *_ in state]})
 
     monkeypatch.setattr(SchemeRunner, "assign", assign)
-    _one_run(config, build_network(config.directory, config.network), "libsumo")
+    one_run(config, build_network(config.directory, config.network), "libsumo")
     deciding = [s for s in seen if s["step"] % 2 == 1]
     between = [s for s in seen if s["step"] % 2 == 0]
     assert not any(s["decided"] for s in between) and sum(s["decided"] for s in deciding) > 5

@@ -33,13 +33,19 @@ def test_a_short_run_names_the_dmpc_and_sums_the_rest(tmp_path):
     areas = {row[0]: float(row[1].split()[0]) for row in summary[3:]}
     assert abs(sum(areas.values()) - profiled) < 0.01 * profiled + 0.005
     assert areas["our control code (control/, vehicles/)"] > 0.1 * profiled
-    assert not list(tmp_path.glob("*.partial"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["profile_straight.md",
+                                                         "profile_summary.md"]
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path):
     for args, field in ((("nope",), "SETUP"), (("straight", "--top", "0"), "--top"),
-                        (("straight", "--duration", "0.1"), "--duration")):
+                        (("straight", "--duration", "0.1"), "--duration"),
+                        (("straight", "--duration", "inf"), "--duration")):
         done = _profile(*args, "--out-dir", str(tmp_path / "out"))
         assert done.returncode == 2
         assert field in done.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "out").exists()
+    (tmp_path / "a_file").write_text("kept")  # --out-dir names a file: fails before any run
+    done = _profile("straight", "--out-dir", str(tmp_path / "a_file"))
+    assert done.returncode == 2 and "--out-dir" in done.stderr.strip().splitlines()[-1]
+    assert (tmp_path / "a_file").read_text() == "kept"
