@@ -67,6 +67,38 @@ def platoon_metrics(ts: pd.DataFrame) -> dict[str, float]:
     }
 
 
+def offset_spacing_error(ts: pd.DataFrame, records: list[dict]) -> dict[str, float]:
+    """The spacing error against the desired gap the joint scheme's executed offsets shift
+    (issue 15 asks for both): each follower of a platoon tracks its platoon's p* ahead of
+    its unshifted position, so its desired gap is d_i - (p*_i - p*_pred), p* of the
+    offsets in force at the row's time (the last deciding step's, 0 before the first) and
+    0 for leaders; e' = gap - (d_i - (p*_i - p*_pred)) = e + p*_i - p*_pred. Only with
+    the routing-control schemes' records (their ``p_star_<platoon>`` columns), else {}."""
+    frame = pd.DataFrame(records)
+    columns = [c for c in frame.columns if c.startswith("p_star_")]
+    followers = ts[ts["role"] == "follower"]
+    if not columns or followers.empty:
+        return {}
+    executed = frame[["t", *columns]].sort_values("t", kind="stable")
+    times = np.sort(ts["t"].unique())
+    at = np.searchsorted(executed["t"].to_numpy(), times, side="right") - 1  # in force at t
+    p_star = np.where(at[:, None] >= 0, executed[columns].to_numpy()[np.maximum(at, 0)], 0.0)
+    in_force = {c.removeprefix("p_star_"): dict(zip(times, p_star[:, k], strict=True))
+                for k, c in enumerate(columns)}
+    role = dict(zip(zip(ts["t"], ts["vehicle"], strict=True),
+                    zip(ts["role"], ts["platoon"], strict=True), strict=True))
+
+    def offset(t: float, vehicle: str) -> float:
+        kind, platoon = role.get((t, vehicle), ("leader", ""))
+        return in_force[platoon][t] if kind == "follower" and platoon in in_force else 0.0
+
+    shift = np.array([offset(t, v) - offset(t, p) for t, v, p in zip(
+        followers["t"], followers["vehicle"], followers["predecessor"], strict=True)])
+    err = followers["spacing_error_m"].to_numpy() + shift
+    return {"max_abs_spacing_error_offset_m": float(np.nanmax(np.abs(err))),
+            "rms_spacing_error_offset_m": float(np.sqrt(np.nanmean(err**2)))}
+
+
 def barrier_decrease_violations(ts: pd.DataFrame, alpha: float) -> dict[str, int]:
     """Follower-steps where the measured h of eq. 9 broke the discrete CBF condition
     h(k+1) >= (1 - alpha) h(k) (same predecessor and behaviour at k and k+1; h(k) and

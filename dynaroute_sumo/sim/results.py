@@ -25,7 +25,11 @@ from dynaroute_sumo.control.dmpc import BARRIER_RULES
 from dynaroute_sumo.control.safety import MODE_NAMES
 from dynaroute_sumo.routing.network import DROP_REASONS, PACKET_COLUMNS
 from dynaroute_sumo.sim.cosim import RunData
-from dynaroute_sumo.sim.metrics import barrier_decrease_violations, platoon_metrics
+from dynaroute_sumo.sim.metrics import (
+    barrier_decrease_violations,
+    offset_spacing_error,
+    platoon_metrics,
+)
 from dynaroute_sumo.vehicles.platoon import NO_VEHICLE
 
 # Counted by controllers with a barrier (DMPC); null for the others.
@@ -187,6 +191,7 @@ def summary(data: RunData, ts: pd.DataFrame, beacons: pd.DataFrame,
         "router": cfg.data.router if cfg.data.enabled else None,
         "scheme": cfg.joint.scheme,
         **scheme_metrics(data.scheme_records),
+        **offset_spacing_error(ts, data.scheme_records),
         **network_metrics(packets, simulated, data.source_drops),
         "routing": data.routing_stats,
         "wall_time_s": data.wall_time_s,

@@ -756,6 +756,7 @@ SCHEME_CONDITIONS = {
         "channel": TABLE1_CHANNEL, "data": {"load_pps": 20.0}, **STOCHASTIC})),
 }
 JOINT_KEYS = ("throughput_bps", "pdr", "mean_e2e_delay_s", "max_abs_spacing_error_m",
+              "max_abs_spacing_error_offset_m",
               "max_abs_accel_follower_mps2", "collisions", "cbf_violations",
               "median_step_time_ms", "scheme_solve_ms_median", "min_gap_m", "scheme_steps",
               "joint_steps_with_offsets", "joint_steps_non_greedy", "joint_steps_held")
@@ -835,18 +836,20 @@ def _joint_experiment(scenarios: Path, out: Path, seeds: int, schemes: tuple[str
         throughput_sd=("throughput_bps", lambda x: x.std(ddof=0) / 1e6),
         pdr=("pdr", "mean"), delay_ms=("mean_e2e_delay_s", lambda x: 1e3 * x.mean()),
         max_err_m=("max_abs_spacing_error_m", "max"),
+        max_err_offset_m=("max_abs_spacing_error_offset_m", "max"),
         max_accel=("max_abs_accel_follower_mps2", "max"), min_gap_m=("min_gap_m", "min"),
         collisions=("collisions", "sum"), cbf_violations=("cbf_violations", "sum"),
         step_ms=("median_step_time_ms", "median"),
         optimiser_ms=("scheme_solve_ms_median", "median")).reset_index()
     agg.to_csv(out / "table.csv", index=False)
     lines = ["| condition | scheme | throughput [Mbit/s] | PDR | e2e delay [ms] | max |e| [m] | "
-             "max |a| [m/s^2] | min gap [m] | collisions | CBF violations | step [ms] | "
-             "optimiser [ms] |", "|" + " --- |" * 12]
+             "max |e'| [m] | max |a| [m/s^2] | min gap [m] | collisions | CBF violations | "
+             "step [ms] | optimiser [ms] |", "|" + " --- |" * 13]
     for _, r in agg.iterrows():
         lines.append(f"| {r['condition']} | {r['scheme']} | {r['throughput_mbps']:.3f} +- "
                      f"{r['throughput_sd']:.3f} | {r['pdr']:.3f} | {r['delay_ms']:.1f} | "
-                     f"{r['max_err_m']:.3f} | {r['max_accel']:.3f} | {r['min_gap_m']:.2f} | "
+                     f"{r['max_err_m']:.3f} | {r['max_err_offset_m']:.3f} | "
+                     f"{r['max_accel']:.3f} | {r['min_gap_m']:.2f} | "
                      f"{int(r['collisions'])} | {int(r['cbf_violations'])} | "
                      f"{r['step_ms']:.2f} | {r['optimiser_ms']:.2f} |")
     (out / "table.md").write_text("\n".join(lines) + "\n")

@@ -3,6 +3,7 @@ import pandas as pd
 import pytest
 
 from dynaroute_sumo.sim.metrics import (
+    offset_spacing_error,
     platoon_metrics,
     spacing_error,
     string_stability,
@@ -67,3 +68,32 @@ def test_successive_ratios_with_a_resolution():
     assert np.isnan(r[1])
     # 5 mm -> 3 cm: measured against the 1 cm resolution, 3x
     assert successive_ratios(np.array([0.005, 0.03]), 0.01)[0] == pytest.approx(3.0)
+
+
+def test_spacing_error_against_the_offset_shifted_gap_by_hand():
+    """p* in force from its deciding step on (0 before); a follower's desired gap shrinks
+    by its platoon's p* less its predecessor's (0 for a leader, the other platoon's after a
+    merge): e' = e + p*_i - p*_pred."""
+    rows = []
+    errors = {"F1": (0.1, 0.2, -0.3), "F2": (0.0, 0.05, 0.05), "G1": (0.2, 0.4, 0.1)}
+    for k, t in enumerate((0.0, 0.1, 0.2)):
+        rows.append({"t": t, "vehicle": "L", "platoon": "p0", "role": "leader",
+                     "predecessor": "", "spacing_error_m": np.nan})
+        for vehicle, platoon, pred in (("F1", "p0", "L"), ("F2", "p0", "F1"),
+                                       ("G1", "p1", "F2")):
+            rows.append({"t": t, "vehicle": vehicle, "platoon": platoon, "role": "follower",
+                         "predecessor": pred, "spacing_error_m": errors[vehicle][k]})
+    ts = pd.DataFrame(rows)
+    records = [{"t": 0.1, "p_star_p0": 0.5, "p_star_p1": -0.2},
+               {"t": 0.2, "p_star_p0": 0.5, "p_star_p1": -0.2}]
+    got = offset_spacing_error(ts, records)
+    # t = 0: no offsets yet; t = 0.1, 0.2: F1 + 0.5, F2 + 0.5 - 0.5, G1 - 0.2 - 0.5
+    shifted = [0.1, 0.0, 0.2, 0.2 + 0.5, 0.05, 0.4 - 0.7, -0.3 + 0.5, 0.05, 0.1 - 0.7]
+    assert got["max_abs_spacing_error_offset_m"] == pytest.approx(0.7)  # F1 at 0.1
+    assert got["rms_spacing_error_offset_m"] == pytest.approx(
+        np.sqrt(np.mean(np.square(shifted))))
+    # zero offsets: the nominal error; no offset columns (other schemes): no keys
+    zero = [{"t": 0.1, "p_star_p0": 0.0, "p_star_p1": 0.0}]
+    assert offset_spacing_error(ts, zero)["max_abs_spacing_error_offset_m"] == \
+        pytest.approx(0.4)
+    assert offset_spacing_error(ts, [{"t": 0.1, "solve_ms": 1.0}]) == {}

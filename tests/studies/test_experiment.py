@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import numpy as np
+
 from dynaroute_sumo.cli import main
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS, joint_experiment
 
@@ -41,6 +43,8 @@ def test_joint_experiment_into_an_existing_folder_resumes(tmp_path):
     assert all(now[k] == made[k] for k in made if k != "control-only-multihop-seed0")
     timing = ["step_ms", "optimiser_ms"]
     assert first.drop(columns=timing).equals(again.drop(columns=timing))
+    # the spacing error against the offset-shifted desired gap is in every condition's row
+    assert np.isfinite(first["max_err_offset_m"]).all()
 
 
 def test_override_and_a_conditions_file_reach_every_run_and_change_the_key(tmp_path, capsys):
