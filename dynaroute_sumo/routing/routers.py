@@ -468,10 +468,7 @@ class DynaRouteRouter:
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
-        best = int(values.argmax())  # the first NaN if there is one, as values.max() gives
-        if np.isfinite(values[best]):
-            return int(hops[best])
-        return z if z in hops else None
+        return int(hops[int(values.argmax())])  # every value is finite (see scores)
 
     def scores(self, view, i, packet, log: bool = False
                ) -> tuple[np.ndarray, np.ndarray, int | None]:
@@ -481,8 +478,10 @@ class DynaRouteRouter:
         ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
         destination as the relay (direction ratio 1) and ``self.direct`` is set;
         candidates without progress (direction ratio <= 0: they would be worth -inf)
-        are left out. ``log``: count the decision in ``self.log`` (hop-by-hop choices
-        only, not the beam search's probes).
+        are left out, so every value is finite (the staying time is clamped to the
+        horizon, the direction ratio's and the velocity variance's divisors are floored,
+        the rest are probabilities and weights). ``log``: count the decision in
+        ``self.log`` (hop-by-hop choices only, not the beam search's probes).
         """
         self.direct = False
         z = view.index.get(packet.destination)
@@ -529,26 +528,17 @@ class DynaRouteRouter:
             value = value / (1.0 + view.heard_queue[j])
         if log:
             self._log(view, j, path.status, value, products[1:], staying < remaining, data)
-        if direct is not None and not np.isfinite(value).any():
-            return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
 
     def _log(self, view, j, status, value, without, below_clamp, data) -> None:
         """Count the decision and, per factor, whether removing it (``without``: the
         products without each kept factor) changes the relay."""
-        ok = np.isfinite(value)
-        n_ok = np.count_nonzero(ok)
-        if n_ok < 2:
+        if len(value) < 2:
             return
         log = self.log
         log.decisions += 1
-        if n_ok == len(ok):
-            log.staying_below_clamp += bool(below_clamp.any())
-            log.status_zero += not status.all()
-        else:
-            log.staying_below_clamp += bool(below_clamp[ok].any())
-            log.status_zero += not status[ok].all()
-            without = np.where(ok, without, -np.inf)
+        log.staying_below_clamp += bool(below_clamp.any())
+        log.status_zero += not status.all()
         if data.queue_aware:
             without = without * (1.0 / (1.0 + view.heard_queue[j]))
         chosen = int(value.argmax())

@@ -564,7 +564,7 @@ def test_dynaroute_factor_counts_on_a_busy_road_are_the_ablated_routers_choices(
         for f, (other, other_view) in ablated.items():
             changed[f] += other.next_hop(other_view, i, packet) != chosen
         hops, values, _ = ROUTERS["dynaroute"]().scores(view, i, packet)
-        hops = hops[np.isfinite(values)]
+        assert np.isfinite(values).all()  # candidates without progress are left out
         remaining = max(view.data.deadline_s - (view.now - packet.created_s),
                         view.data.min_link_s)
         below += any(view.links.staying_time_s[view.edge(i, int(h))] < remaining
