@@ -578,14 +578,12 @@ class _HopTerms:
     # are not valued)
     j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
-    node_weight: np.ndarray | None = None  # eq. 20
-    direction: np.ndarray | None = None  # eq. 15
-    success: np.ndarray | None = None  # eq. 18 (SINR rule: at the link's MCS)
     status: np.ndarray | None = None  # eq. 20's vs_j
     speed: np.ndarray | None = None  # [m/s]
     members: frozenset[int] = frozenset()  # j as a set
-    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled, the
-    # packet's (staying time clamped to its lifetime, velocity variance) to fill
+    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled (node
+    # weight, eq. 20; direction ratio, eq. 15; success, eq. 18 at the link's MCS under the
+    # SINR rule), the packet's (staying time clamped to its lifetime, velocity variance) to fill
     factors: np.ndarray | None = None
     paths: dict[tuple, _PathTerms] = field(default_factory=dict)  # per path (_path_terms)
 
@@ -683,13 +681,13 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     for row, q in enumerate(queues):
         a = ahead[row]
         j = relays.j[a]
-        terms = cache[(i, z, size_bits, q)] = _HopTerms(
-            direct, p_direct, j, relays.staying[a], relays.node_weight[a], direction[row, a],
-            success[row, a[some]], relays.status[a], relays.speed[a], frozenset(j.tolist()),
-            np.empty((len(PATH_FACTORS), len(j))))
-        terms.factors[_ROW["node_weight"]] = terms.node_weight
-        terms.factors[_ROW["direction_ratio"]] = terms.direction
-        terms.factors[_ROW["success_probability"]] = terms.success
+        factors = np.empty((len(PATH_FACTORS), len(j)))
+        factors[_ROW["node_weight"]] = relays.node_weight[a]
+        factors[_ROW["direction_ratio"]] = direction[row, a]
+        factors[_ROW["success_probability"]] = success[row, a[some]]
+        cache[(i, z, size_bits, q)] = _HopTerms(
+            direct, p_direct, j, relays.staying[a], relays.status[a], relays.speed[a],
+            frozenset(j.tolist()), factors)
     return cache[key]
 
 
