@@ -714,7 +714,7 @@ def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTer
     got = terms.paths.get(key)
     if got is not None:
         return got
-    keep = _not_visited(view, terms.j, packet.path) if visited else None  # loop freedom
+    keep = ~np.isin(terms.j, visited) if visited else None  # loop freedom
     sel = slice(None) if keep is None else keep
     j = terms.j[sel]
     along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
