@@ -619,14 +619,18 @@ class PacketNetwork:
             self._stat("ip_missed", len(packet.plan))
             self._unplan(packet)
 
+    def _max_age(self, packet) -> float:
+        """How long ``packet`` may wait after it was made before it is dropped [s]: the
+        control deadline for control copies, the data deadline for data (``_head`` drops
+        by it, ``_note_wake`` wakes for it)."""
+        return self.control_max_age_s if packet.kind == "control" else self.cfg.deadline_s
+
     def _head(self, q_owner: str, queues, now):
         """Oldest head-of-line packet still within its deadline (expired ones dropped)."""
         best = None
-        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s
         for c, q in enumerate(queues):
             head = q[0] if q else None
-            while head is not None and now - head.created_s > (
-                    control_age if head.kind == "control" else data_age):
+            while head is not None and now - head.created_s > self._max_age(head):
                 self._drop(q.popleft(), "deadline", now)
                 self._count(q_owner, -1)
                 head = q[0] if q else None
@@ -636,7 +640,7 @@ class PacketNetwork:
             # control copies queued behind it go on (up to their own deadline)
             if head.plan or head.hold_until > now:
                 head = next((p for p in q if p.kind == "control" and not p.plan
-                             and now - p.created_s <= control_age), None)
+                             and now - p.created_s <= self._max_age(p)), None)
                 if head is None:
                     continue
                 self._stat("control_past_held")
@@ -652,7 +656,6 @@ class PacketNetwork:
         planned (the schedule sends it) or a held queue has a control copy (``_head``
         sends those past a held head)."""
         wake = np.inf
-        control_age, data_age = self.control_max_age_s, self.cfg.deadline_s
         for q in queues:
             if not q:
                 continue
@@ -666,8 +669,7 @@ class PacketNetwork:
             if head.created_s > now:
                 wake = min(wake, head.created_s)
             # (a margin below the deadline: a visit early does what the loop does today)
-            wake = min(wake, head.created_s + (
-                control_age if head.kind == "control" else data_age) - 1e-6)
+            wake = min(wake, head.created_s + self._max_age(head) - 1e-6)
         if wake < np.inf:
             self._wake[node] = wake
 
