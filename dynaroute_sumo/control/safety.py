@@ -109,18 +109,10 @@ def clearance_margin(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
     return (mode == BRAKING) * braking + (mode == LANE_CHANGE) * (d2 + d3)
 
 
-def margin_speed_gradient(mode, v_i, v_p, safety: SafetyConfig, a_max: float):
-    """d(margin)/d(v_i) [s], for linearising h in the MPC."""
-    mode = np.asarray(mode)
-    dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
-    if all_following(mode, dv, a_max):
-        return np.zeros(np.broadcast(mode, dv, a_max).shape)
-    return margin_gradient_terms(mode, dv, safety, a_max)
-
-
 def margin_gradient_terms(mode: np.ndarray, dv: np.ndarray, safety: SafetyConfig, a_max):
-    """:func:`margin_speed_gradient` by its full formulas, from ``dv = v_i - v_p`` [m/s],
-    for a caller that has made ``all_following``'s test on the same values itself."""
+    """d(margin)/d(v_i) [s], for linearising h in the MPC, by its full formulas from
+    ``dv = v_i - v_p`` [m/s]. Where ``all_following`` holds on the same values they give
+    +0.0 everywhere, so a caller (the DMPC) may skip them then."""
     closing = dv > 0
     braking = closing * (safety.tau1_s + dv / a_max)
     lane = closing * (safety.tau2_s + safety.tau3_s)

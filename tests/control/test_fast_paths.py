@@ -27,6 +27,16 @@ def _gradient_in_full(mode, v_i, v_p, safety, a_max):
     return (mode == sf.BRAKING) * braking + (mode == sf.LANE_CHANGE) * lane
 
 
+def _gradient_as_the_dmpc_takes_it(mode, v_i, v_p, safety, a_max):
+    """The DMPC's gradient: zeros (its arrays' start) when all_following holds, else
+    margin_gradient_terms."""
+    mode = np.asarray(mode)
+    dv = np.asarray(v_i, dtype=float) - np.asarray(v_p, dtype=float)
+    if sf.all_following(mode, dv, a_max):
+        return np.zeros(np.broadcast(mode, dv, a_max).shape)
+    return sf.margin_gradient_terms(mode, dv, safety, a_max)
+
+
 @pytest.mark.parametrize("shape", [(), (1,), (6,), (6, 20)])
 def test_margins_in_following_mode_are_the_full_formulas_bits(shape):
     rng = np.random.default_rng(len(shape))
@@ -40,7 +50,7 @@ def test_margins_in_following_mode_are_the_full_formulas_bits(shape):
         a_max = rng.uniform(0.5, 3.0, shape[:1] + (1,) * max(len(shape) - 1, 0))
         with np.errstate(invalid="ignore"):
             for fast, full in ((sf.clearance_margin, _margin_in_full),
-                               (sf.margin_speed_gradient, _gradient_in_full)):
+                               (_gradient_as_the_dmpc_takes_it, _gradient_in_full)):
                 got = np.asarray(fast(mode, v_i, v_p, SC, a_max))
                 want = np.asarray(full(mode, v_i, v_p, SC, a_max))
                 assert got.shape == want.shape and got.tobytes() == want.tobytes()

@@ -66,9 +66,14 @@ def test_lane_change_barrier_by_hand():
 
 def test_barrier_slope_and_margin_gradient():
     assert sf.barrier_slope(10.0, 1.4) == pytest.approx(17.2)
-    assert sf.margin_speed_gradient(sf.BRAKING, 22.0, 20.0, S, 2.5) == pytest.approx(0.3 + 0.8)
-    assert sf.margin_speed_gradient(sf.LANE_CHANGE, 22.0, 20.0, S, 2.5) == pytest.approx(1.0)
-    assert sf.margin_speed_gradient(sf.FOLLOWING, 22.0, 20.0, S, 2.5) == 0.0
+    # dv = 2: braking tau1 + dv / a_max = 0.3 + 0.8; lane change tau2 + tau3 = 1.0
+    dv = np.array(22.0 - 20.0)
+    assert sf.margin_gradient_terms(np.array(sf.BRAKING), dv, S, 2.5) == pytest.approx(1.1)
+    assert sf.margin_gradient_terms(np.array(sf.LANE_CHANGE), dv, S, 2.5) == pytest.approx(1.0)
+    assert sf.margin_gradient_terms(np.array(sf.FOLLOWING), dv, S, 2.5) == 0.0
+    # not closing in: no gradient in any mode
+    assert sf.margin_gradient_terms(np.array(sf.BRAKING), -dv, S, 2.5) == 0.0
+    assert sf.margin_gradient_terms(np.array(sf.LANE_CHANGE), -dv, S, 2.5) == 0.0
 
 
 def test_active_mode():
