@@ -132,7 +132,8 @@ class StochasticLeader:
 
     driven_by_sumo = False
 
-    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+        # (``kernels``: make_leader's one signature; only ProfileLeader reads them)
         self.cfg = config.leader
         self.vehicle = config.vehicle
         self.dt = config.simulation.step_s
@@ -176,7 +177,8 @@ class TrafficLeader:
 
     driven_by_sumo = True
 
-    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+        # (``kernels``: make_leader's one signature; only ProfileLeader reads them)
         self.cfg = config.leader.traffic
         self.vehicle = config.vehicle
         self.dt = config.simulation.step_s
@@ -201,7 +203,8 @@ class SinusoidLeader:
 
     driven_by_sumo = False
 
-    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray):
+    def __init__(self, config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
+        # (``kernels``: make_leader's one signature; only ProfileLeader reads them)
         self.cfg = config.leader.sinusoid
         self.depart_speed = np.asarray(depart_speed, dtype=float)
         self.dt = config.simulation.step_s
@@ -250,9 +253,7 @@ LEADERS = {"profile": ProfileLeader, "stochastic": StochasticLeader, "traffic": 
 def make_leader(config: ScenarioConfig, depart_speed: np.ndarray, kernels=None):
     """The leader model of ``leader.mode`` for the roster's vehicles; ``kernels``: those of
     ``controller.dmpc.compiled`` (the profile leader's plan), None for numpy."""
-    if config.leader.mode == "profile":
-        return ProfileLeader(config, depart_speed, kernels)
-    return LEADERS[config.leader.mode](config, depart_speed)
+    return LEADERS[config.leader.mode](config, depart_speed, kernels)
 
 
 def front_vehicle_speeds(cfg: LeaderConfig, v_cruise: float, steps: int, dt: float,

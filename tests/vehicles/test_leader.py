@@ -11,6 +11,7 @@ import pytest
 
 from dynaroute_sumo.config import load_scenario
 from dynaroute_sumo.vehicles.leader import (
+    LEADERS,
     StochasticLeader,
     TrafficLeader,
     front_vehicle_speeds,
@@ -164,3 +165,14 @@ def test_unknown_mode_is_refused():
 
     with pytest.raises(ConfigError, match="leader.mode"):
         _config("psychic")
+
+
+@pytest.mark.parametrize("mode", sorted(LEADERS))
+def test_make_leader_builds_each_mode_from_the_table_and_only_the_profile_takes_kernels(mode):
+    """make_leader calls LEADERS[mode] with the kernels for every mode; only the profile
+    leader (a profile of fewer than 8 rows, as here) plans with them."""
+    kernels = object()
+    leader = make_leader(_config(mode), np.array([20.0, 20.0]), kernels)
+    assert type(leader) is LEADERS[mode]
+    assert getattr(leader, "kernels", None) is (kernels if mode == "profile" else None)
+    assert make_leader(_config(mode), np.array([20.0, 20.0])).__dict__.get("kernels") is None
