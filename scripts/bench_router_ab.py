@@ -18,12 +18,9 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
-from bench_scale_ab import _point
-
-from dynaroute_sumo.studies.bench import load_text
+from bench_scale_ab import PointError, alternate, check_python, footer, utc_now
 
 ROOT = Path(__file__).resolve().parent.parent
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
@@ -77,21 +74,22 @@ def main(argv: list[str]) -> int:
     parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=3)
     args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
     before, repeat = args.before, args.repeat
-    start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    print("multi-hop, 10 s      step ms before -> after     next_hop CPU ms/step before -> after")
-    for scheme, joint in (("no scheme", False), ("--scheme joint", True)):
-        code = _RUN.format(road=str(ROAD), joint=joint)
-        runs: dict[str, list[dict]] = {"before": [], "after": []}
-        for _ in range(repeat):
-            runs["before"].append(_point(before, code))
-            runs["after"].append(_point(sys.executable, code))
-        step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
-                     for key in ("step_ms", "next_hop_cpu_ms"))
-        print(f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
-              f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
-              f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)", flush=True)
-    print(f"medians of {repeat} per side, alternating; {start} to "
-          f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load_text()}")
+    try:
+        check_python(before)  # before the header: nothing printed for a wrong interpreter
+        start = utc_now()
+        print("multi-hop, 10 s      step ms before -> after     "
+              "next_hop CPU ms/step before -> after")
+        for scheme, joint in (("no scheme", False), ("--scheme joint", True)):
+            runs = alternate(before, _RUN.format(road=str(ROAD), joint=joint), repeat)
+            step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
+                         for key in ("step_ms", "next_hop_cpu_ms"))
+            print(f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
+                  f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
+                  f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)", flush=True)
+    except PointError as e:
+        print(f"bench_router_ab.py: {e}", file=sys.stderr)
+        return 2
+    print(footer(repeat, start))
     return 0
 
 

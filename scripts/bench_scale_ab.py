@@ -43,12 +43,56 @@ _SIZE = ("import json; from dynaroute_sumo.studies.bench import _size_point; "
          "print(json.dumps(_size_point({scale!r}, {n}, {data}, {duration!r})))")
 
 
-def _point(python: str, code: str) -> dict:
+class PointError(Exception):
+    """A point's process failed or printed no result: one line naming the interpreter."""
+
+
+def _point(python: str, code: str, label: str = "BEFORE_PYTHON") -> dict:
+    """The result ``code`` prints (JSON, its last line) when run by ``python``;
+    :class:`PointError` naming ``label`` and ``python`` if it fails or prints none."""
+    expected = "expected the Python of a dynaroute checkout (e.g. /work/main/.venv/bin/python)"
     # Run from the interpreter's own folder: ``-c`` puts the working directory first on
     # sys.path, which would import this checkout's package into the other's Python.
-    proc = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True,
-                          cwd=Path(python).parent)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    try:
+        proc = subprocess.run([python, "-c", code], check=True, capture_output=True,
+                              text=True, cwd=Path(python).parent)
+    except subprocess.CalledProcessError as e:
+        last = (e.stderr.strip().splitlines() or [f"exit status {e.returncode}"])[-1]
+        raise PointError(f"{label}: {python} failed ({last}); {expected}") from None
+    except OSError as e:
+        raise PointError(f"{label}: {python} does not run ({e.strerror}); {expected}") from None
+    lines = proc.stdout.strip().splitlines()
+    try:
+        return json.loads(lines[-1])
+    except (IndexError, json.JSONDecodeError):
+        raise PointError(f"{label}: {python} printed no result; {expected}") from None
+
+
+def check_python(python: str) -> None:
+    """:class:`PointError` unless ``python`` imports the bench of a dynaroute checkout (before
+    any point is timed)."""
+    _point(python, "import json, dynaroute_sumo.studies.bench; print(json.dumps(0))")
+
+
+def alternate(before: str, code: str, repeat: int) -> dict[str, list[dict]]:
+    """``repeat`` results of ``code`` per side, run alternately by ``before`` and by this
+    checkout's Python (so both see the same load): {"before": [...], "after": [...]}."""
+    runs: dict[str, list[dict]] = {"before": [], "after": []}
+    for _ in range(repeat):
+        runs["before"].append(_point(before, code))
+        runs["after"].append(_point(sys.executable, code, "this checkout's Python"))
+    return runs
+
+
+def footer(repeat: int, start: str) -> str:
+    """The last line: how the medians were taken, when, and the load average."""
+    return (f"medians of {repeat} per side, alternating; {start} to "
+            f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end "
+            f"{load_text()}")
+
+
+def utc_now() -> str:
+    return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
 
 
 def main(argv: list[str]) -> int:
@@ -78,22 +122,24 @@ def main(argv: list[str]) -> int:
     points += [(f"highway_scale {n}, data {'yes' if data else 'no'}",
                 _SIZE.format(scale=str(SCALE), n=n, data=data, duration=SIZE_DURATION_S[n]))
                for n in sizes for data in (False, True)]
-    start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    print("point                            RTF before -> after     comm ms/step before -> after")
-    for name, code in points:
-        runs: dict[str, list[dict]] = {"before": [], "after": []}
-        for _ in range(repeat):
-            runs["before"].append(_point(before, code))
-            runs["after"].append(_point(sys.executable, code))
-        rtf = {k: statistics.median(r["real_time_factor"] for r in v) for k, v in runs.items()}
-        comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v)
-                for k, v in runs.items()}
-        print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
-              f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
-              f"({comm['before'] / comm['after']:.1f}x)", flush=True)
-    load = load_text()
-    print(f"medians of {repeat} per side, alternating; {start} to "
-          f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end {load}")
+    try:
+        check_python(before)  # before the header: nothing printed for a wrong interpreter
+        start = utc_now()
+        print("point                            RTF before -> after     "
+              "comm ms/step before -> after")
+        for name, code in points:
+            runs = alternate(before, code, repeat)
+            rtf = {k: statistics.median(r["real_time_factor"] for r in v)
+                   for k, v in runs.items()}
+            comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v)
+                    for k, v in runs.items()}
+            print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
+                  f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
+                  f"({comm['before'] / comm['after']:.1f}x)", flush=True)
+    except PointError as e:
+        print(f"bench_scale_ab.py: {e}", file=sys.stderr)
+        return 2
+    print(footer(repeat, start))
     return 0
 
 
