@@ -8,9 +8,10 @@ same load.
 
 BEFORE_PYTHON: the interpreter of the other checkout (e.g. /work/main/.venv/bin/python);
 REPEAT: runs per scheme and side (default 3). Prints per scheme the medians of the step
-(wall clock, the bench's figure) and of the CPU time spent in
-``DynaRouteRouter.next_hop`` per step (process time: less moved by other processes than
-the wall clock), before and after, and the load average.
+(wall clock, the bench's figure) and of the CPU time spent in DynaRoute's per-hop
+valuation per step: ``DynaRouteRouter.next_hop`` and the ``DynaRouteRouter.scores`` calls
+made outside it (the joint scheme's own; process time: less moved by other processes
+than the wall clock), before and after, and the load average.
 """
 
 from __future__ import annotations
@@ -33,15 +34,21 @@ from dynaroute_sumo.routing.routers import DynaRouteRouter
 from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 from dynaroute_sumo.sumo import build_network
-spent = [0.0]
-hop = DynaRouteRouter.next_hop
-def timed(self, *args):
-    start = time.process_time()
-    try:
-        return hop(self, *args)
-    finally:
-        spent[0] += time.process_time() - start
-DynaRouteRouter.next_hop = timed
+spent, depth = [0.0], [0]
+def timed(method):
+    def run(self, *args, **kwargs):
+        if depth[0]:  # scores called by next_hop: in next_hop's time already
+            return method(self, *args, **kwargs)
+        depth[0] += 1
+        start = time.process_time()
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            spent[0] += time.process_time() - start
+            depth[0] -= 1
+    return run
+DynaRouteRouter.next_hop = timed(DynaRouteRouter.next_hop)
+DynaRouteRouter.scores = timed(DynaRouteRouter.scores)
 extra = {{"simulation": {{"duration_s": 10.0}}, "data": {{"enabled": True,
          "router": "dynaroute"}}}}
 if {joint!r}:
@@ -51,7 +58,7 @@ config = load_scenario(Path({road!r}), extra=deep_merge(SCHEME_CONDITIONS["multi
 result = one_run(config, build_network(config.directory, config.network), "libsumo")
 step = sum(result.timings_ms.values())
 print(json.dumps({{"step_ms": float(np.median(step)),
-                  "next_hop_cpu_ms": spent[0] * 1e3 / len(step)}}))
+                  "router_cpu_ms": spent[0] * 1e3 / len(step)}}))
 """
 
 
@@ -78,11 +85,11 @@ def main(argv: list[str]) -> int:
         check_python(before)  # before the header: nothing printed for a wrong interpreter
         start = utc_now()
         print("multi-hop, 10 s      step ms before -> after     "
-              "next_hop CPU ms/step before -> after")
+              "DynaRoute CPU ms/step before -> after")
         for scheme, joint in (("no scheme", False), ("--scheme joint", True)):
             runs = alternate(before, _RUN.format(road=str(ROAD), joint=joint), repeat)
             step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
-                         for key in ("step_ms", "next_hop_cpu_ms"))
+                         for key in ("step_ms", "router_cpu_ms"))
             print(f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
                   f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
                   f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)", flush=True)
