@@ -21,17 +21,16 @@ import statistics
 import sys
 from pathlib import Path
 
-from bench_scale_ab import PointError, alternate, check_python, footer, utc_now
+from bench_scale_ab import ONE_RUN, PointError, alternate, check_python, footer, utc_now
 
 ROOT = Path(__file__).resolve().parent.parent
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
 
 # Both sides run the same code string; only names both checkouts have.
-_RUN = """import json, time, numpy as np
+_RUN = ONE_RUN + """import json, time, numpy as np
 from pathlib import Path
 from dynaroute_sumo.config import deep_merge, load_scenario
 from dynaroute_sumo.routing.routers import DynaRouteRouter
-from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS
 from dynaroute_sumo.sumo import build_network
 spent, depth = [0.0], [0]

@@ -26,11 +26,13 @@ ROOT = Path(__file__).resolve().parent.parent
 SCALE = ROOT / "sumo_scenarios" / "highway_scale"
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
 
-# Both sides run the same code string; only names both checkouts have.
-_ROAD = """import json, numpy as np
+# Both sides run the same code string; only names both checkouts have. bench.one_run is
+# public since 823058c: a checkout before it (main's d1e1a8a) names it _one_run.
+ONE_RUN = ("from dynaroute_sumo.studies import bench\n"
+           "one_run = getattr(bench, 'one_run', None) or bench._one_run\n")
+_ROAD = ONE_RUN + """import json, numpy as np
 from pathlib import Path
 from dynaroute_sumo.config import load_scenario
-from dynaroute_sumo.studies.bench import one_run
 from dynaroute_sumo.sumo import build_network
 config = load_scenario(Path({road!r}))
 result = one_run(config, build_network(config.directory, config.network), "libsumo")
