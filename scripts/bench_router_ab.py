@@ -21,7 +21,7 @@ import statistics
 import sys
 from pathlib import Path
 
-from bench_scale_ab import ONE_RUN, PointError, alternate, check_python, footer, utc_now
+from bench_scale_ab import ONE_RUN, ab_table
 
 ROOT = Path(__file__).resolve().parent.parent
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
@@ -61,6 +61,14 @@ print(json.dumps({{"step_ms": float(np.median(step)),
 """
 
 
+def _row(scheme: str, runs: dict) -> str:
+    step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
+                 for key in ("step_ms", "router_cpu_ms"))
+    return (f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
+            f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
+            f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)")
+
+
 def _repeat(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
@@ -80,23 +88,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=3)
     args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
     before, repeat = args.before, args.repeat
-    try:
-        check_python(before)  # before the header: nothing printed for a wrong interpreter
-        start = utc_now()
-        print("multi-hop, 10 s      step ms before -> after     "
-              "DynaRoute CPU ms/step before -> after")
-        for scheme, joint in (("no scheme", False), ("--scheme joint", True)):
-            runs = alternate(before, _RUN.format(road=str(ROAD), joint=joint), repeat)
-            step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
-                         for key in ("step_ms", "router_cpu_ms"))
-            print(f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
-                  f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
-                  f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)", flush=True)
-    except PointError as e:
-        print(f"bench_router_ab.py: {e}", file=sys.stderr)
-        return 2
-    print(footer(repeat, start))
-    return 0
+    points = [(scheme, _RUN.format(road=str(ROAD), joint=joint))
+              for scheme, joint in (("no scheme", False), ("--scheme joint", True))]
+    return ab_table("bench_router_ab.py", before, repeat, "multi-hop, 10 s      step ms "
+                    "before -> after     DynaRoute CPU ms/step before -> after", points, _row)
 
 
 if __name__ == "__main__":

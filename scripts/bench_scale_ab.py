@@ -18,6 +18,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from dynaroute_sumo.studies.bench import SIZE_DURATION_S, load_text
@@ -70,13 +71,7 @@ def _point(python: str, code: str, label: str = "BEFORE_PYTHON") -> dict:
         raise PointError(f"{label}: {python} printed no result; {expected}") from None
 
 
-def check_python(python: str) -> None:
-    """:class:`PointError` unless ``python`` imports the bench of a dynaroute checkout (before
-    any point is timed)."""
-    _point(python, "import json, dynaroute_sumo.studies.bench; print(json.dumps(0))")
-
-
-def alternate(before: str, code: str, repeat: int) -> dict[str, list[dict]]:
+def _alternate(before: str, code: str, repeat: int) -> dict[str, list[dict]]:
     """``repeat`` results of ``code`` per side, run alternately by ``before`` and by this
     checkout's Python (so both see the same load): {"before": [...], "after": [...]}."""
     runs: dict[str, list[dict]] = {"before": [], "after": []}
@@ -86,15 +81,33 @@ def alternate(before: str, code: str, repeat: int) -> dict[str, list[dict]]:
     return runs
 
 
-def footer(repeat: int, start: str) -> str:
-    """The last line: how the medians were taken, when, and the load average."""
-    return (f"medians of {repeat} per side, alternating; {start} to "
-            f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end "
-            f"{load_text()}")
+def ab_table(prog: str, before: str, repeat: int, header: str,
+             points: list[tuple[str, str]], row: Callable[[str, dict], str]) -> int:
+    """Print ``header``, then per (name, code) of ``points`` the line ``row(name, runs)``
+    gives for :func:`_alternate`'s runs, then how the medians were taken and the load
+    average; 0. A ``before`` that does not import a dynaroute checkout's bench (checked
+    first: nothing is printed then) or a point that fails: one line on stderr, 2."""
+    try:
+        _point(before, "import json, dynaroute_sumo.studies.bench; print(json.dumps(0))")
+        start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        print(header)
+        for name, code in points:
+            print(row(name, _alternate(before, code, repeat)), flush=True)
+    except PointError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
+    print(f"medians of {repeat} per side, alternating; {start} to "
+          f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end "
+          f"{load_text()}")
+    return 0
 
 
-def utc_now() -> str:
-    return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+def _row(name: str, runs: dict) -> str:
+    rtf = {k: statistics.median(r["real_time_factor"] for r in v) for k, v in runs.items()}
+    comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v) for k, v in runs.items()}
+    return (f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
+            f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
+            f"({comm['before'] / comm['after']:.1f}x)")
 
 
 def main(argv: list[str]) -> int:
@@ -124,25 +137,8 @@ def main(argv: list[str]) -> int:
     points += [(f"highway_scale {n}, data {'yes' if data else 'no'}",
                 _SIZE.format(scale=str(SCALE), n=n, data=data, duration=SIZE_DURATION_S[n]))
                for n in sizes for data in (False, True)]
-    try:
-        check_python(before)  # before the header: nothing printed for a wrong interpreter
-        start = utc_now()
-        print("point                            RTF before -> after     "
-              "comm ms/step before -> after")
-        for name, code in points:
-            runs = alternate(before, code, repeat)
-            rtf = {k: statistics.median(r["real_time_factor"] for r in v)
-                   for k, v in runs.items()}
-            comm = {k: statistics.median(r["per_step_ms"]["comm"] for r in v)
-                    for k, v in runs.items()}
-            print(f"{name:32s} {rtf['before']:7.2f}x -> {rtf['after']:6.2f}x      "
-                  f"{comm['before']:8.3f} -> {comm['after']:8.3f} "
-                  f"({comm['before'] / comm['after']:.1f}x)", flush=True)
-    except PointError as e:
-        print(f"bench_scale_ab.py: {e}", file=sys.stderr)
-        return 2
-    print(footer(repeat, start))
-    return 0
+    return ab_table("bench_scale_ab.py", before, repeat, "point                            "
+                    "RTF before -> after     comm ms/step before -> after", points, _row)
 
 
 if __name__ == "__main__":
