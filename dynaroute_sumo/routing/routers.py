@@ -780,11 +780,8 @@ def candidate_paths(view: RoutingView, i: int, packet, k: int = 3, max_hops: int
             hops, values, z = router.scores(view, nodes[-1], probe)
             if z is None:
                 continue
-            order = np.argsort(-np.where(np.isfinite(values), values, -1e300))[:k]
-            for h in order:
+            for h in np.argsort(-values)[:k]:  # every value is finite (see scores)
                 hop, value = int(hops[h]), float(values[h])
-                if value == -np.inf:
-                    continue
                 step_p = 1.0 if first is None else float(view.success(
                     size, np.hypot(*(pos[hop] - pos[nodes[-1]])), hop >= view.links.nodes
                     .n_vehicles))
