@@ -468,10 +468,7 @@ class DynaRouteRouter:
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
-        best = int(values.argmax())  # the first NaN if there is one, as values.max() gives
-        if np.isfinite(values[best]):
-            return int(hops[best])
-        return z if z in hops else None
+        return int(hops[int(values.argmax())])  # every value is finite (see scores)
 
     def scores(self, view, i, packet, log: bool = False
                ) -> tuple[np.ndarray, np.ndarray, int | None]:
@@ -481,8 +478,10 @@ class DynaRouteRouter:
         ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
         destination as the relay (direction ratio 1) and ``self.direct`` is set;
         candidates without progress (direction ratio <= 0: they would be worth -inf)
-        are left out. ``log``: count the decision in ``self.log`` (hop-by-hop choices
-        only, not the beam search's probes).
+        are left out, so every value is finite (the staying time is clamped to the
+        horizon, the direction ratio's and the velocity variance's divisors are floored,
+        the rest are probabilities and weights). ``log``: count the decision in
+        ``self.log`` (hop-by-hop choices only, not the beam search's probes).
         """
         self.direct = False
         z = view.index.get(packet.destination)
@@ -529,26 +528,17 @@ class DynaRouteRouter:
             value = value / (1.0 + view.heard_queue[j])
         if log:
             self._log(view, j, path.status, value, products[1:], staying < remaining, data)
-        if direct is not None and not np.isfinite(value).any():
-            return np.concatenate([j, [z]]), np.concatenate([value, [0.0]]), z
         return j, value, z
 
     def _log(self, view, j, status, value, without, below_clamp, data) -> None:
         """Count the decision and, per factor, whether removing it (``without``: the
         products without each kept factor) changes the relay."""
-        ok = np.isfinite(value)
-        n_ok = np.count_nonzero(ok)
-        if n_ok < 2:
+        if len(value) < 2:
             return
         log = self.log
         log.decisions += 1
-        if n_ok == len(ok):
-            log.staying_below_clamp += bool(below_clamp.any())
-            log.status_zero += not status.all()
-        else:
-            log.staying_below_clamp += bool(below_clamp[ok].any())
-            log.status_zero += not status[ok].all()
-            without = np.where(ok, without, -np.inf)
+        log.staying_below_clamp += bool(below_clamp.any())
+        log.status_zero += not status.all()
         if data.queue_aware:
             without = without * (1.0 / (1.0 + view.heard_queue[j]))
         chosen = int(value.argmax())
@@ -588,14 +578,12 @@ class _HopTerms:
     # are not valued)
     j: np.ndarray | None
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
-    node_weight: np.ndarray | None = None  # eq. 20
-    direction: np.ndarray | None = None  # eq. 15
-    success: np.ndarray | None = None  # eq. 18 (SINR rule: at the link's MCS)
     status: np.ndarray | None = None  # eq. 20's vs_j
     speed: np.ndarray | None = None  # [m/s]
     members: frozenset[int] = frozenset()  # j as a set
-    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled, the
-    # packet's (staying time clamped to its lifetime, velocity variance) to fill
+    # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled (node
+    # weight, eq. 20; direction ratio, eq. 15; success, eq. 18 at the link's MCS under the
+    # SINR rule), the packet's (staying time clamped to its lifetime, velocity variance) to fill
     factors: np.ndarray | None = None
     paths: dict[tuple, _PathTerms] = field(default_factory=dict)  # per path (_path_terms)
 
@@ -693,13 +681,13 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
     for row, q in enumerate(queues):
         a = ahead[row]
         j = relays.j[a]
-        terms = cache[(i, z, size_bits, q)] = _HopTerms(
-            direct, p_direct, j, relays.staying[a], relays.node_weight[a], direction[row, a],
-            success[row, a[some]], relays.status[a], relays.speed[a], frozenset(j.tolist()),
-            np.empty((len(PATH_FACTORS), len(j))))
-        terms.factors[_ROW["node_weight"]] = terms.node_weight
-        terms.factors[_ROW["direction_ratio"]] = terms.direction
-        terms.factors[_ROW["success_probability"]] = terms.success
+        factors = np.empty((len(PATH_FACTORS), len(j)))
+        factors[_ROW["node_weight"]] = relays.node_weight[a]
+        factors[_ROW["direction_ratio"]] = direction[row, a]
+        factors[_ROW["success_probability"]] = success[row, a[some]]
+        cache[(i, z, size_bits, q)] = _HopTerms(
+            direct, p_direct, j, relays.staying[a], relays.status[a], relays.speed[a],
+            frozenset(j.tolist()), factors)
     return cache[key]
 
 
@@ -726,7 +714,7 @@ def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTer
     got = terms.paths.get(key)
     if got is not None:
         return got
-    keep = _not_visited(view, terms.j, packet.path) if visited else None  # loop freedom
+    keep = ~np.isin(terms.j, visited) if visited else None  # loop freedom
     sel = slice(None) if keep is None else keep
     j = terms.j[sel]
     along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
@@ -792,11 +780,8 @@ def candidate_paths(view: RoutingView, i: int, packet, k: int = 3, max_hops: int
             hops, values, z = router.scores(view, nodes[-1], probe)
             if z is None:
                 continue
-            order = np.argsort(-np.where(np.isfinite(values), values, -1e300))[:k]
-            for h in order:
+            for h in np.argsort(-values)[:k]:  # every value is finite (see scores)
                 hop, value = int(hops[h]), float(values[h])
-                if value == -np.inf:
-                    continue
                 step_p = 1.0 if first is None else float(view.success(
                     size, np.hypot(*(pos[hop] - pos[nodes[-1]])), hop >= view.links.nodes
                     .n_vehicles))
