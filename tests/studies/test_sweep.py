@@ -101,11 +101,12 @@ def test_empty_grid_is_rejected(tmp_path):
 
 
 def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path):
-    """Ctrl-C part-way (SIGINT to the sweep and its workers), then rerun. Twelve points,
-    so that the sweep cannot finish all of them before the interrupt lands, even when a
-    loaded machine delays this process's polling by a few runs' time."""
+    """Ctrl-C part-way (SIGINT to the sweep and its workers), then rerun. Twelve points
+    of 20 s each, so that the sweep cannot finish all of them before the interrupt lands,
+    even when a loaded machine delays this process's polling by a few runs' time (with
+    6 s points, faster runs let a loaded machine finish all twelve first)."""
     path = _spec(tmp_path, grid='"platoons.p0.spacing_m" = [10.0, 11.0, 12.0, 13.0]',
-                 seeds="[0, 1, 2]", duration=6.0)
+                 seeds="[0, 1, 2]", duration=20.0)
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "dynaroute_sumo.cli", "sweep", str(path),
                              "--workers", "1", "--out", str(out)], start_new_session=True,
