@@ -213,22 +213,15 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     st = _stacked(inst)
     if shift is None:
         shift = offsets_shift(offsets, inst.horizon_t)
-    # The einsums' result g comes in a memory layout of einsum's choosing, and the sums
-    # below (over followers: pairwise from 8 terms when contiguous, in order when not)
-    # round by it; the fast path lays g out as the einsums did for the same inputs' shapes
-    # and strides, learnt from the first such call.
-    key = (shift[0].shape, shift[0].strides, shift[1].strides, st["r_p"].strides,
-           st["r_v"].strides, st["gp"].strides, st["gv"].strides, st["platoon"].tobytes())
-    order = _G_LAYOUT.get(key) if inst.products != "blas" and st["shared"] else None
-    if order is not None:
+    if _by_shared_layout(inst, st, shift):
         # the same values as below, in the layout (T, n, F): see _by_shared
         idx = (slice(None), slice(None), st["platoon"])
         rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
         rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
         gp, gv = st["gp"][0], st["gv"][0]
         g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
-        g = np.ascontiguousarray(g.transpose(1, 2, 0).transpose(order)).transpose(
-            np.argsort(order))  # (n, F, T) in the einsums' layout
+        # (n, F, T) in the general path's memory layout (F, n, T)
+        g = np.ascontiguousarray(g.transpose(2, 1, 0)).transpose(1, 0, 2)
     else:
         dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
         rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
@@ -236,12 +229,6 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
             return _follower_response_blas(st, rp, rv, moved)
         g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                    + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
-        order = tuple(int(a) for a in np.argsort(g.strides)[::-1])  # outermost first
-        dense = np.ascontiguousarray(g.transpose(order)).strides == \
-            tuple(g.strides[a] for a in order)
-        # (an axis of length 1 has no stride of its own to copy: such shapes stay here)
-        if st["shared"] and dense and min(g.shape) > 1 and len(_G_LAYOUT) < 64:
-            _G_LAYOUT[key] = order
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
@@ -255,8 +242,19 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     return total, moved
 
 
-# follower_response's einsum layout of g by its inputs' shapes and strides
-_G_LAYOUT: dict[tuple, tuple[int, ...]] = {}
+def _by_shared_layout(inst: JointInstance, st: dict, shift: tuple[np.ndarray, np.ndarray]
+                      ) -> bool:
+    """Whether :func:`follower_response` takes :func:`_by_shared`'s products and lays g
+    out as (F, n, T) in memory. That is the layout of the general path's g: the follower
+    rows ``shift[:, platoon]`` are an advanced index, which numpy puts outermost in
+    memory, ahead of shift's own (n, T) order, and with T innermost in shift (as
+    :func:`offsets_shift` gives it) the subtraction and the einsums keep that order. The
+    sums over the followers and the horizon below round by it (the followers' sum is
+    pairwise from 8 terms when contiguous, in order when not). An axis of length 1 has
+    no stride to order by: such shapes keep the general path."""
+    n, _, T = shift[0].shape
+    return (inst.products != "blas" and st["shared"] and min(n, len(inst.followers), T) > 1
+            and all(s.strides[-1] == s.itemsize for s in shift))
 
 
 def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:

@@ -65,13 +65,10 @@ def test_one_gamma_for_all_followers_keeps_the_general_products_bits(per_platoon
     by_shared = optimizer._by_shared
     monkeypatch.setattr(optimizer, "_by_shared", lambda *a: fast_calls.append(1)
                         or by_shared(*a))
-    monkeypatch.setattr(optimizer, "_G_LAYOUT", {})
     offsets = _offsets(40)
     fast, general = _instance("einsum", per_platoon), _instance("einsum", per_platoon)
     assert _stacked(fast)["shared"]
     _stacked(general)["shared"] = False  # the per-follower einsums
-    follower_response(fast, offsets)  # learns the einsums' layout
-    assert not fast_calls
     j_f, moved_f = follower_response(fast, offsets)
     assert fast_calls  # the fast path
     j_g, moved_g = follower_response(general, offsets)
