@@ -421,7 +421,9 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
                 <= inst.interference_m
             n_cont[:, g] += np.sum(cochannel & near_g, axis=1)
             n_cont[:, :g] += cochannel & near_h
-    if inst.rule == "sinr":
+    if not G:  # no packet: nothing to value
+        p = np.zeros((n, 0))
+    elif inst.rule == "sinr":
         p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
                      0.0)
     else:
