@@ -15,8 +15,9 @@ so the draws come in the same order and the result is pymoo's to the bit:
   wrapped as ``Crossover.do`` and ``Mutation.do`` wrap them; the repair after each;
 - survival: ``ReferenceDirectionSurvival._do``'s steps on the objective array
   (:class:`ArraySurvival`: non-dominated sorting, the hyperplane normalisation it
-  keeps across generations, niching, each by the pymoo function ``_do`` calls); the
-  feasibility split around it is ``Survival.do``'s.
+  keeps across generations, niching, each by the pymoo function ``_do`` calls, the
+  niching as :func:`niching`, pymoo's with the same draws); the feasibility split
+  around it is ``Survival.do``'s.
 
 ``tests/joint/test_evolve.py`` checks the result against pymoo's ``NSGA3`` through
 ask-and-tell, bit for bit, on constructed problems with ties, infeasible points and
@@ -71,7 +72,7 @@ class ArraySurvival:
         """Indices into F (n, M) of the survivors, in the order pymoo's ``_do`` returns
         them."""
         from moocore import pareto_rank
-        from pymoo.algorithms.moo.nsga3 import calc_niche_count, niching
+        from pymoo.algorithms.moo.nsga3 import calc_niche_count
 
         ranks = pareto_rank(F.astype(float))
         fronts, n_ranked = [], 0
@@ -101,9 +102,42 @@ class ArraySurvival:
         else:
             until, n_remaining = np.arange(start), n_survive - start
             count = calc_niche_count(len(self.ref_dirs), niche[until])
-        chosen = niching(last, n_remaining, count, niche[last], to_niche[last],
-                         random_state=random_state)
+        chosen = niching(n_remaining, count, niche[last], to_niche[last], random_state)
         return order[np.concatenate((until, last[chosen].tolist())).astype(int)]
+
+
+def niching(n_remaining: int, niche_count: np.ndarray, niche: np.ndarray, dist: np.ndarray,
+            random_state) -> list[int]:
+    """pymoo's ``nsga3.niching`` for the individuals 0 .. len(niche) - 1: the positions of
+    the ``n_remaining`` chosen, in pymoo's order, ``niche_count`` updated in place. The
+    same draws in the same order (a permutation of the least crowded niches still
+    holding someone, then per niche a shuffle of its members in increasing order), so
+    the same survivors; each niche's members are kept in a list instead of searched for
+    with ``np.where`` at every pick, and a niche's last member needs no shuffle (one
+    element: no draw)."""
+    members: dict[int, list[int]] = {}
+    for i, k in enumerate(niche.tolist()):
+        members.setdefault(k, []).append(i)
+    survivors: list[int] = []
+    while len(survivors) < n_remaining:
+        present = np.array(sorted(members), dtype=niche.dtype)  # np.unique(niche[mask])
+        counts = niche_count[present]
+        least = present[np.where(counts == counts.min())[0]]
+        least = least[random_state.permutation(len(least))[:n_remaining - len(survivors)]]
+        for k in least.tolist():
+            ind = members[k]
+            if len(ind) > 1:
+                ind = np.array(ind, dtype=np.intp)
+                random_state.shuffle(ind)  # pymoo's tie break
+                pick = int(ind[np.argmin(dist[ind])] if niche_count[k] == 0 else ind[0])
+            else:
+                pick = ind[0]
+            members[k].remove(pick)
+            if not members[k]:
+                del members[k]
+            survivors.append(pick)
+            niche_count[k] += 1
+    return survivors
 
 
 @cache

@@ -183,3 +183,28 @@ def test_array_survival_is_pymoos_reference_direction_survival(seed):
         want = theirs._do(None, pop, n_survive=n_survive, random_state=rng_b)
         assert np.array_equal(got, want.get("X")[:, 0].astype(int))
         assert rng_a.bit_generator.state == rng_b.bit_generator.state
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_niching_draws_and_chooses_as_pymoos(seed):
+    """evolve.niching against pymoo's nsga3.niching: the same survivors in the same order,
+    the same niche counts after, the generator in the same state; niches with none, one
+    and many members, counts already above zero, distances with ties."""
+    from pymoo.algorithms.moo.nsga3 import niching as pymoo_niching
+
+    from dynaroute_sumo.joint.evolve import niching
+
+    draw = np.random.default_rng(seed)
+    for case in range(200):
+        n = int(draw.integers(1, 90))
+        niche = draw.integers(0, int(draw.integers(1, 56)), n)
+        dist = draw.random(n) if case % 3 else np.round(draw.random(n), 1)
+        count = draw.integers(0, 3, 55) * (draw.random(55) < 0.5)
+        n_remaining = int(draw.integers(1, n + 1))
+        rng_a, rng_b = np.random.default_rng(case), np.random.default_rng(case)
+        ours, theirs = count.copy(), count.copy()
+        got = niching(n_remaining, ours, niche, dist, rng_a)
+        want = pymoo_niching(np.arange(n), n_remaining, theirs, niche, dist, random_state=rng_b)
+        assert got == want
+        assert np.array_equal(ours, theirs)
+        assert rng_a.bit_generator.state == rng_b.bit_generator.state
