@@ -397,7 +397,7 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     sender = tab["sender"]
     hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
-    snd = np.broadcast_to(sender, (n, G))
+    snd = np.repeat(sender[None, :], n, axis=0)  # (n, G)
     ends = _displace(inst, moved, np.concatenate([snd, hop], axis=1),
                      np.concatenate([t, t], axis=1))  # the first hops' senders, receivers
     p_s, p_r = ends[:, :G], ends[:, G:]
@@ -523,17 +523,16 @@ def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked,
     and the interference-free slots past the S given; at a fixed ``mcs`` (beacons) whose
     K slots are all among the S given, none of it (those slots' factor is x ** 0 = 1)."""
     c = inst.channel
-    if mcs is not None and ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s) \
-            > interference.shape[-1]:
+    if mcs is not None and _mcs_slots(bits, mcs, c.slot_s) > interference.shape[-1]:
         return m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)[0]
-    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    noise = _noise_dbm(c.bandwidth_hz, c.noise_figure_db)
     sinr0 = m.link_sinr_db(d, v2i, c)
     signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
     sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference, dtype=float))
     if mcs is not None:  # K <= S: the product of the first K slots, none beyond
         per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
                                 signal, ch.MCS_SENSITIVITY_DBM[mcs])
-        k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+        k = _mcs_slots(bits, mcs, c.slot_s)
         if blocked is not None:
             per = np.where(blocked, 0.0, per)
         if per.shape[-1] == 1:  # K = S = 1: the one slot
@@ -551,6 +550,18 @@ def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked,
     counts = np.arange(n_slots) < k[..., None]
     beyond = np.maximum(k - n_slots, 0)
     return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond
+
+
+@functools.cache
+def _mcs_slots(bits: int, mcs: int, slot_s: float) -> int:
+    """channel.mcs_slots of ``bits`` at MCS ``mcs`` (the beacons' K), once per value."""
+    return int(ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], slot_s))
+
+
+@functools.cache
+def _noise_dbm(bandwidth_hz: float, noise_figure_db: float) -> float:
+    """channel.noise_power_dbm, once per value."""
+    return ch.noise_power_dbm(bandwidth_hz, noise_figure_db)
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
@@ -685,14 +696,15 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, ok) -> np.nda
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
     tab, K, slot = _sinr_tables(inst), inst.frame_slots, geo["slot"]
-    interference = np.broadcast_to(tab["beacon_f"], (n, F))
-    blocked = np.broadcast_to(geo["blocked"], (n, F))
     if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
         start = frame[:, None, :] * K
         on = ((hold == 0) & ok)[:, None, :] & (start <= slot) & (slot < start + K)  # (n, F, G)
-        blocked = blocked | np.any(on & geo["sends"], axis=2)
+        blocked = geo["blocked"] | np.any(on & geo["sends"], axis=2)
         on &= (channel[:, None, :] == geo["channel"]) & geo["other"]
-        interference = interference + np.sum(on * tab["data_f"][None], axis=2)
+        interference = tab["beacon_f"] + np.sum(on * tab["data_f"][None], axis=2)
+    else:
+        interference = np.broadcast_to(tab["beacon_f"], (n, F))
+        blocked = np.broadcast_to(geo["blocked"], (n, F))
     return _sinr_success(inst, inst.beacon_bits, d, False, interference[..., None],
                          blocked[..., None], mcs=inst.beacon_mcs)
 
