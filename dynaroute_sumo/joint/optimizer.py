@@ -762,9 +762,17 @@ def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
         ge &= a >= b
         gt |= a > b
     # one of each distinct point, its first occurrence; then the non-dominated ones
-    first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
-    dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
+    first = ~np.any(ge & ge.T & _below(len(ok)), axis=1)
+    dominated = np.any((ge & gt)[first][:, first], axis=1)
     return ok[first][~dominated]
+
+
+@functools.cache
+def _below(n: int) -> np.ndarray:
+    """(n, n) True strictly below the diagonal (``np.tril(..., -1)``'s mask), read-only."""
+    mask = np.tri(n, n, -1, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 @functools.cache
