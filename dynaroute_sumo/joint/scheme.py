@@ -322,12 +322,10 @@ class SchemeRunner:
         if hasattr(self.controller, "offsets"):  # only the DMPC tracks offsets
             self.controller.offsets[:] = 0.0
             self.controller.offsets[follower] = d.offsets[self.member[follower]]
-        moved = bool(np.any(np.abs(d.offsets[:, 0]) >= OFFSET_MIN[0])
-                     or np.any(np.abs(d.offsets[:, 1]) >= OFFSET_MIN[1]))
+        moved = bool(np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN))  # p* or v* of any platoon
         record = {"t": view.now, "scheme": self.cfg.scheme, "Y": d.Y, "J": d.J, "Y_greedy": d.y0,
                   "J_0": d.j0, "front_size": int(len(d.front["Y"])),
-                  "front_Y": [float(v) for v in d.front["Y"]],
-                  "front_J": [float(v) for v in d.front["J"]],
+                  "front_Y": d.front["Y"].tolist(), "front_J": d.front["J"].tolist(),
                   "with_offsets": moved, "non_greedy": d.non_greedy,
                   "held": int(np.sum(d.hold > 0)), "generations": self.cfg.generations,
                   "solve_ms": d.solve_ms, "packets": inst.n_packets, "ip_status": "",
