@@ -460,13 +460,19 @@ def _sinr_tables(inst: JointInstance) -> dict:
         d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
         return m.received_power_mw(d, rx_v2i, c)
 
-    out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
     access = inst.beacon_access
     B = 0 if access is None else len(access)
     codes = inst.step_slots * inst.channels
+    # every sender a vehicle with a beacon: the senders' powers are among the beacons'
+    # (the same elementwise operations on the same distances, so the same values)
+    among = bool(B) and bool(np.all(snd < B))
+    if not among:
+        out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
     if B:
         vehicles = np.arange(B)
         pb = power(vehicles[None, None, :], hops[:, :, None], v2i[:, :, None])  # (G, Cm, B)
+        if among:
+            out = {"data": pb[:, :, snd]}
         pb[(vehicles[None, None] == snd[:, None, None]) | (vehicles == hops[..., None])] = 0.0
         onehot = np.zeros((B, codes))
         # a vehicle that does not beacon this step (code -1: beacons.period_s > step) is no
@@ -482,9 +488,9 @@ def _sinr_tables(inst: JointInstance) -> dict:
         code = access[pred]
         others = (access[None, :] == code[:, None]) & (vehicles[None] != pred[:, None]) \
             & (vehicles[None] != me[:, None])
-        out["beacon_f"] = np.where(others, power(vehicles[None, :], me[:, None], False),
-                                   0.0).sum(axis=1)
-        out["data_f"] = power(snd[None, :], me[:, None], False)  # (F, G)
+        at_me = power(vehicles[None, :], me[:, None], False)  # (F, B)
+        out["beacon_f"] = np.where(others, at_me, 0.0).sum(axis=1)
+        out["data_f"] = at_me[:, snd] if among else power(snd[None, :], me[:, None], False)
     inst.__dict__["_sinr"] = out
     return out
 
