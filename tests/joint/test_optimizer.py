@@ -380,3 +380,28 @@ def test_front_keeps_one_of_each_distinct_point_and_drops_the_dominated():
     # none feasible: all points compete, still one of each
     assert front_of(np.array([[1.0, 1.0], [1.0, 1.0], [0.0, 2.0]]), np.ones(3)).tolist() \
         == [0, 2]
+
+
+@pytest.mark.parametrize("access", [[1, 40, 41, 42], [1, 40, 41]])
+def test_sinr_tables_give_each_senders_power_at_each_receiver(access):
+    """The SINR tables' data powers against metrics.received_power_mw at each distance, to
+    the bit: with every sender among the beaconing vehicles (read from the beacons'
+    powers) and with a sender that does not beacon (node 3 past ``beacon_access``)."""
+    from dynaroute_sumo.joint.optimizer import _sinr_tables
+    from dynaroute_sumo.routing import metrics as m
+
+    positions = [[100.0, 0.0], [80.0, 0.0], [160.0, 0.0], [60.0, 0.0]]
+    packets = [PacketChoices(3, np.array([2, 0]), np.array([1.0, 0.5]), np.array([False, True])),
+               PacketChoices(1, np.array([2]), np.array([1.0]), np.array([False]))]
+    inst = _sinr(_instance(packets, positions, frames=10, channels=1), access)
+    tab, c, pos = _sinr_tables(inst), inst.channel, inst.position
+    senders = (3, 1)
+    # each packet's candidates as the tables pad them (with its last candidate)
+    for g, (hops, v2i) in enumerate((((2, 0), (False, True)), ((2, 2), (False, False)))):
+        for k, (rx, rx_v2i) in enumerate(zip(hops, v2i, strict=True)):
+            for h, src in enumerate(senders):
+                d = np.hypot(*(pos[src] - pos[rx]))
+                assert tab["data"][g, k, h] == m.received_power_mw(d, rx_v2i, c)
+    for h, src in enumerate(senders):  # at the follower (node 1)
+        d = np.hypot(*(pos[src] - pos[1]))
+        assert tab["data_f"][0, h] == m.received_power_mw(d, False, c)
