@@ -213,22 +213,15 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     st = _stacked(inst)
     if shift is None:
         shift = offsets_shift(offsets, inst.horizon_t)
-    # The einsums' result g comes in a memory layout of einsum's choosing, and the sums
-    # below (over followers: pairwise from 8 terms when contiguous, in order when not)
-    # round by it; the fast path lays g out as the einsums did for the same inputs' shapes
-    # and strides, learnt from the first such call.
-    key = (shift[0].shape, shift[0].strides, shift[1].strides, st["r_p"].strides,
-           st["r_v"].strides, st["gp"].strides, st["gv"].strides, st["platoon"].tobytes())
-    order = _G_LAYOUT.get(key) if inst.products != "blas" and st["shared"] else None
-    if order is not None:
+    if _by_shared_layout(inst, st, shift):
         # the same values as below, in the layout (T, n, F): see _by_shared
         idx = (slice(None), slice(None), st["platoon"])
         rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
         rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
         gp, gv = st["gp"][0], st["gv"][0]
         g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
-        g = np.ascontiguousarray(g.transpose(1, 2, 0).transpose(order)).transpose(
-            np.argsort(order))  # (n, F, T) in the einsums' layout
+        # (n, F, T) in the general path's memory layout (F, n, T)
+        g = np.ascontiguousarray(g.transpose(2, 1, 0)).transpose(1, 0, 2)
     else:
         dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
         rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
@@ -236,12 +229,6 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
             return _follower_response_blas(st, rp, rv, moved)
         g = 2.0 * (st["wp"] * np.einsum("nft,fts->nfs", rp, st["gp"])
                    + st["wv"] * np.einsum("nft,fts->nfs", rv, st["gv"]))
-        order = tuple(int(a) for a in np.argsort(g.strides)[::-1])  # outermost first
-        dense = np.ascontiguousarray(g.transpose(order)).strides == \
-            tuple(g.strides[a] for a in order)
-        # (an axis of length 1 has no stride of its own to copy: such shapes stay here)
-        if st["shared"] and dense and min(g.shape) > 1 and len(_G_LAYOUT) < 64:
-            _G_LAYOUT[key] = order
     U = -np.einsum("nft,fts->nfs", g, st["h_inv"])  # H symmetric
     hu = np.einsum("fts,nfs->nft", st["h"], U)
     total = (0.5 * np.sum(U * hu, axis=2) + np.einsum("nft,ft->nf", U, st["g0"])
@@ -255,8 +242,19 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     return total, moved
 
 
-# follower_response's einsum layout of g by its inputs' shapes and strides
-_G_LAYOUT: dict[tuple, tuple[int, ...]] = {}
+def _by_shared_layout(inst: JointInstance, st: dict, shift: tuple[np.ndarray, np.ndarray]
+                      ) -> bool:
+    """Whether :func:`follower_response` takes :func:`_by_shared`'s products and lays g
+    out as (F, n, T) in memory. That is the layout of the general path's g: the follower
+    rows ``shift[:, platoon]`` are an advanced index, which numpy puts outermost in
+    memory, ahead of shift's own (n, T) order, and with T innermost in shift (as
+    :func:`offsets_shift` gives it) the subtraction and the einsums keep that order. The
+    sums over the followers and the horizon below round by it (the followers' sum is
+    pairwise from 8 terms when contiguous, in order when not). An axis of length 1 has
+    no stride to order by: such shapes keep the general path."""
+    n, _, T = shift[0].shape
+    return (inst.products != "blas" and st["shared"] and min(n, len(inst.followers), T) > 1
+            and all(s.strides[-1] == s.itemsize for s in shift))
 
 
 def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:
@@ -399,7 +397,7 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
     sender = tab["sender"]
     hop, v2i, base = (tab[k][tab["g"], choice] for k in ("hops", "v2i", "base"))
     t = hold * inst.step_s + frame * inst.frame_s  # (n, G) start of the first hop
-    snd = np.broadcast_to(sender, (n, G))
+    snd = np.repeat(sender[None, :], n, axis=0)  # (n, G)
     ends = _displace(inst, moved, np.concatenate([snd, hop], axis=1),
                      np.concatenate([t, t], axis=1))  # the first hops' senders, receivers
     p_s, p_r = ends[:, :G], ends[:, G:]
@@ -423,7 +421,9 @@ def evaluate(inst: JointInstance, X: np.ndarray, blocks: tuple[int, ...] = ()
                 <= inst.interference_m
             n_cont[:, g] += np.sum(cochannel & near_g, axis=1)
             n_cont[:, :g] += cochannel & near_h
-    if inst.rule == "sinr":
+    if not G:  # no packet: nothing to value
+        p = np.zeros((n, 0))
+    elif inst.rule == "sinr":
         p = np.where(ok, _sinr_data_success(inst, hold, frame, channel, choice, v2i, d, ok),
                      0.0)
     else:
@@ -460,13 +460,19 @@ def _sinr_tables(inst: JointInstance) -> dict:
         d = np.hypot(*(pos[src] - pos[rx]).transpose(-1, *range(np.ndim(rx) + 0)))
         return m.received_power_mw(d, rx_v2i, c)
 
-    out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
     access = inst.beacon_access
     B = 0 if access is None else len(access)
     codes = inst.step_slots * inst.channels
+    # every sender a vehicle with a beacon: the senders' powers are among the beacons'
+    # (the same elementwise operations on the same distances, so the same values)
+    among = bool(B) and bool(np.all(snd < B))
+    if not among:
+        out = {"data": power(snd[None, None, :], hops[:, :, None], v2i[:, :, None])}
     if B:
         vehicles = np.arange(B)
         pb = power(vehicles[None, None, :], hops[:, :, None], v2i[:, :, None])  # (G, Cm, B)
+        if among:
+            out = {"data": pb[:, :, snd]}
         pb[(vehicles[None, None] == snd[:, None, None]) | (vehicles == hops[..., None])] = 0.0
         onehot = np.zeros((B, codes))
         # a vehicle that does not beacon this step (code -1: beacons.period_s > step) is no
@@ -482,9 +488,9 @@ def _sinr_tables(inst: JointInstance) -> dict:
         code = access[pred]
         others = (access[None, :] == code[:, None]) & (vehicles[None] != pred[:, None]) \
             & (vehicles[None] != me[:, None])
-        out["beacon_f"] = np.where(others, power(vehicles[None, :], me[:, None], False),
-                                   0.0).sum(axis=1)
-        out["data_f"] = power(snd[None, :], me[:, None], False)  # (F, G)
+        at_me = power(vehicles[None, :], me[:, None], False)  # (F, B)
+        out["beacon_f"] = np.where(others, at_me, 0.0).sum(axis=1)
+        out["data_f"] = at_me[:, snd] if among else power(snd[None, :], me[:, None], False)
     inst.__dict__["_sinr"] = out
     return out
 
@@ -523,17 +529,16 @@ def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked,
     and the interference-free slots past the S given; at a fixed ``mcs`` (beacons) whose
     K slots are all among the S given, none of it (those slots' factor is x ** 0 = 1)."""
     c = inst.channel
-    if mcs is not None and ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s) \
-            > interference.shape[-1]:
+    if mcs is not None and _mcs_slots(bits, mcs, c.slot_s) > interference.shape[-1]:
         return m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)[0]
-    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    noise = _noise_dbm(c.bandwidth_hz, c.noise_figure_db)
     sinr0 = m.link_sinr_db(d, v2i, c)
     signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
     sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference, dtype=float))
     if mcs is not None:  # K <= S: the product of the first K slots, none beyond
         per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
                                 signal, ch.MCS_SENSITIVITY_DBM[mcs])
-        k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+        k = _mcs_slots(bits, mcs, c.slot_s)
         if blocked is not None:
             per = np.where(blocked, 0.0, per)
         if per.shape[-1] == 1:  # K = S = 1: the one slot
@@ -551,6 +556,18 @@ def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked,
     counts = np.arange(n_slots) < k[..., None]
     beyond = np.maximum(k - n_slots, 0)
     return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond
+
+
+@functools.cache
+def _mcs_slots(bits: int, mcs: int, slot_s: float) -> int:
+    """channel.mcs_slots of ``bits`` at MCS ``mcs`` (the beacons' K), once per value."""
+    return int(ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], slot_s))
+
+
+@functools.cache
+def _noise_dbm(bandwidth_hz: float, noise_figure_db: float) -> float:
+    """channel.noise_power_dbm, once per value."""
+    return ch.noise_power_dbm(bandwidth_hz, noise_figure_db)
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
@@ -685,14 +702,15 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, ok) -> np.nda
         return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel,
                                   mcs=inst.beacon_mcs)[0]
     tab, K, slot = _sinr_tables(inst), inst.frame_slots, geo["slot"]
-    interference = np.broadcast_to(tab["beacon_f"], (n, F))
-    blocked = np.broadcast_to(geo["blocked"], (n, F))
     if hold.shape[1]:  # the decision's first hops sent now in the beacon's slot
         start = frame[:, None, :] * K
         on = ((hold == 0) & ok)[:, None, :] & (start <= slot) & (slot < start + K)  # (n, F, G)
-        blocked = blocked | np.any(on & geo["sends"], axis=2)
+        blocked = geo["blocked"] | np.any(on & geo["sends"], axis=2)
         on &= (channel[:, None, :] == geo["channel"]) & geo["other"]
-        interference = interference + np.sum(on * tab["data_f"][None], axis=2)
+        interference = tab["beacon_f"] + np.sum(on * tab["data_f"][None], axis=2)
+    else:
+        interference = np.broadcast_to(tab["beacon_f"], (n, F))
+        blocked = np.broadcast_to(geo["blocked"], (n, F))
     return _sinr_success(inst, inst.beacon_bits, d, False, interference[..., None],
                          blocked[..., None], mcs=inst.beacon_mcs)
 
@@ -750,9 +768,17 @@ def front_of(F: np.ndarray, CV: np.ndarray) -> np.ndarray:
         ge &= a >= b
         gt |= a > b
     # one of each distinct point, its first occurrence; then the non-dominated ones
-    first = ~np.any(np.tril(ge & ge.T, -1), axis=1)
-    dominated = np.any((ge & gt)[np.ix_(first, first)], axis=1)
+    first = ~np.any(ge & ge.T & _below(len(ok)), axis=1)
+    dominated = np.any((ge & gt)[first][:, first], axis=1)
     return ok[first][~dominated]
+
+
+@functools.cache
+def _below(n: int) -> np.ndarray:
+    """(n, n) True strictly below the diagonal (``np.tril(..., -1)``'s mask), read-only."""
+    mask = np.tri(n, n, -1, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 @functools.cache
