@@ -50,7 +50,7 @@ def main(argv: list[str]) -> int:
     with_packets = [inst for inst in instances if inst.packets]
 
     def decision(inst):
-        d = JointOptimizer.from_config(config, seed).solve(
+        d = JointOptimizer(config, seed).solve(
             inst, free_offsets=bool(inst.followers))
         return np.concatenate([d.choice, d.hold, d.code])
 

@@ -833,11 +833,6 @@ class JointOptimizer:
         v = config.vehicle
         self.bounds = np.array([[-3.0, 3.0], [-6.0, 6.0], [v.a_min_mps2, v.a_max_mps2]])
 
-    @classmethod
-    def from_config(cls, config: ScenarioConfig, seed: int) -> JointOptimizer:
-        """The optimiser as ``[joint]`` configures it (the scheme's, and the scripts')."""
-        return cls(config, seed)
-
     def prepare(self) -> None:
         """Import and build what a first solve would (pymoo's algorithm modules and compiled
         functions, the reference directions: about half a second), so that a run pays for

@@ -122,7 +122,7 @@ class SchemeRunner:
         # the topology in force (the lane merge changes it; the co-simulation sets it)
         self.topology = roster.topology
         self.controller = controller
-        self.optimizer = JointOptimizer.from_config(config, config.simulation.seed)
+        self.optimizer = JointOptimizer(config, config.simulation.seed)
         if self.active:  # the optimiser's imports at the run's set-up, not in its first step
             self.optimizer.prepare()
         self.platoons = list(dict.fromkeys(roster.platoon))

@@ -319,7 +319,7 @@ def test_the_optimiser_from_a_config_takes_every_joint_field():
     cfg = load_scenario(SCENARIO, extra={"joint": {
         "max_packets": 3, "generations": 2, "population": 20, "algorithm": "nsga2",
         "j_budget": 0.5, "y_tie": 0.01}})
-    opt = JointOptimizer.from_config(cfg, 7)
+    opt = JointOptimizer(cfg, 7)
     assert (opt.max_packets, opt.generations, opt.population, opt.algorithm, opt.j_budget,
             opt.y_tie, opt.seed) == (3, 2, 20, "nsga2", 0.5, 0.01, 7)
     # a field given takes the config's place, the others stay the config's
