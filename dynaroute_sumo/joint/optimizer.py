@@ -481,10 +481,9 @@ def _sinr_tables(inst: JointInstance) -> dict:
         out["beacon"] = pb @ onehot
         out["rx_slot"] = np.where(hops < B, access[np.minimum(hops, B - 1)] // inst.channels,
                                   -1)
-    rows = [r for r, f in enumerate(inst.followers) if f.node >= 0 and f.predecessor >= 0]
-    if rows and B:
-        me = np.array([inst.followers[r].node for r in rows])
-        pred = np.array([inst.followers[r].predecessor for r in rows])
+    fresh = _fresh_rows(inst)
+    if fresh["rows"] and B:
+        me, pred = fresh["me"], fresh["pred"]
         code = access[pred]
         others = (access[None, :] == code[:, None]) & (vehicles[None] != pred[:, None]) \
             & (vehicles[None] != me[:, None])
