@@ -1,0 +1,83 @@
+"""scripts/joint_offsets_worth.py: what the executed offsets buy themselves."""
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynaroute_sumo.joint.optimizer import PacketChoices, evaluate
+
+from .test_optimizer import REACH, T, _edge_case, _follower, _instance, _x
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+sys.path.insert(0, str(SCRIPTS))
+
+import joint_offsets_worth as worth  # noqa: E402
+
+
+def test_an_offset_that_brings_the_better_relay_in_reach_buys_y():
+    """The relay-in-reach case: relay A (worth twice B) is 0.8 m out of reach at zero
+    offsets; held a few steps behind a 3 m offset it is in reach. Zeroing the offset (A
+    and the hold kept) loses all of Y."""
+    inst = _edge_case()
+    ys = [evaluate(inst, _x(inst, [0], [k], [0], [3.0, 0, 0]))["Y"][0] for k in range(10)]
+    k = int(np.argmax(ys))
+    x = _x(inst, [0], [k], [0], [3.0, 0.0, 0.0])[0]
+    assert evaluate(inst, worth.zeroed(inst, x)[None])["Y"][0] == 0.0 < ys[k]
+    assert worth.classify(inst, x, 1e-3) == "offsets buy Y"
+    # the same X without the offset has nothing to zero: it buys nothing
+    assert worth.classify(inst, worth.zeroed(inst, x), 1e-3) == "ride along"
+
+
+def test_an_offset_that_moves_nothing_that_counts_rides_along():
+    """Relay B within reach either way: a 1 m offset changes no Y. At the formation's
+    targets it costs J_track (zeroing it lowers J): rides along; with a follower whose
+    tracking weighs nothing (zero cost) it changes J not at all: rides along too."""
+    inst = _edge_case()
+    x = _x(inst, [1], [0], [0], [1.0, 0.0, 0.0])[0]
+    ev = evaluate(inst, np.stack([x, worth.zeroed(inst, x)]), blocks=(1,))
+    assert ev["Y"][0] == ev["Y"][1] and ev["J_track"][0] > ev["J_track"][1]
+    assert worth.classify(inst, x, 1e-3) == "ride along"
+
+    free = _edge_case()
+    free.followers = [dataclasses.replace(_follower(), wp=0.0, wv=0.0, h=2.0 * np.eye(T),
+                                          h_inv=0.5 * np.eye(T))]
+    ev = evaluate(free, np.stack([x, worth.zeroed(free, x)]), blocks=(1,))
+    assert ev["J_track"][0] == ev["J_track"][1] == 0.0
+    assert worth.classify(free, x, 1e-3) == "ride along"
+
+
+def test_a_y_gain_within_the_tie_does_not_count_and_a_j_gain_does():
+    """A gain below y_tie x |Y_greedy| is no gain; a zeroed X of higher J is 'lower J'."""
+    inst = _edge_case()  # greedy: B first, so that Y_greedy = 0.9 (A is out of reach)
+    inst.packets = [PacketChoices(1, np.array([3, 2]), np.array([1.0, 2.0]),
+                                  np.array([False, False]))]
+    ys = [evaluate(inst, _x(inst, [1], [k], [0], [3.0, 0, 0]))["Y"][0] for k in range(10)]
+    x = _x(inst, [1], [int(np.argmax(ys))], [0], [3.0, 0.0, 0.0])[0]
+    assert worth.classify(inst, x, 1e-3) == "offsets buy Y"
+    assert worth.classify(inst, x, 10.0) == "ride along"  # 10 x Y_greedy (0.9): a tie
+    # J_comm by the beacon's distance (eq. 17 on the gap): an offset that closes the gap
+    # to the leader raises the beacon's success; with a stale predecessor plan this
+    # costly, that outweighs its J_track, so zeroing it raises J
+    near = _instance([PacketChoices(0, np.array([2]), np.array([1.0]), np.array([False]))],
+                     [[0.0, 0.0], [-10.0, 0.0], [REACH / 2, 0.0]], stale=1e5,
+                     beacon=lambda d, n: np.exp(-np.asarray(d) / 5.0) * np.ones_like(d))
+    near.rule = "paper"
+    x = _x(near, [0], [0], [0], [2.0, 0.0, 0.0])[0]
+    ev = evaluate(near, np.stack([x, worth.zeroed(near, x)]), blocks=(1,))
+    assert ev["Y"][0] == ev["Y"][1]
+    assert ev["J_track"][0] + ev["J_comm"][0] < ev["J_track"][1] + ev["J_comm"][1]
+    assert worth.classify(near, x, 1e-3) == "offsets lower J only"
+
+
+@pytest.mark.parametrize("args", [["x"], ["0"], ["1", "nan"], ["1", "1", "nowhere"],
+                                  ["1", "1", "multihop", "extra"]])
+def test_bad_arguments_are_one_line_and_exit_2(args):
+    proc = subprocess.run([sys.executable, str(SCRIPTS / "joint_offsets_worth.py"), *args],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("joint_offsets_worth: error:")
+    assert proc.stderr.count("\n") == 1 and proc.stdout == ""
