@@ -82,6 +82,8 @@ joint() {
     cp "$tmp/joint_period.md" docs/joint_period.md
     .venv/bin/python scripts/joint_products.py 2 10 > "$tmp/joint_products.md"
     cp "$tmp/joint_products.md" docs/joint_products.md
+    .venv/bin/python scripts/joint_offsets_worth.py 5 10 > "$tmp/joint_offsets_worth.md"
+    cp "$tmp/joint_offsets_worth.md" docs/joint_offsets_worth.md
 }
 
 sensitivity() {

@@ -38,26 +38,38 @@ CONDITIONS = ("multihop", "straight_case2", "lane_merge")
 CLASSES = ("offsets buy Y", "offsets lower J only", "ride along", "zeroed infeasible")
 
 
-def zeroed(inst: JointInstance, x: np.ndarray) -> np.ndarray:
-    """X (3G + 3P,) with its offsets set to zero, routing, holds and slots kept."""
+def zeroed(inst: JointInstance, x: np.ndarray, to: np.ndarray | None = None) -> np.ndarray:
+    """X (3G + 3P,) with its offsets set to zero (or to ``to``, (P, 3)), routing, holds
+    and slots kept."""
     out = np.array(x, dtype=float)
-    out[3 * inst.n_packets:] = 0.0
+    out[3 * inst.n_packets:] = 0.0 if to is None else np.ravel(to)
     return out
 
 
-def classify(inst: JointInstance, x: np.ndarray, y_tie: float) -> str:
-    """Which of :data:`CLASSES` the executed X's offsets fall in: X and its zeroed twin
-    evaluated as two populations of one row each (so each row has its own bits), the Y
-    tolerance ``y_tie`` x |Y_greedy| as the optimiser's selection takes it."""
-    ev = evaluate(inst, np.stack([x, zeroed(inst, x), greedy_point(inst)]), blocks=(1, 2))
-    if ev["G"][1] > 0:
-        return CLASSES[3]
+def compare(inst: JointInstance, x: np.ndarray, y_tie: float, to: np.ndarray | None = None
+            ) -> tuple[str, float, float]:
+    """(class, J of X, J of its zeroed twin): which of :data:`CLASSES` the executed X's
+    offsets fall in, X and the twin (offsets ``to``, default zero) evaluated as
+    populations of one row each (so each row has its own bits), the Y tolerance
+    ``y_tie`` x |Y_greedy| as the optimiser's selection takes it."""
+    ev = evaluate(inst, np.stack([x, zeroed(inst, x, to), greedy_point(inst)]),
+                  blocks=(1, 2))
     y, j = ev["Y"], ev["J_track"] + ev["J_comm"]
-    if y[0] - y[1] > y_tie * max(abs(y[2]), 1e-9):
-        return CLASSES[0]
-    if j[1] > j[0]:
-        return CLASSES[1]
-    return CLASSES[2]
+    if ev["G"][1] > 0:
+        kind = CLASSES[3]
+    elif y[0] - y[1] > y_tie * max(abs(y[2]), 1e-9):
+        kind = CLASSES[0]
+    elif j[1] > j[0]:
+        kind = CLASSES[1]
+    else:
+        kind = CLASSES[2]
+    return kind, float(j[0]), float(j[1])
+
+
+def classify(inst: JointInstance, x: np.ndarray, y_tie: float,
+             to: np.ndarray | None = None) -> str:
+    """The class alone (:func:`compare`)."""
+    return compare(inst, x, y_tie, to)[0]
 
 
 class _Probe:
@@ -69,6 +81,9 @@ class _Probe:
         self.y_tie = y_tie
         self.steps = 0
         self.counts = dict.fromkeys(CLASSES, 0)
+        self.unreachable = 0  # steps where the rate limit keeps zero out of this step's bounds
+        self.ride_vs_reachable = 0  # ride along against the reachable offsets nearest zero
+        self.j_raise: list[float] = []  # J(X) / J(zeroed) - 1 of the steps they ride along
         self.original = scheme_module.SchemeRunner.decide
 
     def __enter__(self):
@@ -80,7 +95,13 @@ class _Probe:
                 return d
             probe.steps += 1
             if np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN):
-                probe.counts[classify(inst, d.x, probe.y_tie)] += 1
+                kind, j, j_zero = compare(inst, d.x, probe.y_tie)
+                probe.counts[kind] += 1
+                if kind == CLASSES[2]:
+                    probe.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
+                plain = inst.plain_offsets
+                probe.unreachable += bool(np.any(plain != 0.0))
+                probe.ride_vs_reachable += classify(inst, d.x, probe.y_tie, plain) == CLASSES[2]
             return d
 
         scheme_module.SchemeRunner.decide = decide
@@ -88,6 +109,17 @@ class _Probe:
 
     def __exit__(self, *exc):
         scheme_module.SchemeRunner.decide = self.original
+
+
+def _row(condition: str, seed: str, probes: list[_Probe]) -> str:
+    """One line of the table: the probes' counts summed (a run's, or a condition's)."""
+    counts = [sum(p.counts[k] for p in probes) for k in CLASSES]
+    raises = [r for p in probes for r in p.j_raise]
+    raise_ = f"{100 * np.median(raises):.2f}%" if raises else "-"
+    return (f"| {condition} | {seed} | {sum(p.steps for p in probes)} | {sum(counts)} | "
+            + " | ".join(map(str, counts)) + f" | {raise_} | "
+            f"{sum(p.unreachable for p in probes)} | "
+            f"{sum(p.ride_vs_reachable for p in probes)} |")
 
 
 def main(argv: list[str]) -> int:
@@ -99,17 +131,23 @@ def main(argv: list[str]) -> int:
         for c in conditions for s in range(seeds)}
     print(f"`scripts/joint_offsets_worth.py {seeds} {duration:g} {','.join(conditions)}`: "
           "per joint run, the optimised steps whose executed offsets buy Y, only lower J, "
-          "or ride along (zeroed with routing, holds and slots kept)")
+          "or ride along (zeroed with routing, holds and slots kept); zero out of reach: the "
+          "rate limit keeps zero outside the step's bounds; the last column, against the "
+          "reachable offsets nearest zero instead")
     print()
     print("| condition | seed | optimised steps | steps with offsets | offsets buy Y "
-          "| offsets lower J only | ride along | zeroed infeasible |")
-    print("|" + " --- |" * 8)
-    for (c, s), config in configs.items():
-        with tempfile.TemporaryDirectory() as tmp, _Probe(config.joint.y_tie) as p:
-            execute(config, Path(tmp), "offsets_worth", plots=False)
-        n = sum(p.counts.values())
-        print(f"| {c} | {s} | {p.steps} | {n} | "
-              + " | ".join(str(p.counts[k]) for k in CLASSES) + " |", flush=True)
+          "| offsets lower J only | ride along | zeroed infeasible "
+          "| median J raise when riding | zero out of reach | ride along (reachable) |")
+    print("|" + " --- |" * 11)
+    for c in conditions:
+        probes = []
+        for s in range(seeds):
+            with tempfile.TemporaryDirectory() as tmp, _Probe(configs[c, s].joint.y_tie) as p:
+                execute(configs[c, s], Path(tmp), "offsets_worth", plots=False)
+            probes.append(p)
+            print(_row(c, str(s), [p]), flush=True)
+        if seeds > 1:
+            print(_row(c, "all", probes), flush=True)
     return 0
 
 

@@ -28,6 +28,10 @@ def test_an_offset_that_brings_the_better_relay_in_reach_buys_y():
     x = _x(inst, [0], [k], [0], [3.0, 0.0, 0.0])[0]
     assert evaluate(inst, worth.zeroed(inst, x)[None])["Y"][0] == 0.0 < ys[k]
     assert worth.classify(inst, x, 1e-3) == "offsets buy Y"
+    # against 1 m, the reachable offset nearest zero were the bounds [1, 3] m: A is
+    # still out of reach, so the 3 m buy Y there too; against 2.9 m they do not
+    assert worth.classify(inst, x, 1e-3, np.array([[1.0, 0.0, 0.0]])) == "offsets buy Y"
+    assert worth.classify(inst, x, 1e-3, np.array([[2.9, 0.0, 0.0]])) == "ride along"
     # the same X without the offset has nothing to zero: it buys nothing
     assert worth.classify(inst, worth.zeroed(inst, x), 1e-3) == "ride along"
 
@@ -40,8 +44,8 @@ def test_an_offset_that_moves_nothing_that_counts_rides_along():
     x = _x(inst, [1], [0], [0], [1.0, 0.0, 0.0])[0]
     ev = evaluate(inst, np.stack([x, worth.zeroed(inst, x)]), blocks=(1,))
     assert ev["Y"][0] == ev["Y"][1] and ev["J_track"][0] > ev["J_track"][1]
-    assert worth.classify(inst, x, 1e-3) == "ride along"
-
+    kind, j, j_zero = worth.compare(inst, x, 1e-3)
+    assert kind == "ride along" and j > j_zero  # the J they add: the J-raise column
     free = _edge_case()
     free.followers = [dataclasses.replace(_follower(), wp=0.0, wv=0.0, h=2.0 * np.eye(T),
                                           h_inv=0.5 * np.eye(T))]
