@@ -85,3 +85,22 @@ def test_bad_arguments_are_one_line_and_exit_2(args):
     assert proc.returncode == 2
     assert proc.stderr.startswith("joint_offsets_worth: error:")
     assert proc.stderr.count("\n") == 1 and proc.stdout == ""
+
+
+def test_the_probe_changes_nothing_the_run_does(tmp_path):
+    """Real SUMO: a short joint multi-hop run with the probe classifying its steps keeps
+    every executed record of the same run without it (solve time apart)."""
+    import joint_condition
+    import pandas as pd
+
+    from dynaroute_sumo.sim.runner import execute
+
+    config = joint_condition.config("test", "multihop", 0, 2.0, {
+        "joint": {"scheme": "joint"}, "data": {"enabled": True, "router": "dynaroute"}})
+    with worth._Probe(config.joint.y_tie) as probe:
+        _, probed = execute(config, tmp_path / "probed", "worth", plots=False)
+    _, plain = execute(config, tmp_path / "plain", "worth", plots=False)
+    a, b = (pd.read_parquet(f / "scheme.parquet").drop(columns="solve_ms")
+            for f in (probed, plain))
+    assert probe.steps == len(a) > 0 and sum(probe.counts.values()) >= 1  # it classified
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
