@@ -518,55 +518,8 @@ def _sinr_data_success(inst: JointInstance, hold, frame, channel, choice, v2i, d
                                 np.minimum(code, codes - 1)]
         interference = interference + np.where(now & (code < codes), beacons, 0.0)
         blocked = (tab["rx_slot"][g_idx[None, :], choice][..., None] == slot) & now
-    return _sinr_success(inst, inst.packet_bits, d, v2i, interference, blocked)
-
-
-def _sinr_success(inst: JointInstance, bits: int, d, v2i, interference, blocked, mcs=None
-                  ) -> np.ndarray:
-    """P of :func:`metrics.sinr_hop_success` (its operations in its order, so its bits)
-    without its repeated work: every MCS's per-slot success once, for the sender's MCS
-    and the interference-free slots past the S given; at a fixed ``mcs`` (beacons) whose
-    K slots are all among the S given, none of it (those slots' factor is x ** 0 = 1)."""
-    c = inst.channel
-    if mcs is not None and _mcs_slots(bits, mcs, c.slot_s) > interference.shape[-1]:
-        return m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)[0]
-    noise = _noise_dbm(c.bandwidth_hz, c.noise_figure_db)
-    sinr0 = m.link_sinr_db(d, v2i, c)
-    signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
-    sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference, dtype=float))
-    if mcs is not None:  # K <= S: the product of the first K slots, none beyond
-        per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs] + c.implementation_margin_db,
-                                signal, ch.MCS_SENSITIVITY_DBM[mcs])
-        k = _mcs_slots(bits, mcs, c.slot_s)
-        if blocked is not None:
-            per = np.where(blocked, 0.0, per)
-        if per.shape[-1] == 1:  # K = S = 1: the one slot
-            return per[..., 0]
-        return np.prod(np.where(np.arange(per.shape[-1]) < k, per, 1.0), axis=-1)
-    success, mcs = ch.mcs_choice(sinr0, bits, c.slot_s, noise, c.implementation_margin_db)
-    k = ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
-    clear_slot = np.take_along_axis(success, mcs[..., None], axis=-1)[..., 0]
-    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
-                                   + c.implementation_margin_db)[..., None], signal,
-                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
-    if blocked is not None:
-        per = np.where(blocked, 0.0, per)
-    n_slots = per.shape[-1]
-    counts = np.arange(n_slots) < k[..., None]
-    beyond = np.maximum(k - n_slots, 0)
-    return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond
-
-
-@functools.cache
-def _mcs_slots(bits: int, mcs: int, slot_s: float) -> int:
-    """channel.mcs_slots of ``bits`` at MCS ``mcs`` (the beacons' K), once per value."""
-    return int(ch.mcs_slots(bits, ch.MCS_RATES_BPS[mcs], slot_s))
-
-
-@functools.cache
-def _noise_dbm(bandwidth_hz: float, noise_figure_db: float) -> float:
-    """channel.noise_power_dbm, once per value."""
-    return ch.noise_power_dbm(bandwidth_hz, noise_figure_db)
+    return m.sinr_hop_success(inst.packet_bits, d, v2i, inst.channel, interference,
+                              blocked)[0]
 
 
 def fresh_probability(inst: JointInstance, moved, hold, frame, snd, hop, v2i, channel=None,
@@ -710,8 +663,8 @@ def _sinr_beacon(inst: JointInstance, moved, hold, frame, channel, ok) -> np.nda
     else:
         interference = np.broadcast_to(tab["beacon_f"], (n, F))
         blocked = np.broadcast_to(geo["blocked"], (n, F))
-    return _sinr_success(inst, inst.beacon_bits, d, False, interference[..., None],
-                         blocked[..., None], mcs=inst.beacon_mcs)
+    return m.sinr_hop_success(inst.beacon_bits, d, False, inst.channel, interference[..., None],
+                              blocked[..., None], mcs=inst.beacon_mcs)[0]
 
 
 def _gap(inst: JointInstance, dp: np.ndarray) -> np.ndarray:

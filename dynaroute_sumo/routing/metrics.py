@@ -161,30 +161,44 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
     fails where ``blocked`` (..., S) (the receiver sends in it: half-duplex). Slots past
     the S given are interference-free. Without ``interference_mw`` and ``mcs`` this is
     :func:`hop_success` under ``loss_model = "sinr"``.
+
+    Every MCS's interference-free per-slot law is worked out once, for the sender's choice
+    and the slots past the S given, and not at all at a fixed ``mcs`` whose K slots are all
+    among the S (their factor would be x ** 0 = 1): the joint optimiser's beacons.
     """
     c = channel
     noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
     sinr0 = link_sinr_db(distance_m, v2i, c)
+    success = None  # every MCS's interference-free per-slot law, when needed
     if mcs is None:
-        mcs = ch.best_mcs(sinr0, size_bits, c.slot_s, noise, c.implementation_margin_db)
-    mcs = np.broadcast_to(mcs, np.shape(sinr0))
-    k = ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
-    clear_slot = np.take_along_axis(ch.mcs_success(sinr0, noise, c.implementation_margin_db),
-                                    mcs[..., None], axis=-1)[..., 0]
+        success, mcs = ch.mcs_choice(sinr0, size_bits, c.slot_s, noise,
+                                     c.implementation_margin_db)
+    k = np.broadcast_to(ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s),
+                        np.shape(sinr0))
     if interference_mw is None:
-        return clear_slot ** k, k
-    signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
-    sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference_mw, dtype=float))
-    # mcs_success at the chosen MCS only (the per-slot law of every MCS is not needed)
-    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
-                                   + c.implementation_margin_db)[..., None], signal,
-                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
-    if blocked is not None:
-        per = np.where(blocked, 0.0, per)
-    n_slots = per.shape[-1]
-    counts = np.arange(n_slots) < k[..., None]
+        per, n_slots = None, 0
+    else:
+        signal = np.asarray(sinr0)[..., None] + noise  # the mean received power [dBm]
+        sinr = ch.sinr_db(signal, 0.0, noise, np.asarray(interference_mw, dtype=float))
+        # mcs_success at the chosen MCS only (the per-slot law of every MCS is not needed)
+        mcs_ = np.asarray(mcs)[..., None]
+        per = ch.fading_success(sinr, ch.MCS_SINR_THRESHOLD_DB[mcs_]
+                                + c.implementation_margin_db, signal,
+                                ch.MCS_SENSITIVITY_DBM[mcs_])
+        if blocked is not None:
+            per = np.where(blocked, 0.0, per)
+        n_slots = per.shape[-1]
     beyond = np.maximum(k - n_slots, 0)
-    return np.prod(np.where(counts, per, 1.0), axis=-1) * clear_slot ** beyond, k
+    clear = None  # the interference-free slots' factor
+    if np.any(beyond):
+        if success is None:
+            success = ch.mcs_success(sinr0, noise, c.implementation_margin_db)
+        at = np.broadcast_to(mcs, np.shape(sinr0))[..., None]
+        clear = np.take_along_axis(success, at, axis=-1)[..., 0] ** beyond
+    if per is None:
+        return clear, k
+    p = np.prod(np.where(np.arange(n_slots) < k[..., None], per, 1.0), axis=-1)
+    return (p if clear is None else p * clear), k
 
 
 def node_weight(status, n_path, reliability, kappa1: float, kappa2: float, kappa3: float):
