@@ -125,3 +125,75 @@ def test_sinr_hop_success_with_known_interferers_is_the_networks_rule_by_hand():
     assert m.sinr_hop_success(8000, 400.0, False, c, interferer,
                               np.eye(k, dtype=bool)[0])[0] == 0.0
     assert m.received_power_mw(np.inf, False, c) == 0.0
+
+
+def _sinr_hop_success_in_full(size_bits, distance_m, v2i, c, interference_mw, blocked, mcs):
+    """sinr_hop_success composed plainly from the channel's pieces: every MCS's
+    interference-free per-slot law always, the chosen MCS's factor for every slot past
+    the S given (x ** 0 = 1 included)."""
+    from dynaroute_sumo.comm import channel as ch
+
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sinr0 = m.link_sinr_db(distance_m, v2i, c)
+    every = ch.mcs_success(sinr0, noise, c.implementation_margin_db)
+    if mcs is None:
+        mcs = ch.best_mcs(sinr0, size_bits, c.slot_s, noise, c.implementation_margin_db)
+    mcs = np.broadcast_to(mcs, np.shape(sinr0))
+    k = ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s)
+    clear = np.take_along_axis(every, mcs[..., None], axis=-1)[..., 0]
+    signal = np.asarray(sinr0)[..., None] + noise
+    sinr = ch.sinr_db(signal, 0.0, noise, interference_mw)
+    per = ch.fading_success(sinr, (ch.MCS_SINR_THRESHOLD_DB[mcs]
+                                   + c.implementation_margin_db)[..., None], signal,
+                            ch.MCS_SENSITIVITY_DBM[mcs][..., None])
+    if blocked is not None:
+        per = np.where(blocked, 0.0, per)
+    s = per.shape[-1]
+    counted = np.where(np.arange(s) < k[..., None], per, 1.0)
+    return np.prod(counted, axis=-1) * clear ** np.maximum(k - s, 0), k
+
+
+@pytest.mark.parametrize("bits", [300, 2400, 8000, 20000])
+@pytest.mark.parametrize("mcs", [None, 0, 2, 7])
+def test_sinr_hop_success_is_its_full_composition_bit_for_bit(bits, mcs):
+    """The shortcuts (every MCS's law once; none of it at a fixed MCS whose K slots are
+    all given, as the joint optimiser's beacons) keep the plain composition's bits, over
+    S = 1..8 slots, with and without half-duplex blocking, V2V, V2I and mixed links."""
+    from dynaroute_sumo.config import ChannelConfig
+
+    c = ChannelConfig(loss_model="sinr")
+    rng = np.random.default_rng(bits + (mcs or 0))
+    for s in range(1, 9):
+        for v2i in (False, True, rng.random((3, 5)) < 0.5):
+            d = rng.uniform(5.0, 900.0, (3, 5))
+            interference = rng.exponential(1e-9, (3, 5, s)) * (rng.random((3, 5, s)) < 0.6)
+            for blocked in (None, rng.random((3, 5, s)) < 0.2):
+                p, k = m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)
+                p0, k0 = _sinr_hop_success_in_full(bits, d, v2i, c, interference, blocked, mcs)
+                assert p.tobytes() == p0.tobytes() and (k == k0).all()
+
+
+def test_sinr_hop_success_at_a_fixed_mcs_by_hand():
+    """A beacon at a fixed MCS: with its K slots all given, the product of their laws at
+    that MCS; with fewer given, the rest at the interference-free law of that MCS."""
+    from dynaroute_sumo.comm import channel as ch
+    from dynaroute_sumo.config import ChannelConfig
+
+    c = ChannelConfig(loss_model="sinr")
+    noise = ch.noise_power_dbm(c.bandwidth_hz, c.noise_figure_db)
+    sig = m.link_sinr_db(300.0, False, c) + noise
+    thr = ch.MCS_SINR_THRESHOLD_DB[2] + c.implementation_margin_db
+    i_mw = m.received_power_mw(250.0, False, c)
+    hit = ch.fading_success(sig - ch.mw_to_dbm(ch.dbm_to_mw(noise) + i_mw), thr, sig,
+                            ch.MCS_SENSITIVITY_DBM[2])
+    clear = ch.fading_success(sig - noise, thr, sig, ch.MCS_SENSITIVITY_DBM[2])
+    assert hit < clear
+    k_one = int(ch.mcs_slots(2400, ch.MCS_RATES_BPS[2], c.slot_s))
+    assert k_one == 1
+    p, k = m.sinr_hop_success(2400, 300.0, False, c, np.array([i_mw]), mcs=2)
+    assert k == 1 and p == pytest.approx(hit)
+    assert m.sinr_hop_success(2400, 300.0, False, c, np.array([i_mw]), np.array([True]),
+                              mcs=2)[0] == 0.0
+    # 18000 bits at MCS 2 (6 Mbit/s, 6000 bits a 1 ms slot) take 3 slots; one given, two clear
+    p, k = m.sinr_hop_success(18000, 300.0, False, c, np.array([i_mw]), mcs=2)
+    assert k == 3 and p == pytest.approx(hit * clear ** 2)
