@@ -173,8 +173,8 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
     if mcs is None:
         success, mcs = ch.mcs_choice(sinr0, size_bits, c.slot_s, noise,
                                      c.implementation_margin_db)
-    k = np.broadcast_to(ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s),
-                        np.shape(sinr0))
+    k = (ch._slots_per_mcs(float(size_bits), c.slot_s)[mcs] if np.ndim(size_bits) == 0
+         else ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s))  # one K at one MCS
     if interference_mw is None:
         per, n_slots = None, 0
     else:
@@ -188,16 +188,21 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
         if blocked is not None:
             per = np.where(blocked, 0.0, per)
         n_slots = per.shape[-1]
-    beyond = np.maximum(k - n_slots, 0)
     clear = None  # the interference-free slots' factor
-    if np.any(beyond):
+    beyond_any = np.any(k > n_slots)
+    k = np.broadcast_to(k, np.shape(sinr0))
+    if beyond_any:
         if success is None:
             success = ch.mcs_success(sinr0, noise, c.implementation_margin_db)
         at = np.broadcast_to(mcs, np.shape(sinr0))[..., None]
-        clear = np.take_along_axis(success, at, axis=-1)[..., 0] ** beyond
+        # an array exponent (numpy's x ** scalar 2 is x * x: other bits than pow)
+        clear = np.take_along_axis(success, at, axis=-1)[..., 0] ** np.maximum(k - n_slots, 0)
     if per is None:
         return clear, k
-    p = np.prod(np.where(np.arange(n_slots) < k[..., None], per, 1.0), axis=-1)
+    if n_slots == 1:  # K >= 1: the one slot given counts
+        p = per[..., 0]
+    else:
+        p = np.prod(np.where(np.arange(n_slots) < k[..., None], per, 1.0), axis=-1)
     return (p if clear is None else p * clear), k
 
 

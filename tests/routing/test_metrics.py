@@ -164,10 +164,10 @@ def test_sinr_hop_success_is_its_full_composition_bit_for_bit(bits, mcs):
     c = ChannelConfig(loss_model="sinr")
     rng = np.random.default_rng(bits + (mcs or 0))
     for s in range(1, 9):
-        for v2i in (False, True, rng.random((3, 5)) < 0.5):
-            d = rng.uniform(5.0, 900.0, (3, 5))
-            interference = rng.exponential(1e-9, (3, 5, s)) * (rng.random((3, 5, s)) < 0.6)
-            for blocked in (None, rng.random((3, 5, s)) < 0.2):
+        for v2i in (False, True, rng.random((40, 50)) < 0.5):
+            d = rng.uniform(5.0, 900.0, (40, 50))
+            interference = rng.exponential(1e-9, (40, 50, s)) * (rng.random((40, 50, s)) < 0.6)
+            for blocked in (None, rng.random((40, 50, s)) < 0.2):
                 p, k = m.sinr_hop_success(bits, d, v2i, c, interference, blocked, mcs=mcs)
                 p0, k0 = _sinr_hop_success_in_full(bits, d, v2i, c, interference, blocked, mcs)
                 assert p.tobytes() == p0.tobytes() and (k == k0).all()
