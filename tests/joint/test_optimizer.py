@@ -203,8 +203,10 @@ def test_executed_point_is_on_the_front_and_satisfies_the_rule():
     assert len(front_of(np.column_stack([-Y, J]), np.zeros(len(Y)))) == len(Y)
     assert d.J <= 1.5 * d.j0 + 1e-9
     on = np.flatnonzero(d.front["chosen"])
-    if len(on):
+    if len(on):  # a front point, or else the fixed point (here the greedy one)
         assert Y[on[0]] == pytest.approx(d.Y) and J[on[0]] == pytest.approx(d.J)
+    else:
+        assert d.Y == pytest.approx(d.y0) and d.J == pytest.approx(d.j0)
     assert d.Y >= Y[J <= 1.5 * d.j0 + 1e-9].max(initial=d.y0) - 1e-9
     assert select(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.05, 2.0]), 1.0, 0.1) == 1
     # a Y gain within the tie tolerance does not buy J
