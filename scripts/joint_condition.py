@@ -3,7 +3,9 @@ CONDITION a key of studies.experiment.SCHEME_CONDITIONS; bad input is one line, 
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import NoReturn
 
@@ -70,3 +72,18 @@ def fail(prog: str, message: str) -> NoReturn:
     """One line on stderr, ``PROG: error: MESSAGE``, and exit 2 (the scripts' bad input)."""
     print(f"{prog}: error: {message}", file=sys.stderr)
     sys.exit(2)
+
+
+@contextlib.contextmanager
+def decide_wrapped(wrapper: Callable) -> Iterator[None]:
+    """Within the block every ``SchemeRunner.decide(runner, inst)`` is
+    ``wrapper(original, runner, inst)``: the scripts' way to see (or re-solve) each deciding
+    step's instance in a real run; restored on leaving, also on an error."""
+    from dynaroute_sumo.joint.scheme import SchemeRunner
+
+    original = SchemeRunner.decide
+    SchemeRunner.decide = lambda runner, inst: wrapper(original, runner, inst)
+    try:
+        yield
+    finally:
+        SchemeRunner.decide = original

@@ -22,7 +22,6 @@ import sys
 import joint_condition
 import numpy as np
 
-from dynaroute_sumo.joint import scheme
 from dynaroute_sumo.joint.optimizer import JointOptimizer
 from dynaroute_sumo.studies.bench import build_network, one_run
 
@@ -36,17 +35,13 @@ def main(argv: list[str]) -> int:
     config = joint_condition.config("joint_mechanisms", condition, seed, duration, {
         "data": {"enabled": True}, "joint": {"scheme": "joint"}})
     instances = []
-    decide = scheme.SchemeRunner.decide
 
-    def keep(self, inst):
+    def keep(decide, runner, inst):
         instances.append(copy.deepcopy(inst))  # the controller reuses its QP buffers
-        return decide(self, inst)
+        return decide(runner, inst)
 
-    scheme.SchemeRunner.decide = keep
-    try:
+    with joint_condition.decide_wrapped(keep):
         one_run(config, build_network(config.directory, config.network), "libsumo")
-    finally:
-        scheme.SchemeRunner.decide = decide
     with_packets = [inst for inst in instances if inst.packets]
 
     def decision(inst):

@@ -28,7 +28,6 @@ from pathlib import Path
 import joint_condition
 import numpy as np
 
-from dynaroute_sumo.joint import scheme as scheme_module
 from dynaroute_sumo.joint.optimizer import JointInstance, evaluate, greedy_point
 from dynaroute_sumo.joint.scheme import OFFSET_MIN
 from dynaroute_sumo.sim.runner import execute
@@ -84,31 +83,21 @@ class _Probe:
         self.unreachable = 0  # steps where the rate limit keeps zero out of this step's bounds
         self.ride_vs_reachable = 0  # ride along against the reachable offsets nearest zero
         self.j_raise: list[float] = []  # J(X) / J(zeroed) - 1 of the steps they ride along
-        self.original = scheme_module.SchemeRunner.decide
 
-    def __enter__(self):
-        probe, original = self, self.original
-
-        def decide(runner, inst):
-            d = original(runner, inst)
-            if d is None:
-                return d
-            probe.steps += 1
-            if np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN):
-                kind, j, j_zero = compare(inst, d.x, probe.y_tie)
-                probe.counts[kind] += 1
-                if kind == CLASSES[2]:
-                    probe.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
-                plain = inst.plain_offsets
-                probe.unreachable += bool(np.any(plain != 0.0))
-                probe.ride_vs_reachable += classify(inst, d.x, probe.y_tie, plain) == CLASSES[2]
+    def __call__(self, original, runner, inst):
+        d = original(runner, inst)
+        if d is None:
             return d
-
-        scheme_module.SchemeRunner.decide = decide
-        return self
-
-    def __exit__(self, *exc):
-        scheme_module.SchemeRunner.decide = self.original
+        self.steps += 1
+        if np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN):
+            kind, j, j_zero = compare(inst, d.x, self.y_tie)
+            self.counts[kind] += 1
+            if kind == CLASSES[2]:
+                self.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
+            plain = inst.plain_offsets
+            self.unreachable += bool(np.any(plain != 0.0))
+            self.ride_vs_reachable += classify(inst, d.x, self.y_tie, plain) == CLASSES[2]
+        return d
 
 
 def _row(condition: str, seed: str, probes: list[_Probe]) -> str:
@@ -142,7 +131,8 @@ def main(argv: list[str]) -> int:
     for c in conditions:
         probes = []
         for s in range(seeds):
-            with tempfile.TemporaryDirectory() as tmp, _Probe(configs[c, s].joint.y_tie) as p:
+            p = _Probe(configs[c, s].joint.y_tie)
+            with tempfile.TemporaryDirectory() as tmp, joint_condition.decide_wrapped(p):
                 execute(configs[c, s], Path(tmp), "offsets_worth", plots=False)
             probes.append(p)
             print(_row(c, str(s), [p]), flush=True)

@@ -17,6 +17,7 @@ defaults: 2 seeds, 10 s, conditions straight_case1,multihop,straight_case2,lane_
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import sys
 import tempfile
@@ -27,7 +28,6 @@ import joint_condition
 import pandas as pd
 
 from dynaroute_sumo.config import ScenarioConfig
-from dynaroute_sumo.joint import scheme as scheme_module
 from dynaroute_sumo.sim.runner import execute
 
 PROG = "joint_products"
@@ -40,40 +40,30 @@ class _BlasProbe:
 
     def __init__(self):
         self.rows: list[dict] = []
-        self.original = scheme_module.SchemeRunner.decide
 
-    def __enter__(self):
-        probe, original = self, self.original
-
-        def decide(runner, inst):
-            twin = copy.deepcopy(runner.optimizer)
-            # copied before the einsum solve fills the instance's caches (its tables), so
-            # that the blas solve builds its own and the CPU ratio compares like with like
-            fast = copy.copy(inst)
-            fast.products = "blas"
-            start = time.process_time()
-            d = original(runner, inst)
-            cpu = time.process_time() - start
-            if d is None:
-                return d
-            keep, runner.optimizer = runner.optimizer, twin
-            try:
-                start = time.process_time()
-                b = original(runner, fast)
-                cpu_b = time.process_time() - start
-            finally:
-                runner.optimizer = keep
-            probe.rows.append({"same": d.x.tobytes() == b.x.tobytes(),
-                               "dY": abs(b.Y - d.Y) / max(abs(d.Y), 1e-12),
-                               "dJ": abs(b.J - d.J) / max(abs(d.J), 1e-12),
-                               "cpu_ratio": cpu_b / max(cpu, 1e-9)})
+    def __call__(self, original, runner, inst):
+        twin = copy.deepcopy(runner.optimizer)
+        # copied before the einsum solve fills the instance's caches (its tables), so
+        # that the blas solve builds its own and the CPU ratio compares like with like
+        fast = copy.copy(inst)
+        fast.products = "blas"
+        start = time.process_time()
+        d = original(runner, inst)
+        cpu = time.process_time() - start
+        if d is None:
             return d
-
-        scheme_module.SchemeRunner.decide = decide
-        return self
-
-    def __exit__(self, *exc):
-        scheme_module.SchemeRunner.decide = self.original
+        keep, runner.optimizer = runner.optimizer, twin
+        try:
+            start = time.process_time()
+            b = original(runner, fast)
+            cpu_b = time.process_time() - start
+        finally:
+            runner.optimizer = keep
+        self.rows.append({"same": d.x.tobytes() == b.x.tobytes(),
+                          "dY": abs(b.Y - d.Y) / max(abs(d.Y), 1e-12),
+                          "dJ": abs(b.J - d.J) / max(abs(d.J), 1e-12),
+                          "cpu_ratio": cpu_b / max(cpu, 1e-9)})
+        return d
 
 
 def _config(condition: str, seed: int, duration: float, products: str) -> ScenarioConfig:
@@ -86,10 +76,8 @@ def _config(condition: str, seed: int, duration: float, products: str) -> Scenar
 def _run(condition: str, config: ScenarioConfig, probe: bool) -> dict:
     seed, products = config.simulation.seed, config.joint.products
     with tempfile.TemporaryDirectory() as tmp:
-        if probe:
-            with _BlasProbe() as p:
-                summary, folder = execute(config, Path(tmp), "products", plots=False)
-        else:
+        p = _BlasProbe()
+        with (joint_condition.decide_wrapped(p) if probe else contextlib.nullcontext()):
             summary, folder = execute(config, Path(tmp), "products", plots=False)
         records = pd.read_parquet(folder / "scheme.parquet")
     row = {"condition": condition, "seed": seed, "products": products, "pdr": summary["pdr"],

@@ -97,7 +97,8 @@ def test_the_probe_changes_nothing_the_run_does(tmp_path):
 
     config = joint_condition.config("test", "multihop", 0, 2.0, {
         "joint": {"scheme": "joint"}, "data": {"enabled": True, "router": "dynaroute"}})
-    with worth._Probe(config.joint.y_tie) as probe:
+    probe = worth._Probe(config.joint.y_tie)
+    with joint_condition.decide_wrapped(probe):
         _, probed = execute(config, tmp_path / "probed", "worth", plots=False)
     _, plain = execute(config, tmp_path / "plain", "worth", plots=False)
     a, b = (pd.read_parquet(f / "scheme.parquet").drop(columns="solve_ms")
