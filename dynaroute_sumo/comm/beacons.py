@@ -57,22 +57,32 @@ def constant_acceleration_plans(states: VehicleStates, horizon: int, dt: float) 
     return np.stack([s, v, np.where(v > 0, a, 0.0)], axis=-1)
 
 
-def shift_plans(plans: np.ndarray, steps, dt: float, length: int | None = None) -> np.ndarray:
+def shift_plans(plans: np.ndarray, steps, dt: float, length: int | None = None,
+                rows: np.ndarray | None = None) -> np.ndarray:
     """Plans advanced by ``steps`` (>= 0) each, padded at constant speed (Algorithm 1's
     "prearrange" of a trajectory that did not arrive: shift the last one held).
 
     ``plans``: (..., H+1, 3) [m, m/s, m/s^2]; ``steps``: broadcastable to
-    plans.shape[:-2]; ``length``: keep only the first length + 1 points (default H).
+    plans.shape[:-2]; ``length``: keep only the first length + 1 points (default H);
+    ``rows``: shift only ``plans[rows]`` (gathered in the same pass). A scalar step count
+    (the DMPC's own plans, one step on) writes the padded accelerations as 0.0; per-plan
+    counts multiply them by 0 (-0.0 after a negative one: equal values, other bits).
     """
     horizon = plans.shape[-2] - 1
     length = horizon if length is None else length
-    if np.isscalar(steps) and 0 < steps <= horizon and length == horizon:  # plain slicing
-        shifted = np.concatenate([plans[..., steps:, :],
-                                  np.repeat(plans[..., -1:, :], steps, axis=-2)], axis=-2)
-        ahead = np.arange(1, steps + 1) * dt
-        shifted[..., horizon + 1 - steps:, 0] += ahead * plans[..., -1:, 1]
-        shifted[..., horizon + 1 - steps:, 2] = 0.0
-        return shifted
+    if np.isscalar(steps) and 0 < steps <= horizon and length == horizon:
+        at = (Ellipsis,) if rows is None else (rows,)
+        head = plans[(*at, slice(steps, None), slice(None))]
+        last = plans[(*at, -1, slice(None))][..., None, :]  # (..., 1, 3)
+        out = np.empty((*head.shape[:-2], horizon + 1, 3))
+        out[..., :horizon + 1 - steps, :] = head
+        out[..., horizon + 1 - steps:, 0] = last[..., 0] + np.arange(1, steps + 1) * dt \
+            * last[..., 1]
+        out[..., horizon + 1 - steps:, 1] = last[..., 1]
+        out[..., horizon + 1 - steps:, 2] = 0.0
+        return out
+    if rows is not None:
+        plans = plans[rows]
     flat = plans.reshape(-1, horizon + 1, 3)
     steps = np.asarray(steps, dtype=np.int64)
     steps = np.broadcast_to(steps, plans.shape[:-2]).reshape(-1)
@@ -146,15 +156,11 @@ class Inbox:
         """Age of each held plan [s]."""
         return now - self.t
 
-    def assumed(self, receiver: np.ndarray, sender: np.ndarray, now: float, dt: float,
-                length: int | None = None) -> np.ndarray:
-        """What ``receiver`` assumes ``sender`` does from now on: (m, length+1, 3) plans."""
-        return self.assumed_and_age(receiver, sender, now, dt, length)[0]
-
     def assumed_and_age(self, receiver: np.ndarray, sender: np.ndarray, now: float,
                         dt: float, length: int | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
-        """(:meth:`assumed`, the held plans' ages [steps]): :func:`shift_plans` of the held
+        """(What ``receiver`` assumes ``sender`` does from now on, (m, length+1, 3) plans;
+        the held plans' ages [steps]): :func:`shift_plans` of the held
         plans by their ages, the plans gathered once at their shifted indices (the same
         values as gathering them and then shifting)."""
         steps = np.rint((now - self.t[receiver, sender]) / dt).astype(np.int64)

@@ -81,7 +81,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans
+from dynaroute_sumo.comm.beacons import Inbox, constant_acceleration_plans, shift_plans
 from dynaroute_sumo.config import ScenarioConfig, heterogeneous
 from dynaroute_sumo.control import safety as sf
 from dynaroute_sumo.vehicles.dynamics import (
@@ -258,7 +258,7 @@ class DmpcController:
         plans = np.zeros((n, T + 1, 3))  # rows of followers only; the loop fills the rest
         if len(f):
             own = (self.kernels.shift_one(self.plans, f, self.dt) if self.kernels is not None
-                   else _shift_one(self.plans, f, self.dt))
+                   else shift_plans(self.plans, 1, self.dt, rows=f))
             fresh = ~self.planned[f]  # no plan of its own yet (first step, new follower)
             if fresh.any():
                 own[fresh] = constant_acceleration_plans(states, T, self.dt)[f[fresh]]
@@ -765,17 +765,6 @@ def _prediction_stacks(dt: float, lags: np.ndarray, horizon: int) -> tuple[np.nd
         out.append((np.concatenate([phi[:, 0, :].T, phi[:, 1, :].T, phi[:, 2, :].T], axis=1),
                     gp, gv, ga, gp.T @ gp, gv.T @ gv))
     return tuple(np.stack(parts) for parts in zip(*out, strict=True))
-
-
-def _shift_one(plans: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
-    """``shift_plans(plans[rows], 1, dt)`` (the own plans, one step on), gathered and
-    shifted in one pass: the same values."""
-    out = np.empty((len(rows), *plans.shape[1:]))
-    out[:, :-1] = plans[rows, 1:]
-    last = plans[rows, -1]
-    out[:, -1, 0] = last[:, 0] + dt * last[:, 1]
-    out[:, -1, 1], out[:, -1, 2] = last[:, 1], 0.0
-    return out
 
 
 def _rows(mask: np.ndarray):

@@ -325,7 +325,8 @@ def extend_into(out, rows, plans, dt):
 
 @nb.njit(cache=True)
 def shift_one(plans, rows, dt):
-    """``dmpc._shift_one``: ``plans[rows]`` one step on, the last point held at its speed."""
+    """``beacons.shift_plans(plans, 1, dt, rows=rows)``: ``plans[rows]`` one step on, the
+    last point held at its speed."""
     T = plans.shape[1] - 1
     out = np.empty((len(rows), T + 1, 3))
     for n in range(len(rows)):

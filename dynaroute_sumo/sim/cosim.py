@@ -169,9 +169,9 @@ def barrier_diagnostics(states: VehicleStates, topology: Topology, inbox: Inbox,
 
 def _min_assumed_accel(inbox: Inbox, receiver: np.ndarray, sender: np.ndarray, now: float,
                        dt: float, length: int) -> np.ndarray:
-    """The lowest acceleration of ``inbox.assumed(receiver, sender, now, dt, length)`` per
-    pair, from the held plans' acceleration column alone (the same values, 0 past a plan's
-    end) without shifting whole plans."""
+    """The lowest acceleration of the plans ``inbox.assumed_and_age(receiver, sender, now,
+    dt, length)`` gives, per pair, from the held plans' acceleration column alone (the
+    same values, 0 past a plan's end) without shifting whole plans."""
     steps = np.rint((now - inbox.t[receiver, sender]) / dt).astype(np.int64)
     last = inbox.plans.shape[2] - 1
     ahead = steps[:, None] + np.arange(length + 1)

@@ -95,7 +95,7 @@ def test_shift_plans_by_hand():
 def test_assumed_trajectory_shifts_by_the_age_of_the_plan():
     states = _states(2)
     inbox = Inbox.from_states(states, horizon=4)  # plans made at t = 0, s_0 = 15 m
-    ahead = inbox.assumed(np.array([1]), np.array([0]), 0.3, 0.1)  # 3 steps old
+    ahead = inbox.assumed_and_age(np.array([1]), np.array([0]), 0.3, 0.1)[0]  # 3 steps old
     assert ahead[0, 0, 0] == pytest.approx(15.0 + 3 * 2.0)  # 20 m/s * 0.3 s
 
 
@@ -306,5 +306,4 @@ def test_assumed_is_shift_plans_of_the_held_plans_bit_for_bit():
         steps = np.rint(-inbox.t[receiver, sender] / dt).astype(np.int64)
         want = shift_plans(inbox.plans[receiver, sender], steps, dt, length)
         assert got.tobytes() == want.tobytes() and (age == steps).all()
-        assert (inbox.assumed(receiver, sender, 0.0, dt, length) == got).all()
     assert steps.max() > horizon and steps.min() < horizon  # both sides of the horizon

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynaroute_sumo.comm.beacons import Inbox
+from dynaroute_sumo.comm.beacons import Inbox, shift_plans
 from dynaroute_sumo.config import ConfigError, SafetyConfig, load_scenario
 from dynaroute_sumo.control import dmpc
 from dynaroute_sumo.sim import cosim
@@ -211,7 +211,7 @@ def test_the_plan_shift_extension_and_trajectory_kernels_are_the_numpy_blocks():
     rng = np.random.default_rng(9)
     plans = rng.normal(size=(7, 21, 3)) * 20
     rows = np.array([6, 0, 3, 3])
-    assert same_bits(dk.shift_one(plans, rows, 0.1), dmpc._shift_one(plans, rows, 0.1))
+    assert same_bits(dk.shift_one(plans, rows, 0.1), shift_plans(plans, 1, 0.1, rows=rows))
     out = rng.normal(size=(7, 51, 3))
     want = out.copy()
     want[rows[:3]] = cosim._extend(plans[rows[:3]], 50, 0.1)

@@ -216,10 +216,18 @@ def test_shifted_plans_with_one_step_count_per_plan_are_the_broadcast_ones():
     assert shift_plans(plans, np.int64(4), 0.1, 25).shape == (5, 26, 3)
 
 
-def test_shift_one_is_shift_plans_by_one_step_of_the_gathered_rows():
+def test_shift_plans_of_some_rows_is_the_shift_of_those_rows():
+    """The DMPC's own plans one step on (``rows``: gathered in the same pass) against the
+    gathered plans shifted, by hand at the padded point, and against per-plan counts
+    (the general branch: equal values, its padded accelerations -0.0 after negative ones)."""
     from dynaroute_sumo.comm.beacons import shift_plans
-    from dynaroute_sumo.control.dmpc import _shift_one
 
     plans = np.random.default_rng(2).normal(size=(7, 21, 3)) * 20
     rows = np.array([6, 0, 3, 3])
-    assert _shift_one(plans, rows, 0.1).tobytes() == shift_plans(plans[rows], 1, 0.1).tobytes()
+    got = shift_plans(plans, 1, 0.1, rows=rows)
+    assert got.tobytes() == shift_plans(plans[rows], 1, 0.1).tobytes()
+    assert got[:, :-1].tobytes() == plans[rows, 1:].tobytes()
+    last = plans[rows, -1]
+    assert got[:, -1, 0].tobytes() == (last[:, 0] + 0.1 * last[:, 1]).tobytes()
+    assert (got[:, -1, 1] == last[:, 1]).all() and (got[:, -1, 2] == 0.0).all()
+    assert np.array_equal(got, shift_plans(plans[rows], np.ones(len(rows), dtype=int), 0.1))

@@ -16,7 +16,7 @@ def test_min_assumed_accel_equals_the_shifted_plans_minimum():
     inbox.t[:] = -dt * rng.integers(0, 41, (n, n))
     receiver, sender = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)
     for length in (20, 30):
-        expected = inbox.assumed(receiver, sender, 0.0, dt, length)[:, :, 2].min(axis=1)
+        expected = inbox.assumed_and_age(receiver, sender, 0.0, dt, length)[0][:, :, 2].min(axis=1)
         got = _min_assumed_accel(inbox, receiver, sender, 0.0, dt, length)
         np.testing.assert_array_equal(got, expected)
     # and a case where the minimum comes from the zeros past the end
