@@ -31,8 +31,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dynaroute_sumo.config import deep_merge, load_scenario  # noqa: E402
-from dynaroute_sumo.studies.bench import load_text, one_run, write_atomic  # noqa: E402
+from dynaroute_sumo.config import ConfigError, ScenarioConfig, deep_merge, load_scenario  # noqa: E402
+from dynaroute_sumo.control import compiled_kernels  # noqa: E402
+from dynaroute_sumo.studies.bench import (  # noqa: E402
+    joint_extra,
+    load_text,
+    one_run,
+    write_atomic,
+)
 from dynaroute_sumo.studies.experiment import SCHEME_CONDITIONS  # noqa: E402
 from dynaroute_sumo.sumo import build_network  # noqa: E402
 
@@ -41,12 +47,9 @@ SETUPS = {
     "compiled": ("the 30 s straight road, DMPC and the channel, `[controller.dmpc] compiled`",
                  {"controller": {"dmpc": {"compiled": True}}}),
     "full-stack": ("10 s of the straight road, data flows, DynaRoute, the joint scheme",
-                   {"simulation": {"duration_s": 10.0}, "data": {"enabled": True},
-                    "joint": {"scheme": "joint"}}),
+                   joint_extra({})),  # the bench's joint rows' set-ups
     "multihop": ("10 s of experiment 1's multi-hop set-up under the joint scheme",
-                 deep_merge(SCHEME_CONDITIONS["multihop"][1], {
-                     "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
-                     "joint": {"scheme": "joint"}})),
+                 joint_extra(SCHEME_CONDITIONS["multihop"][1])),
 }
 PACKAGES = ("numpy", "scipy", "pymoo", "moocore", "daqp", "libsumo", "pandas")
 
@@ -129,12 +132,19 @@ class Profile:
         return 1e3 * seconds / self.steps
 
 
-def profile(setup: str, duration_s: float | None = None) -> Profile:
+def setup_config(setup: str, duration_s: float | None = None) -> tuple[str, ScenarioConfig]:
+    """(title, config) of a set-up; a ConfigError where it cannot run here (the compiled
+    set-up without the optional numba)."""
     title, extra = SETUPS[setup]
     if duration_s is not None:
         extra = deep_merge(extra, {"simulation": {"duration_s": duration_s}})
         title = f"{title} (run for {duration_s:g} s)"
     config = load_scenario(ROOT / "sumo_scenarios" / "straight_road", extra=extra)
+    compiled_kernels(config, f"profile_step.py {setup}")
+    return title, config
+
+
+def profile(title: str, config: ScenarioConfig) -> Profile:
     net = build_network(config.directory, config.network)
     stats, blocks, step_ms, steps = profiled_run(config, net)
     modules: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
@@ -221,12 +231,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not 0.3 <= args.duration < math.inf:
         parser.error(f"--duration: expected a finite time of at least 0.3 s (three steps), "
                      f"got {args.duration}")
+    try:  # every set-up's config before the first run
+        configs = {s: setup_config(s, args.duration) for s in dict.fromkeys(args.setups)}
+    except ConfigError as exc:
+        parser.error(str(exc))
     if args.out_dir is not None:  # before the runs: a folder that cannot be made fails now
         try:
             args.out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             parser.error(f"--out-dir: cannot make the folder {args.out_dir}: {exc.strerror}")
-    profiles = {s: profile(s, args.duration) for s in dict.fromkeys(args.setups)}
+    profiles = {s: profile(*configs[s]) for s in configs}
     texts = {f"profile_{s}.md": detail_markdown(p, args.top) for s, p in profiles.items()}
     texts["profile_summary.md"] = summary_markdown(profiles)
     if args.out_dir is None:

@@ -252,6 +252,14 @@ JOINT_PERIODS = (2,)
 JOINT_PRODUCTS = ("blas",)
 
 
+def joint_extra(condition: dict, setting: dict | None = None) -> dict:
+    """The overrides of the bench's joint rows (and ``scripts/profile_step.py``'s): 10 s
+    of ``condition`` with data flows under the joint scheme with ``setting``."""
+    return deep_merge(condition, {"simulation": {"duration_s": 10.0},
+                                  "data": {"enabled": True},
+                                  "joint": {"scheme": "joint", **(setting or {})}})
+
+
 def joint_tradeoff(scenario_dir: Path) -> dict:
     """The joint scheme on 10 s of the straight road per (algorithm, generations,
     population), and with the default setting on experiment 1's multi-hop set-up (also
@@ -275,9 +283,7 @@ def joint_tradeoff(scenario_dir: Path) -> dict:
         runs.append((f"{runs[0][0]} {products}", setting, {}))
         runs.append((f"multihop {runs[0][0]} {products}", setting, multihop))
     for key, setting, condition in runs:
-        config = load_scenario(scenario_dir, extra=deep_merge(condition, {
-            "simulation": {"duration_s": 10.0}, "data": {"enabled": True},
-            "joint": {"scheme": "joint", **setting}}))
+        config = load_scenario(scenario_dir, extra=joint_extra(condition, setting))
         net = build_network(config.directory, config.network)
         data = one_run(config, net, "libsumo")
         records = pd.DataFrame(data.scheme_records)

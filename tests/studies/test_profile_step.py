@@ -49,3 +49,14 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     done = _profile("straight", "--out-dir", str(tmp_path / "a_file"))
     assert done.returncode == 2 and "--out-dir" in done.stderr.strip().splitlines()[-1]
     assert (tmp_path / "a_file").read_text() == "kept"
+
+
+def test_the_compiled_set_up_without_numba_is_one_line_before_any_run(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-c", "import runpy, sys\nsys.modules['numba'] = None\n"
+         f"sys.argv = [{str(SCRIPT)!r}, 'straight', 'compiled', '--out-dir', "
+         f"{str(tmp_path / 'out')!r}]\nrunpy.run_path(sys.argv[0], run_name='__main__')"],
+        capture_output=True, text=True, timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and "controller.dmpc.compiled" in lines[-1], done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "out").exists()
