@@ -18,6 +18,10 @@ set -u
 root=$(cd "$(dirname "$0")/.." && pwd)
 if [ "${1:-}" = "--compare" ]; then
     [ $# -eq 3 ] || { echo "identity_runs.sh: --compare: expected BEFORE AFTER" >&2; exit 2; }
+    for side in "$2" "$3"; do
+        [ -d "$side" ] && compgen -G "$side/*/" > /dev/null \
+            || { echo "identity_runs.sh: --compare: '$side' is no folder of runs" >&2; exit 2; }
+    done
     bad=0
     for d in "$3"/*/; do  # a run AFTER has that BEFORE lacks (it failed there) counts too
         [ -d "$2/$(basename "$d")" ] || { echo "$(basename "$d"): missing in $2"; bad=1; }
@@ -40,7 +44,8 @@ for g in $groups; do
         exit 2 ;;
     esac
 done
-out=$(mkdir -p "$dest" && cd "$dest" && pwd)
+out=$(mkdir -p "$dest" 2> /dev/null && cd "$dest" && pwd) \
+    || { echo "identity_runs.sh: OUTDIR: cannot make the folder '$dest'" >&2; exit 2; }
 rm -f "$out/FAILED"
 cd "$root"
 S=sumo_scenarios; V=scripts/identity

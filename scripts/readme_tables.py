@@ -30,7 +30,11 @@ def fill(readme: str, root: Path) -> str:
                      readme)
 
 
-def main() -> int:
+def main(argv: list[str]) -> int:
+    if argv:  # it takes none: any (--help, a typo) must not rewrite README.md
+        print(f"usage: readme_tables.py (no arguments; fills README.md's tables from docs/), "
+              f"got {' '.join(argv)!r}", file=sys.stderr)
+        return 2
     readme = ROOT / "README.md"
     try:
         text = fill(readme.read_text(), ROOT)
@@ -42,4 +46,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -100,3 +100,19 @@ def test_the_identity_run_set_overrides_load_and_a_bad_group_is_one_line(tmp_pat
                           capture_output=True, text=True)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
     assert not runs.exists()  # nothing made before the arguments were checked
+    script = root / "scripts" / "identity_runs.sh"
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "empty").mkdir()
+    for args in ([str(tmp_path / "a_file"), "scale"], ["--compare", "/nope", str(tmp_path)],
+                 ["--compare", str(tmp_path / "empty"), str(tmp_path / "empty")]):
+        done = subprocess.run([str(script), *args], capture_output=True, text=True)
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, args
+
+
+def test_readme_tables_with_an_argument_is_usage_and_leaves_the_readme_alone():
+    readme = SCRIPT.parents[1] / "README.md"
+    before = readme.stat().st_mtime_ns
+    done = subprocess.run([sys.executable, str(SCRIPT.parent / "readme_tables.py"), "--help"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and "usage" in done.stderr
+    assert readme.stat().st_mtime_ns == before
