@@ -29,7 +29,7 @@ import joint_condition
 import numpy as np
 
 from dynaroute_sumo.joint.optimizer import JointInstance, evaluate, greedy_point
-from dynaroute_sumo.joint.scheme import OFFSET_MIN
+from dynaroute_sumo.joint.scheme import with_offsets
 from dynaroute_sumo.sim.runner import execute
 
 PROG = "joint_offsets_worth"
@@ -89,14 +89,16 @@ class _Probe:
         if d is None:
             return d
         self.steps += 1
-        if np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN):
+        if with_offsets(d.offsets):
             kind, j, j_zero = compare(inst, d.x, self.y_tie)
             self.counts[kind] += 1
             if kind == CLASSES[2]:
                 self.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
             plain = inst.plain_offsets
-            self.unreachable += bool(np.any(plain != 0.0))
-            self.ride_vs_reachable += classify(inst, d.x, self.y_tie, plain) == CLASSES[2]
+            reachable = bool(np.any(plain != 0.0))  # else the nearest reachable is zero
+            self.unreachable += reachable
+            self.ride_vs_reachable += (classify(inst, d.x, self.y_tie, plain) if reachable
+                                       else kind) == CLASSES[2]
         return d
 
 

@@ -153,7 +153,7 @@ def prepare() -> None:
     """Import what :class:`ArraySurvival` and :class:`ArrayNSGA3` import at their first
     call, and look up the compiled distance (``JointOptimizer.prepare``)."""
     from moocore import pareto_rank  # noqa: F401
-    from pymoo.algorithms.moo.nsga3 import calc_niche_count, niching  # noqa: F401
+    from pymoo.algorithms.moo.nsga3 import calc_niche_count  # noqa: F401
     from pymoo.core.variable import get  # noqa: F401
 
     _perpendicular_distance()

@@ -187,8 +187,9 @@ def _stacked(inst: JointInstance) -> dict:
         st["u0"] = np.einsum("ft,fts->fs", st["g0"], st["h_inv"])  # -U*(0)
         # one Gamma_p and Gamma_v for all followers (the controller's): the products with
         # them take the faster layout of _by_shared (same bits)
-        st["shared"] = all(f.gp.tobytes() == fs[0].gp.tobytes()
-                           and f.gv.tobytes() == fs[0].gv.tobytes() for f in fs)
+        st["shared"] = all((f.gp is fs[0].gp or f.gp.tobytes() == fs[0].gp.tobytes())
+                           and (f.gv is fs[0].gv or f.gv.tobytes() == fs[0].gv.tobytes())
+                           for f in fs)  # the controller's own arrays: no copies to compare
         inst.__dict__["_stacked"] = cached
     return cached
 

@@ -46,6 +46,12 @@ SCHEMES = ("none", "joint", "sequential", "route-only", "control-only")
 SCHEME_ROUTER = {"joint": "dynaroute", "sequential": "dynaroute", "route-only": "dynaroute",
                  "control-only": "dynaroute"}
 OFFSET_MIN = (0.1, 0.1)  # an executed offset counts from 0.1 m (p*) or 0.1 m/s (v*)
+
+
+def with_offsets(offsets: np.ndarray) -> bool:
+    """Whether (P, 3) executed offsets count as offsets (``scheme.parquet``'s
+    ``with_offsets``): p* or v* of some platoon at least :data:`OFFSET_MIN`."""
+    return bool(np.any(np.abs(offsets[:, :2]) >= OFFSET_MIN))
 STALE_CACHE = 1024  # stale costs S_f kept at most (the scheme clears them beyond)
 
 
@@ -322,7 +328,7 @@ class SchemeRunner:
         if hasattr(self.controller, "offsets"):  # only the DMPC tracks offsets
             self.controller.offsets[:] = 0.0
             self.controller.offsets[follower] = d.offsets[self.member[follower]]
-        moved = bool(np.any(np.abs(d.offsets[:, :2]) >= OFFSET_MIN))  # p* or v* of any platoon
+        moved = with_offsets(d.offsets)
         record = {"t": view.now, "scheme": self.cfg.scheme, "Y": d.Y, "J": d.J, "Y_greedy": d.y0,
                   "J_0": d.j0, "front_size": int(len(d.front["Y"])),
                   "front_Y": d.front["Y"].tolist(), "front_J": d.front["J"].tolist(),
