@@ -1128,6 +1128,11 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
         raise ConfigError(source, "controller.dmpc.leader_plan_steps",
                           "expected at least controller.dmpc.horizon_steps")
+    if config.controller.dmpc.compiled and importlib.util.find_spec("numba") is None:
+        # here, where the files that set the field are known, before any run starts
+        raise ConfigError(source, "controller.dmpc.compiled",
+                          "true needs numba, which is not installed: install it with "
+                          "pip install -e '.[compiled]', or set the field false")
     if config.joint.scheme == "joint" and heterogeneous(config):
         raise ConfigError(source, "joint.scheme", "the joint scheme needs one vehicle model "
                           "for every platoon (it predicts with [vehicle]'s); drop the "

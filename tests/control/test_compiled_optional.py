@@ -38,7 +38,7 @@ def test_without_numba_only_the_compiled_field_fails_in_one_line(tmp_path, value
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(lines) == 1, done.stderr
     assert "field 'controller.dmpc.compiled'" in lines[0] and ".[compiled]" in lines[0]
-    assert "numba" in lines[0]
+    assert "numba" in lines[0] and str(override) in lines[0]  # the file that set it
     assert not out.exists() or not any(out.iterdir())  # nothing half-written
 
 
