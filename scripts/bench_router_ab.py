@@ -75,16 +75,10 @@ def _repeat(text: str) -> int:
     return int(text)
 
 
-def _python(text: str) -> str:
-    if not Path(text).is_file():
-        raise argparse.ArgumentTypeError(f"no such file {text!r}")
-    return text
-
-
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="bench_router_ab.py", description=__doc__.strip(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("before", metavar="BEFORE_PYTHON", type=_python)
+    parser.add_argument("before", metavar="BEFORE_PYTHON")
     parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=3)
     args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
     before, repeat = args.before, args.repeat

@@ -125,9 +125,6 @@ def main(argv: list[str]) -> int:
     if repeat < 1:
         print(f"bench_scale_ab.py: REPEAT: expected at least 1, got {repeat}", file=sys.stderr)
         return 2
-    if not Path(before).is_file():
-        print(f"bench_scale_ab.py: BEFORE_PYTHON: no such file {before!r}", file=sys.stderr)
-        return 2
     unknown = [n for n in sizes if n not in SIZE_DURATION_S]
     if unknown:
         print(f"bench_scale_ab.py: SIZES: expected sizes of {sorted(SIZE_DURATION_S)}, got "

@@ -75,12 +75,11 @@ def rsu_success(view: RoutingView, n_platoon: int, size_bits: int) -> list[list[
     return rows
 
 
-def best_rsus(success, pairs: list[tuple[int, int]], n_vehicles: int) -> list[int | None]:
+def best_rsus(rows, pairs: list[tuple[int, int]], n_vehicles: int) -> list[int | None]:
     """Per (follower, origin) pair, the RSU (graph index) with the best product of the two
     hops origin -> RSU -> follower (the first of equal ones), None when no RSU links both;
-    ``success``: :func:`rsu_success`'s rows. On plain floats: with a platoon's few RSUs
+    ``rows``: :func:`rsu_success`'s rows. On plain floats: with a platoon's few RSUs
     numpy's per-call cost would be most of the work."""
-    rows = success
     if not pairs or not rows or not rows[0]:
         return [None] * len(pairs)
     best: list[int | None] = []

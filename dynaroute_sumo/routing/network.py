@@ -640,7 +640,7 @@ class PacketNetwork:
             # control copies queued behind it go on (up to their own deadline)
             if head.plan or head.hold_until > now:
                 head = next((p for p in q if p.kind == "control" and not p.plan
-                             and now - p.created_s <= self._max_age(p)), None)
+                             and now - p.created_s <= self.control_max_age_s), None)
                 if head is None:
                     continue
                 self._stat("control_past_held")
@@ -745,7 +745,7 @@ class PacketNetwork:
 
     # -- relayed control messages (issue 14) ------------------------------------
 
-    def send_control(self, t: float, links: LinkGraph, copies) -> None:
+    def send_control(self, t: float, links: LinkGraph, copies: list[tuple]) -> None:
         """Queue control copies at their origins: ``copies`` are (route as graph node
         indices, origin first; origin's platoon index; plan; plan time) tuples. They take
         the queues, slots and retries of data packets; a full queue refuses them."""
@@ -754,9 +754,7 @@ class PacketNetwork:
         # Copies of one origin through one RSU share the uplink; the RSU sends one
         # downlink per follower.
         uplinks: dict[tuple[int, int], Packet] = {}
-        sent = 0
         for route, origin, plan, plan_time in copies:
-            sent += 1
             if len(route) == 3 and route[1] >= nv:  # origin -> RSU -> follower
                 up = uplinks.get((route[0], route[1]))
                 if up is not None:
@@ -771,8 +769,8 @@ class PacketNetwork:
                                 route=[names[k] for k in route], kind="control",
                                 origin=origin, plan_time=plan_time, payload=plan)
             self._enqueue(names[route[0]], packet, t)
-        if sent:
-            self.control_counts["sent"] = self.control_counts.get("sent", 0) + sent
+        if copies:
+            self._control_count("sent", len(copies))
 
     def _land_control(self, node: str, packet: Packet, now: float) -> None:
         """A copy reached ``node``: a vehicle keeps it; it goes on unless this is its end."""
@@ -792,8 +790,8 @@ class PacketNetwork:
         self.control_landed.append((node, packet))
         self._control_count("hops_delivered")
 
-    def _control_count(self, key: str) -> None:
-        self.control_counts[key] = self.control_counts.get(key, 0) + 1
+    def _control_count(self, key: str, n: int = 1) -> None:
+        self.control_counts[key] = self.control_counts.get(key, 0) + n
 
     def take_control_landed(self) -> list[tuple[str, Packet]]:
         """The copies that reached a node since the last call, in landing order."""
