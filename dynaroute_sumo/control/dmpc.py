@@ -317,8 +317,10 @@ class DmpcController:
         # The radar's picture of the predecessor: measured for the cost; for the barrier,
         # the gap shorter and the predecessor slower by what the measurement may be off.
         gap, v_pm = radar.gap[f], radar.pred_speed[f]
-        gap_c = gap - radar.gap_bound[f]
-        v_pc = np.maximum(v_pm - radar.speed_bound[f], 0.0)
+        gap_bound, speed_bound = radar.gap_bound[f], radar.speed_bound[f]
+        gap_c = gap - gap_bound
+        v_pc = np.maximum(v_pm - speed_bound, 0.0)
+        seen = (gap, v_pm, gap_c, v_pc, gap_bound, speed_bound)
         a_radar = self._radar_acceleration(f, pred, v_pm)
         kern = self.kernels
         if kern is not None:
@@ -330,8 +332,7 @@ class DmpcController:
             pp = _continue_plans(both[:nf].copy(), beyond, a_radar)
         raw = both[:nf]
         other = both[nf:]
-        rule, closing = self._rule_and_govern(f, pred, states, inbox, topology, radar, gap_c,
-                                              raw, v_pc)
+        rule, closing = self._rule_and_govern(f, pred, states, inbox, topology, raw, seen)
         # Without a fresh plan the follower drives on the radar alone and never assumes
         # that the predecessor speeds up: constant speed, or the braking the radar sees.
         stale = rule != RULE_PLAN
@@ -517,18 +518,19 @@ class DmpcController:
         return (self.models.actuator_lag_s[f], -self.models.a_min_mps2[f],
                 self.safety.predecessor_max_brake_mps2)
 
-    def _rule_and_govern(self, f, pred, states, inbox, topology, radar, gap_c, raw, v_pc):
+    def _rule_and_govern(self, f, pred, states, inbox, topology, raw, seen):
         """This step's barrier rule per follower and rule 1's worst-case closing (NaN
         where unused), with the governor moved on (:meth:`_rule`, :meth:`_govern`); with
         the kernels, their fast path decides when every plan is fresh and no rule changes
         (the same values), else numpy does. ``raw``: the held predecessor plans shifted to
-        now; ``gap_c``, ``v_pc``: the radar's gap and speed lowered by its error bounds."""
+        now; ``seen``: the followers' radar picture (gap, predecessor speed, both lowered
+        by their error bounds, the two bounds), gathered once by the caller."""
         sc, nf = self.safety, len(f)
-        gap, v_pm = radar.gap[f], radar.pred_speed[f]
+        gap, v_pm, gap_c, v_pc, gap_bound, speed_bound = seen
         previous_rule = self.rule[f].copy()
         if self.kernels is not None:
             fast, offset = self.kernels.plan_rule(
-                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, radar.speed_bound[f],
+                states.t - inbox.t[f, pred], raw[:, 0, 1], v_pm, speed_bound,
                 previous_rule, self.gap_offset[f], sc.plan_deviation_mps2,
                 sc.plan_speed_tolerance_mps, sc.plan_max_age_s, sc.gap_rate_mps * self.dt)
             if fast:
@@ -536,10 +538,8 @@ class DmpcController:
                 self._keep_rule(f, rule)
                 self.gap_offset[f] = offset
                 return rule, np.full(nf, np.nan)
-        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc,
-                                   radar.speed_bound[f])
-        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f],
-                     radar.gap_bound[f])
+        rule, closing = self._rule(f, pred, states, inbox, gap_c, raw, v_pm, v_pc, speed_bound)
+        self._govern(f, rule, previous_rule, gap, v_pm, topology.spacing[f], gap_bound)
         return rule, closing
 
     def _keep_rule(self, f, rule) -> None:
