@@ -244,10 +244,16 @@ def mcs_choice(sinr, size_bits, slot_s: float, noise_dbm: float,
     return success, _best_of(success, size_bits, slot_s)
 
 
+def chosen_slots(m, size_bits, slot_s: float) -> np.ndarray:
+    """K, the slots a packet of ``size_bits`` takes at MCS ``m`` (:func:`mcs_slots`; one
+    scalar size: from the cached per-MCS table)."""
+    return (_slots_per_mcs(float(size_bits), slot_s)[m] if np.ndim(size_bits) == 0
+            else mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s))
+
+
 def chosen_success(success, m, size_bits, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sinr_rule_success`'s (P, K) from :func:`mcs_choice`'s (success, MCS m)."""
-    k = (_slots_per_mcs(float(size_bits), slot_s)[m] if np.ndim(size_bits) == 0
-         else mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s))
+    k = chosen_slots(m, size_bits, slot_s)
     per_slot = np.take_along_axis(success, np.asarray(m)[..., None], axis=-1)[..., 0]
     return per_slot ** k, k
 

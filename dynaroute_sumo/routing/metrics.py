@@ -173,8 +173,7 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
     if mcs is None:
         success, mcs = ch.mcs_choice(sinr0, size_bits, c.slot_s, noise,
                                      c.implementation_margin_db)
-    k = (ch._slots_per_mcs(float(size_bits), c.slot_s)[mcs] if np.ndim(size_bits) == 0
-         else ch.mcs_slots(size_bits, ch.MCS_RATES_BPS[mcs], c.slot_s))  # one K at one MCS
+    k = ch.chosen_slots(mcs, size_bits, c.slot_s)  # one K at one MCS
     if interference_mw is None:
         per, n_slots = None, 0
     else:
