@@ -75,7 +75,6 @@ class RoutingView:
         self.relays: dict[int, _Relays] = {}  # DynaRoute's, per step (_relays)
         self.route_hops: dict[tuple, int | None] = {}  # control copies' (control_next_hop)
         self._nominal: dict[int, np.ndarray] = {}  # bits -> metrics.nominal_slots
-        self._into_rsu: dict[int, float] | None = None  # edge -> staying time
         self._direct: dict[int, dict] = {}  # bits -> direct_success's values
 
     # The fields below are over every node or link of the graph, made from the heard
@@ -176,15 +175,18 @@ class RoutingView:
         return dict(zip(zip(i.tolist(), z.tolist(), queue.tolist(), strict=True), p.tolist(),
                         strict=True))
 
+    @cached_property
+    def _staying_into_rsu(self) -> dict[int, float]:
+        """edge -> staying time of every link into an RSU, on one array
+        (``LinkGraph.staying_into_rsu``), at the first ask."""
+        return dict(zip(self.links.into_rsu[2].tolist(),
+                        self.links.staying_into_rsu().tolist(), strict=True))
+
     def staying_into_rsu(self, edge: int) -> float:
         """``links.staying_time_s[edge]`` of an edge into an RSU (DynaRoute's direct
-        hops): at the first ask those of every link into an RSU, on one array, and only
-        those (``LinkGraph.staying_into_rsu``; another edge is computed alone)."""
-        if self._into_rsu is None:
-            edge_of = self.links.into_rsu[2]
-            self._into_rsu = dict(zip(edge_of.tolist(),
-                                      self.links.staying_into_rsu().tolist(), strict=True))
-        got = self._into_rsu.get(edge)
+        hops: those of every link into an RSU found at the first ask, and only those;
+        another edge is computed alone)."""
+        got = self._staying_into_rsu.get(edge)
         return got if got is not None else float(self.links.staying_of([edge])[0])
 
     def is_neighbour(self, i: int, j: int) -> bool:
