@@ -262,7 +262,8 @@ def _by_shared(a: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     layout (T, n, F) and the result in (T, n, F): the sum over t is taken term by term in
     t's order with the n F products of a term in numpy's inner loop (einsum's loop in the
     (n, F, T) layout takes the same terms in the same order, 20 at a time, so the bits
-    are the same, ``tests/joint/test_optimizer.py`` checks it), about three times faster."""
+    are the same: ``tests/joint/test_products.py``'s
+    ``test_one_gamma_for_all_followers_keeps_the_general_products_bits``), and faster."""
     T = a.shape[0]
     return np.einsum("tm,ts->sm", a.reshape(T, -1), gamma).reshape(a.shape)
 
