@@ -51,7 +51,10 @@ packet on its best candidate, sent now in the earliest free frame) with zero
 offsets (or the reachable offsets nearest zero); J_0 its J. The executed point
 is the point of the front and the plain point with the largest Y among those
 with J <= (1 + j_budget) J_0, Y within y_tie (relative to the greedy Y) of it
-counting as a tie, ties to the smaller J.
+counting as a tie, ties to the smaller J. Before it selects, every front point
+whose offsets are not the plain ones is evaluated once more with the plain offsets
+(its routing, holds and slots kept) and the front taken again: where the offsets
+only ride along, the twin has the same Y and a smaller J and is executed instead.
 """
 
 from __future__ import annotations
@@ -880,8 +883,15 @@ class JointOptimizer:
             F = np.vstack([F, Fp])
             CV = np.concatenate([CV, np.maximum(Gp.ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
-        j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         front = front_of(np.column_stack([-Y, J]), CV)
+        twins = self._twins(X[front], plain, free[free >= 3 * G])
+        if len(twins):  # the front's points with the plain offsets, routing kept
+            Ft, Gt = objectives(twins)
+            X, F = np.vstack([X, twins]), np.vstack([F, Ft])
+            CV = np.concatenate([CV, np.maximum(Gt, 0.0)])
+            Y, J = -F[:, 0], F[:, 1] + F[:, 2]
+            front = front_of(np.column_stack([-Y, J]), CV)
+        j0, y0 = float(F0[1] + F0[2]), float(-F0[0])
         candidates = np.union1d(front, [0]) if CV[0] <= 0 else front
         # a Y gain below y_tie of the greedy Y is no gain (offsets move a hop sent within
         # milliseconds by micrometres: such gains are rounding, not transmission)
@@ -895,6 +905,18 @@ class JointOptimizer:
         return Decision(X[best], choice[0], hold[0], code[0], offsets[0], float(Y[best]),
                         float(J[best]), j0, y0, record_front, non_greedy,
                         1e3 * (time.perf_counter() - t0))
+
+    @staticmethod
+    def _twins(X: np.ndarray, plain: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """The distinct rows of X whose free offsets (columns ``offsets``) are not the plain
+        ones, with them set to the plain ones: so the selection can see where a point's
+        routing, holds and slots carry it and its offsets only ride along (one generation
+        seldom evaluates that twin)."""
+        if not len(offsets):
+            return X[:0]
+        twins = X[np.any(X[:, offsets] != plain[offsets], axis=1)].copy()
+        twins[:, offsets] = plain[offsets]
+        return np.unique(twins, axis=0)
 
     def _pymoo_run(self, sampling, xl, xu, repair, evaluate_free
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -95,8 +95,11 @@ def test_the_probe_changes_nothing_the_run_does(tmp_path):
 
     from dynaroute_sumo.sim.runner import execute
 
+    # a large J budget and no Y tie, so that some steps execute offsets (at the defaults
+    # none does: the selection takes their zero-offset twins)
     config = joint_condition.config("test", "multihop", 0, 2.0, {
-        "joint": {"scheme": "joint"}, "data": {"enabled": True, "router": "dynaroute"}})
+        "joint": {"scheme": "joint", "j_budget": 100.0, "y_tie": 0.0},
+        "data": {"enabled": True, "router": "dynaroute"}})
     probe = worth._Probe(config.joint.y_tie)
     with joint_condition.decide_wrapped(probe):
         _, probed = execute(config, tmp_path / "probed", "worth", plots=False)

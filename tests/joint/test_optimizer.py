@@ -214,6 +214,36 @@ def test_executed_point_is_on_the_front_and_satisfies_the_rule():
     assert select(np.array([1.0, 1.0005]), np.array([1.0, 1.05]), 1.0, 0.1, 0.0) == 1
 
 
+def test_the_zero_offset_twin_of_a_front_point_is_executed_where_the_offsets_ride_along(
+        monkeypatch):
+    # At zero offsets relay A is out of reach, B in reach now: in one generation every
+    # point sending to B has random offsets that cost more than the J budget, so without
+    # the twins the greedy point (A, Y = 0) is executed; with them, B at zero offsets
+    inst = _edge_case()
+    inst.followers[0].r_p[:] = 0.2  # some cost at zero offsets, so J_0 > 0
+    cfg = load_scenario(SCENARIO)
+    with_twins = [JointOptimizer(cfg, seed=s, generations=1).solve(inst) for s in range(4)]
+    monkeypatch.setattr(JointOptimizer, "_twins", staticmethod(lambda X, plain, cols: X[:0]))
+    without = [JointOptimizer(cfg, seed=s, generations=1).solve(inst) for s in range(4)]
+    for d, n in zip(with_twins, without, strict=True):
+        assert d.choice[0] == 1 and np.all(d.offsets == 0.0) and d.non_greedy
+        assert d.Y > 0.85 and d.J == pytest.approx(d.j0)
+        assert n.Y == 0.0 and not n.non_greedy  # the greedy point
+        assert d.front["chosen"].sum() == 1  # the twin is on the front
+        assert d.front["Y"][d.front["chosen"]][0] == d.Y
+
+
+def test_twins_are_the_distinct_rows_with_other_offsets_set_to_the_plain_ones():
+    plain = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
+    X = np.array([[1, 0, 2, 1.0, 0.2, 0.0],
+                  [1, 0, 2, 2.0, 0.2, 0.0],  # the same twin as the row before
+                  [0, 1, 0, 0.5, 0.0, 0.0]])  # plain offsets already: no twin
+    cols = np.array([3, 4, 5])
+    assert np.array_equal(JointOptimizer._twins(X, plain, cols),
+                          [[1, 0, 2, 0.5, 0.0, 0.0]])
+    assert JointOptimizer._twins(X, plain, cols[:0]).shape == (0, 6)  # offsets fixed
+
+
 def test_same_seed_same_decision():
     a, b = (JointOptimizer(load_scenario(SCENARIO), seed=3, generations=2, j_budget=1e6)
             .solve(_edge_case()) for _ in range(2))

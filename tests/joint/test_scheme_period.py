@@ -15,10 +15,11 @@ from dynaroute_sumo.sumo import build_network
 
 @pytest.fixture
 def multihop_period_2(straight_road: Path):
-    # a large J budget so that offsets are executed within a short run
+    # a large J budget and no Y tie, so that offsets are executed within a short run (at
+    # the defaults, the offsets here buy less than the tie and none is executed)
     return load_scenario(straight_road, extra=deep_merge(SCHEME_CONDITIONS["multihop"][1], {
         "simulation": {"duration_s": 3.0}, "data": {"enabled": True},
-        "joint": {"scheme": "joint", "period_steps": 2, "j_budget": 100.0}}))
+        "joint": {"scheme": "joint", "period_steps": 2, "j_budget": 100.0, "y_tie": 0.0}}))
 
 
 def test_offsets_and_holds_decided_on_one_step_run_on_the_next(multihop_period_2,
