@@ -286,6 +286,22 @@ class DmpcController:
         self.planned[f] = True
         return u
 
+    def _offset_shift(self, f, pred, second, trust, m2, wp, wv
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The followers' target shifts (positions, speeds; (followers, T)) for the joint
+        optimiser's offsets: each neighbour term, weighted as in the targets (the
+        predecessor's by ``trust``, the second neighbour's by ``m2``), moves by the
+        follower's offset relative to that neighbour's."""
+        t, t2, mine = self.t_k, self.t_k2, self.offsets[f]
+        shift_p, shift_v = 0.0, 0.0
+        for weight, j in ((trust, pred), (m2, second)):
+            rel = mine - self.offsets[j]
+            cp = (weight * self.cfg.g_position_weight / wp)[:, None]
+            cv = (weight * self.cfg.g_speed_weight / wv)[:, None]
+            shift_p = shift_p + cp * (rel[:, :1] + rel[:, 1:2] * t + 0.5 * rel[:, 2:3] * t2)
+            shift_v = shift_v + cv * (rel[:, 1:2] + rel[:, 2:3] * t)
+        return shift_p, shift_v
+
     def _model(self, f):
         """(phi_all, gp, gv, ga, gp2, gv2) of the followers ``f``: shared (2-D) when every
         vehicle has the same model, else one per follower (3-D)."""
@@ -376,13 +392,17 @@ class DmpcController:
             tgt_v = (cfg.f_speed_weight * own_v
                      + trust[:, None] * cfg.g_speed_weight * v_pred[:, 1:]
                      + m2[:, None] * cfg.g_speed_weight * other[:, 1:, 1]) / wv[:, None]
-        # The joint optimiser's desired offsets (p*, v*, a*) shift the targets.
+        # The joint optimiser's desired offsets (p*, v*, a*) shift the targets: each
+        # neighbour's term by the follower's offset less the neighbour's own, which the
+        # neighbour's plan already carries (a leader's is 0), so that held offsets move
+        # the followers as one: the first follower's gap shrinks by p*, the others keep
+        # theirs. The own term is the follower's own plan: it carries its offset already.
         self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
-                        "wv": wv}
-        t_k, off = self.t_k, self.offsets[f]
-        if off.any() or not (tgt_p.all() and tgt_v.all()):  # else they would add 0 to each
-            tgt_p = tgt_p + off[:, :1] + off[:, 1:2] * t_k + 0.5 * off[:, 2:3] * self.t_k2
-            tgt_v = tgt_v + off[:, 1:2] + off[:, 2:3] * t_k
+                        "wv": wv, "pred_weight": trust, "second_weight": m2,
+                        "second": second}
+        if self.offsets.any() or not (tgt_p.all() and tgt_v.all()):  # else they add 0 to each
+            dp, dv = self._offset_shift(f, pred, second, trust, m2, wp, wv)
+            tgt_p, tgt_v = tgt_p + dp, tgt_v + dv
         solver = self.solvers.get(nf)
         if solver is None:
             solver = self.solvers[nf] = BatchedQP(T, 3 * T, nf)

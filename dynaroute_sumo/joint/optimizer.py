@@ -9,10 +9,13 @@ Decision per step (one individual of the population):
   C + channel of its first hop in the window: the time-indexed y^{gk}_l of eq. 24
   with its activation Z (frames of K slots, one hop's airtime);
 - per platoon: the desired offsets (p*, v*, a*) that its followers' DMPC tracks
-  (targets shifted by p* + v* t + a* t^2 / 2, speeds by v* + a* t), within
-  Table 1's bounds and within a rate limit of the previous step's executed
-  offsets (``JointInstance.bounds``, set by the scheme). Leaders follow their
-  profile: an offset moves followers only.
+  (delta = p* + v* t + a* t^2 / 2 ahead of where the formation puts them: each
+  neighbour term of a follower's targets moves by its delta less the neighbour's,
+  so the first follower's gap shrinks by p* and the others keep theirs; the model
+  takes each follower's targets as moving by FollowerCost's coefficients times
+  the deltas, as the DMPC moves them), within Table 1's bounds and within a rate
+  limit of the previous step's executed offsets (``JointInstance.bounds``, set by
+  the scheme). Leaders follow their profile: an offset moves followers only.
 
 Objectives (all minimised):
 
@@ -85,6 +88,11 @@ class FollowerCost:
     node: int = -1  # its node index in the instance's positions
     predecessor: int = -1  # node index of the vehicle whose beacon it needs
     stale_cost: float = 0.0  # S_f: the extra DMPC cost of a stale predecessor plan
+    # How far its targets move per unit of the offsets' shift (positions, speeds): of its
+    # own platoon's, and, subtracted, of each other platoon (index, p, v) whose offsets
+    # move one of its neighbours (the DMPC's _offset_shift)
+    shift: tuple[float, float] = (1.0, 1.0)
+    cross: tuple[tuple[int, float, float], ...] = ()
 
 
 @dataclass
@@ -182,6 +190,14 @@ def _stacked(inst: JointInstance) -> dict:
         cached["wp"] = np.array([f.wp for f in fs])[:, None]
         cached["wv"] = np.array([f.wv for f in fs])[:, None]
         cached["platoon"] = np.array([f.platoon for f in fs], dtype=int)
+        cached["shift"] = np.array([f.shift for f in fs]).T[:, :, None]  # (2, F, 1)
+        # the other platoons whose offsets move some follower's neighbour: (platoon,
+        # (2, F, 1) coefficients, 0 for the followers they do not move)
+        cross: dict[int, np.ndarray] = {}
+        for k, f in enumerate(fs):
+            for q, cp, cv in f.cross:
+                cross.setdefault(q, np.zeros((2, len(fs), 1)))[:, k, 0] += (cp, cv)
+        cached["cross"] = sorted(cross.items())
         st = cached
         st["g0"] = 2.0 * (st["wp"] * np.einsum("ft,fts->fs", st["r_p"], st["gp"])
                           + st["wv"] * np.einsum("ft,fts->fs", st["r_v"], st["gv"]))
@@ -218,15 +234,17 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
         shift = offsets_shift(offsets, inst.horizon_t)
     if _by_shared_layout(inst, st, shift):
         # the same values as below, in the layout (T, n, F): see _by_shared
-        idx = (slice(None), slice(None), st["platoon"])
-        rp = st["r_p"].T[:, None] - shift[0].transpose(2, 0, 1)[idx]  # (T, n, F)
-        rv = st["r_v"].T[:, None] - shift[1].transpose(2, 0, 1)[idx]
+        dp, dv = (_target_shift(st, lambda rows, s=s: s.transpose(2, 0, 1)[:, :, rows], k,
+                                lambda c: c[:, 0]) for k, s in enumerate(shift))
+        rp = st["r_p"].T[:, None] - dp  # (T, n, F)
+        rv = st["r_v"].T[:, None] - dv
         gp, gv = st["gp"][0], st["gv"][0]
         g = 2.0 * (st["wp"][:, 0] * _by_shared(rp, gp) + st["wv"][:, 0] * _by_shared(rv, gv))
         # (n, F, T) in the general path's memory layout (F, n, T)
         g = np.ascontiguousarray(g.transpose(2, 1, 0)).transpose(1, 0, 2)
     else:
-        dp, dv = shift[0][:, st["platoon"]], shift[1][:, st["platoon"]]  # (n, F, T)
+        dp, dv = (_target_shift(st, lambda rows, s=s: s[:, rows], k, lambda c: c)
+                  for k, s in enumerate(shift))  # (n, F, T)
         rp, rv = st["r_p"][None] - dp, st["r_v"][None] - dv  # targets move by +delta
         if inst.products == "blas":
             return _follower_response_blas(st, rp, rv, moved)
@@ -243,6 +261,20 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
     else:
         moved[:, :, 1:] = np.einsum("nft,fst->nfs", U + st["u0"], st["gp"])
     return total, moved
+
+
+def _target_shift(st: dict, take, k: int, column) -> np.ndarray:
+    """How far the followers' position (k = 0) or speed (k = 1) targets move under the
+    platoons' shifts: their own platoon's shift times their coefficient, less each other
+    platoon's that moves a neighbour. ``take(rows)`` gives the shifts of the platoons
+    ``rows`` (one per follower, an advanced index, so every term keeps the layout
+    :func:`_by_shared_layout` relies on), ``column`` the (F, 1) coefficients shaped to
+    broadcast against it."""
+    rows = st["platoon"]
+    out = take(rows) * column(st["shift"][k])
+    for q, coef in st["cross"]:
+        out = out - take(np.full(len(rows), q)) * column(coef[k])
+    return out
 
 
 def _by_shared_layout(inst: JointInstance, st: dict, shift: tuple[np.ndarray, np.ndarray]

@@ -286,10 +286,35 @@ class SchemeRunner:
                 if len(self._stale) >= STALE_CACHE:  # every distinct |a| > stale_accel adds one
                     self._stale.clear()
                 self._stale[key] = stale_cost(wp, wv, t, accel)
+            shift, cross = self._shift_coefficients(qp, k, i, j)
             out.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k], wp, wv,
                                     self.controller.gp, self.controller.gv,
-                                    int(self.member[i]), int(i), j, self._stale[key]))
+                                    int(self.member[i]), int(i), j, self._stale[key],
+                                    shift, cross))
         return out
+
+    def _shift_coefficients(self, qp: dict, k: int, i: int, pred: int
+                            ) -> tuple[tuple[float, float], tuple]:
+        """FollowerCost's ``shift`` and ``cross`` for the k-th follower ``i`` of the
+        controller's last step. The DMPC moves each neighbour term of its targets by its
+        offset less the neighbour's (``DmpcController._offset_shift``), weighted as in the
+        targets; the scheme gives its platoon's offsets to the roster's followers and none
+        to a leader (nor to a leader that follows since a merge)."""
+        gains = np.array([self.controller.cfg.g_position_weight / float(qp["wp"][k]),
+                          self.controller.cfg.g_speed_weight / float(qp["wv"][k])])
+        own = int(self.member[i])
+        moves = self.roster.index[i] > 0
+        by = {own: np.zeros(2)}  # platoon -> its offsets' coefficient (own: +, others: -)
+        for weight, j in ((qp["pred_weight"][k], pred),
+                          (qp["second_weight"][k], int(qp["second"][k]))):
+            c = float(weight) * gains
+            if moves:
+                by[own] = by[own] + c
+            if j >= 0 and self.roster.index[j] > 0:  # the neighbour's offsets
+                q = int(self.member[j])
+                by[q] = by.get(q, np.zeros(2)) + (-c if q == own else c)
+        cross = tuple((q, float(c[0]), float(c[1])) for q, c in sorted(by.items()) if q != own)
+        return (float(by[own][0]), float(by[own][1])), cross
 
     # -- the schemes --------------------------------------------------------------
 

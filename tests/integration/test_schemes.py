@@ -83,3 +83,32 @@ def test_schemes_without_the_dmpc_keep_offsets_at_zero(straight_road, tmp_path):
     records = pd.read_parquet(run_dir / "scheme.parquet")
     assert len(records) and not records["with_offsets"].any()
     assert (records.filter(regex="^(p|v|a)_star_") == 0).all().all()
+
+
+def test_held_offsets_move_the_followers_as_one(straight_road, tmp_path, monkeypatch):
+    """Real SUMO, the DMPC with p* = 1 m held for the three followers of platoon p0 from
+    2 s on (p1's none): the first follower closes its gap by 1 m and the others keep theirs (each
+    neighbour term moves by the follower's offset less the neighbour's own; adding p* to
+    the whole target moved the second and third followers 0.5 and 0.25 m more, and
+    offset_spacing_error reads the gaps this way)."""
+    from dynaroute_sumo.control.dmpc import DmpcController
+
+    step = DmpcController.step
+
+    def held(self, states, *args, **kwargs):
+        if states.t >= 2.0:
+            self.offsets[:] = 0.0
+            self.offsets[1:4, 0] = 1.0  # p0.1-p0.3 (p0.0 leads; p1 is vehicles 4-7)
+        return step(self, states, *args, **kwargs)
+
+    monkeypatch.setattr(DmpcController, "step", held)
+    run_dir = run_cli(straight_road, tmp_path, "--controller", "dmpc", "--duration", "20",
+                      "--no-plots")
+    ts, summary = load(run_dir)
+    late = ts[(ts["t"] >= 6.0) & (ts["role"] == "follower")]
+    error = late.groupby(["platoon", "index"])["spacing_error_m"]
+    assert error.mean().to_dict() == pytest.approx(
+        {("p0", 1): -1.0, ("p0", 2): 0.0, ("p0", 3): 0.0, ("p1", 1): 0.0, ("p1", 2): 0.0,
+         ("p1", 3): 0.0}, abs=0.05)
+    assert error.apply(lambda e: e.abs().max()).loc[[("p0", 2), ("p0", 3)]].max() < 0.05
+    assert summary["collisions"] == 0

@@ -12,14 +12,26 @@ from dynaroute_sumo.joint.scheme import SchemeRunner
 from dynaroute_sumo.vehicles.platoon import Roster
 
 
+def _qp(T, follower, h, wp=1.0, wv=1.0, pred_weight=1.0, second_weight=0.0, second=0):
+    """A DMPC's ``last_qp`` for one follower (its leader the second neighbour)."""
+    return {"f": np.array([follower]), "h": h, "r_p": np.zeros((1, T)),
+            "r_v": np.zeros((1, T)), "wp": np.array([wp]), "wv": np.array([wv]),
+            "pred_weight": np.array([pred_weight]),
+            "second_weight": np.array([second_weight]), "second": np.array([second])}
+
+
+def _controller(config, qp, T):
+    return SimpleNamespace(last_qp=qp, gp=np.eye(T), gv=np.eye(T),
+                           cfg=config.controller.dmpc)
+
+
 def test_followers_take_the_predecessor_of_the_topology_in_force(lane_merge):
     config = load_scenario(lane_merge)
     roster = Roster.from_config(config)
     head, tail = 4, 3  # the merge makes p1.0 follow p0.3
     T = 20
-    qp = {"f": np.array([head]), "h": np.eye(T)[None], "r_p": np.zeros((1, T)),
-          "r_v": np.zeros((1, T)), "wp": np.ones(1), "wv": np.ones(1)}
-    controller = SimpleNamespace(last_qp=qp, gp=np.eye(T), gv=np.eye(T))
+    qp = _qp(T, head, np.eye(T)[None])
+    controller = _controller(config, qp, T)
     runner = SchemeRunner(config, roster, controller)
     view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
     before = runner._followers(view, T, config.simulation.step_s)
@@ -38,9 +50,8 @@ def test_followers_inverse_and_stale_cost_follow_a_changed_qp(straight_road):
     roster = Roster.from_config(config)
     T, dt = 20, config.simulation.step_s
     h = np.eye(T)[None] * 2.0
-    qp = {"f": np.array([1]), "h": h, "r_p": np.zeros((1, T)), "r_v": np.zeros((1, T)),
-          "wp": np.ones(1), "wv": np.ones(1)}
-    controller = SimpleNamespace(last_qp=qp, gp=np.eye(T), gv=np.eye(T))
+    qp = _qp(T, 1, h)
+    controller = _controller(config, qp, T)
     runner = SchemeRunner(config, roster, controller)
     view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
     first = runner._followers(view, T, dt)[0]
@@ -64,10 +75,9 @@ def test_stale_cost_follows_the_horizon_and_step_and_its_store_is_bounded(straig
     dt = config.simulation.step_s
 
     def qp(T):
-        return {"f": np.array([1]), "h": np.eye(T)[None] * 2.0, "r_p": np.zeros((1, T)),
-                "r_v": np.zeros((1, T)), "wp": np.ones(1), "wv": np.ones(1)}
+        return _qp(T, 1, np.eye(T)[None] * 2.0)
 
-    controller = SimpleNamespace(last_qp=qp(20), gp=np.eye(20), gv=np.eye(20))
+    controller = _controller(config, qp(20), 20)
     runner = SchemeRunner(config, roster, controller)
     view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
     accel = config.joint.stale_accel_mps2
@@ -116,3 +126,73 @@ def test_candidates_are_valued_each_with_its_own_kinds_model(straight_road):
     by_hand = [success(0, d[0], True), success(0, d[1], False, 2.0),
                success(0, d[2], True), success(0, d[3], False, 3.0)]
     assert choices.base == pytest.approx(values / np.array(by_hand), rel=1e-12)
+
+
+def test_offsets_move_a_followers_targets_by_its_neighbours_that_do_not_move_with_it(
+        lane_merge):
+    """FollowerCost's shift coefficients, by hand: the DMPC moves each neighbour term by
+    the follower's offset less the neighbour's, weighted g / w as in its targets."""
+    config = load_scenario(lane_merge)
+    roster = Roster.from_config(config)
+    g = config.controller.dmpc
+    T, wp, wv = 20, 40.0, 25.0
+    view = SimpleNamespace(accel=np.zeros(len(roster.ids)))
+    # p0.2 (node 2): its predecessor p0.1 moves with it, its leader p0.0 does not
+    qp = _qp(T, 2, np.eye(T)[None], wp, wv, pred_weight=0.5, second_weight=1.0, second=0)
+    runner = SchemeRunner(config, roster, _controller(config, qp, T))
+    f = runner._followers(view, T, config.simulation.step_s)[0]
+    assert f.shift == pytest.approx((g.g_position_weight / wp, g.g_speed_weight / wv))
+    assert f.cross == ()
+    # p0.1 (node 1): its predecessor is the leader (no second neighbour's weight)
+    qp = _qp(T, 1, np.eye(T)[None], wp, wv, pred_weight=0.5, second_weight=0.0, second=0)
+    runner.controller.last_qp = qp
+    f = runner._followers(view, T, config.simulation.step_s)[0]
+    assert f.shift == pytest.approx((0.5 * g.g_position_weight / wp,
+                                     0.5 * g.g_speed_weight / wv))
+    # after the merge p1.0 (node 4) follows p0.3, a follower of platoon 0: p1.0 leads its
+    # platoon in the roster, so the scheme gives it no offset, and its predecessor term
+    # moves back by platoon 0's (its second neighbour p0.0 moves with nobody)
+    head, tail = 4, 3
+    runner.topology = roster.topology.with_predecessor(head, tail, 0)
+    runner.controller.last_qp = _qp(T, head, np.eye(T)[None], wp, wv, pred_weight=1.0,
+                                    second_weight=1.0, second=0)
+    f = runner._followers(view, T, config.simulation.step_s)[0]
+    assert f.shift == (0.0, 0.0)
+    (q, cp, cv), = f.cross
+    assert q == 0 and (cp, cv) == pytest.approx((g.g_position_weight / wp,
+                                                 g.g_speed_weight / wv))
+
+
+def test_the_optimisers_target_shift_is_the_dmpcs(straight_road):
+    """What the optimiser's follower model moves each follower's targets by (FollowerCost's
+    shift and cross on the platoons' offsets_shift) is what the DMPC adds to them."""
+    from dynaroute_sumo.control.dmpc import DmpcController
+    from dynaroute_sumo.joint.optimizer import offsets_shift
+
+    config = load_scenario(straight_road, extra={"controller": {"name": "dmpc"}})
+    roster = Roster.from_config(config)
+    ctrl = DmpcController(config)
+    delta = np.array([[0.7, -0.2, 0.1], [-0.4, 0.3, -0.5]])  # platoons p0, p1
+    follower = roster.index > 0
+    ctrl.offsets[follower] = delta[np.array([int(p[1]) for p in roster.platoon])[follower]]
+    f = np.flatnonzero(follower)
+    pred, second = f - 1, np.where(f < 4, 0, 4)  # the predecessor-leader topology
+    rng = np.random.default_rng(3)
+    trust, m2 = rng.uniform(0.2, 1.0, len(f)), np.where(roster.index[f] > 1, 1.0, 0.0)
+    wp, wv = rng.uniform(20.0, 40.0, len(f)), rng.uniform(10.0, 20.0, len(f))
+    dp, dv = ctrl._offset_shift(f, pred, second, trust, m2, wp, wv)
+    T = ctrl.horizon
+    qp = {"f": f, "h": np.eye(T)[None].repeat(len(f), 0), "r_p": np.zeros((len(f), T)),
+          "r_v": np.zeros((len(f), T)), "wp": wp, "wv": wv, "pred_weight": trust,
+          "second_weight": m2, "second": second}
+    runner = SchemeRunner(config, roster, _controller(config, qp, T))
+    shift = offsets_shift(delta, ctrl.t_k)
+    for k, i in enumerate(f):
+        (cp, cv), cross = runner._shift_coefficients(qp, k, int(i), int(pred[k]))
+        own = runner.member[i]
+        want_p, want_v = cp * shift[0][own], cv * shift[1][own]
+        for q, xp, xv in cross:
+            want_p, want_v = want_p - xp * shift[0][q], want_v - xv * shift[1][q]
+        assert dp[k] == pytest.approx(want_p, abs=1e-12)
+        assert dv[k] == pytest.approx(want_v, abs=1e-12)
+    assert np.abs(dp).max() > 0.1  # the offsets do move them
