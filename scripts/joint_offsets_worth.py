@@ -5,11 +5,15 @@
 
 defaults: 5 seeds, 10 s, the judged conditions multihop,straight_case2,lane_merge.
 
-Each joint run (DynaRoute's data routing) keeps going as it would; on every optimised step
-whose executed point has offsets (|p*| >= 0.1 m or |v*| >= 0.1 m/s of a platoon, the
-scheme's ``with_offsets``), the executed vector X and the same X with its offsets
-(p*, v*, a*) set to zero, routing, holds and slots kept, are evaluated on the step's
-instance by ``optimizer.evaluate``, as the optimiser evaluates them. A step counts as
+Each joint run (DynaRoute's data routing) keeps going as it would. On every optimised
+step a copy of the optimiser in its state before the step (``copy.deepcopy``) decides the
+same instance without valuing the front's zero-offset twins (``value_twins = False``: the
+selection as it was before it did), and the run's own decision is compared with it
+(executed vectors that differ: the decisions the twins change). Where the decision
+without the twins has offsets (|p*| >= 0.1 m or |v*| >= 0.1 m/s of a platoon, the
+scheme's ``with_offsets``), its X and the same X with its offsets (p*, v*, a*) set to
+zero, routing, holds and slots kept, are evaluated on the step's instance by
+``optimizer.evaluate``, as the optimiser evaluates them. Such a step counts as
 
 - offsets buy Y: zeroing them loses more Y than ``joint.y_tie`` x |Y_greedy| (the
   selection rule's tie);
@@ -17,10 +21,13 @@ instance by ``optimizer.evaluate``, as the optimiser evaluates them. A step coun
 - ride along: neither (the routing, hold and slot part of X carries the point);
 - zeroed infeasible: the zeroed X violates the gap constraint G (kept apart; with zero
   offsets the first follower keeps its spacing, so only an infeasible instance gives it).
+
+The steps with offsets that the run itself executes are counted too.
 """
 
 from __future__ import annotations
 
+import copy
 import sys
 import tempfile
 from pathlib import Path
@@ -72,33 +79,47 @@ def classify(inst: JointInstance, x: np.ndarray, y_tie: float,
 
 
 class _Probe:
-    """Classifies each optimised step's executed offsets right after the step decides
-    (the instance is the one decided on: the controller has not reused its buffers yet);
-    evaluating changes nothing the run does."""
+    """On each optimised step, decides the instance once more on a copy of the optimiser
+    without the twins, then lets the run decide, and classifies the offsets of the
+    decision without the twins; the run's decision is what the run executes (the copy
+    changes nothing the run does)."""
 
     def __init__(self, y_tie: float):
         self.y_tie = y_tie
         self.steps = 0
+        self.executed = 0  # steps whose executed point (the run's) has offsets
+        self.without = 0  # steps whose decision without the twins has offsets
+        self.changed = 0  # steps where the twins change the executed vector
         self.counts = dict.fromkeys(CLASSES, 0)
         self.unreachable = 0  # steps where the rate limit keeps zero out of this step's bounds
         self.ride_vs_reachable = 0  # ride along against the reachable offsets nearest zero
         self.j_raise: list[float] = []  # J(X) / J(zeroed) - 1 of the steps they ride along
 
     def __call__(self, original, runner, inst):
+        real = runner.optimizer
+        runner.optimizer = copy.deepcopy(real)
+        runner.optimizer.value_twins = False
+        try:
+            without = original(runner, inst)
+        finally:
+            runner.optimizer = real
         d = original(runner, inst)
         if d is None:
             return d
         self.steps += 1
-        if with_offsets(d.offsets):
-            kind, j, j_zero = compare(inst, d.x, self.y_tie)
+        self.executed += with_offsets(d.offsets)
+        self.changed += not np.array_equal(d.x, without.x)
+        if with_offsets(without.offsets):
+            self.without += 1
+            kind, j, j_zero = compare(inst, without.x, self.y_tie)
             self.counts[kind] += 1
             if kind == CLASSES[2]:
                 self.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
             plain = inst.plain_offsets
             reachable = bool(np.any(plain != 0.0))  # else the nearest reachable is zero
             self.unreachable += reachable
-            self.ride_vs_reachable += (classify(inst, d.x, self.y_tie, plain) if reachable
-                                       else kind) == CLASSES[2]
+            self.ride_vs_reachable += (classify(inst, without.x, self.y_tie, plain)
+                                       if reachable else kind) == CLASSES[2]
         return d
 
 
@@ -107,10 +128,12 @@ def _row(condition: str, seed: str, probes: list[_Probe]) -> str:
     counts = [sum(p.counts[k] for p in probes) for k in CLASSES]
     raises = [r for p in probes for r in p.j_raise]
     raise_ = f"{100 * np.median(raises):.2f}%" if raises else "-"
-    return (f"| {condition} | {seed} | {sum(p.steps for p in probes)} | {sum(counts)} | "
-            + " | ".join(map(str, counts)) + f" | {raise_} | "
-            f"{sum(p.unreachable for p in probes)} | "
-            f"{sum(p.ride_vs_reachable for p in probes)} |")
+    total = {k: sum(getattr(p, k) for p in probes)
+             for k in ("steps", "executed", "without", "unreachable", "ride_vs_reachable",
+                       "changed")}
+    return (f"| {condition} | {seed} | {total['steps']} | {total['executed']} | "
+            f"{total['without']} | " + " | ".join(map(str, counts)) + f" | {raise_} | "
+            f"{total['unreachable']} | {total['ride_vs_reachable']} | {total['changed']} |")
 
 
 def main(argv: list[str]) -> int:
@@ -121,15 +144,20 @@ def main(argv: list[str]) -> int:
         "joint": {"scheme": "joint"}, "data": {"enabled": True, "router": "dynaroute"}})
         for c in conditions for s in range(seeds)}
     print(f"`scripts/joint_offsets_worth.py {seeds} {duration:g} {','.join(conditions)}`: "
-          "per joint run, the optimised steps whose executed offsets buy Y, only lower J, "
-          "or ride along (zeroed with routing, holds and slots kept); zero out of reach: the "
-          "rate limit keeps zero outside the step's bounds; the last column, against the "
-          "reachable offsets nearest zero instead")
+          "per joint run, the optimised steps with executed offsets; the steps where the "
+          "same state decided without valuing the zero-offset twins has offsets, and "
+          "whether those offsets buy Y, only lower J, or ride along (zeroed with routing, "
+          "holds and slots kept); zero out of reach: the rate limit keeps zero outside the "
+          "step's bounds; ride along (reachable): against the reachable offsets nearest "
+          "zero instead; the last column, the steps where the twins change the executed "
+          "decision")
     print()
-    print("| condition | seed | optimised steps | steps with offsets | offsets buy Y "
+    print("| condition | seed | optimised steps | steps with offsets "
+          "| without twins: steps with offsets | offsets buy Y "
           "| offsets lower J only | ride along | zeroed infeasible "
-          "| median J raise when riding | zero out of reach | ride along (reachable) |")
-    print("|" + " --- |" * 11)
+          "| median J raise when riding | zero out of reach | ride along (reachable) "
+          "| decisions the twins change |")
+    print("|" + " --- |" * 13)
     for c in conditions:
         probes = []
         for s in range(seeds):

@@ -815,6 +815,9 @@ class JointOptimizer:
                                                                j["population"])
         self.algorithm, self.j_budget, self.y_tie = j["algorithm"], j["j_budget"], j["y_tie"]
         self.seed = seed
+        # whether the selection values the front's zero-offset twins (the design; False
+        # only for scripts/joint_offsets_worth.py, to see what they change)
+        self.value_twins = True
         self.carried: dict[tuple, np.ndarray] = {}
         self.calls = 0
         self._array_nsga3 = None
@@ -916,7 +919,8 @@ class JointOptimizer:
             CV = np.concatenate([CV, np.maximum(Gp.ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
         front = front_of(np.column_stack([-Y, J]), CV)
-        twins = self._twins(X[front], plain, free[free >= 3 * G])
+        twins = self._twins(X[front], plain, free[free >= 3 * G] if self.value_twins
+                            else free[:0])
         if len(twins):  # the front's points with the plain offsets, routing kept
             Ft, Gt = objectives(twins)
             X, F = np.vstack([X, twins]), np.vstack([F, Ft])

@@ -95,8 +95,7 @@ def test_the_probe_changes_nothing_the_run_does(tmp_path):
 
     from dynaroute_sumo.sim.runner import execute
 
-    # a large J budget and no Y tie, so that some steps execute offsets (at the defaults
-    # none does: the selection takes their zero-offset twins)
+    # a large J budget and no Y tie, so that some steps execute offsets
     config = joint_condition.config("test", "multihop", 0, 2.0, {
         "joint": {"scheme": "joint", "j_budget": 100.0, "y_tie": 0.0},
         "data": {"enabled": True, "router": "dynaroute"}})
@@ -107,4 +106,7 @@ def test_the_probe_changes_nothing_the_run_does(tmp_path):
     a, b = (pd.read_parquet(f / "scheme.parquet").drop(columns="solve_ms")
             for f in (probed, plain))
     assert probe.steps == len(a) > 0 and sum(probe.counts.values()) >= 1  # it classified
+    assert probe.without == sum(probe.counts.values())
+    assert probe.executed == a["with_offsets"].sum()  # the run's own
+    assert probe.changed >= 1  # the twins change some decision here
     pd.testing.assert_frame_equal(a, b, check_exact=True)

@@ -239,8 +239,7 @@ def test_executed_point_is_on_the_front_and_satisfies_the_rule():
     assert select(np.array([1.0, 1.0005]), np.array([1.0, 1.05]), 1.0, 0.1, 0.0) == 1
 
 
-def test_the_zero_offset_twin_of_a_front_point_is_executed_where_the_offsets_ride_along(
-        monkeypatch):
+def test_the_zero_offset_twin_of_a_front_point_is_executed_where_the_offsets_ride_along():
     # At zero offsets relay A is out of reach, B in reach now: in one generation every
     # point sending to B has random offsets that cost more than the J budget, so without
     # the twins the greedy point (A, Y = 0) is executed; with them, B at zero offsets
@@ -248,8 +247,11 @@ def test_the_zero_offset_twin_of_a_front_point_is_executed_where_the_offsets_rid
     inst.followers[0].r_p[:] = 0.2  # some cost at zero offsets, so J_0 > 0
     cfg = load_scenario(SCENARIO)
     with_twins = [JointOptimizer(cfg, seed=s, generations=1).solve(inst) for s in range(4)]
-    monkeypatch.setattr(JointOptimizer, "_twins", staticmethod(lambda X, plain, cols: X[:0]))
-    without = [JointOptimizer(cfg, seed=s, generations=1).solve(inst) for s in range(4)]
+    without = []
+    for s in range(4):
+        opt = JointOptimizer(cfg, seed=s, generations=1)
+        opt.value_twins = False
+        without.append(opt.solve(inst))
     for d, n in zip(with_twins, without, strict=True):
         assert d.choice[0] == 1 and np.all(d.offsets == 0.0) and d.non_greedy
         assert d.Y > 0.85 and d.J == pytest.approx(d.j0)
