@@ -163,22 +163,29 @@ def test_offsets_move_a_followers_targets_by_its_neighbours_that_do_not_move_wit
                                                  g.g_speed_weight / wv))
 
 
-def test_the_optimisers_target_shift_is_the_dmpcs(straight_road):
+@pytest.mark.parametrize("merged", [False, True])
+def test_the_optimisers_target_shift_is_the_dmpcs(straight_road, lane_merge, merged):
     """What the optimiser's follower model moves each follower's targets by (FollowerCost's
-    shift and cross on the platoons' offsets_shift) is what the DMPC adds to them."""
+    shift and cross on the platoons' offsets_shift) is what the DMPC adds to them: on the
+    straight road's two platoons, and after the lane merge, where p1.0 (a leader in the
+    roster, so without offsets) follows p0.3 and the chain has one leader."""
     from dynaroute_sumo.control.dmpc import DmpcController
     from dynaroute_sumo.joint.optimizer import offsets_shift
 
-    config = load_scenario(straight_road, extra={"controller": {"name": "dmpc"}})
+    config = load_scenario(lane_merge if merged else straight_road,
+                           extra={"controller": {"name": "dmpc"}})
     roster = Roster.from_config(config)
     ctrl = DmpcController(config)
     delta = np.array([[0.7, -0.2, 0.1], [-0.4, 0.3, -0.5]])  # platoons p0, p1
     follower = roster.index > 0
     ctrl.offsets[follower] = delta[np.array([int(p[1]) for p in roster.platoon])[follower]]
-    f = np.flatnonzero(follower)
-    pred, second = f - 1, np.where(f < 4, 0, 4)  # the predecessor-leader topology
+    f = np.arange(1, len(roster.ids)) if merged else np.flatnonzero(follower)
+    # the predecessor-leader topology: the chain in front, its leader the second
+    pred = f - 1
+    second = np.zeros_like(f) if merged else np.where(f < 4, 0, 4)
     rng = np.random.default_rng(3)
-    trust, m2 = rng.uniform(0.2, 1.0, len(f)), np.where(roster.index[f] > 1, 1.0, 0.0)
+    trust = rng.uniform(0.2, 1.0, len(f))
+    m2 = np.where(pred != second, 1.0, 0.0)
     wp, wv = rng.uniform(20.0, 40.0, len(f)), rng.uniform(10.0, 20.0, len(f))
     dp, dv = ctrl._offset_shift(f, pred, second, trust, m2, wp, wv)
     T = ctrl.horizon
@@ -187,8 +194,10 @@ def test_the_optimisers_target_shift_is_the_dmpcs(straight_road):
           "second_weight": m2, "second": second}
     runner = SchemeRunner(config, roster, _controller(config, qp, T))
     shift = offsets_shift(delta, ctrl.t_k)
+    crossed = 0
     for k, i in enumerate(f):
         (cp, cv), cross = runner._shift_coefficients(qp, k, int(i), int(pred[k]))
+        crossed += len(cross)
         own = runner.member[i]
         want_p, want_v = cp * shift[0][own], cv * shift[1][own]
         for q, xp, xv in cross:
@@ -196,3 +205,4 @@ def test_the_optimisers_target_shift_is_the_dmpcs(straight_road):
         assert dp[k] == pytest.approx(want_p, abs=1e-12)
         assert dv[k] == pytest.approx(want_v, abs=1e-12)
     assert np.abs(dp).max() > 0.1  # the offsets do move them
+    assert crossed == (1 if merged else 0)  # p1.0's predecessor term, after the merge
