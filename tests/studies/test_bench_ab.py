@@ -1,4 +1,4 @@
-"""scripts/bench_scale_ab.py and scripts/bench_router_ab.py: bad arguments, and a
+"""scripts/bench_scale_ab.py, bench_router_ab.py and bench_joint_ab.py: bad arguments, and a
 BEFORE_PYTHON that is not a dynaroute checkout's interpreter, are one-line errors (exit 2)
 before any point is timed."""
 import subprocess
@@ -28,7 +28,8 @@ NOT_DYNAROUTE = [
 ]
 
 
-@pytest.mark.parametrize("script", ["bench_scale_ab.py", "bench_router_ab.py"])
+@pytest.mark.parametrize("script", ["bench_scale_ab.py", "bench_router_ab.py",
+                                    "bench_joint_ab.py"])
 @pytest.mark.parametrize("body,said", NOT_DYNAROUTE)
 def test_a_before_python_that_is_not_dynaroutes_is_one_line(tmp_path, script, body, said):
     before = _interpreter(tmp_path, "python", body)
@@ -49,6 +50,9 @@ def test_a_before_python_that_is_not_dynaroutes_is_one_line(tmp_path, script, bo
     ("bench_router_ab.py", [sys.executable, "0"], "REPEAT"),
     ("bench_router_ab.py", [sys.executable, "x"], "REPEAT"),
     ("bench_router_ab.py", [sys.executable, "1", "2"], "unrecognized arguments"),
+    ("bench_joint_ab.py", ["/no/such/python"], "BEFORE_PYTHON"),
+    ("bench_joint_ab.py", [sys.executable, "0"], "REPEAT"),
+    ("bench_joint_ab.py", [sys.executable, "1", "2"], "unrecognized arguments"),
 ])
 def test_bad_arguments_are_one_line_errors(script, args, field):
     done = subprocess.run([sys.executable, str(SCRIPTS / script), *args],
@@ -58,7 +62,8 @@ def test_bad_arguments_are_one_line_errors(script, args, field):
     assert last.startswith(script) and field in last, done.stderr
 
 
-@pytest.mark.parametrize("script", ["bench_scale_ab.py", "bench_router_ab.py"])
+@pytest.mark.parametrize("script", ["bench_scale_ab.py", "bench_router_ab.py",
+                                    "bench_joint_ab.py"])
 def test_no_arguments_print_the_usage(script):
     done = subprocess.run([sys.executable, str(SCRIPTS / script)], capture_output=True,
                           text=True, timeout=60)
