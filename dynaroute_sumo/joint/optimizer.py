@@ -950,9 +950,9 @@ class JointOptimizer:
         seldom evaluates that twin)."""
         if not len(offsets):
             return X[:0]
-        twins = X[np.any(X[:, offsets] != plain[offsets], axis=1)].copy()
-        twins[:, offsets] = plain[offsets]
-        return np.unique(twins, axis=0)
+        twins = X[np.any(X[:, offsets] != plain[offsets], axis=1)]
+        twins[:, offsets] = plain[offsets]  # (a copy: boolean indexing copies)
+        return np.unique(twins, axis=0) if len(twins) > 1 else twins
 
     def _pymoo_run(self, sampling, xl, xu, repair, evaluate_free
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

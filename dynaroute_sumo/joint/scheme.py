@@ -300,21 +300,23 @@ class SchemeRunner:
         offset less the neighbour's (``DmpcController._offset_shift``), weighted as in the
         targets; the scheme gives its platoon's offsets to the roster's followers and none
         to a leader (nor to a leader that follows since a merge)."""
-        gains = np.array([self.controller.cfg.g_position_weight / float(qp["wp"][k]),
-                          self.controller.cfg.g_speed_weight / float(qp["wv"][k])])
+        gp = self.controller.cfg.g_position_weight / float(qp["wp"][k])
+        gv = self.controller.cfg.g_speed_weight / float(qp["wv"][k])
         own = int(self.member[i])
         moves = self.roster.index[i] > 0
-        by = {own: np.zeros(2)}  # platoon -> its offsets' coefficient (own: +, others: -)
-        for weight, j in ((qp["pred_weight"][k], pred),
-                          (qp["second_weight"][k], int(qp["second"][k]))):
-            c = float(weight) * gains
+        by = {own: (0.0, 0.0)}  # platoon -> its offsets' coefficient (own: +, others: -)
+        for weight, j in ((float(qp["pred_weight"][k]), pred),
+                          (float(qp["second_weight"][k]), int(qp["second"][k]))):
+            cp, cv = weight * gp, weight * gv
             if moves:
-                by[own] = by[own] + c
+                by[own] = (by[own][0] + cp, by[own][1] + cv)
             if j >= 0 and self.roster.index[j] > 0:  # the neighbour's offsets
                 q = int(self.member[j])
-                by[q] = by.get(q, np.zeros(2)) + (-c if q == own else c)
-        cross = tuple((q, float(c[0]), float(c[1])) for q, c in sorted(by.items()) if q != own)
-        return (float(by[own][0]), float(by[own][1])), cross
+                sign = -1.0 if q == own else 1.0
+                b = by.get(q, (0.0, 0.0))
+                by[q] = (b[0] + sign * cp, b[1] + sign * cv)
+        cross = tuple((q, *c) for q, c in sorted(by.items()) if q != own)
+        return by[own], cross
 
     # -- the schemes --------------------------------------------------------------
 
