@@ -13,13 +13,10 @@ decision, before and after, and the load average.
 
 from __future__ import annotations
 
-import argparse
-import statistics
 import sys
 from pathlib import Path
 
-from bench_router_ab import _repeat
-from bench_scale_ab import ONE_RUN, ab_table
+from bench_scale_ab import ONE_RUN, ab_arguments, ab_table, paired_row
 
 ROAD = Path(__file__).resolve().parent.parent / "sumo_scenarios" / "straight_road"
 
@@ -37,25 +34,15 @@ print(json.dumps({{"step_ms": float(np.median(step)), "solve_ms": float(solve.me
 """
 
 
-def _row(name: str, runs: dict) -> str:
-    step, solve = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
-                   for key in ("step_ms", "solve_ms"))
-    return (f"{name:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
-            f"({step['after'] / step['before']:.2f}x)     {solve['before']:7.2f} -> "
-            f"{solve['after']:6.2f} ({solve['after'] / solve['before']:.2f}x)")
-
-
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="bench_joint_ab.py", description=__doc__.strip(),
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("before", metavar="BEFORE_PYTHON")
-    parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=5)
-    args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
+    args = ab_arguments("bench_joint_ab.py", __doc__, argv, 5)
     points = [(name, _RUN.format(road=str(ROAD), multihop=multihop))
               for name, multihop in (("straight road", False), ("multi-hop", True))]
     return ab_table("bench_joint_ab.py", args.before, args.repeat,
                     "joint, 10 s          step ms before -> after (after/before)     "
-                    "optimiser ms before -> after", points, _row)
+                    "optimiser ms before -> after", points,
+                    lambda name, runs: paired_row(name, runs, ("step_ms", "solve_ms"),
+                                                  after_over_before=True))
 
 
 if __name__ == "__main__":

@@ -16,12 +16,10 @@ than the wall clock), before and after, and the load average.
 
 from __future__ import annotations
 
-import argparse
-import statistics
 import sys
 from pathlib import Path
 
-from bench_scale_ab import ONE_RUN, ab_table
+from bench_scale_ab import ONE_RUN, ab_arguments, ab_table, paired_row
 
 ROOT = Path(__file__).resolve().parent.parent
 ROAD = ROOT / "sumo_scenarios" / "straight_road"
@@ -61,31 +59,14 @@ print(json.dumps({{"step_ms": float(np.median(step)),
 """
 
 
-def _row(scheme: str, runs: dict) -> str:
-    step, hop = ({k: statistics.median(r[key] for r in v) for k, v in runs.items()}
-                 for key in ("step_ms", "router_cpu_ms"))
-    return (f"{scheme:20s} {step['before']:7.2f} -> {step['after']:6.2f} "
-            f"({step['before'] / step['after']:.2f}x)     {hop['before']:7.2f} -> "
-            f"{hop['after']:6.2f} ({hop['before'] / hop['after']:.2f}x)")
-
-
-def _repeat(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
-    return int(text)
-
-
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="bench_router_ab.py", description=__doc__.strip(),
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("before", metavar="BEFORE_PYTHON")
-    parser.add_argument("repeat", metavar="REPEAT", type=_repeat, nargs="?", default=3)
-    args = parser.parse_args(argv)  # exits 2 with a one-line error on bad input
-    before, repeat = args.before, args.repeat
+    args = ab_arguments("bench_router_ab.py", __doc__, argv, 3)
     points = [(scheme, _RUN.format(road=str(ROAD), joint=joint))
               for scheme, joint in (("no scheme", False), ("--scheme joint", True))]
-    return ab_table("bench_router_ab.py", before, repeat, "multi-hop, 10 s      step ms "
-                    "before -> after     DynaRoute CPU ms/step before -> after", points, _row)
+    return ab_table("bench_router_ab.py", args.before, args.repeat, "multi-hop, 10 s      "
+                    "step ms before -> after     DynaRoute CPU ms/step before -> after",
+                    points, lambda name, runs: paired_row(name, runs,
+                                                          ("step_ms", "router_cpu_ms")))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ comm block's ms per step, before and after, and the load average.
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import subprocess
@@ -100,6 +101,36 @@ def ab_table(prog: str, before: str, repeat: int, header: str,
           f"{time.strftime('%H:%M UTC', time.gmtime())}, load average at the end "
           f"{load_text()}")
     return 0
+
+
+def paired_row(name: str, runs: dict, keys: tuple[str, ...], after_over_before: bool = False
+               ) -> str:
+    """``name``, then per result key of ``keys`` the medians of :func:`_alternate`'s runs
+    before -> after and their ratio (before / after, or after / before)."""
+    cells = []
+    for key in keys:
+        m = {side: statistics.median(r[key] for r in v) for side, v in runs.items()}
+        ratio = m["after"] / m["before"] if after_over_before else m["before"] / m["after"]
+        cells.append(f"{m['before']:7.2f} -> {m['after']:6.2f} ({ratio:.2f}x)")
+    return f"{name:20s} " + "     ".join(cells)
+
+
+def repeat_count(text: str) -> int:
+    """REPEAT of the A/B scripts' command lines (argparse type)."""
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return int(text)
+
+
+def ab_arguments(prog: str, doc: str, argv: list[str], repeat: int) -> argparse.Namespace:
+    """BEFORE_PYTHON and REPEAT (default ``repeat``) of an A/B script's command line; bad
+    input exits 2 with a one-line error."""
+    parser = argparse.ArgumentParser(prog=prog, description=doc.strip(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("before", metavar="BEFORE_PYTHON")
+    parser.add_argument("repeat", metavar="REPEAT", type=repeat_count, nargs="?",
+                        default=repeat)
+    return parser.parse_args(argv)
 
 
 def _row(name: str, runs: dict) -> str:
