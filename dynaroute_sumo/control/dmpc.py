@@ -398,8 +398,8 @@ class DmpcController:
         # the followers as one: the first follower's gap shrinks by p*, the others keep
         # theirs. The own term is the follower's own plan: it carries its offset already.
         self.last_qp = {"f": f, "r_p": free_p - tgt_p, "r_v": free_v - tgt_v, "wp": wp,
-                        "wv": wv, "pred_weight": trust, "second_weight": m2,
-                        "second": second}
+                        "wv": wv, "pred": pred, "pred_weight": trust,
+                        "second": second, "second_weight": m2}
         if self.offsets.any() or not (tgt_p.all() and tgt_v.all()):  # else they add 0 to each
             dp, dv = self._offset_shift(f, pred, second, trust, m2, wp, wv)
             tgt_p, tgt_v = tgt_p + dp, tgt_v + dv

@@ -12,7 +12,7 @@ Decision per step (one individual of the population):
   (delta = p* + v* t + a* t^2 / 2 ahead of where the formation puts them: each
   neighbour term of a follower's targets moves by its delta less the neighbour's,
   so the first follower's gap shrinks by p* and the others keep theirs; the model
-  takes each follower's targets as moving by FollowerCost's coefficients times
+  takes each follower's targets as moving by FollowerCost's gains times
   the deltas, as the DMPC moves them), within Table 1's bounds and within a rate
   limit of the previous step's executed offsets (``JointInstance.bounds``, set by
   the scheme). Leaders follow their profile: an offset moves followers only.
@@ -88,11 +88,13 @@ class FollowerCost:
     node: int = -1  # its node index in the instance's positions
     predecessor: int = -1  # node index of the vehicle whose beacon it needs
     stale_cost: float = 0.0  # S_f: the extra DMPC cost of a stale predecessor plan
-    # How far its targets move per unit of the offsets' shift (positions, speeds): of its
-    # own platoon's, and, subtracted, of each other platoon (index, p, v) whose offsets
-    # move one of its neighbours (the DMPC's _offset_shift)
-    shift: tuple[float, float] = (1.0, 1.0)
-    cross: tuple[tuple[int, float, float], ...] = ()
+    # How far its targets move per unit of a platoon's offset delta (positions, speeds):
+    # of its own platoon's, and of each other platoon (index, p, v) whose offsets move
+    # one of its neighbours (negative: the neighbour's move is taken out), the DMPC's
+    # _offset_shift; the scheme sets them from the controller. The default, the whole
+    # delta, serves the hand-made followers of the tests.
+    gain: tuple[float, float] = (1.0, 1.0)
+    cross_gains: tuple[tuple[int, float, float], ...] = ()
 
 
 @dataclass
@@ -190,14 +192,14 @@ def _stacked(inst: JointInstance) -> dict:
         cached["wp"] = np.array([f.wp for f in fs])[:, None]
         cached["wv"] = np.array([f.wv for f in fs])[:, None]
         cached["platoon"] = np.array([f.platoon for f in fs], dtype=int)
-        cached["shift"] = np.array([f.shift for f in fs]).T[:, :, None]  # (2, F, 1)
+        cached["gain"] = np.array([f.gain for f in fs]).T[:, :, None]  # (2, F, 1)
         # the other platoons whose offsets move some follower's neighbour: (platoon,
-        # (2, F, 1) coefficients, 0 for the followers they do not move)
+        # (2, F, 1) gains, 0 for the followers they do not move)
         cross: dict[int, np.ndarray] = {}
         for k, f in enumerate(fs):
-            for q, cp, cv in f.cross:
+            for q, cp, cv in f.cross_gains:
                 cross.setdefault(q, np.zeros((2, len(fs), 1)))[:, k, 0] += (cp, cv)
-        cached["cross"] = sorted(cross.items())
+        cached["cross_gains"] = sorted(cross.items())
         st = cached
         st["g0"] = 2.0 * (st["wp"] * np.einsum("ft,fts->fs", st["r_p"], st["gp"])
                           + st["wv"] * np.einsum("ft,fts->fs", st["r_v"], st["gv"]))
@@ -265,15 +267,15 @@ def follower_response(inst: JointInstance, offsets: np.ndarray,
 
 def _target_shift(st: dict, take, k: int, column) -> np.ndarray:
     """How far the followers' position (k = 0) or speed (k = 1) targets move under the
-    platoons' shifts: their own platoon's shift times their coefficient, less each other
-    platoon's that moves a neighbour. ``take(rows)`` gives the shifts of the platoons
-    ``rows`` (one per follower, an advanced index, so every term keeps the layout
-    :func:`_by_shared_layout` relies on), ``column`` the (F, 1) coefficients shaped to
-    broadcast against it."""
+    platoons' shifts: each platoon's shift times the follower's gain on it (its own
+    platoon's, and the other platoons' that move a neighbour). ``take(rows)`` gives the
+    shifts of the platoons ``rows`` (one per follower, an advanced index, so every term
+    keeps the layout :func:`_by_shared_layout` relies on), ``column`` the (F, 1) gains
+    shaped to broadcast against it."""
     rows = st["platoon"]
-    out = take(rows) * column(st["shift"][k])
-    for q, coef in st["cross"]:
-        out = out - take(np.full(len(rows), q)) * column(coef[k])
+    out = take(rows) * column(st["gain"][k])
+    for q, gain in st["cross_gains"]:
+        out = out + take(np.full(len(rows), q)) * column(gain[k])
     return out
 
 
@@ -919,9 +921,11 @@ class JointOptimizer:
             CV = np.concatenate([CV, np.maximum(Gp.ravel(), 0.0)])
         Y, J = -F[:, 0], F[:, 1] + F[:, 2]
         front = front_of(np.column_stack([-Y, J]), CV)
-        twins = self._twins(X[front], plain, free[free >= 3 * G] if self.value_twins
-                            else free[:0])
-        if len(twins):  # the front's points with the plain offsets, routing kept
+        # the front's points with the plain offsets, routing kept (with the routing fixed
+        # too, every twin is the near-plain point, already valued)
+        twins = (self._twins(X[front], plain, free[free >= 3 * G])
+                 if self.value_twins and free_routing else X[:0])
+        if len(twins):
             Ft, Gt = objectives(twins)
             X, F = np.vstack([X, twins]), np.vstack([F, Ft])
             CV = np.concatenate([CV, np.maximum(Gt, 0.0)])
@@ -948,8 +952,6 @@ class JointOptimizer:
         ones, with them set to the plain ones: so the selection can see where a point's
         routing, holds and slots carry it and its offsets only ride along (one generation
         seldom evaluates that twin)."""
-        if not len(offsets):
-            return X[:0]
         twins = X[np.any(X[:, offsets] != plain[offsets], axis=1)]
         twins[:, offsets] = plain[offsets]  # (a copy: boolean indexing copies)
         return np.unique(twins, axis=0) if len(twins) > 1 else twins

@@ -286,36 +286,33 @@ class SchemeRunner:
                 if len(self._stale) >= STALE_CACHE:  # every distinct |a| > stale_accel adds one
                     self._stale.clear()
                 self._stale[key] = stale_cost(wp, wv, t, accel)
-            shift, cross = self._shift_coefficients(qp, k, i, j)
+            gain, cross = self._shift_gains(qp, k, i)
             out.append(FollowerCost(qp["h"][k], h_inv[k], qp["r_p"][k], qp["r_v"][k], wp, wv,
                                     self.controller.gp, self.controller.gv,
                                     int(self.member[i]), int(i), j, self._stale[key],
-                                    shift, cross))
+                                    gain, cross))
         return out
 
-    def _shift_coefficients(self, qp: dict, k: int, i: int, pred: int
-                            ) -> tuple[tuple[float, float], tuple]:
-        """FollowerCost's ``shift`` and ``cross`` for the k-th follower ``i`` of the
+    def _shift_gains(self, qp: dict, k: int, i: int) -> tuple[tuple[float, float], tuple]:
+        """FollowerCost's ``gain`` and ``cross_gains`` for the k-th follower ``i`` of the
         controller's last step. The DMPC moves each neighbour term of its targets by its
         offset less the neighbour's (``DmpcController._offset_shift``), weighted as in the
-        targets; the scheme gives its platoon's offsets to the roster's followers and none
-        to a leader (nor to a leader that follows since a merge)."""
+        targets: per platoon, + for the follower's own offsets and - for a neighbour's.
+        The scheme gives its platoon's offsets to the roster's followers and none to a
+        leader (nor to a leader that follows since a merge)."""
         gp = self.controller.cfg.g_position_weight / float(qp["wp"][k])
         gv = self.controller.cfg.g_speed_weight / float(qp["wv"][k])
         own = int(self.member[i])
-        moves = self.roster.index[i] > 0
-        by = {own: (0.0, 0.0)}  # platoon -> its offsets' coefficient (own: +, others: -)
-        for weight, j in ((float(qp["pred_weight"][k]), pred),
+        by = {own: (0.0, 0.0)}  # platoon -> the gains on its offsets
+        for weight, j in ((float(qp["pred_weight"][k]), int(qp["pred"][k])),
                           (float(qp["second_weight"][k]), int(qp["second"][k]))):
             cp, cv = weight * gp, weight * gv
-            if moves:
-                by[own] = (by[own][0] + cp, by[own][1] + cv)
-            if j >= 0 and self.roster.index[j] > 0:  # the neighbour's offsets
-                q = int(self.member[j])
-                sign = -1.0 if q == own else 1.0
-                b = by.get(q, (0.0, 0.0))
-                by[q] = (b[0] + sign * cp, b[1] + sign * cv)
-        cross = tuple((q, *c) for q, c in sorted(by.items()) if q != own)
+            for q, g, moved in ((own, 1.0, self.roster.index[i] > 0),
+                                (int(self.member[j]), -1.0, self.roster.index[j] > 0)):
+                if moved:
+                    b = by.get(q, (0.0, 0.0))
+                    by[q] = (b[0] + g * cp, b[1] + g * cv)
+        cross = tuple((q, *g) for q, g in sorted(by.items()) if q != own)
         return by[own], cross
 
     # -- the schemes --------------------------------------------------------------

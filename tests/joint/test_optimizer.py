@@ -114,26 +114,26 @@ def test_dmpc_surrogate_is_exact_for_the_unconstrained_qp():
 
 
 @pytest.mark.parametrize("products", ["einsum", "blas"])
-def test_a_followers_targets_move_by_its_coefficients_on_each_platoons_offsets(products):
+def test_a_followers_targets_move_by_its_gains_on_each_platoons_offsets(products):
     # follower b of platoon 1 that its offsets do not move, whose neighbour platoon 0's
     # offsets move back by half of them, is follower b of platoon 0 moved by -1/2 of them
-    def instance(b_platoon, shift, cross):
+    def instance(b_platoon, gain, cross_gains):
         inst = _edge_case()
         a, b = _follower(), _follower(node=2)
         a.r_p[:], b.r_p[:], b.r_v[:] = 0.3, -0.2, 0.1
-        b.platoon, b.shift, b.cross = b_platoon, shift, cross
+        b.platoon, b.gain, b.cross_gains = b_platoon, gain, cross_gains
         inst.followers, inst.n_platoons, inst.products = [a, b], 2, products
         return inst
 
     offsets = np.random.default_rng(5).uniform(-1.0, 1.0, (3, 2, 3))
-    crossed = follower_response(instance(1, (0.0, 0.0), ((0, 0.5, 0.4),)), offsets)
+    crossed = follower_response(instance(1, (0.0, 0.0), ((0, -0.5, -0.4),)), offsets)
     plain = follower_response(instance(0, (-0.5, -0.4), ()), offsets)
     assert crossed[0] == pytest.approx(plain[0], rel=1e-12)
     assert crossed[1] == pytest.approx(plain[1], rel=1e-12, abs=1e-12)
     # and its own platoon's offsets, which do not move it, change nothing of it
     moved = offsets.copy()
     moved[:, 1] += 0.5
-    again = follower_response(instance(1, (0.0, 0.0), ((0, 0.5, 0.4),)), moved)
+    again = follower_response(instance(1, (0.0, 0.0), ((0, -0.5, -0.4),)), moved)
     assert again[0] == pytest.approx(crossed[0], rel=1e-12)
 
 

@@ -12,12 +12,15 @@ from dynaroute_sumo.joint.scheme import SchemeRunner
 from dynaroute_sumo.vehicles.platoon import Roster
 
 
-def _qp(T, follower, h, wp=1.0, wv=1.0, pred_weight=1.0, second_weight=0.0, second=0):
-    """A DMPC's ``last_qp`` for one follower (its leader the second neighbour)."""
+def _qp(T, follower, h, wp=1.0, wv=1.0, pred_weight=1.0, second_weight=0.0, second=0,
+        pred=None):
+    """A DMPC's ``last_qp`` for one follower (by default behind the vehicle before it,
+    its leader the second neighbour)."""
     return {"f": np.array([follower]), "h": h, "r_p": np.zeros((1, T)),
             "r_v": np.zeros((1, T)), "wp": np.array([wp]), "wv": np.array([wv]),
+            "pred": np.array([follower - 1 if pred is None else pred]),
             "pred_weight": np.array([pred_weight]),
-            "second_weight": np.array([second_weight]), "second": np.array([second])}
+            "second": np.array([second]), "second_weight": np.array([second_weight])}
 
 
 def _controller(config, qp, T):
@@ -130,8 +133,8 @@ def test_candidates_are_valued_each_with_its_own_kinds_model(straight_road):
 
 def test_offsets_move_a_followers_targets_by_its_neighbours_that_do_not_move_with_it(
         lane_merge):
-    """FollowerCost's shift coefficients, by hand: the DMPC moves each neighbour term by
-    the follower's offset less the neighbour's, weighted g / w as in its targets."""
+    """FollowerCost's gains, by hand: the DMPC moves each neighbour term by the
+    follower's offset less the neighbour's, weighted g / w as in its targets."""
     config = load_scenario(lane_merge)
     roster = Roster.from_config(config)
     g = config.controller.dmpc
@@ -141,32 +144,33 @@ def test_offsets_move_a_followers_targets_by_its_neighbours_that_do_not_move_wit
     qp = _qp(T, 2, np.eye(T)[None], wp, wv, pred_weight=0.5, second_weight=1.0, second=0)
     runner = SchemeRunner(config, roster, _controller(config, qp, T))
     f = runner._followers(view, T, config.simulation.step_s)[0]
-    assert f.shift == pytest.approx((g.g_position_weight / wp, g.g_speed_weight / wv))
-    assert f.cross == ()
+    assert f.gain == pytest.approx((g.g_position_weight / wp, g.g_speed_weight / wv))
+    assert f.cross_gains == ()
     # p0.1 (node 1): its predecessor is the leader (no second neighbour's weight)
     qp = _qp(T, 1, np.eye(T)[None], wp, wv, pred_weight=0.5, second_weight=0.0, second=0)
     runner.controller.last_qp = qp
     f = runner._followers(view, T, config.simulation.step_s)[0]
-    assert f.shift == pytest.approx((0.5 * g.g_position_weight / wp,
+    assert f.gain == pytest.approx((0.5 * g.g_position_weight / wp,
                                      0.5 * g.g_speed_weight / wv))
     # after the merge p1.0 (node 4) follows p0.3, a follower of platoon 0: p1.0 leads its
     # platoon in the roster, so the scheme gives it no offset, and its predecessor term
-    # moves back by platoon 0's (its second neighbour p0.0 moves with nobody)
+    # moves back by platoon 0's (its second neighbour p0.0 moves with nobody): a negative
+    # gain on platoon 0
     head, tail = 4, 3
     runner.topology = roster.topology.with_predecessor(head, tail, 0)
     runner.controller.last_qp = _qp(T, head, np.eye(T)[None], wp, wv, pred_weight=1.0,
                                     second_weight=1.0, second=0)
     f = runner._followers(view, T, config.simulation.step_s)[0]
-    assert f.shift == (0.0, 0.0)
-    (q, cp, cv), = f.cross
-    assert q == 0 and (cp, cv) == pytest.approx((g.g_position_weight / wp,
-                                                 g.g_speed_weight / wv))
+    assert f.gain == (0.0, 0.0)
+    (q, cp, cv), = f.cross_gains
+    assert q == 0 and (cp, cv) == pytest.approx((-g.g_position_weight / wp,
+                                                 -g.g_speed_weight / wv))
 
 
 @pytest.mark.parametrize("merged", [False, True])
 def test_the_optimisers_target_shift_is_the_dmpcs(straight_road, lane_merge, merged):
     """What the optimiser's follower model moves each follower's targets by (FollowerCost's
-    shift and cross on the platoons' offsets_shift) is what the DMPC adds to them: on the
+    gains on the platoons' offsets_shift) is what the DMPC adds to them: on the
     straight road's two platoons, and after the lane merge, where p1.0 (a leader in the
     roster, so without offsets) follows p0.3 and the chain has one leader."""
     from dynaroute_sumo.control.dmpc import DmpcController
@@ -190,18 +194,18 @@ def test_the_optimisers_target_shift_is_the_dmpcs(straight_road, lane_merge, mer
     dp, dv = ctrl._offset_shift(f, pred, second, trust, m2, wp, wv)
     T = ctrl.horizon
     qp = {"f": f, "h": np.eye(T)[None].repeat(len(f), 0), "r_p": np.zeros((len(f), T)),
-          "r_v": np.zeros((len(f), T)), "wp": wp, "wv": wv, "pred_weight": trust,
-          "second_weight": m2, "second": second}
+          "r_v": np.zeros((len(f), T)), "wp": wp, "wv": wv, "pred": pred,
+          "pred_weight": trust, "second": second, "second_weight": m2}
     runner = SchemeRunner(config, roster, _controller(config, qp, T))
     shift = offsets_shift(delta, ctrl.t_k)
     crossed = 0
     for k, i in enumerate(f):
-        (cp, cv), cross = runner._shift_coefficients(qp, k, int(i), int(pred[k]))
+        (cp, cv), cross = runner._shift_gains(qp, k, int(i))
         crossed += len(cross)
         own = runner.member[i]
         want_p, want_v = cp * shift[0][own], cv * shift[1][own]
         for q, xp, xv in cross:
-            want_p, want_v = want_p - xp * shift[0][q], want_v - xv * shift[1][q]
+            want_p, want_v = want_p + xp * shift[0][q], want_v + xv * shift[1][q]
         assert dp[k] == pytest.approx(want_p, abs=1e-12)
         assert dv[k] == pytest.approx(want_v, abs=1e-12)
     assert np.abs(dp).max() > 0.1  # the offsets do move them
