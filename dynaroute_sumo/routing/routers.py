@@ -450,7 +450,6 @@ class DynaRouteRouter:
     name = "dynaroute"
 
     def __init__(self) -> None:
-        self.direct = False  # set by scores(): the destination is the only candidate
         self.log = DecisionLog()
 
     def stats(self) -> dict:
@@ -465,8 +464,7 @@ class DynaRouteRouter:
             packet.route = []  # the chosen path broke: back to hop-by-hop choice
         z = view.index.get(packet.destination)
         if z is not None and _hop_terms(view, i, z, packet.size_bits).j is None:
-            self.direct = True  # straight to the destination: its value is not needed
-            return z
+            return z  # straight to the destination: its value is not needed
         hops, values, z = self.scores(view, i, packet, log=True)
         if z is None or not len(hops):
             return None
@@ -478,14 +476,13 @@ class DynaRouteRouter:
 
         When DynaRoute would send straight to the destination (eq. 18 at least
         ``direct_min_prob``) it is the only candidate, valued by eq. 19 with the
-        destination as the relay (direction ratio 1) and ``self.direct`` is set;
+        destination as the relay (direction ratio 1);
         candidates without progress (direction ratio <= 0: they would be worth -inf)
         are left out, so every value is finite (the staying time is clamped to the
         horizon, the direction ratio's and the velocity variance's divisors are floored,
         the rest are probabilities and weights). ``log``: count the decision in
         ``self.log`` (hop-by-hop choices only, not the beam search's probes).
         """
-        self.direct = False
         z = view.index.get(packet.destination)
         if z is None:
             return np.zeros(0, int), np.zeros(0), None
@@ -494,7 +491,6 @@ class DynaRouteRouter:
         remaining = max(data.deadline_s - (view.now - packet.created_s), data.min_link_s)
         direct = terms.direct
         if terms.j is None:  # eq. 18 at least direct_min_prob straight to z
-            self.direct = True
             sigma = float(m.velocity_std(np.array(packet.speeds + [float(view.speed[i])]))) \
                 if packet.speeds else 0.0
             factors = {"staying_time": min(view.staying_into_rsu(direct), remaining),

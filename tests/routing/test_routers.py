@@ -506,7 +506,7 @@ def test_dynaroute_values_are_eq19_over_the_neighbours_with_progress(loss_model)
         if k < 60:  # the node's own queue, live: growing or shrinking
             view.queue[i] = max(0, view.queue[i] + int(rng.integers(-1, 2)))
         hops, values, z = router.scores(view, i, packet, log=k % 2 == 0)
-        if router.direct:
+        if z is not None and list(hops) == [z]:  # straight to the RSU: no relays to check
             continue
         fresh = RoutingView(links, view.data, view.channel, view.queue, view.relayed,
                             view.received, view.accel, view.predicted, view.now,
