@@ -811,11 +811,8 @@ class JointOptimizer:
         if unknown:
             raise TypeError(f"JointOptimizer: unknown fields {unknown}, expected some of "
                             f"{', '.join(self.FIELDS)}")
-        j = {k: getattr(config.joint, k) for k in self.FIELDS} | fields
-        self.max_packets, self.generations, self.population = (j["max_packets"],
-                                                               j["generations"],
-                                                               j["population"])
-        self.algorithm, self.j_budget, self.y_tie = j["algorithm"], j["j_budget"], j["y_tie"]
+        for k, value in ({k: getattr(config.joint, k) for k in self.FIELDS} | fields).items():
+            setattr(self, k, value)
         self.seed = seed
         # whether the selection values the front's zero-offset twins (the design; False
         # only for scripts/joint_offsets_worth.py, to see what they change)

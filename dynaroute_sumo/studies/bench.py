@@ -607,9 +607,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     report["load_average"] = os.getloadavg()
     report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     report["versions"] = versions(version)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    os.replace(tmp, out)
+    write_atomic(out, json.dumps(report, indent=2) + "\n")
     if docs is not None:
         write_atomic(docs / "bench_overhead.md", overhead_markdown(report))
         write_atomic(docs / "bench_scale.md", size_table_markdown(report["sizes"]))
