@@ -1089,6 +1089,17 @@ def case_fragment_applied(data: dict, case, source: str) -> dict:
     return deep_merge(data, {**fragment, "case": case})
 
 
+def require_numba(source: str) -> None:
+    """A ConfigError naming ``controller.dmpc.compiled`` in ``source`` unless numba (the
+    optional extra ``compiled``) imports: the field's one check, by ``validate`` and by
+    ``control.compiled_kernels`` (for a config made without ``validate``)."""
+    try:
+        import numba  # noqa: F401  (pip install -e '.[compiled]')
+    except ImportError as exc:
+        raise ConfigError(source, "controller.dmpc.compiled",
+                          f"true needs numba, which did not import ({exc}): install it with "
+                          "pip install -e '.[compiled]', or set the field false") from None
+
 def validate(config: ScenarioConfig, source: str) -> None:
     """Cross-field checks the per-field checks cannot make."""
     _check_names_and_limits(config, source)
@@ -1128,11 +1139,9 @@ def validate(config: ScenarioConfig, source: str) -> None:
     if config.controller.dmpc.leader_plan_steps < config.controller.dmpc.horizon_steps:
         raise ConfigError(source, "controller.dmpc.leader_plan_steps",
                           "expected at least controller.dmpc.horizon_steps")
-    if config.controller.dmpc.compiled and importlib.util.find_spec("numba") is None:
+    if config.controller.dmpc.compiled:
         # here, where the files that set the field are known, before any run starts
-        raise ConfigError(source, "controller.dmpc.compiled",
-                          "true needs numba, which is not installed: install it with "
-                          "pip install -e '.[compiled]', or set the field false")
+        require_numba(source)
     if config.joint.scheme == "joint" and heterogeneous(config):
         raise ConfigError(source, "joint.scheme", "the joint scheme needs one vehicle model "
                           "for every platoon (it predicts with [vehicle]'s); drop the "

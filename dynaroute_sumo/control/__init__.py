@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dynaroute_sumo.config import ConfigError, ScenarioConfig
+from dynaroute_sumo.config import ConfigError, ScenarioConfig, require_numba
 from dynaroute_sumo.control.acc import AccController
 from dynaroute_sumo.control.base import Controller
 from dynaroute_sumo.control.cacc import CaccController
@@ -39,12 +39,7 @@ def compiled_kernels(config: ScenarioConfig, source: str = "config"):
     ConfigError naming the field when numba (the optional extra ``compiled``) is missing."""
     if not config.controller.dmpc.compiled:
         return None
-    try:
-        import numba  # noqa: F401  (pip install -e '.[compiled]')
-    except ImportError as exc:
-        raise ConfigError(source, "controller.dmpc.compiled",
-                          f"true needs numba, which did not import ({exc}): install it with "
-                          "pip install -e '.[compiled]', or set the field false") from None
+    require_numba(source)
     from dynaroute_sumo.control import dmpc_kernels
 
     return dmpc_kernels

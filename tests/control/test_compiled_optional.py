@@ -31,6 +31,28 @@ def test_without_numba_only_the_compiled_field_fails_in_one_line(tmp_path, value
     override = tmp_path / "compiled.toml"
     override.write_text(f"[controller.dmpc]\ncompiled = {value}\n")
     out, done = _run_without_numba(tmp_path, "--override", str(override))
+    _only_the_field_fails(done, value, out, override)
+
+
+def test_a_numba_that_is_found_but_does_not_import_is_the_same_one_line(tmp_path):
+    """A broken install (the package is there, its import fails): the same line, naming
+    the file that set the field, from the configuration's check before any run."""
+    fake = tmp_path / "fake" / "numba"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError('broken numba')\n")
+    override = tmp_path / "compiled.toml"
+    override.write_text("[controller.dmpc]\ncompiled = true\n")
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-c", f"import sys\nsys.path.insert(0, {str(fake.parent)!r})\n"
+         "from dynaroute_sumo.cli import main\nsys.exit(main(sys.argv[1:]))\n", "run",
+         str(ROAD), "--duration", "1", "--no-plots", "--out", str(out), "--run-id", "r",
+         "--override", str(override)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    _only_the_field_fails(done, "true", out, override)
+    assert "broken numba" in done.stderr
+
+
+def _only_the_field_fails(done, value, out, override):
     if value == "false":
         assert done.returncode == 0, done.stderr
         assert (out / "r" / "summary.json").is_file()
