@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import math
 import sys
 from pathlib import Path
 
@@ -56,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="simulated beaconing per point [s] (default 10, as validate)")
     parser.add_argument("--loss-model", choices=sorted(GRIDS), default="sinr")
     args = parser.parse_args(argv)
+    if not 0 < args.duration < math.inf:
+        parser.error(f"--duration: expected a positive finite time, got {args.duration}")
     if args.out is None:
         args.out = Path("validation") / {"sinr": "calibration.csv",
                                          "paper": "calibration_paper.csv"}[args.loss_model]

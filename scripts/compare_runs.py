@@ -40,11 +40,28 @@ def is_timing_key(key: str) -> bool:
     return key in TIMING_KEYS or key.endswith(TIMING_SUFFIXES)
 
 
+class NotARunFolder(Exception):
+    """A folder, or a file in it, that is not what a run writes: one line, exit 2."""
+
+
 def load_summary(folder: Path) -> dict:
     path = folder / "summary.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{path} not found (not a run folder)")
-    return json.loads(path.read_text())
+        raise NotARunFolder(f"{path} not found (not a run folder)")
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise NotARunFolder(f"{path}: not a run's summary ({err})") from None
+    if not isinstance(summary, dict):
+        raise NotARunFolder(f"{path}: not a run's summary (expected a JSON object)")
+    return summary
+
+
+def _parquet(path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_parquet(path)
+    except (OSError, ValueError) as err:  # pyarrow's ArrowInvalid is a ValueError
+        raise NotARunFolder(f"{path}: not a parquet file ({err})") from None
 
 
 def sha256(path: Path) -> str:
@@ -57,7 +74,7 @@ def is_timing_column(name: str) -> bool:
 
 def equal_without_timing(a: Path, b: Path) -> bool:
     """The two parquet files hold the same rows once their timing columns are dropped."""
-    fa, fb = pd.read_parquet(a), pd.read_parquet(b)
+    fa, fb = _parquet(a), _parquet(b)
     keep = [c for c in fa.columns if not is_timing_column(c)]
     if list(fa.columns) != list(fb.columns) or len(keep) == len(fa.columns):
         return False
@@ -99,7 +116,7 @@ def main(argv: list[str]) -> int:
         try:
             notes: list[str] = []
             differences = exact_differences(a, b, notes)
-        except FileNotFoundError as err:
+        except NotARunFolder as err:
             print(f"compare_runs: error: {err}", file=sys.stderr)
             return 2
         for line in notes + differences:
@@ -115,7 +132,7 @@ def main(argv: list[str]) -> int:
     for arg in argv:
         try:
             summary = load_summary(Path(arg))
-        except FileNotFoundError as err:
+        except NotARunFolder as err:
             print(f"compare_runs: error: {err}", file=sys.stderr)
             return 2
         rows[Path(arg).name] = {key: summary.get(key) for key in COLUMNS}

@@ -14,6 +14,7 @@ channel; prints PDR and mean hops per seed as a markdown table.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -32,6 +33,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--load", type=float, default=20.0, help="packets/s per vehicle")
     parser.add_argument("--out", type=Path, default=Path("/tmp/network_channel_check"))
     args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds: expected at least 1, got {args.seeds}")
+    for option, value in (("--duration", args.duration), ("--load", args.load)):
+        if not 0 < value < math.inf:
+            parser.error(f"{option}: expected a positive finite number, got {value}")
     scenario = str(Path(__file__).resolve().parents[1] / "sumo_scenarios" / "straight_road")
     lines = ["| channel | " + " | ".join(ROUTERS) + " |", "|" + " --- |" * (1 + len(ROUTERS))]
     for name, channel in CHANNELS.items():

@@ -116,3 +116,23 @@ def test_readme_tables_with_an_argument_is_usage_and_leaves_the_readme_alone():
                           capture_output=True, text=True)
     assert done.returncode == 2 and "usage" in done.stderr
     assert readme.stat().st_mtime_ns == before
+
+
+def test_broken_run_folders_are_one_line_and_exit_2(tmp_path):
+    """A summary that is not JSON or not an object, or an empty parquet file: one line
+    naming the file, exit 2 (they tracebacked), with --exact and without."""
+    good = _run_folder(tmp_path / "good")
+    cases = {"text": lambda p: (p / "summary.json").write_text("not json"),
+             "list": lambda p: (p / "summary.json").write_text("[1, 2]"),
+             "empty": lambda p: (p / "scheme.parquet").write_bytes(b"")}
+    for name, spoil in cases.items():
+        bad = _run_folder(tmp_path / name, solve_ms=2.0)
+        spoil(bad)
+        for args in (["--exact", str(good), str(bad)], [str(bad)]):
+            if name == "empty" and args[0] != "--exact":
+                continue  # the table reads summaries only
+            done = subprocess.run([sys.executable, str(SCRIPT), *args],
+                                  capture_output=True, text=True)
+            lines = done.stderr.strip().splitlines()
+            assert done.returncode == 2 and len(lines) == 1, (name, done.stderr)
+            assert lines[0].startswith("compare_runs: error:") and str(bad) in lines[0]
