@@ -84,6 +84,14 @@ joint() {
     cp "$tmp/joint_products.md" docs/joint_products.md
     .venv/bin/python scripts/joint_offsets_worth.py 5 10 > "$tmp/joint_offsets_worth.md"
     cp "$tmp/joint_offsets_worth.md" docs/joint_offsets_worth.md
+    # how often the model's channel pieces decide, and how often each NSGA setting finds
+    # the constructed case's joint decision (the README quotes both)
+    for c in multihop multihop_relay; do
+        .venv/bin/python scripts/joint_mechanisms.py "$c" 0 10
+    done > "$tmp/joint_mechanisms.txt"
+    cp "$tmp/joint_mechanisms.txt" docs/joint_mechanisms.txt
+    .venv/bin/python scripts/joint_edge_search.py > "$tmp/joint_edge_search.txt"
+    cp "$tmp/joint_edge_search.txt" docs/joint_edge_search.txt
 }
 
 sensitivity() {
@@ -118,15 +126,17 @@ bench() {  # results/bench.json, docs/bench_overhead.md, docs/bench_scale.md, th
 
 parts=("$@")
 [ ${#parts[@]} -gt 0 ] || parts=(scenarios platoon network joint sensitivity sweep channel bench)
-for part in "${parts[@]}"; do
+for part in "${parts[@]}"; do  # every name before any part runs (a part can take an hour)
     case $part in
-        scenarios|platoon|network|joint|sensitivity|sweep|channel|bench)
-            echo "$(date -u +%H:%M:%S) $part"
-            "$part" ;;
+        scenarios|platoon|network|joint|sensitivity|sweep|channel|bench) ;;
         *) echo "docs_figures.sh: unknown part '$part' (expected scenarios platoon network" \
                 "joint sensitivity sweep channel bench)" >&2
            exit 2 ;;
     esac
+done
+for part in "${parts[@]}"; do
+    echo "$(date -u +%H:%M:%S) $part"
+    "$part"
 done
 .venv/bin/python scripts/readme_tables.py
 echo "updated docs/ and the README's tables"

@@ -11,9 +11,10 @@
 # merge, own network, stochastic and traffic leaders, 30% and 100% loss, heterogeneous,
 # cacc, ploeg, acc), joint (the joint scheme on case 1, case 2, multi-hop, multi-hop
 # with relays, lane merge, 10 followers; sequential multi-hop), scale (highway_scale at
-# 200 vehicles). Two runs at a time. --compare runs scripts/compare_runs.py --exact on
-# every run of BEFORE against AFTER's run of the same name (one line each) and exits 1
-# if any differs or is missing on either side; making the set exits 1 if a run failed.
+# 200 vehicles, and 3 s at 1,000 with data flows). Two runs at a time. --compare runs
+# scripts/compare_runs.py --exact on every run of BEFORE against AFTER's run of the same
+# name (one line each) and exits 1 if any differs or is missing on either side; making
+# the set exits 1 if a run failed.
 set -u
 root=$(cd "$(dirname "$0")/.." && pwd)
 if [ "${1:-}" = "--compare" ]; then
@@ -75,7 +76,8 @@ joint)
   run joint_lm $S/lane_merge --scheme joint --duration 8 & run joint_seq $S/straight_road --override $V/joint_mh.toml --scheme sequential --duration 5; wait
   run joint_f10 $S/straight_road --override $V/followers10.toml --scheme joint --duration 3 ;;
 scale)
-  run hs200 $S/highway_scale --override $V/hs200.toml --duration 4 ;;
+  run hs200 $S/highway_scale --override $V/hs200.toml --duration 4 &
+  run hs1000data $S/highway_scale --override $V/hs1000data.toml --duration 3; wait ;;
 esac; done
 echo "runs in $out"
 [ ! -s "$out/FAILED" ] || { echo "failed: $(tr '\n' ' ' < "$out/FAILED")" >&2; exit 1; }
