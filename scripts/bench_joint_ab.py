@@ -5,7 +5,8 @@ another checkout's Python (before) and this one's (after), so both see the same 
 
     .venv/bin/python scripts/bench_joint_ab.py BEFORE_PYTHON [REPEAT]
 
-BEFORE_PYTHON: the interpreter of the other checkout (e.g. /work/main/.venv/bin/python);
+BEFORE_PYTHON: the interpreter of the other checkout (e.g. /work/main/.venv/bin/python; it
+needs ``studies.bench.joint_extra``, in every commit from 6d771e9 on);
 REPEAT: runs per row and side (default 5). Prints per row the medians over the runs of
 the median step (wall clock, the bench's figure) and of the median optimiser time per
 decision, before and after, and the load average.

@@ -116,10 +116,10 @@ class _Probe:
             if kind == CLASSES[2]:
                 self.j_raise.append(j / max(j_zero, 1e-12) - 1.0)
             plain = inst.plain_offsets
-            reachable = bool(np.any(plain != 0.0))  # else the nearest reachable is zero
-            self.unreachable += reachable
+            zero_out_of_reach = bool(np.any(plain != 0.0))  # plain: the nearest reachable
+            self.unreachable += zero_out_of_reach
             self.ride_vs_reachable += (classify(inst, without.x, self.y_tie, plain)
-                                       if reachable else kind) == CLASSES[2]
+                                       if zero_out_of_reach else kind) == CLASSES[2]
         return d
 
 
