@@ -13,7 +13,6 @@ numba cache (the first run on a machine, which compiles) and with the cache just
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from pathlib import Path
 
 from dynaroute_sumo.config import ConfigError, load_scenario
 from dynaroute_sumo.control import compiled_kernels
-from dynaroute_sumo.studies.bench import compiled_runs, load_text
+from dynaroute_sumo.studies.bench import compiled_config, compiled_runs, load_text
 from dynaroute_sumo.sumo import build_network
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,9 +82,7 @@ def main(argv: list[str]) -> int:
     if config.controller.name != "dmpc":
         return _fail(f"{scenario}: controller.name: expected dmpc, got {config.controller.name!r}")
     try:  # numba is the optional extra 'compiled': without it, one line, before any run
-        compiled_kernels(dataclasses.replace(config, controller=dataclasses.replace(
-            config.controller, dmpc=dataclasses.replace(config.controller.dmpc,
-                                                        compiled=True))), str(scenario))
+        compiled_kernels(compiled_config(config), str(scenario))
     except ConfigError as exc:
         return _fail(str(exc))
     report = compiled_runs(config, build_network(config.directory, config.network), repeat)

@@ -11,7 +11,6 @@ link graph is also timed alone on a synthetic highway of 8 to 400 vehicles.
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import os
 import statistics
@@ -23,7 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from dynaroute_sumo.comm.linkgraph import EDGE_ATTRIBUTES, Nodes, build_link_graph
-from dynaroute_sumo.config import ChannelConfig, deep_merge, load_scenario
+from dynaroute_sumo.config import (
+    ChannelConfig,
+    ConfigError,
+    deep_merge,
+    load_scenario,
+    require_numba,
+)
 from dynaroute_sumo.sim.cosim import STEP_BLOCKS, RunData, run
 from dynaroute_sumo.sim.results import versions
 from dynaroute_sumo.sumo import build_network
@@ -555,14 +560,28 @@ def _loop_stats(runs: list[RunData], simulated_s: float) -> dict:
             "dmpc_step_ms": _stats(dmpc_ms) if dmpc_ms else None}
 
 
+def compiled_config(config, compiled: bool = True):
+    """``config`` with ``[controller.dmpc] compiled`` set to ``compiled``."""
+    return dataclasses.replace(config, controller=dataclasses.replace(
+        config.controller, dmpc=dataclasses.replace(config.controller.dmpc,
+                                                    compiled=compiled)))
+
+
+def numba_available() -> bool:
+    """Whether numba imports (the compiled rows need it): ``config.require_numba``'s test."""
+    try:
+        require_numba("bench")
+    except ConfigError:
+        return False
+    return True
+
+
 def compiled_runs(config, net: Path, repeat: int) -> dict:
     """The road with ``[controller.dmpc] compiled`` off and on, alternately after a warm-up
     each (the warm-up compiles the kernels or loads them from numba's cache): each way's
     :func:`_loop_stats`, and whether the last runs' records are bit-identical."""
-    configs = {mode: dataclasses.replace(config, controller=dataclasses.replace(
-        config.controller, dmpc=dataclasses.replace(config.controller.dmpc,
-                                                    compiled=mode == "compiled")))
-        for mode in ("numpy", "compiled")}
+    configs = {mode: compiled_config(config, mode == "compiled")
+               for mode in ("numpy", "compiled")}
     for c in configs.values():
         one_run(c, net, "libsumo")
     runs: dict[str, list[RunData]] = {mode: [] for mode in configs}
@@ -594,7 +613,7 @@ def benchmark(scenario_dir: Path, repeat: int, out: Path, docs: Path | None = No
     report["traci_over_libsumo"] = tra / lib
     # (without the optional extra numba there is no compiled row)
     report["compiled"] = compiled_runs(config, net, repeat) \
-        if config.controller.name == "dmpc" and importlib.util.find_spec("numba") else None
+        if config.controller.name == "dmpc" and numba_available() else None
     report["link_graph"] = link_graph_scaling(config.channel, max(repeat, 7))
     report["dmpc_solvers"] = dmpc_solvers(config, net)
     report["data_flows"] = data_flow_runs(scenario_dir, max(3, min(repeat, 5)))

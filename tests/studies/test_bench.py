@@ -1,8 +1,10 @@
 """The benchmark's parts on short runs."""
 
+import sys
 from pathlib import Path
 
 from dynaroute_sumo.config import load_scenario
+from dynaroute_sumo.studies import bench
 from dynaroute_sumo.studies.bench import dmpc_solvers
 from dynaroute_sumo.sumo import build_network
 
@@ -94,3 +96,13 @@ def test_a_childs_peak_memory_is_its_own_not_its_parents():
         [sys.executable, "-c", "from dynaroute_sumo.studies.bench import peak_rss_mb; "
          "print(peak_rss_mb())"], capture_output=True, text=True, check=True).stdout)
     assert peak_rss_mb() > child + 250 and ballast.sum() > 0
+
+
+def test_the_bench_leaves_out_the_compiled_rows_when_numba_does_not_import(
+        straight_road, monkeypatch):
+    config = load_scenario(straight_road)
+    assert bench.compiled_config(config).controller.dmpc.compiled
+    assert not bench.compiled_config(config, False).controller.dmpc.compiled
+    assert bench.numba_available()  # make .venv installs the extra
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba: ImportError
+    assert not bench.numba_available()
