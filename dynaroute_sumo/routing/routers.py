@@ -301,13 +301,18 @@ class Router(Protocol):
     def next_hop(self, view: RoutingView, i: int, packet: Packet) -> int | None: ...
 
 
+def _vehicles_with_room(view: RoutingView, nodes: np.ndarray) -> np.ndarray:
+    """Mask of the ``nodes`` that are vehicles with room in their queue (relays)."""
+    return ~view.is_rsu(nodes) & view.has_room[nodes]
+
+
 def _candidates(view: RoutingView, i: int, packet: Packet):
     """(edge indices to vehicles not yet visited with room, edge to the destination or None)."""
     edges = view.out_edges(i)
     dst = view.links.dst[edges]
     z = view.index.get(packet.destination)
     direct = edges[dst == z] if z is not None else edges[:0]
-    vehicle = ~view.is_rsu(dst) & view.has_room[dst]
+    vehicle = _vehicles_with_room(view, dst)
     keep = _not_visited(view, dst, packet.path)
     if keep is not None:
         vehicle &= keep
@@ -578,12 +583,17 @@ class _HopTerms:
     staying: np.ndarray | None = None  # per j: eq. 14's staying time, unclamped
     status: np.ndarray | None = None  # eq. 20's vs_j
     speed: np.ndarray | None = None  # [m/s]
-    members: frozenset[int] = frozenset()  # j as a set
     # eq. 19's factors per j, a row each (_ROW): those fixed within the step filled (node
     # weight, eq. 20; direction ratio, eq. 15; success, eq. 18 at the link's MCS under the
     # SINR rule), the packet's (staying time clamped to its lifetime, velocity variance) to fill
     factors: np.ndarray | None = None
     paths: dict[tuple, _PathTerms] = field(default_factory=dict)  # per path (_path_terms)
+
+    @cached_property
+    def members(self) -> frozenset[int]:
+        """j as a set (found when a packet's first :func:`_path_terms` reads it, not for
+        every queue row)."""
+        return frozenset(self.j.tolist())
 
 
 @dataclass(frozen=True)
@@ -623,7 +633,7 @@ def _find_relays(view: RoutingView, nodes: list[int]) -> None:
     for k in nodes:
         edges = view.out_edges(k)
         dst = links.dst[edges]
-        per.append(edges[~view.is_rsu(dst) & view.has_room[dst]])
+        per.append(edges[_vehicles_with_room(view, dst)])
     edges = np.concatenate(per)
     j = links.dst[edges]
     staying = links.staying_of(edges)
@@ -685,7 +695,7 @@ def _hop_terms(view: RoutingView, i: int, z: int, size_bits: int) -> _HopTerms:
         factors[_ROW["success_probability"]] = success[row, a[some]]
         cache[(i, z, size_bits, q)] = _HopTerms(
             direct, p_direct, j, relays.staying[a], relays.status[a], relays.speed[a],
-            frozenset(j.tolist()), factors)
+            factors)
     return cache[key]
 
 
@@ -712,7 +722,7 @@ def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTer
     got = terms.paths.get(key)
     if got is not None:
         return got
-    keep = ~np.isin(terms.j, visited) if visited else None  # loop freedom
+    keep = _unseen(view, terms.j, visited) if visited else None  # loop freedom
     sel = slice(None) if keep is None else keep
     j = terms.j[sel]
     along = np.empty((len(j), len(packet.speeds) + 2))  # per candidate: the path's
@@ -729,10 +739,13 @@ def _path_terms(view: RoutingView, i: int, terms: _HopTerms, packet) -> _PathTer
 def _not_visited(view: RoutingView, j: np.ndarray, path: list[str]) -> np.ndarray | None:
     """Mask of the nodes ``j`` not on ``path`` (loop freedom); None when none of them is."""
     visited = [view.index[name] for name in path if name in view.index]
-    if not visited:
-        return None
+    return _unseen(view, j, visited) if visited else None
+
+
+def _unseen(view: RoutingView, j: np.ndarray, visited) -> np.ndarray:
+    """Mask of the nodes ``j`` not among the node indices ``visited``."""
     seen = np.zeros(len(view.links.nodes.names), dtype=bool)
-    seen[visited] = True
+    seen[list(visited)] = True
     return ~seen[j]
 
 
