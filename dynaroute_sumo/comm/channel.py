@@ -251,11 +251,16 @@ def chosen_slots(m, size_bits, slot_s: float) -> np.ndarray:
             else mcs_slots(size_bits, MCS_RATES_BPS[m], slot_s))
 
 
+def chosen_per_slot(success, m) -> np.ndarray:
+    """The per-slot success at the chosen MCS ``m`` from every MCS's (``success[..., m]``
+    element by element)."""
+    return np.take_along_axis(success, np.asarray(m)[..., None], axis=-1)[..., 0]
+
+
 def chosen_success(success, m, size_bits, slot_s: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`sinr_rule_success`'s (P, K) from :func:`mcs_choice`'s (success, MCS m)."""
     k = chosen_slots(m, size_bits, slot_s)
-    per_slot = np.take_along_axis(success, np.asarray(m)[..., None], axis=-1)[..., 0]
-    return per_slot ** k, k
+    return chosen_per_slot(success, m) ** k, k
 
 
 # ---------------------------------------------------------------------------

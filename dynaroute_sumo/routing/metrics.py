@@ -193,9 +193,9 @@ def sinr_hop_success(size_bits, distance_m, v2i, channel, interference_mw=None, 
     if beyond_any:
         if success is None:
             success = ch.mcs_success(sinr0, noise, c.implementation_margin_db)
-        at = np.broadcast_to(mcs, np.shape(sinr0))[..., None]
+        at = np.broadcast_to(mcs, np.shape(sinr0))
         # an array exponent (numpy's x ** scalar 2 is x * x: other bits than pow)
-        clear = np.take_along_axis(success, at, axis=-1)[..., 0] ** np.maximum(k - n_slots, 0)
+        clear = ch.chosen_per_slot(success, at) ** np.maximum(k - n_slots, 0)
     if per is None:
         return clear, k
     if n_slots == 1:  # K >= 1: the one slot given counts

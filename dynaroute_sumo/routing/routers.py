@@ -283,7 +283,7 @@ def _sinr_hop_success(size_bits: int, distance, v2i: bool, channel: ChannelConfi
     success, best = sinr_link_choice(size_bits, distance, v2i, channel)
     if not as_single or np.ndim(best) == 0:
         return ch.chosen_success(success, best, size_bits, channel.slot_s)[0]
-    per_slot = np.take_along_axis(success, best[..., None], axis=-1)[..., 0]
+    per_slot = ch.chosen_per_slot(success, best)
     k = ch.chosen_slots(best, size_bits, channel.slot_s)
     return np.where(k == 2, np.square(per_slot), per_slot ** k)
 
