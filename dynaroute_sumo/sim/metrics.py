@@ -80,20 +80,24 @@ def offset_spacing_error(ts: pd.DataFrame, records: list[dict]) -> dict[str, flo
     if not columns or followers.empty:
         return {}
     executed = frame[["t", *columns]].sort_values("t", kind="stable")
-    times = np.sort(ts["t"].unique())
-    at = np.searchsorted(executed["t"].to_numpy(), times, side="right") - 1  # in force at t
+    at = np.searchsorted(executed["t"].to_numpy(), followers["t"].to_numpy(),
+                         side="right") - 1  # the record in force at each row's time
     p_star = np.where(at[:, None] >= 0, executed[columns].to_numpy()[np.maximum(at, 0)], 0.0)
-    in_force = {c.removeprefix("p_star_"): dict(zip(times, p_star[:, k], strict=True))
-                for k, c in enumerate(columns)}
-    role = dict(zip(zip(ts["t"], ts["vehicle"], strict=True),
-                    zip(ts["role"], ts["platoon"], strict=True), strict=True))
+    column = {c.removeprefix("p_star_"): k for k, c in enumerate(columns)}
+    # a vehicle's role and platoon are the roster's, the same at every time
+    info = ts.drop_duplicates("vehicle").set_index("vehicle")[["role", "platoon"]]
 
-    def offset(t: float, vehicle: str) -> float:
-        kind, platoon = role.get((t, vehicle), ("leader", ""))
-        return in_force[platoon][t] if kind == "follower" and platoon in in_force else 0.0
+    def offset(vehicles: pd.Series) -> np.ndarray:
+        """p* of each row's vehicle at the row's time: its platoon's if it is a follower."""
+        of = info.reindex(vehicles.to_numpy())
+        k = of["platoon"].map(column).to_numpy(dtype=float)
+        moved = (of["role"] == "follower").to_numpy() & ~np.isnan(k)
+        out = np.zeros(len(vehicles))
+        rows = np.flatnonzero(moved)
+        out[rows] = p_star[rows, k[rows].astype(int)]
+        return out
 
-    shift = np.array([offset(t, v) - offset(t, p) for t, v, p in zip(
-        followers["t"], followers["vehicle"], followers["predecessor"], strict=True)])
+    shift = offset(followers["vehicle"]) - offset(followers["predecessor"])
     err = followers["spacing_error_m"].to_numpy() + shift
     return {"max_abs_spacing_error_offset_m": float(np.nanmax(np.abs(err))),
             "rms_spacing_error_offset_m": float(np.sqrt(np.nanmean(err**2)))}
