@@ -46,13 +46,13 @@ SCHEMES = ("none", "joint", "sequential", "route-only", "control-only")
 SCHEME_ROUTER = {"joint": "dynaroute", "sequential": "dynaroute", "route-only": "dynaroute",
                  "control-only": "dynaroute"}
 OFFSET_MIN = (0.1, 0.1)  # an executed offset counts from 0.1 m (p*) or 0.1 m/s (v*)
+STALE_CACHE = 1024  # stale costs S_f kept at most (the scheme clears them beyond)
 
 
 def with_offsets(offsets: np.ndarray) -> bool:
     """Whether (P, 3) executed offsets count as offsets (``scheme.parquet``'s
     ``with_offsets``): p* or v* of some platoon at least :data:`OFFSET_MIN`."""
     return bool(np.any(np.abs(offsets[:, :2]) >= OFFSET_MIN))
-STALE_CACHE = 1024  # stale costs S_f kept at most (the scheme clears them beyond)
 
 
 def schedule_instance(view: RoutingView, found, config: ScenarioConfig
