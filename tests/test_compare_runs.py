@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -91,10 +92,12 @@ def test_the_identity_run_set_overrides_load_and_a_bad_group_is_one_line(tmp_pat
 
     root = Path(__file__).resolve().parents[1]
     script = (root / "scripts" / "identity_runs.sh").read_text()
+    runs_of = re.findall(r"\$S/(\w+)[^&;\n]*?\$V/([\w.]+\.toml)", script)
     for toml in sorted((root / "scripts" / "identity").glob("*.toml")):
-        folder = "highway_scale" if toml.stem == "hs200" else "straight_road"
-        assert f"identity/{toml.name}" in script.replace("$V/", "identity/"), toml.name
-        load_scenario(root / "sumo_scenarios" / folder, override=toml)
+        folders = {folder for folder, name in runs_of if name == toml.name}
+        assert folders, toml.name  # every override is run
+        for folder in folders:  # over the scenario each run names
+            load_scenario(root / "sumo_scenarios" / folder, override=toml)
     runs = tmp_path / "runs"
     done = subprocess.run([str(root / "scripts" / "identity_runs.sh"), str(runs), "nope"],
                           capture_output=True, text=True)
